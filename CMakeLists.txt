@@ -1,0 +1,130 @@
+cmake_minimum_required(VERSION 3.18)
+# PCL's io component needs the C language enabled.
+project(camreloc VERSION 0.1.0 LANGUAGES C CXX)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(CAMRELOC_BUILD_TESTS "Build the gtest suite" ON)
+option(CAMRELOC_BUILD_BENCHMARKS "Build the Google Benchmark binary camreloc_bench" OFF)
+option(CAMRELOC_WITH_TORCH "Build the learned matcher (LibTorch)" ON)
+
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+list(APPEND CMAKE_MODULE_PATH /usr/share/cmake/geographiclib)
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d)
+find_package(PCL 1.10 REQUIRED COMPONENTS common io)
+find_package(octomap REQUIRED)
+find_package(GeographicLib REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+find_package(Threads REQUIRED)
+
+# Standard and warnings, per target (no global flags).
+function(camreloc_configure_target target)
+  target_compile_features(${target} PUBLIC cxx_std_17)
+  set_target_properties(${target} PROPERTIES CXX_EXTENSIONS OFF POSITION_INDEPENDENT_CODE ON)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wno-unused-parameter)
+endfunction()
+
+# ---------------------------------------------------------------- camreloc::map
+add_library(camreloc_map
+  map/point_cloud.cc
+  map/camera.cc
+  map/scan_io.cc
+  map/frames_io.cc
+  map/georeference.cc
+  map/tiled_map.cc
+  map/free_space_carver.cc
+  map/posed_scans.cc
+  map/frame_view.cc
+  map/renderer.cc
+  map/synthetic_scene.cc
+  map/synthetic_sensors.cc
+  map/synthetic_dataset.cc
+)
+add_library(camreloc::map ALIAS camreloc_map)
+set_target_properties(camreloc_map PROPERTIES EXPORT_NAME map OUTPUT_NAME camreloc_map)
+camreloc_configure_target(camreloc_map)
+target_include_directories(camreloc_map PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/camreloc>)
+target_link_libraries(camreloc_map
+  PUBLIC Eigen3::Eigen opencv_core
+  PRIVATE opencv_imgproc opencv_imgcodecs ${PCL_LIBRARIES} ${OCTOMAP_LIBRARIES}
+          ${GeographicLib_LIBRARIES} nlohmann_json::nlohmann_json yaml-cpp OpenMP::OpenMP_CXX)
+target_include_directories(camreloc_map SYSTEM PRIVATE
+  ${PCL_INCLUDE_DIRS} ${OCTOMAP_INCLUDE_DIRS} ${GeographicLib_INCLUDE_DIRS})
+target_include_directories(camreloc_map SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_compile_definitions(camreloc_map PRIVATE ${PCL_DEFINITIONS})
+
+# ---------------------------------------------------------------- camreloc::localize
+add_library(camreloc_localize
+  localize/pose_perturbation.cc
+  localize/pnp.cc
+  localize/matcher.cc
+  localize/dense_matcher.cc
+  localize/sift_matcher.cc
+  localize/localizer.cc
+  localize/evaluation.cc
+)
+add_library(camreloc::localize ALIAS camreloc_localize)
+set_target_properties(camreloc_localize PROPERTIES EXPORT_NAME localize OUTPUT_NAME camreloc_localize)
+camreloc_configure_target(camreloc_localize)
+target_include_directories(camreloc_localize PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/camreloc>)
+target_link_libraries(camreloc_localize PUBLIC camreloc_map PRIVATE opencv_calib3d opencv_features2d opencv_imgproc opencv_imgcodecs nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX)
+
+# ---------------------------------------------------------------- CLI
+find_package(CLI11 REQUIRED)
+add_executable(camreloc
+  apps/camreloc.cc
+  apps/cli_common.cc
+  apps/cmd_map.cc
+  apps/cmd_render.cc
+  apps/cmd_synth.cc
+  apps/cmd_localize.cc
+  apps/cmd_eval.cc
+)
+camreloc_configure_target(camreloc)
+target_link_libraries(camreloc PRIVATE camreloc_localize camreloc_map CLI11::CLI11
+  nlohmann_json::nlohmann_json opencv_imgcodecs opencv_imgproc OpenMP::OpenMP_CXX)
+
+# ---------------------------------------------------------------- install / export
+install(TARGETS camreloc_map camreloc_localize EXPORT camrelocTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(TARGETS camreloc RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(DIRECTORY map localize DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/camreloc
+  FILES_MATCHING PATTERN "*.h")
+install(EXPORT camrelocTargets NAMESPACE camreloc:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/camreloc)
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/camrelocConfig.cmake.in [=[
+@PACKAGE_INIT@
+include(CMakeFindDependencyMacro)
+find_dependency(Eigen3 3.3 NO_MODULE)
+find_dependency(OpenCV 4 COMPONENTS core)
+find_dependency(OpenMP COMPONENTS CXX)
+include("${CMAKE_CURRENT_LIST_DIR}/camrelocTargets.cmake")
+]=])
+configure_package_config_file(${CMAKE_CURRENT_BINARY_DIR}/camrelocConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/camrelocConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/camreloc)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/camrelocConfigVersion.cmake
+  COMPATIBILITY SameMajorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/camrelocConfig.cmake
+  ${CMAKE_CURRENT_BINARY_DIR}/camrelocConfigVersion.cmake
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/camreloc)
+
+# ---------------------------------------------------------------- tests and benchmarks
+if(CAMRELOC_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(CAMRELOC_BUILD_BENCHMARKS)
+  add_subdirectory(tests/bench)
+endif()

@@ -1,0 +1,33 @@
+// camreloc: localize camera images in LiDAR intensity maps. Each subcommand lives in cmd_*.cc.
+#include <omp.h>
+
+#include <exception>
+#include <iostream>
+
+#include "apps/cli_common.h"
+
+int main(int argc, char** argv) {
+  using namespace camreloc::cli;
+  CLI::App app{"camreloc: camera localization in LiDAR intensity maps"};
+  app.require_subcommand(1);
+  GlobalOptions global;
+  app.add_flag("-q,--quiet", global.quiet, "No progress output on stderr");
+  app.add_option("-j,--threads", global.num_threads, "Worker threads")->check(CLI::Range(1, 256));
+  app.parse_complete_callback([&] { omp_set_num_threads(global.num_threads); });
+  AddMapCommands(app, global);
+  AddRenderCommand(app, global);
+  AddSynthCommand(app, global);
+  AddLocalizeCommand(app, global);
+  AddEvalCommand(app, global);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::RuntimeError& e) {
+    return e.get_exit_code();  // the command already said why
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  } catch (const std::exception& e) {
+    std::cerr << "camreloc: error: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}

@@ -1,0 +1,52 @@
+#include "apps/cli_common.h"
+
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <stdexcept>
+
+namespace camreloc::cli {
+
+Progress::Progress(std::string label, std::size_t total, const GlobalOptions& global)
+    : label_(std::move(label)), total_(total), enabled_(!global.quiet && isatty(STDERR_FILENO)) {}
+
+Progress::~Progress() {
+  if (enabled_ && last_percent_ >= 0) std::cerr << "\n";
+}
+
+void Progress::Update(std::size_t done) {
+  if (!enabled_ || total_ == 0) return;
+  const int percent = static_cast<int>(100 * done / total_);
+  if (percent == last_percent_) return;
+  last_percent_ = percent;
+  std::cerr << "\r" << label_ << ": " << done << "/" << total_ << " (" << percent << "%)"
+            << std::flush;
+}
+
+std::function<void(std::size_t, std::size_t)> Progress::Callback() {
+  return [this](std::size_t done, std::size_t) { Update(done); };
+}
+
+void WriteJson(const nlohmann::json& j, const std::string& path) {
+  if (path.empty() || path == "-") {
+    std::cout << j.dump(2) << std::endl;
+    return;
+  }
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp);
+    if (!out) throw std::runtime_error(path + ": cannot open for writing");
+    out << j.dump(2) << "\n";
+    if (!out) throw std::runtime_error(path + ": write failed");
+  }
+  std::filesystem::rename(tmp, path);
+}
+
+void Info(const GlobalOptions& global, const std::string& message) {
+  if (!global.quiet) std::cerr << message << "\n";
+}
+
+}  // namespace camreloc::cli

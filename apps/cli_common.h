@@ -1,0 +1,46 @@
+// Shared pieces of the camreloc subcommands: global flags, progress on stderr, JSON output.
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <cstddef>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+namespace camreloc::cli {
+
+struct GlobalOptions {
+  bool quiet = false;   // no progress indicator
+  int num_threads = 2;  // OpenMP threads, set once in main
+};
+
+// A one-line progress indicator on stderr, drawn only when stderr is a terminal and not quiet.
+class Progress {
+ public:
+  Progress(std::string label, std::size_t total, const GlobalOptions& global);
+  ~Progress();
+  void Update(std::size_t done);
+  std::function<void(std::size_t, std::size_t)> Callback();
+
+ private:
+  std::string label_;
+  std::size_t total_;
+  bool enabled_;
+  int last_percent_ = -1;
+};
+
+// Writes `j` (pretty) to `path` atomically, or to stdout when path is "-" or empty.
+void WriteJson(const nlohmann::json& j, const std::string& path);
+// Informational line on stderr (suppressed by --quiet).
+void Info(const GlobalOptions& global, const std::string& message);
+
+// Each subcommand registers itself on the root app; its callback does the work and throws on error.
+using CommandRegistrar = void (*)(CLI::App& app, const GlobalOptions& global);
+void AddMapCommands(CLI::App& app, const GlobalOptions& global);
+void AddRenderCommand(CLI::App& app, const GlobalOptions& global);
+void AddSynthCommand(CLI::App& app, const GlobalOptions& global);
+void AddEvalCommand(CLI::App& app, const GlobalOptions& global);
+void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global);
+
+}  // namespace camreloc::cli

@@ -1,0 +1,88 @@
+// The product's main job: the pose of a query camera in the map from a pose prior, or an honest
+// failure. Stages (issue 4): hypotheses around the prior -> render + match + EPnP/RANSAC on each ->
+// keep the best-verified one -> re-render and re-match until the update is small.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <functional>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "localize/matcher.h"
+#include "localize/pnp.h"
+#include "map/camera.h"
+#include "map/renderer.h"
+#include "map/tiled_map.h"
+
+namespace camreloc {
+
+// Where the localizer gets map points: the clouds (map frame) to render for a camera pose, and
+// whether a camera centre lies inside the map.
+struct MapSource {
+  std::function<std::vector<TilePtr>(const Camera&, const Eigen::Isometry3d& cam_from_map, double range_m)> clouds;
+  std::function<bool(const Eigen::Vector3d& center_in_map)> contains;
+};
+MapSource MapSourceFromTiledMap(TiledMap* map);  // the map must outlive the source
+// Fixed clouds (e.g. a single scan: the paper's single-frame protocol); `contains` accepts camera
+// centres within `radius_m` of any point's bounding box.
+MapSource MapSourceFromClouds(std::vector<TilePtr> clouds, double radius_m = 20.0);
+
+struct LocalizerOptions {
+  RenderOptions render;
+  MatcherOptions matcher;
+  PnpOptions pnp;
+  // Hypotheses: the prior turned about the map's up axis (through the camera centre) by each yaw
+  // offset and shifted sideways (camera x axis projected on the ground) by each lateral offset.
+  std::vector<double> yaw_offsets_deg = {0.0, -4.0, 4.0, -8.0, 8.0};
+  std::vector<double> lateral_offsets_m = {0.0};
+  // Map up axis; zero = the prior camera's -y axis (cameras are mounted roughly level).
+  Eigen::Vector3d up_in_map = Eigen::Vector3d::Zero();
+  double first_search_radius_px = 48.0;   // matcher window at a hypothesis
+  double refine_search_radius_px = 12.0;  // after the first pose update
+  int max_iterations = 5;                 // re-render + re-match rounds on the best hypothesis
+  double converged_rotation_deg = 0.02;
+  double converged_translation_m = 0.01;
+  double max_correction_deg = 30.0;  // farther from the prior: failure "diverged"
+  double max_correction_m = 6.0;
+  // Honest success: the final pose must be backed by this many inliers, and its 1-sigma
+  // uncertainty (from the covariance) must stay below these bounds.
+  int min_final_inliers = 25;
+  double max_sigma_rotation_deg = 0.5;
+  double max_sigma_translation_m = 0.25;
+  void Check() const;  // throws std::invalid_argument naming the bad field
+};
+
+struct StageTimings {
+  double render_ms = 0.0, match_ms = 0.0, pnp_ms = 0.0, total_ms = 0.0;
+};
+
+struct LocalizationResult {
+  bool success = false;
+  std::string failure_reason;  // set when !success; cam_from_map is then the last estimate, not a result
+  Eigen::Isometry3d cam_from_map = Eigen::Isometry3d::Identity();
+  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();  // see PnpResult
+  int num_matches = 0;
+  int num_inliers = 0;
+  double rms_reproj_error_px = 0.0;
+  std::vector<Match> matches;     // of the final round (render pixel = exact point projection)
+  std::vector<char> inlier_mask;  // per match
+  int hypothesis = -1;            // index of the winning hypothesis (yaw-major)
+  int iterations = 0;             // rounds on the winning hypothesis
+  StageTimings timings;
+};
+
+class Localizer {
+ public:
+  explicit Localizer(const LocalizerOptions& options);
+  // query: the camera image (any depth/channels; converted to gray), of camera's size.
+  // Throws std::invalid_argument on malformed input (wrong image size, non-finite prior).
+  LocalizationResult Localize(const MapSource& map, const Camera& camera, const cv::Mat& query,
+                              const Eigen::Isometry3d& prior_cam_from_map) const;
+
+ private:
+  LocalizerOptions options_;
+  std::unique_ptr<Matcher> matcher_;
+};
+
+}  // namespace camreloc

@@ -1,0 +1,42 @@
+// Readers for LiDAR scans. Every reader validates its input and throws std::runtime_error whose
+// message names the file and the field (or byte offset) that is wrong.
+#pragma once
+
+#include <string>
+
+#include "map/point_cloud.h"
+
+namespace camreloc {
+
+enum class ScanFormat {
+  kAuto,         // from the file name: .pcd.bin -> nuScenes, .bin -> KITTI, .pcd, .ply
+  kKittiBin,     // float32 x, y, z, intensity (16 B per point)
+  kNuscenesBin,  // float32 x, y, z, intensity, ring (20 B per point)
+  kPcd,          // PCD ascii / binary / binary_compressed (through PCL), padded fields allowed
+  kPly,          // PLY ascii / binary (through PCL), needs x y z and intensity (or a known alias)
+};
+
+ScanFormat ScanFormatFromString(
+    const std::string& name);             // "auto", "kitti", "nuscenes", "pcd", "ply"
+std::string ToString(ScanFormat format);  // inverse of ScanFormatFromString
+
+struct ScanReadOptions {
+  ScanFormat format = ScanFormat::kAuto;
+  // Sensor units per normalized unit. <= 0: detect from the data (max <= 1 -> 1, <= 255 -> 255,
+  // else 65535). The result's intensity_scale records what was used.
+  float intensity_scale = 0.0f;
+  // Points at the origin (|p| < 1e-6, "no return" slots of organized scans) and non-finite points
+  // are dropped. Non-finite values are an error when false.
+  bool drop_invalid_points = true;
+};
+
+// Reads a scan in its sensor frame. Intensity is normalized to [0, 1] (values above the scale are
+// clamped). Throws std::runtime_error naming the file on a missing file, a byte size that is not a
+// whole number of records, a missing field, or non-finite values (when not dropped).
+PointCloud ReadScan(const std::string& path, const ScanReadOptions& options = {});
+
+// Writes x, y, z, intensity (float32, normalized intensity) as a binary PCD, atomically
+// (temporary file + rename). Throws std::runtime_error on failure.
+void WritePcdBinary(const std::string& path, const PointCloud& cloud);
+
+}  // namespace camreloc

@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# camreloc quickstart (Debian 12, as root):
+#   bash setup.sh        install what is missing, build, run the demo on the default data in data/
+#   bash setup.sh test   install what is missing, build, run the whole test suite
+set -euo pipefail
+cd "$(dirname "$0")"
+
+MODE=${1:-demo}
+BUILD_DIR=${CAMRELOC_BUILD_DIR:-build}
+PACKAGES=(
+  build-essential cmake pkg-config
+  libpcl-dev liboctomap-dev libopencv-dev libeigen3-dev libflann-dev libgeographiclib-dev
+  libtorch-dev libopenblas0-openmp
+  libcli11-dev nlohmann-json3-dev libyaml-cpp-dev libgtest-dev libbenchmark-dev
+)
+
+install_missing() {
+  local missing=()
+  for p in "${PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  [ ${#missing[@]} -eq 0 ] && return 0
+  echo "setup: installing ${missing[*]}" >&2
+  local sudo=""
+  [ "$(id -u)" -ne 0 ] && sudo="sudo"
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
+}
+
+build() {
+  cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release -DCAMRELOC_BUILD_BENCHMARKS=ON >/dev/null
+  cmake --build "$BUILD_DIR" -j"$(nproc)"
+}
+
+demo() {
+  local cli="$BUILD_DIR/camreloc" out="$BUILD_DIR/demo"
+  rm -rf "$out" && mkdir -p "$out"
+  echo "== 1. synthetic street sequence from data/default_scene.json"
+  "$cli" synth --config data/default_scene.json --out "$out/sequence" --json "$out/synth.json"
+  echo "== 2. tiled map from the sequence's posed scans"
+  "$cli" map build --dataset "$out/sequence" --out "$out/map" --carve-dynamic --json "$out/map_build.json"
+  "$cli" map info --map "$out/map"
+  echo "== 3. virtual views of the map at three camera poses of the sequence"
+  for frame in 000000 000010 000020; do
+    "$cli" render --dataset "$out/sequence" --frame "$frame" --map "$out/map" --out "$out/render_$frame" >/dev/null
+    echo "   $out/render_$frame/{intensity,depth,overlay}.png"
+  done
+}
+
+install_missing
+build
+case "$MODE" in
+  demo) demo ;;
+  test) ctest --test-dir "$BUILD_DIR" --output-on-failure -j"$(nproc)" ;;
+  *) echo "usage: bash setup.sh [demo|test]" >&2; exit 2 ;;
+esac

@@ -1,0 +1,151 @@
+// End-to-end checks of the camreloc CLI: exit codes, one clear error naming the file, outputs.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "map/frames_io.h"
+#include "map/scan_io.h"
+
+namespace camreloc {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct RunResult {
+  int exit_code = -1;
+  std::string output;  // stdout and stderr
+};
+
+RunResult RunCli(const std::string& args) {
+  const std::string cmd = std::string(CAMRELOC_CLI) + " --quiet " + args + " 2>&1";
+  RunResult r;
+  FILE* pipe = popen(cmd.c_str(), "r");
+  if (!pipe) return r;
+  std::array<char, 4096> buf;
+  while (fgets(buf.data(), buf.size(), pipe)) r.output += buf.data();
+  const int status = pclose(pipe);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return r;
+}
+
+std::string TempDir(const std::string& name) {
+  const fs::path dir = fs::path(::testing::TempDir()) / ("camreloc_cli_" + name);
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  return dir.string();
+}
+
+// A tiny posed dataset: two scans of a textured wall 10 m ahead, one camera per scan.
+std::string WriteTinyDataset(const std::string& dir, int image_width) {
+  Camera cam;
+  cam.width = 160;
+  cam.height = 120;
+  cam.fx = cam.fy = 100.0;
+  cam.cx = 79.5;
+  cam.cy = 59.5;
+  PointCloud wall;
+  for (int i = 0; i < 200; ++i) {
+    for (int j = 0; j < 120; ++j) {
+      // lidar frame: x forward, y left, z up; a 20 m x 12 m wall at x = 10 (offsets keep points
+      // off voxel boundaries).
+      wall.Add({10.012f, -10.0f + 0.1f * i + 0.013f, -6.0f + 0.1f * j + 0.017f},
+               ((i / 10 + j / 10) % 2) ? 0.8f : 0.2f);
+    }
+  }
+  Eigen::Isometry3d cam_from_lidar = Eigen::Isometry3d::Identity();
+  cam_from_lidar.linear() << 0, -1, 0, 0, 0, -1, 1, 0, 0;
+  std::vector<Frame> frames;
+  for (int k = 0; k < 2; ++k) {
+    Frame f;
+    f.id = "f" + std::to_string(k);
+    f.image_path = dir + "/image" + std::to_string(k) + ".png";
+    f.scan_options.format = ScanFormat::kPcd;
+    f.scan_path = dir + "/scan" + std::to_string(k) + ".pcd";
+    Eigen::Isometry3d map_from_lidar = Eigen::Isometry3d::Identity();
+    map_from_lidar.translation() = Eigen::Vector3d(0.5 * k, 0, 0);
+    f.map_from_lidar = map_from_lidar;
+    f.camera = cam;
+    f.cam_from_lidar = cam_from_lidar;
+    WritePcdBinary(f.scan_path, Transformed(wall, map_from_lidar.inverse()));
+    cv::imwrite(f.image_path, cv::Mat(cam.height, image_width, CV_8UC3, cv::Scalar(90, 90, 90)));
+    frames.push_back(f);
+  }
+  const std::string path = dir + "/frames.json";
+  WriteFramesJson(path, frames);
+  return path;
+}
+
+TEST(Cli, HelpAndUsageErrors) {
+  EXPECT_EQ(RunCli("--help").exit_code, 0);
+  EXPECT_EQ(RunCli("render --help").exit_code, 0);
+  const RunResult none = RunCli("");
+  EXPECT_NE(none.exit_code, 0);
+  const RunResult missing = RunCli("map build --out x");
+  EXPECT_NE(missing.exit_code, 0);
+  EXPECT_NE(missing.output.find("--dataset"), std::string::npos) << missing.output;
+}
+
+TEST(Cli, MissingInputsNameTheFile) {
+  const RunResult r = RunCli("render --dataset /nonexistent/frames.json --out /tmp/x");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.output.find("/nonexistent/frames.json"), std::string::npos) << r.output;
+  const RunResult m = RunCli("map info --map /nonexistent/map");
+  EXPECT_EQ(m.exit_code, 1);
+  EXPECT_NE(m.output.find("/nonexistent/map"), std::string::npos) << m.output;
+}
+
+TEST(Cli, BuildInfoRenderRoundTrip) {
+  const std::string dir = TempDir("roundtrip");
+  const std::string frames = WriteTinyDataset(dir, 160);
+  const RunResult build = RunCli("map build --dataset " + frames + " --out " + dir + "/map --voxel 0.05");
+  ASSERT_EQ(build.exit_code, 0) << build.output;
+  const nlohmann::json stats = nlohmann::json::parse(build.output);
+  EXPECT_EQ(stats["scans"], 2);
+  EXPECT_EQ(stats["points_in"], 48000);
+  // Both scans see the same wall points: the voxel merge keeps one per occupied 5 cm cell.
+  EXPECT_EQ(stats["points_out"], 24000);
+
+  const RunResult info = RunCli("map info --map " + dir + "/map");
+  ASSERT_EQ(info.exit_code, 0) << info.output;
+  const nlohmann::json j = nlohmann::json::parse(info.output);
+  EXPECT_EQ(j["points"], stats["points_out"]);
+  EXPECT_NEAR(j["bounds_min_m"][0].get<double>(), 10.0, 0.06);
+
+  const RunResult render =
+      RunCli("render --dataset " + frames + " --frame f1 --map " + dir + "/map --out " + dir + "/view");
+  ASSERT_EQ(render.exit_code, 0) << render.output;
+  const cv::Mat intensity = cv::imread(dir + "/view/intensity.png", cv::IMREAD_UNCHANGED);
+  ASSERT_EQ(intensity.size(), cv::Size(160, 120));
+  EXPECT_TRUE(fs::exists(dir + "/view/depth.png"));
+  EXPECT_TRUE(fs::exists(dir + "/view/overlay.png"));
+  // The wall fills the whole view of the 100 px focal camera 9.5 m away.
+  EXPECT_GT(nlohmann::json::parse(render.output)["measured_pixel_fraction"].get<double>(), 0.9);
+}
+
+TEST(Cli, WrongImageSizeIsAnError) {
+  const std::string dir = TempDir("wrongsize");
+  const std::string frames = WriteTinyDataset(dir, 200);
+  const RunResult r = RunCli("render --dataset " + frames + " --out " + dir + "/view");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.output.find("image0.png"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(dir + "/view/intensity.png"));
+}
+
+TEST(Cli, PriorOutsideTheMapIsAnError) {
+  const std::string dir = TempDir("outside");
+  const std::string frames = WriteTinyDataset(dir, 160);
+  ASSERT_EQ(RunCli("map build --dataset " + frames + " --out " + dir + "/map").exit_code, 0);
+  // Camera 500 m away from every tile.
+  const RunResult r = RunCli("render --dataset " + frames + " --map " + dir +
+                             "/map --cam-from-map 0,-1,0,0,0,0,-1,0,1,0,0,-500,0,0,0,1 --out " + dir + "/view");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.output.find("outside the map"), std::string::npos) << r.output;
+}
+
+}  // namespace
+}  // namespace camreloc

@@ -1,0 +1,4 @@
+find_package(benchmark REQUIRED)
+add_executable(camreloc_bench camreloc_bench.cc)
+camreloc_configure_target(camreloc_bench)
+target_link_libraries(camreloc_bench PRIVATE camreloc_map benchmark::benchmark)

@@ -1,0 +1,161 @@
+// camreloc_bench: renderer and map-store speed (Google Benchmark). Run single-threaded:
+//   build/tests/bench/camreloc_bench --benchmark_counters_tabular=true
+// BM_ProjectBare is the floor the renderer is compared with: the same points through transform,
+// pinhole projection and a one-pixel z-buffer, nothing else.
+#include <benchmark/benchmark.h>
+
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include "map/renderer.h"
+#include "map/scan_io.h"
+#include "map/tiled_map.h"
+
+namespace camreloc {
+namespace {
+
+Camera KittiCamera() {
+  Camera c;
+  c.width = 1242;
+  c.height = 375;
+  c.fx = c.fy = 721.5377;
+  c.cx = 609.5593;
+  c.cy = 172.854;
+  return c;
+}
+
+// A 64-beam spinning LiDAR (KITTI geometry: +2 to -24.8 deg, 1.73 m above the road) in a street with
+// facades 8 m to either side and a wall 80 m ahead, sampled only inside the camera's +-45 deg field of
+// view, ring by ring as a real scan is stored: n points in the camera frame (z forward, y down).
+std::shared_ptr<PointCloud> StreetCloud(std::size_t n) {
+  constexpr int kBeams = 64;
+  const int azimuths = static_cast<int>(n / kBeams);
+  std::mt19937_64 rng(1);
+  std::uniform_real_distribution<float> unit(0.0f, 1.0f);
+  auto cloud = std::make_shared<PointCloud>();
+  cloud->Reserve(n);
+  for (int b = 0; b < kBeams; ++b) {
+    const float elev = (2.0f - 26.8f * b / (kBeams - 1)) * static_cast<float>(M_PI) / 180.0f;
+    for (int a = 0; a < azimuths; ++a) {
+      const float az = (-45.0f + 90.0f * a / azimuths) * static_cast<float>(M_PI) / 180.0f;
+      // Ray in the lidar frame (x forward, y left, z up).
+      const Eigen::Vector3f ray(std::cos(elev) * std::cos(az), std::cos(elev) * std::sin(az), std::sin(elev));
+      float t = 80.0f / ray.x();
+      if (ray.z() < 0.0f) t = std::min(t, -1.73f / ray.z());
+      if (std::abs(ray.y()) > 1e-6f) t = std::min(t, 8.0f / std::abs(ray.y()));
+      const Eigen::Vector3f p = ray * t * (1.0f + 0.002f * (unit(rng) - 0.5f));
+      cloud->Add({-p.y(), -p.z(), p.x()}, unit(rng));
+    }
+  }
+  while (cloud->size() < n) cloud->Add(cloud->points[cloud->size() % (kBeams * azimuths)], 0.5f);
+  return cloud;
+}
+
+void BM_ProjectBare(benchmark::State& state) {
+  const auto cloud = StreetCloud(static_cast<std::size_t>(state.range(0)));
+  const Camera cam = KittiCamera();
+  const Eigen::Isometry3f cam_from_map = Eigen::Isometry3f::Identity();
+  std::vector<float> zbuf(static_cast<std::size_t>(cam.width) * cam.height);
+  const float fx = cam.fx, fy = cam.fy, cx = cam.cx, cy = cam.cy;
+  for (auto _ : state) {
+    std::fill(zbuf.begin(), zbuf.end(), 0.0f);
+    const Eigen::Matrix3f R = cam_from_map.linear();
+    const Eigen::Vector3f t = cam_from_map.translation();
+    for (const Eigen::Vector3f& q : cloud->points) {
+      const Eigen::Vector3f p = R * q + t;
+      if (!(p.z() > 0.5f && p.z() < 150.0f)) continue;
+      const float u = fx * p.x() / p.z() + cx, v = fy * p.y() / p.z() + cy;
+      if (!(u >= -0.5f && v >= -0.5f && u < cam.width - 0.5f && v < cam.height - 0.5f)) continue;
+      float& d = zbuf[static_cast<int>(v + 0.5f) * cam.width + static_cast<int>(u + 0.5f)];
+      if (d == 0.0f || p.z() < d) d = p.z();
+    }
+    benchmark::DoNotOptimize(zbuf.data());
+    benchmark::ClobberMemory();
+  }
+  state.counters["points"] = static_cast<double>(cloud->size());
+}
+
+void RenderCase(benchmark::State& state, bool fill, double surface_spacing_m = RenderOptions{}.surface_spacing_m) {
+  const auto cloud = StreetCloud(static_cast<std::size_t>(state.range(0)));
+  RenderOptions options;
+  options.fill_holes = fill;
+  options.surface_spacing_m = surface_spacing_m;
+  RenderedView view;
+  for (auto _ : state) {
+    Render(options, KittiCamera(), Eigen::Isometry3d::Identity(), {cloud}, &view);
+    benchmark::DoNotOptimize(view.depth.data);
+  }
+  state.counters["points"] = static_cast<double>(cloud->size());
+  state.counters["measured_px"] = cv::countNonZero(view.index >= 0);
+}
+
+// Full render: transform, projection, depth-dependent splats, z-buffer of depth, intensity and
+// point index (what the localizer uses; hole fill is lazy per lifted match).
+void BM_RenderFull(benchmark::State& state) { RenderCase(state, false); }
+// The same plus the dense nearest-neighbour fill of every empty pixel (pictures, training pairs).
+void BM_RenderWithFill(benchmark::State& state) { RenderCase(state, true); }
+// Without splats (one pixel per point): the fixed cost of clearing and resolving the buffers.
+void BM_RenderNoSplat(benchmark::State& state) { RenderCase(state, false, 0.0); }
+
+BENCHMARK(BM_ProjectBare)->Arg(40000)->Arg(200000)->Arg(500000)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RenderFull)->Arg(40000)->Arg(200000)->Arg(500000)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RenderNoSplat)->Arg(40000)->Arg(200000)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RenderWithFill)->Arg(40000)->Arg(200000)->Unit(benchmark::kMillisecond);
+
+// A 50M-point map on disk: a 2 km x 200 m corridor of 20 m tiles (500 tiles x 100k points),
+// written once into the temp directory and reused by later runs.
+std::string LargeMapDir() {
+  const std::string dir = (std::filesystem::temp_directory_path() / "camreloc_bench_map_50M").string();
+  if (std::filesystem::exists(dir + "/pointcloud_map_metadata.yaml")) return dir;
+  std::filesystem::create_directories(dir);
+  std::mt19937_64 rng(2);
+  std::uniform_real_distribution<float> unit(0.0f, 1.0f);
+  std::ofstream meta(dir + "/pointcloud_map_metadata.yaml.tmp");
+  meta << "x_resolution: 20.0\ny_resolution: 20.0\n";
+  for (int ix = 0; ix < 100; ++ix) {
+    for (int iy = 0; iy < 10; iy += 2) {
+      for (int k = 0; k < 2; ++k) {
+        const int y = iy + k;
+        PointCloud tile;
+        tile.Reserve(100000);
+        for (int i = 0; i < 100000; ++i) {
+          tile.Add({20.0f * (ix + unit(rng)), 20.0f * (y + unit(rng)), 3.0f * unit(rng)}, unit(rng));
+        }
+        const std::string name = std::to_string(ix) + "_" + std::to_string(y) + ".pcd";
+        WritePcdBinary(dir + "/" + name, tile);
+        meta << name << ": [" << 20 * ix << ", " << 20 * y << "]\n";
+      }
+    }
+  }
+  meta.close();
+  std::filesystem::rename(dir + "/pointcloud_map_metadata.yaml.tmp", dir + "/pointcloud_map_metadata.yaml");
+  return dir;
+}
+
+void BM_TileQueryWarm(benchmark::State& state) {
+  TiledMap map(LargeMapDir());
+  Camera cam = KittiCamera();
+  // Camera at 1000 m along the corridor, 1.7 m high, looking along +x.
+  Eigen::Isometry3d map_from_cam = Eigen::Isometry3d::Identity();
+  map_from_cam.linear() << 0, 0, 1, -1, 0, 0, 0, -1, 0;
+  map_from_cam.translation() = Eigen::Vector3d(1000, 100, 1.7);
+  const Eigen::Isometry3d cam_from_map = map_from_cam.inverse();
+  std::size_t points = 0, tiles = 0;
+  map.Tiles(map.TilesInFrustum(cam, cam_from_map, 100.0));  // warm the cache
+  for (auto _ : state) {
+    const std::vector<TilePtr> view = map.Tiles(map.TilesInFrustum(cam, cam_from_map, 100.0));
+    tiles = view.size();
+    points = 0;
+    for (const auto& t : view) points += t->size();
+    benchmark::DoNotOptimize(points);
+  }
+  state.counters["tiles"] = static_cast<double>(tiles);
+  state.counters["points"] = static_cast<double>(points);
+}
+BENCHMARK(BM_TileQueryWarm)->Unit(benchmark::kMillisecond);
+
+}  // namespace
+}  // namespace camreloc
+
+BENCHMARK_MAIN();

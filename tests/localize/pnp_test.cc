@@ -1,0 +1,146 @@
+#include "localize/pnp.h"
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "localize/pose_perturbation.h"
+
+namespace camreloc {
+namespace {
+
+Camera KittiLike() {
+  Camera c;
+  c.width = 1242;
+  c.height = 375;
+  c.fx = c.fy = 721.5;
+  c.cx = 609.6;
+  c.cy = 172.9;
+  return c;
+}
+
+Eigen::Isometry3d TruePose() {
+  Eigen::Isometry3d map_from_cam = Eigen::Isometry3d::Identity();
+  map_from_cam.linear() = Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitY()).toRotationMatrix();
+  map_from_cam.translation() = Eigen::Vector3d(2.0, -0.5, 1.0);
+  return map_from_cam.inverse();
+}
+
+// n correspondences seen by `camera` at `cam_from_map`, pixel noise sigma, a fraction replaced by
+// random outliers.
+void MakeCorrespondences(const Camera& camera, const Eigen::Isometry3d& cam_from_map, int n,
+                         double noise_px, double outlier_fraction, std::mt19937_64* rng,
+                         std::vector<Eigen::Vector2d>* uv, std::vector<Eigen::Vector3d>* p_in_map) {
+  std::uniform_real_distribution<double> u(0, camera.width - 1), v(0, camera.height - 1), d(4, 40), unit(0, 1);
+  std::normal_distribution<double> noise(0.0, noise_px);
+  const Eigen::Isometry3d map_from_cam = cam_from_map.inverse();
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector2d px(u(*rng), v(*rng));
+    const Eigen::Vector3d p_in_cam = camera.Unproject(px) * d(*rng);
+    p_in_map->push_back(map_from_cam * p_in_cam);
+    if (unit(*rng) < outlier_fraction) {
+      uv->emplace_back(u(*rng), v(*rng));
+    } else {
+      Eigen::Vector2d obs;
+      camera.Project(p_in_cam, &obs);
+      uv->push_back(obs + Eigen::Vector2d(noise(*rng), noise(*rng)));
+    }
+  }
+}
+
+TEST(Pnp, RecoversPoseWithHalfOutliers) {
+  std::mt19937_64 rng(11);
+  std::vector<Eigen::Vector2d> uv;
+  std::vector<Eigen::Vector3d> p;
+  MakeCorrespondences(KittiLike(), TruePose(), 400, 0.5, 0.5, &rng, &uv, &p);
+  const PnpResult r = EstimatePose(PnpOptions{}, KittiLike(), uv, p);
+  ASSERT_TRUE(r.success) << r.failure_reason;
+  const PoseError e = ComputePoseError(r.cam_from_map, TruePose());
+  EXPECT_LT(e.rotation_deg, 0.05);
+  EXPECT_LT(e.center_m, 0.03);
+  EXPECT_GT(r.num_inliers, 170);
+  EXPECT_LT(r.num_inliers, 240);
+  EXPECT_LT(r.rms_reproj_error_px, 1.0);
+}
+
+TEST(Pnp, DistortedCamera) {
+  Camera cam = KittiLike();
+  cam.model = CameraModel::kRadTan;
+  cam.dist = {-0.2, 0.05, 0.001, -0.001};
+  std::mt19937_64 rng(12);
+  std::vector<Eigen::Vector2d> uv;
+  std::vector<Eigen::Vector3d> p;
+  MakeCorrespondences(cam, TruePose(), 200, 0.3, 0.3, &rng, &uv, &p);
+  const PnpResult r = EstimatePose(PnpOptions{}, cam, uv, p);
+  ASSERT_TRUE(r.success) << r.failure_reason;
+  EXPECT_LT(ComputePoseError(r.cam_from_map, TruePose()).rotation_deg, 0.05);
+}
+
+TEST(Pnp, CovarianceShrinksAsInliersGrow) {
+  double previous_trace = INFINITY;
+  for (int n : {30, 120, 480}) {
+    std::mt19937_64 rng(13);
+    std::vector<Eigen::Vector2d> uv;
+    std::vector<Eigen::Vector3d> p;
+    MakeCorrespondences(KittiLike(), TruePose(), n, 1.0, 0.0, &rng, &uv, &p);
+    const PnpResult r = EstimatePose(PnpOptions{}, KittiLike(), uv, p);
+    ASSERT_TRUE(r.success) << r.failure_reason;
+    const double trace = r.covariance.trace();
+    EXPECT_LT(trace, previous_trace * 0.6) << n << " inliers";
+    previous_trace = trace;
+  }
+}
+
+TEST(Pnp, CovarianceMatchesEmpiricalSpread) {
+  // Over repeated noise draws, the spread of the estimate agrees with the predicted covariance.
+  std::vector<double> rot_err;
+  double predicted = 0.0;
+  for (int trial = 0; trial < 40; ++trial) {
+    std::mt19937_64 rng(100 + trial);
+    std::vector<Eigen::Vector2d> uv;
+    std::vector<Eigen::Vector3d> p;
+    MakeCorrespondences(KittiLike(), TruePose(), 100, 1.0, 0.0, &rng, &uv, &p);
+    PnpResult r;
+    RefinePose(PnpOptions{}, KittiLike(), uv, p, TruePose(), &r);
+    const Eigen::AngleAxisd aa(r.cam_from_map.linear() * TruePose().linear().transpose());
+    rot_err.push_back(aa.angle() * aa.angle());
+    predicted += r.covariance.bottomRightCorner<3, 3>().trace() / 40.0;
+  }
+  double empirical = 0.0;
+  for (double e : rot_err) empirical += e / rot_err.size();
+  EXPECT_GT(empirical / predicted, 0.5);
+  EXPECT_LT(empirical / predicted, 2.0);
+}
+
+TEST(Pnp, FailsHonestlyOnNoise) {
+  std::mt19937_64 rng(14);
+  std::vector<Eigen::Vector2d> uv;
+  std::vector<Eigen::Vector3d> p;
+  MakeCorrespondences(KittiLike(), TruePose(), 300, 0.5, 1.0, &rng, &uv, &p);  // all outliers
+  const PnpResult r = EstimatePose(PnpOptions{}, KittiLike(), uv, p);
+  EXPECT_FALSE(r.success);
+  EXPECT_FALSE(r.failure_reason.empty());
+  const PnpResult few = EstimatePose(PnpOptions{}, KittiLike(), {uv.begin(), uv.begin() + 5}, {p.begin(), p.begin() + 5});
+  EXPECT_FALSE(few.success);
+  EXPECT_NE(few.failure_reason.find("too few matches"), std::string::npos);
+}
+
+TEST(Pnp, RejectsMalformedInput) {
+  EXPECT_THROW(EstimatePose(PnpOptions{}, KittiLike(), {Eigen::Vector2d(1, 2)}, {}), std::invalid_argument);
+  EXPECT_THROW(EstimatePose(PnpOptions{}, KittiLike(), {Eigen::Vector2d(NAN, 2)}, {Eigen::Vector3d(1, 2, 3)}),
+               std::invalid_argument);
+  PnpOptions bad;
+  bad.min_inliers = 2;
+  EXPECT_THROW(bad.Check(), std::invalid_argument);
+}
+
+TEST(Pnp, ExpSE3SmallAngleIsFirstOrder) {
+  Eigen::Matrix<double, 6, 1> d;
+  d << 0.01, -0.02, 0.03, 1e-4, -2e-4, 3e-4;
+  const Eigen::Isometry3d T = ExpSE3(d);
+  EXPECT_NEAR(T.translation().x(), 0.01, 1e-5);
+  EXPECT_NEAR(Eigen::AngleAxisd(T.linear()).angle(), d.tail<3>().norm(), 1e-12);
+}
+
+}  // namespace
+}  // namespace camreloc

@@ -1,0 +1,202 @@
+#include "map/renderer.h"
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+namespace camreloc {
+namespace {
+
+Camera SmallCamera() {
+  Camera c;
+  c.width = 64;
+  c.height = 48;
+  c.fx = c.fy = 50.0;
+  c.cx = 31.5;
+  c.cy = 23.5;
+  return c;
+}
+
+std::shared_ptr<PointCloud> CloudOf(const std::vector<Eigen::Vector3f>& pts,
+                                    const std::vector<float>& intensity) {
+  auto cloud = std::make_shared<PointCloud>();
+  for (std::size_t i = 0; i < pts.size(); ++i) cloud->Add(pts[i], intensity[i]);
+  return cloud;
+}
+
+RenderOptions NoSplat() {
+  RenderOptions o;
+  o.surface_spacing_m = 0.0;
+  o.fill_holes = false;
+  return o;
+}
+
+TEST(Renderer, SinglePointLandsOnExactPixelAndDepth) {
+  // Camera at map origin looking along map +z (identity pose): (0.2, -0.1, 5) -> (33.5, 22.5).
+  const auto cloud = CloudOf({{0.2f, -0.1f, 5.0f}}, {0.75f});
+  const RenderedView view = Render(NoSplat(), SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
+  EXPECT_EQ(view.num_points_in_view, 1u);
+  // u = 50*0.04 + 31.5 = 33.5 -> rounds to 34 (half-up), v = 50*(-0.02) + 23.5 = 22.5 -> 23.
+  EXPECT_FLOAT_EQ(view.depth.at<float>(23, 34), 5.0f);
+  EXPECT_FLOAT_EQ(view.intensity.at<float>(23, 34), 0.75f);
+  EXPECT_EQ(view.index.at<int32_t>(23, 34), 0);
+  EXPECT_EQ(cv::countNonZero(view.index >= 0), 1);
+}
+
+TEST(Renderer, PoseMovesThePoint) {
+  const auto cloud = CloudOf({{0.0f, 0.0f, 10.0f}}, {0.5f});
+  // Camera shifted 1 m along map +x: the point appears 5 px left of the centre.
+  Eigen::Isometry3d map_from_cam = Eigen::Isometry3d::Identity();
+  map_from_cam.translation() = Eigen::Vector3d(1.0, 0.0, 0.0);
+  const RenderedView view = Render(NoSplat(), SmallCamera(), map_from_cam.inverse(), {cloud});
+  EXPECT_FLOAT_EQ(view.depth.at<float>(24, 27), 10.0f);  // u = 31.5 - 5 = 26.5 -> 27
+}
+
+TEST(Renderer, NearPlaneHidesFarPoint) {
+  // A near plane at z = 4 m sampled every 0.25 m (3.125 px apart at fx = 50) and one far point
+  // that projects into a gap between plane samples.
+  std::vector<Eigen::Vector3f> pts;
+  std::vector<float> inten;
+  for (int i = 0; i <= 8; ++i) {
+    for (int j = 0; j <= 8; ++j) {
+      pts.emplace_back(-1.0f + 0.25f * i, -1.0f + 0.25f * j, 4.0f);
+      inten.push_back(0.2f);
+    }
+  }
+  pts.emplace_back(0.6f, 0.6f, 20.0f);  // pixel (33, 25): between plane columns 32/35, rows 24/27
+  inten.push_back(1.0f);
+  const auto cloud = CloudOf(pts, inten);
+  const int far_index = static_cast<int>(pts.size()) - 1;
+  // Without splats the far point shows through the gaps between plane samples.
+  const RenderedView bare = Render(NoSplat(), SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
+  EXPECT_EQ(bare.index.at<int32_t>(25, 33), far_index);
+  RenderOptions splat;
+  splat.surface_spacing_m = 0.25;
+  splat.fill_holes = false;
+  const RenderedView view = Render(splat, SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
+  EXPECT_EQ(cv::countNonZero(view.index == far_index), 0) << "far point visible through the plane";
+  // The plane's footprint (u 19..44, v 11..36) is closed: every pixel has depth 4.
+  for (int v = 12; v <= 35; ++v) {
+    for (int u = 20; u <= 43; ++u) EXPECT_FLOAT_EQ(view.depth.at<float>(v, u), 4.0f) << u << "," << v;
+  }
+}
+
+TEST(Renderer, ZBufferKeepsNearestOfCoincidentPoints) {
+  const auto a = CloudOf({{0.0f, 0.0f, 8.0f}}, {0.1f});
+  const auto b = CloudOf({{0.0f, 0.0f, 3.0f}}, {0.9f});
+  const RenderedView view = Render(NoSplat(), SmallCamera(), Eigen::Isometry3d::Identity(), {a, b});
+  // Global index: cloud b's point 0 is index 1.
+  EXPECT_EQ(view.index.at<int32_t>(24, 32), 1);
+  EXPECT_FLOAT_EQ(view.depth.at<float>(24, 32), 3.0f);
+  Eigen::Vector3f p;
+  bool filled = true;
+  ASSERT_TRUE(view.PointAt(32, 24, false, &p, &filled));
+  EXPECT_FALSE(filled);
+  EXPECT_FLOAT_EQ(p.z(), 3.0f);
+}
+
+TEST(Renderer, FillMaskAndNearestNeighbourFill) {
+  const auto cloud = CloudOf({{-0.5f, 0.0f, 5.0f}, {0.5f, 0.0f, 10.0f}}, {0.3f, 0.6f});
+  RenderOptions o = NoSplat();
+  o.fill_holes = true;
+  o.max_fill_distance_px = 20.0;
+  const RenderedView view = Render(o, SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
+  // Measured pixels: (26.5->27, 23.5->24) and (34, 24).
+  ASSERT_EQ(view.index.at<int32_t>(24, 27), 0);
+  ASSERT_EQ(view.index.at<int32_t>(24, 34), 1);
+  EXPECT_EQ(cv::countNonZero(view.measured_mask), 2);
+  EXPECT_EQ(view.measured_mask.at<uint8_t>(24, 27), 255);
+  EXPECT_EQ(view.measured_mask.at<uint8_t>(20, 20), 0);
+  // Every filled pixel takes the nearest measured pixel (brute-force oracle).
+  for (int v = 0; v < 48; ++v) {
+    for (int u = 0; u < 64; ++u) {
+      const double d0 = std::hypot(u - 27, v - 24), d1 = std::hypot(u - 34, v - 24);
+      const double d = std::min(d0, d1);
+      if (std::abs(d0 - d1) < 1.0) continue;  // ties / mask approximation
+      const int32_t expected = d > 20.0 ? -1 : (d0 < d1 ? 0 : 1);
+      if (std::abs(d - 20.0) < 1.0) continue;
+      EXPECT_EQ(view.filled_index.at<int32_t>(v, u), expected) << u << "," << v;
+    }
+  }
+  Eigen::Vector3f p;
+  bool filled = false;
+  ASSERT_TRUE(view.PointAt(25, 24, true, &p, &filled));
+  EXPECT_TRUE(filled);
+  EXPECT_FLOAT_EQ(p.z(), 5.0f);
+  EXPECT_FALSE(view.PointAt(25, 24, false, &p, &filled));
+}
+
+TEST(Renderer, LazyFillMatchesFullFill) {
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<float> xy(-3.0f, 3.0f), z(4.0f, 30.0f);
+  auto cloud = std::make_shared<PointCloud>();
+  for (int i = 0; i < 60; ++i) cloud->Add({xy(rng), xy(rng), z(rng)}, 0.5f);
+  RenderOptions o = NoSplat();
+  const RenderedView lazy = Render(o, SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
+  o.fill_holes = true;
+  o.max_fill_distance_px = 1000.0;
+  const RenderedView full = Render(o, SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
+  int compared = 0;
+  for (int v = 0; v < 48; v += 3) {
+    for (int u = 0; u < 64; u += 3) {
+      Eigen::Vector3f a, b;
+      ASSERT_TRUE(lazy.PointAt(u, v, true, &a, nullptr));
+      ASSERT_TRUE(full.PointAt(u, v, true, &b, nullptr));
+      // Both are nearest neighbours; with ties they may differ, so compare pixel distances.
+      Eigen::Vector2d pa, pb;
+      ASSERT_TRUE(SmallCamera().Project(a.cast<double>(), &pa));
+      ASSERT_TRUE(SmallCamera().Project(b.cast<double>(), &pb));
+      const Eigen::Vector2d q(u, v);
+      EXPECT_NEAR((pa.array().round().matrix() - q).norm(), (pb.array().round().matrix() - q).norm(), 1.01);
+      ++compared;
+    }
+  }
+  EXPECT_GT(compared, 100);
+}
+
+TEST(Renderer, DistortedCameraMatchesCameraProject) {
+  Camera c = SmallCamera();
+  c.model = CameraModel::kRadTan;
+  c.dist = {-0.3, 0.1, 0.001, 0.001};
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<float> xy(-2.0f, 2.0f);
+  auto cloud = std::make_shared<PointCloud>();
+  for (int i = 0; i < 30; ++i) cloud->Add({xy(rng), xy(rng), 6.0f + i}, 0.5f);
+  const RenderedView view = Render(NoSplat(), c, Eigen::Isometry3d::Identity(), {cloud});
+  for (std::size_t i = 0; i < cloud->size(); ++i) {
+    Eigen::Vector2d uv;
+    ASSERT_TRUE(c.Project(cloud->points[i].cast<double>(), &uv));
+    if (!c.InImage(uv)) continue;
+    const int u = static_cast<int>(uv.x() + 0.5), v = static_cast<int>(uv.y() + 0.5);
+    EXPECT_LE(view.depth.at<float>(v, u), cloud->points[i].z() + 1e-4f);
+    EXPECT_GT(view.depth.at<float>(v, u), 0.0f);
+  }
+}
+
+TEST(Renderer, RejectsBadInput) {
+  const auto cloud = CloudOf({{0.0f, 0.0f, 5.0f}}, {0.5f});
+  RenderOptions o;
+  o.max_depth_m = 0.1;
+  EXPECT_THROW(Render(o, SmallCamera(), Eigen::Isometry3d::Identity(), {cloud}), std::invalid_argument);
+  Camera c = SmallCamera();
+  c.height = -1;
+  EXPECT_THROW(Render(RenderOptions{}, c, Eigen::Isometry3d::Identity(), {cloud}), std::invalid_argument);
+  Eigen::Isometry3d nan_pose = Eigen::Isometry3d::Identity();
+  nan_pose(0, 3) = std::nan("");
+  EXPECT_THROW(Render(RenderOptions{}, SmallCamera(), nan_pose, {cloud}), std::invalid_argument);
+}
+
+TEST(Renderer, ColorizeAndOverlayKeepImageSize) {
+  const auto cloud = CloudOf({{0.0f, 0.0f, 5.0f}}, {0.5f});
+  const RenderedView view = Render(NoSplat(), SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
+  const cv::Mat colour = ColorizeDepth(view.depth, 50.0);
+  EXPECT_EQ(colour.type(), CV_8UC3);
+  EXPECT_EQ(colour.at<cv::Vec3b>(0, 0), cv::Vec3b(0, 0, 0));
+  EXPECT_NE(colour.at<cv::Vec3b>(24, 32), cv::Vec3b(0, 0, 0));
+  const cv::Mat overlay = DrawOverlay(view, cv::Mat(48, 64, CV_8U, cv::Scalar(128)), 50.0);
+  EXPECT_EQ(overlay.size(), cv::Size(64, 48));
+  EXPECT_EQ(overlay.at<cv::Vec3b>(0, 0), cv::Vec3b(128, 128, 128));
+}
+
+}  // namespace
+}  // namespace camreloc
