@@ -28,27 +28,34 @@ struct Projector {
   }
 };
 
-// Z-buffer of packed keys: (float bits of depth << 32) | point index. Positive floats order like
-// their bit patterns, so the smallest key is the nearest point; ~0 marks an empty pixel. One 8-byte
-// min per covered pixel is the whole inner loop of the splat.
-constexpr uint64_t kEmpty = ~uint64_t{0};
-
+// Frame buffers of one view, written in place. depth == 0 marks an empty pixel.
 struct Target {
-  uint64_t* keys;
+  float* depth;
+  float* intensity;
+  int32_t* index;
   int width, height;
 
-  static inline uint64_t Key(float z, uint32_t idx) {
-    uint32_t bits;
-    std::memcpy(&bits, &z, sizeof(bits));
-    return (uint64_t{bits} << 32) | idx;
+  inline void Write(int pixel, float z, float i, int32_t idx) {
+    const float d = depth[pixel];
+    if (d == 0.0f || z < d) {
+      depth[pixel] = z;
+      intensity[pixel] = i;
+      index[pixel] = idx;
+    }
   }
-  inline void Write(int pixel, uint64_t key) { keys[pixel] = std::min(keys[pixel], key); }
-  inline void Splat(int u, int v, int r, uint64_t key) {
+  // A square splat. Skipped when its centre already shows a point of the same surface (depth within
+  // kSameSurface) or a nearer one: that surface was splatted already, or it hides this point. This
+  // keeps dense clouds from re-painting the same pixels many times; every pixel still shows the
+  // nearest of the splats drawn over it.
+  static constexpr float kSameSurface = 1.02f;
+  inline void Splat(int u, int v, int r, float z, float i, int32_t idx) {
+    const float d = depth[v * width + u];
+    if (d != 0.0f && d <= z * kSameSurface) return;
     const int v0 = std::max(v - r, 0), v1 = std::min(v + r, height - 1);
     const int u0 = std::max(u - r, 0), u1 = std::min(u + r, width - 1);
     for (int y = v0; y <= v1; ++y) {
-      uint64_t* row = keys + static_cast<std::ptrdiff_t>(y) * width;
-      for (int x = u0; x <= u1; ++x) row[x] = std::min(row[x], key);
+      const int row = y * width;
+      for (int x = u0; x <= u1; ++x) Write(row + x, z, i, idx);
     }
   }
 };
@@ -75,56 +82,14 @@ std::size_t RenderCloud(const RenderOptions& options, const Projector& project,
     ++in_view;
     const int iu = static_cast<int>(u + 0.5f), iv = static_cast<int>(v + 0.5f);
     const int r = std::min(max_r, static_cast<int>(splat_num / p.z() + 0.5f));
-    const uint64_t key = Target::Key(p.z(), static_cast<uint32_t>(offset + j));
+    const int32_t idx = static_cast<int32_t>(offset + j);
     if (r == 0) {
-      target->Write(iv * target->width + iu, key);
+      target->Write(iv * target->width + iu, p.z(), cloud.intensity[j], idx);
     } else {
-      target->Splat(iu, iv, r, key);
+      target->Splat(iu, iv, r, p.z(), cloud.intensity[j], idx);
     }
   }
   return in_view;
-}
-
-// Unpacks the key buffer into the depth, intensity and index images.
-void Resolve(const std::vector<uint64_t>& keys, const std::vector<std::shared_ptr<const PointCloud>>& clouds,
-             const std::vector<std::size_t>& offsets, RenderedView* view) {
-  float* depth = view->depth.ptr<float>();
-  float* intensity = view->intensity.ptr<float>();
-  int32_t* index = view->index.ptr<int32_t>();
-  // Depth and index without branches (vectorizes); then intensity through the index.
-  const std::size_t num_pixels = keys.size();
-  for (std::size_t p = 0; p < num_pixels; ++p) {
-    const uint64_t key = keys[p];
-    const bool empty = key == kEmpty;
-    const uint32_t bits = empty ? 0u : static_cast<uint32_t>(key >> 32);
-    std::memcpy(&depth[p], &bits, sizeof(bits));
-    index[p] = empty ? -1 : static_cast<int32_t>(static_cast<uint32_t>(key));
-  }
-  if (clouds.size() == 1) {
-    const float* cloud_intensity = clouds[0]->intensity.data();
-    for (std::size_t p = 0; p < num_pixels; ++p) {
-      intensity[p] = index[p] < 0 ? 0.0f : cloud_intensity[index[p]];
-    }
-    return;
-  }
-  // Pixels of one surface come from one cloud: remember the last cloud's index range.
-  std::size_t lo = 0, hi = 0;
-  const float* cloud_intensity = nullptr;
-  for (std::size_t p = 0; p < num_pixels; ++p) {
-    if (index[p] < 0) {
-      intensity[p] = 0.0f;
-      continue;
-    }
-    const std::size_t i = static_cast<std::size_t>(index[p]);
-    if (i < lo || i >= hi) {
-      const std::size_t k = static_cast<std::size_t>(
-          std::upper_bound(offsets.begin(), offsets.end(), i) - offsets.begin()) - 1;
-      lo = offsets[k];
-      hi = lo + clouds[k]->size();
-      cloud_intensity = clouds[k]->intensity.data();
-    }
-    intensity[p] = cloud_intensity[i - lo];
-  }
 }
 
 // Nearest measured pixel to (u, v) within max_dist_px by a square-ring search; -1 if none.
@@ -184,22 +149,23 @@ void Render(const RenderOptions& options, const Camera& camera,
   view->depth.create(camera.height, camera.width, CV_32F);
   view->intensity.create(camera.height, camera.width, CV_32F);
   view->index.create(camera.height, camera.width, CV_32S);
-  std::vector<uint64_t>& keys = view->zbuffer;
-  keys.assign(static_cast<std::size_t>(camera.width) * camera.height, kEmpty);
-  Target target{keys.data(), camera.width, camera.height};
+  view->depth.setTo(0.0f);
+  view->intensity.setTo(0.0f);
+  view->index.setTo(-1);
+  Target target{view->depth.ptr<float>(), view->intensity.ptr<float>(), view->index.ptr<int32_t>(),
+                camera.width, camera.height};
   const Projector project{camera, camera.model == CameraModel::kPinhole};
   const Eigen::Isometry3f cam_from_map_f = cam_from_map.cast<float>();
   std::size_t offset = 0;
   view->num_points_in_view = 0;
   for (const auto& cloud : clouds) {
     if (!cloud) throw std::invalid_argument("Render: null cloud");
+    if (offset + cloud->size() > static_cast<std::size_t>(INT32_MAX)) {
+      throw std::invalid_argument("Render: more than 2^31 points in one view");
+    }
     view->cloud_offsets.push_back(offset);
     view->num_points_in_view += RenderCloud(options, project, cam_from_map_f, *cloud, offset, &target);
     offset += cloud->size();
-  }
-  Resolve(keys, clouds, view->cloud_offsets, view);
-  if (offset > static_cast<std::size_t>(INT32_MAX)) {
-    throw std::invalid_argument("Render: more than 2^31 points in one view");
   }
   if (options.fill_holes) {
     FillHoles(options, view);

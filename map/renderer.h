@@ -51,7 +51,6 @@ struct RenderedView {
   // Clouds the indices refer to (shared, not copied).
   std::vector<std::shared_ptr<const PointCloud>> clouds;
   std::vector<std::size_t> cloud_offsets;  // global index of each cloud's first point
-  std::vector<uint64_t> zbuffer;           // scratch of Render (packed depth and index), reused
 };
 
 // Renders the points of `clouds` (all in the map frame) into `camera` at `cam_from_map`. Point

@@ -4,7 +4,9 @@
 // pinhole projection and a one-pixel z-buffer, nothing else.
 #include <benchmark/benchmark.h>
 
+#include <chrono>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <random>
 
@@ -52,27 +54,36 @@ std::shared_ptr<PointCloud> StreetCloud(std::size_t n) {
   return cloud;
 }
 
+// The bare loop: transform, pinhole projection, one-pixel depth z-buffer.
+void BareLoop(const PointCloud& cloud, const Camera& cam, std::vector<float>* zbuf) {
+  std::fill(zbuf->begin(), zbuf->end(), 0.0f);
+  const float fx = cam.fx, fy = cam.fy, cx = cam.cx, cy = cam.cy;
+  const Eigen::Isometry3f cam_from_map = Eigen::Isometry3f::Identity();
+  const Eigen::Matrix3f R = cam_from_map.linear();
+  const Eigen::Vector3f t = cam_from_map.translation();
+  for (const Eigen::Vector3f& q : cloud.points) {
+    const Eigen::Vector3f p = R * q + t;
+    if (!(p.z() > 0.5f && p.z() < 150.0f)) continue;
+    const float u = fx * p.x() / p.z() + cx, v = fy * p.y() / p.z() + cy;
+    if (!(u >= -0.5f && v >= -0.5f && u < cam.width - 0.5f && v < cam.height - 0.5f)) continue;
+    float& d = (*zbuf)[static_cast<int>(v + 0.5f) * cam.width + static_cast<int>(u + 0.5f)];
+    if (d == 0.0f || p.z() < d) d = p.z();
+  }
+  benchmark::DoNotOptimize(zbuf->data());
+  benchmark::ClobberMemory();
+}
+
+double MeanMs(const std::function<void()>& f, int reps) {
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int i = 0; i < reps; ++i) f();
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count() / reps;
+}
+
 void BM_ProjectBare(benchmark::State& state) {
   const auto cloud = StreetCloud(static_cast<std::size_t>(state.range(0)));
   const Camera cam = KittiCamera();
-  const Eigen::Isometry3f cam_from_map = Eigen::Isometry3f::Identity();
   std::vector<float> zbuf(static_cast<std::size_t>(cam.width) * cam.height);
-  const float fx = cam.fx, fy = cam.fy, cx = cam.cx, cy = cam.cy;
-  for (auto _ : state) {
-    std::fill(zbuf.begin(), zbuf.end(), 0.0f);
-    const Eigen::Matrix3f R = cam_from_map.linear();
-    const Eigen::Vector3f t = cam_from_map.translation();
-    for (const Eigen::Vector3f& q : cloud->points) {
-      const Eigen::Vector3f p = R * q + t;
-      if (!(p.z() > 0.5f && p.z() < 150.0f)) continue;
-      const float u = fx * p.x() / p.z() + cx, v = fy * p.y() / p.z() + cy;
-      if (!(u >= -0.5f && v >= -0.5f && u < cam.width - 0.5f && v < cam.height - 0.5f)) continue;
-      float& d = zbuf[static_cast<int>(v + 0.5f) * cam.width + static_cast<int>(u + 0.5f)];
-      if (d == 0.0f || p.z() < d) d = p.z();
-    }
-    benchmark::DoNotOptimize(zbuf.data());
-    benchmark::ClobberMemory();
-  }
+  for (auto _ : state) BareLoop(*cloud, cam, &zbuf);
   state.counters["points"] = static_cast<double>(cloud->size());
 }
 
@@ -86,6 +97,13 @@ void RenderCase(benchmark::State& state, bool fill, double surface_spacing_m = R
     Render(options, KittiCamera(), Eigen::Isometry3d::Identity(), {cloud}, &view);
     benchmark::DoNotOptimize(view.depth.data);
   }
+  // Ratio to the bare loop over the same points, timed back to back in this process.
+  const Camera cam = KittiCamera();
+  std::vector<float> zbuf(static_cast<std::size_t>(cam.width) * cam.height);
+  const int reps = std::max(5, static_cast<int>(std::min<std::int64_t>(state.iterations(), 200)));
+  const double bare_ms = MeanMs([&] { BareLoop(*cloud, cam, &zbuf); }, reps);
+  const double full_ms = MeanMs([&] { Render(options, cam, Eigen::Isometry3d::Identity(), {cloud}, &view); }, reps);
+  state.counters["x_bare"] = full_ms / bare_ms;
   state.counters["points"] = static_cast<double>(cloud->size());
   state.counters["measured_px"] = cv::countNonZero(view.index >= 0);
 }
@@ -103,7 +121,7 @@ BENCHMARK(BM_RenderFull)->Arg(40000)->Arg(200000)->Arg(500000)->Unit(benchmark::
 BENCHMARK(BM_RenderNoSplat)->Arg(40000)->Arg(200000)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RenderWithFill)->Arg(40000)->Arg(200000)->Unit(benchmark::kMillisecond);
 
-// A 50M-point map on disk: a 2 km x 200 m corridor of 20 m tiles (500 tiles x 100k points),
+// A 50M-point map on disk: a 2 km x 200 m corridor of 20 m tiles (1000 tiles x 50k points),
 // written once into the temp directory and reused by later runs.
 std::string LargeMapDir() {
   const std::string dir = (std::filesystem::temp_directory_path() / "camreloc_bench_map_50M").string();
@@ -114,18 +132,15 @@ std::string LargeMapDir() {
   std::ofstream meta(dir + "/pointcloud_map_metadata.yaml.tmp");
   meta << "x_resolution: 20.0\ny_resolution: 20.0\n";
   for (int ix = 0; ix < 100; ++ix) {
-    for (int iy = 0; iy < 10; iy += 2) {
-      for (int k = 0; k < 2; ++k) {
-        const int y = iy + k;
-        PointCloud tile;
-        tile.Reserve(100000);
-        for (int i = 0; i < 100000; ++i) {
-          tile.Add({20.0f * (ix + unit(rng)), 20.0f * (y + unit(rng)), 3.0f * unit(rng)}, unit(rng));
-        }
-        const std::string name = std::to_string(ix) + "_" + std::to_string(y) + ".pcd";
-        WritePcdBinary(dir + "/" + name, tile);
-        meta << name << ": [" << 20 * ix << ", " << 20 * y << "]\n";
+    for (int iy = 0; iy < 10; ++iy) {
+      PointCloud tile;
+      tile.Reserve(50000);
+      for (int i = 0; i < 50000; ++i) {
+        tile.Add({20.0f * (ix + unit(rng)), 20.0f * (iy + unit(rng)), 3.0f * unit(rng)}, unit(rng));
       }
+      const std::string name = std::to_string(ix) + "_" + std::to_string(iy) + ".pcd";
+      WritePcdBinary(dir + "/" + name, tile);
+      meta << name << ": [" << 20 * ix << ", " << 20 * iy << "]\n";
     }
   }
   meta.close();
@@ -154,6 +169,27 @@ void BM_TileQueryWarm(benchmark::State& state) {
   state.counters["points"] = static_cast<double>(points);
 }
 BENCHMARK(BM_TileQueryWarm)->Unit(benchmark::kMillisecond);
+
+// The same 100 m view queried and rendered (what one localizer round costs in a large map).
+void BM_TileQueryRenderWarm(benchmark::State& state) {
+  TiledMap map(LargeMapDir());
+  const Camera cam = KittiCamera();
+  Eigen::Isometry3d map_from_cam = Eigen::Isometry3d::Identity();
+  map_from_cam.linear() << 0, 0, 1, -1, 0, 0, 0, -1, 0;
+  map_from_cam.translation() = Eigen::Vector3d(1000, 100, 1.7);
+  const Eigen::Isometry3d cam_from_map = map_from_cam.inverse();
+  RenderOptions options;
+  options.fill_holes = false;
+  options.max_depth_m = 100.0;
+  RenderedView view;
+  map.Tiles(map.TilesInFrustum(cam, cam_from_map, 100.0));
+  for (auto _ : state) {
+    Render(options, cam, cam_from_map, map.Tiles(map.TilesInFrustum(cam, cam_from_map, 100.0)), &view);
+    benchmark::DoNotOptimize(view.depth.data);
+  }
+  state.counters["points_in_view"] = static_cast<double>(view.num_points_in_view);
+}
+BENCHMARK(BM_TileQueryRenderWarm)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 }  // namespace camreloc
