@@ -36,7 +36,7 @@ demo() {
   local cli="$BUILD_DIR/camreloc" out="$BUILD_DIR/demo"
   rm -rf "$out" && mkdir -p "$out"
   echo "== 1. synthetic street sequence from data/default_scene.json"
-  "$cli" synth --config data/default_scene.json --out "$out/sequence" --json "$out/synth.json"
+  "$cli" synth --config data/default_scene.json --out "$out/sequence" > "$out/synth.json"
   echo "== 2. tiled map from the sequence's posed scans"
   "$cli" map build --dataset "$out/sequence" --out "$out/map" --carve-dynamic --json "$out/map_build.json"
   "$cli" map info --map "$out/map"

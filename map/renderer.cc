@@ -273,10 +273,14 @@ cv::Mat DrawOverlay(const RenderedView& view, const cv::Mat& image, double max_d
   }
   if (out.depth() != CV_8U) out.convertTo(out, CV_8U);
   const cv::Mat colour = ColorizeDepth(view.depth, max_depth_m);
+  // Points blended over the image (60 % colour) so both stay visible.
   for (int y = 0; y < view.depth.rows && y < out.rows; ++y) {
     const float* d = view.depth.ptr<float>(y);
     for (int x = 0; x < view.depth.cols && x < out.cols; ++x) {
-      if (d[x] > 0.0f) out.at<cv::Vec3b>(y, x) = colour.at<cv::Vec3b>(y, x);
+      if (d[x] <= 0.0f) continue;
+      cv::Vec3b& px = out.at<cv::Vec3b>(y, x);
+      const cv::Vec3b c = colour.at<cv::Vec3b>(y, x);
+      for (int k = 0; k < 3; ++k) px[k] = static_cast<uint8_t>((2 * px[k] + 3 * c[k]) / 5);
     }
   }
   return out;
