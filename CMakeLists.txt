@@ -34,6 +34,7 @@ endfunction()
 # ---------------------------------------------------------------- camreloc::map
 add_library(camreloc_map
   map/point_cloud.cc
+  map/atomic_file.cc
   map/camera.cc
   map/scan_io.cc
   map/frames_io.cc

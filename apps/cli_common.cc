@@ -1,5 +1,7 @@
 #include "apps/cli_common.h"
 
+#include "map/atomic_file.h"
+
 #include <unistd.h>
 
 #include <cstdio>
@@ -35,14 +37,7 @@ void WriteJson(const nlohmann::json& j, const std::string& path) {
     std::cout << j.dump(2) << std::endl;
     return;
   }
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp);
-    if (!out) throw std::runtime_error(path + ": cannot open for writing");
-    out << j.dump(2) << "\n";
-    if (!out) throw std::runtime_error(path + ": write failed");
-  }
-  std::filesystem::rename(tmp, path);
+  WriteFileAtomic(path, j.dump(2) + "\n");
 }
 
 void Info(const GlobalOptions& global, const std::string& message) {

@@ -1,6 +1,7 @@
 // camreloc synth: generate a synthetic KITTI-layout sequence with exact ground truth.
 #include <fstream>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <stdexcept>
 
@@ -31,7 +32,8 @@ void RunSynth(const SynthArgs& args, const GlobalOptions& global) {
   if (args.seed) options.seed = *args.seed;
   options.num_threads = global.num_threads;
   Progress progress("synth", options.trajectory.num_scans + options.queries.size(), global);
-  const SyntheticDatasetSummary s = WriteSyntheticDataset(options, args.out_dir, progress.Callback());
+  const SyntheticDatasetSummary s =
+      WriteSyntheticDataset(options, args.out_dir, progress.Callback());
   WriteJson({{"out_dir", s.out_dir},
              {"seed", options.seed},
              {"num_frames", s.num_frames},
@@ -41,8 +43,12 @@ void RunSynth(const SynthArgs& args, const GlobalOptions& global) {
              {"path_length_m", s.path_length_m},
              {"bytes_written", s.bytes_written},
              {"threads", options.num_threads},
-             {"time_s", {{"scene", s.scene_s}, {"lidar", s.lidar_s}, {"camera", s.camera_s},
-                         {"write", s.write_s}, {"total", s.total_s}}}},
+             {"time_s",
+              {{"scene", s.scene_s},
+               {"lidar", s.lidar_s},
+               {"camera", s.camera_s},
+               {"write", s.write_s},
+               {"total", s.total_s}}}},
             "-");
 }
 
@@ -52,9 +58,11 @@ void AddSynthCommand(CLI::App& app, const GlobalOptions& global) {
   auto args = std::make_shared<SynthArgs>();
   CLI::App* cmd = app.add_subcommand(
       "synth", "Generate a synthetic street sequence (KITTI odometry layout, exact ground truth)");
-  cmd->add_option("--out", args->out_dir, "Output folder (created; an earlier synth output is replaced)")
+  cmd->add_option("--out", args->out_dir,
+                  "Output folder (created; an earlier synth output is replaced)")
       ->required();
-  cmd->add_option("--config", args->config_path, "Config JSON (see data/README.md); default: built-in")
+  cmd->add_option("--config", args->config_path,
+                  "Config JSON (see data/README.md); default: built-in")
       ->check(CLI::ExistingFile);
   cmd->add_option("--seed", args->seed, "Override the config's seed");
   cmd->callback([args, &global] { RunSynth(*args, global); });

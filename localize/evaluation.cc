@@ -10,6 +10,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "map/atomic_file.h"
 #include "map/frame_view.h"
 
 namespace camreloc {
@@ -255,16 +256,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"cam_from_map", PoseToJson(x.result.cam_from_map)},
                             {"cam_from_map_gt", PoseToJson(x.cam_from_map_gt)}});
   }
-  auto write = [&](const std::string& name, const std::string& text) {
-    const std::string path = dir + "/" + name, tmp = path + ".tmp";
-    {
-      std::ofstream out(tmp);
-      if (!out) throw std::runtime_error(path + ": cannot open for writing");
-      out << text;
-      if (!out) throw std::runtime_error(path + ": write failed");
-    }
-    fs::rename(tmp, path);
-  };
+  auto write = [&](const std::string& name, const std::string& text) { WriteFileAtomic(dir + "/" + name, text); };
   write("summary.json", j.dump(2) + "\n");
   std::ostringstream md;
   md.precision(3);

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
@@ -45,12 +46,35 @@ Eigen::Isometry3d Hypothesis(const Eigen::Isometry3d& cam_from_map, const Eigen:
   return map_from_cam.inverse();
 }
 
+// What one resolution of the query needs: the camera at that scale and the prepared query.
+struct QueryLevel {
+  Camera camera;
+  double scale = 1.0;
+  std::shared_ptr<const PreparedQuery> prepared;
+};
+
+QueryLevel PrepareLevel(const Matcher& matcher, const Camera& camera, const cv::Mat& gray, double scale) {
+  QueryLevel level;
+  level.scale = scale;
+  if (scale == 1.0) {
+    level.camera = camera;
+    level.prepared = matcher.Prepare(gray);
+    return level;
+  }
+  level.camera = camera.Scaled(scale);
+  cv::Mat small;
+  cv::resize(gray, small, cv::Size(level.camera.width, level.camera.height), 0, 0, cv::INTER_AREA);
+  level.prepared = matcher.Prepare(small);
+  return level;
+}
+
 // One round: render at `pose`, match, lift each match to its exact map point, EPnP + RANSAC.
 struct Round {
   PnpResult pnp;
   std::vector<Match> matches;
   int num_matches = 0;
   double spread = 0.0;  // inlier coverage of the image, in [0, 1]
+  int hypothesis = -1;
 };
 
 double InlierSpread(const std::vector<Match>& matches, const std::vector<char>& inliers, const Camera& camera) {
@@ -65,18 +89,21 @@ double InlierSpread(const std::vector<Match>& matches, const std::vector<char>& 
   return std::count(cells, cells + 16, true) / 16.0;
 }
 
-Round RunRound(const LocalizerOptions& options, const Matcher& matcher, const MapSource& map,
-               const Camera& camera, const cv::Mat& gray, const Eigen::Isometry3d& pose,
-               double search_radius_px, StageTimings* timings) {
+Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Matcher& matcher, const MapSource& map,
+               const QueryLevel& level, const Eigen::Isometry3d& pose, double search_radius_px,
+               StageTimings* timings) {
   Round round;
+  const Camera& camera = level.camera;
   auto t0 = Clock::now();
-  const RenderedView view =
-      Render(options.render, camera, pose, map.clouds(camera, pose, options.render.max_depth_m));
+  RenderOptions render = options.render;
+  render.fill_holes = false;  // matches lift exact points only
+  const RenderedView view = Render(render, camera, pose, map.clouds(camera, pose, render.max_depth_m));
   timings->render_ms += MsSince(t0);
   t0 = Clock::now();
   MatchRequest request;
-  request.search_radius_px = search_radius_px;
-  const std::vector<Match> raw = matcher.FindMatches(view, gray, request);
+  request.search_radius_px = search_radius_px * level.scale;
+  request.scale = level.scale;
+  const std::vector<Match> raw = matcher.FindMatchesPrepared(view, *level.prepared, request);
   timings->match_ms += MsSince(t0);
   t0 = Clock::now();
   std::vector<Eigen::Vector2d> uv;
@@ -97,7 +124,7 @@ Round RunRound(const LocalizerOptions& options, const Matcher& matcher, const Ma
     points.push_back(p.cast<double>());
   }
   round.num_matches = static_cast<int>(round.matches.size());
-  round.pnp = EstimatePose(options.pnp, camera, uv, points);
+  round.pnp = EstimatePose(pnp, camera, uv, points);
   if (round.pnp.success) round.spread = InlierSpread(round.matches, round.pnp.inlier_mask, camera);
   timings->pnp_ms += MsSince(t0);
   return round;
@@ -106,6 +133,91 @@ Round RunRound(const LocalizerOptions& options, const Matcher& matcher, const Ma
 // Ranking of verified hypotheses: inliers, weighted by how much of the image they cover.
 double Score(const Round& r) {
   return r.pnp.success ? r.pnp.num_inliers * (0.5 + r.spread) : -1.0;
+}
+
+// Full-resolution re-render + re-match rounds from `pose` until the update is small.
+struct Refinement {
+  Round last;             // the last verified round (pnp.success false if none)
+  PoseError last_step;    // its update over the pose it was rendered at
+  bool converged = false;
+  int iterations = 0;
+};
+
+Refinement Refine(const LocalizerOptions& options, const Matcher& matcher, const MapSource& map,
+                  const QueryLevel& level, Eigen::Isometry3d pose, StageTimings* timings) {
+  Refinement out;
+  out.last_step.rotation_deg = out.last_step.center_m = INFINITY;
+  for (int it = 0; it < options.max_iterations; ++it) {
+    Round r = RunRound(options, options.pnp, matcher, map, level, pose, options.refine_search_radius_px, timings);
+    out.iterations = it + 1;
+    if (!r.pnp.success) {
+      if (!out.last.pnp.success) out.last = std::move(r);  // keep the reason
+      break;
+    }
+    out.last_step = ComputePoseError(r.pnp.cam_from_map, pose);
+    pose = r.pnp.cam_from_map;
+    out.last = std::move(r);
+    if (out.last_step.rotation_deg < options.converged_rotation_deg &&
+        out.last_step.center_m < options.converged_translation_m) {
+      out.converged = true;
+      break;
+    }
+  }
+  return out;
+}
+
+// Hypotheses around the prior, one cheap round each; returns the verified ones, best first.
+std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher& matcher, const MapSource& map,
+                                  const QueryLevel& level, const Eigen::Isometry3d& prior, const Eigen::Vector3d& up,
+                                  StageTimings* timings, std::string* failure) {
+  PnpOptions pnp = options.pnp;
+  pnp.ransac_iterations = options.hypothesis_ransac_iterations;
+  std::vector<Round> verified;
+  int index = 0;
+  for (double yaw : options.yaw_offsets_deg) {
+    for (double lateral : options.lateral_offsets_m) {
+      Round r = RunRound(options, pnp, matcher, map, level, Hypothesis(prior, up, yaw, lateral),
+                         options.first_search_radius_px, timings);
+      r.hypothesis = index++;
+      if (r.pnp.success) {
+        verified.push_back(std::move(r));
+      } else if (failure->empty()) {
+        *failure = r.pnp.failure_reason;
+      }
+    }
+  }
+  std::stable_sort(verified.begin(), verified.end(), [](const Round& a, const Round& b) { return Score(a) > Score(b); });
+  return verified;
+}
+
+std::string Num(double x) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.3g", x);
+  return buf;
+}
+
+// Empty when the final estimate is trustworthy, else the failure reason.
+std::string Verdict(const LocalizerOptions& o, const LocalizationResult& r, const PoseError& last_step,
+                    const Eigen::Isometry3d& prior) {
+  const PoseError correction = ComputePoseError(r.cam_from_map, prior);
+  const double sigma_rot_deg = std::sqrt(LargestEigenvalue(r.covariance.bottomRightCorner<3, 3>())) / kDegToRad;
+  // Camera-centre uncertainty: with the left perturbation, centre' = centre - R^T v to first order,
+  // so the centre covariance is the translation block rotated: same eigenvalues.
+  const double sigma_t_m = std::sqrt(LargestEigenvalue(r.covariance.topLeftCorner<3, 3>()));
+  const double ratio = r.num_matches > 0 ? static_cast<double>(r.num_inliers) / r.num_matches : 0.0;
+  if (correction.rotation_deg > o.max_correction_deg || correction.center_m > o.max_correction_m) {
+    return "diverged (moved " + Num(correction.rotation_deg) + " deg / " + Num(correction.center_m) + " m from the prior)";
+  }
+  if (r.num_inliers < o.min_final_inliers) return "too few inliers (" + std::to_string(r.num_inliers) + ")";
+  if (ratio < o.min_final_inlier_ratio) return "inlier ratio too low (" + Num(ratio) + ")";
+  if (r.spread < o.min_final_spread) return "inliers cover too little of the image (" + Num(r.spread) + ")";
+  if (sigma_rot_deg > o.max_sigma_rotation_deg || sigma_t_m > o.max_sigma_translation_m) {
+    return "pose too uncertain (sigma " + Num(sigma_rot_deg) + " deg / " + Num(sigma_t_m) + " m)";
+  }
+  if (last_step.rotation_deg > o.max_final_step_deg || last_step.center_m > o.max_final_step_m) {
+    return "did not converge (last update " + Num(last_step.rotation_deg) + " deg / " + Num(last_step.center_m) + " m)";
+  }
+  return "";
 }
 
 }  // namespace
@@ -143,6 +255,13 @@ void LocalizerOptions::Check() const {
     throw std::invalid_argument("LocalizerOptions.*_search_radius_px must be > 0");
   }
   if (max_iterations < 1) throw std::invalid_argument("LocalizerOptions.max_iterations must be >= 1");
+  if (!(hypothesis_scale > 0.1 && hypothesis_scale <= 1.0)) throw std::invalid_argument("LocalizerOptions.hypothesis_scale must be in (0.1, 1]");
+  if (hypothesis_ransac_iterations < 1) throw std::invalid_argument("LocalizerOptions.hypothesis_ransac_iterations must be >= 1");
+  if (max_refined_hypotheses < 1) throw std::invalid_argument("LocalizerOptions.max_refined_hypotheses must be >= 1");
+  if (!(refine_score_ratio >= 0 && refine_score_ratio <= 1)) throw std::invalid_argument("LocalizerOptions.refine_score_ratio must be in [0, 1]");
+  if (!(min_final_inlier_ratio >= 0 && min_final_inlier_ratio <= 1)) throw std::invalid_argument("LocalizerOptions.min_final_inlier_ratio must be in [0, 1]");
+  if (!(min_final_spread >= 0 && min_final_spread <= 1)) throw std::invalid_argument("LocalizerOptions.min_final_spread must be in [0, 1]");
+  if (!(max_final_step_deg > 0) || !(max_final_step_m > 0)) throw std::invalid_argument("LocalizerOptions.max_final_step_* must be > 0");
   if (min_final_inliers < 4) throw std::invalid_argument("LocalizerOptions.min_final_inliers must be >= 4");
   if (!(max_sigma_rotation_deg > 0) || !(max_sigma_translation_m > 0)) {
     throw std::invalid_argument("LocalizerOptions.max_sigma_* must be > 0");
@@ -176,47 +295,39 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   const Eigen::Vector3d up = options_.up_in_map.norm() > 0.5
                                  ? options_.up_in_map.normalized()
                                  : Eigen::Vector3d(-(prior_cam_from_map.linear().transpose().col(1)));
+  const QueryLevel full = PrepareLevel(*matcher_, camera, gray, 1.0);
+  const QueryLevel coarse =
+      options_.hypothesis_scale == 1.0 ? full : PrepareLevel(*matcher_, camera, gray, options_.hypothesis_scale);
 
-  // 1. Hypotheses: one round each, keep the best verified.
-  Round best;
-  double best_score = -1.0;
-  int index = 0;
-  for (double yaw : options_.yaw_offsets_deg) {
-    for (double lateral : options_.lateral_offsets_m) {
-      const Eigen::Isometry3d pose = Hypothesis(prior_cam_from_map, up, yaw, lateral);
-      Round r = RunRound(options_, *matcher_, map, camera, gray, pose, options_.first_search_radius_px,
-                         &result.timings);
-      const double score = Score(r);
-      if (score > best_score) {
-        best_score = score;
-        best = std::move(r);
-        result.hypothesis = index;
-      }
-      ++index;
-    }
-  }
-  if (best_score < 0.0) {
-    result.failure_reason = "no hypothesis verified: " +
-                            (best.pnp.failure_reason.empty() ? std::string("no matches") : best.pnp.failure_reason);
+  // 1. Hypotheses: one cheap round each, ranked by geometric verification.
+  std::string hypothesis_failure;
+  const std::vector<Round> ranked =
+      RankHypotheses(options_, *matcher_, map, coarse, prior_cam_from_map, up, &result.timings, &hypothesis_failure);
+  if (ranked.empty()) {
+    result.failure_reason = "no hypothesis verified: " + (hypothesis_failure.empty() ? std::string("no matches") : hypothesis_failure);
     result.timings.total_ms = MsSince(t_start);
     return result;
   }
-  // 2. Iterate on the winner: re-render at the estimate, re-match in a small window.
-  Eigen::Isometry3d pose = best.pnp.cam_from_map;
-  bool converged = false;
-  Round last = best;
-  for (int it = 0; it < options_.max_iterations; ++it) {
-    Round r = RunRound(options_, *matcher_, map, camera, gray, pose, options_.refine_search_radius_px, &result.timings);
-    result.iterations = it + 1;
-    if (!r.pnp.success) break;  // keep the last verified round
-    const PoseError step = ComputePoseError(r.pnp.cam_from_map, pose);
-    pose = r.pnp.cam_from_map;
-    last = std::move(r);
-    if (step.rotation_deg < options_.converged_rotation_deg && step.center_m < options_.converged_translation_m) {
-      converged = true;
-      break;
+  // 2. Refine the best (and close runners-up) at full resolution; keep the best final round.
+  Refinement best;
+  double best_score = -1.0;
+  for (std::size_t k = 0; k < ranked.size() && static_cast<int>(k) < options_.max_refined_hypotheses; ++k) {
+    if (k > 0 && Score(ranked[k]) < options_.refine_score_ratio * Score(ranked[0])) break;
+    Refinement r = Refine(options_, *matcher_, map, full, ranked[k].pnp.cam_from_map, &result.timings);
+    const double score = Score(r.last);
+    if (score > best_score || k == 0) {
+      best_score = score;
+      best = std::move(r);
+      result.hypothesis = ranked[k].hypothesis;
     }
   }
+  result.iterations = best.iterations;
+  if (!best.last.pnp.success) {
+    result.failure_reason = "refinement failed: " + best.last.pnp.failure_reason;
+    result.timings.total_ms = MsSince(t_start);
+    return result;
+  }
+  const Round& last = best.last;
   // 3. Verdict.
   result.cam_from_map = last.pnp.cam_from_map;
   result.covariance = last.pnp.covariance;
@@ -225,24 +336,9 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   result.num_matches = last.num_matches;
   result.num_inliers = last.pnp.num_inliers;
   result.rms_reproj_error_px = last.pnp.rms_reproj_error_px;
-  const PoseError correction = ComputePoseError(result.cam_from_map, prior_cam_from_map);
-  const double sigma_rot_deg = std::sqrt(LargestEigenvalue(result.covariance.bottomRightCorner<3, 3>())) / kDegToRad;
-  // Camera-centre uncertainty: with the left perturbation, centre' = centre - R^T v to first order,
-  // so the centre covariance is the translation block rotated: same eigenvalues.
-  const double sigma_t_m = std::sqrt(LargestEigenvalue(result.covariance.topLeftCorner<3, 3>()));
-  if (correction.rotation_deg > options_.max_correction_deg || correction.center_m > options_.max_correction_m) {
-    result.failure_reason = "diverged (moved " + std::to_string(correction.rotation_deg) + " deg / " +
-                            std::to_string(correction.center_m) + " m from the prior)";
-  } else if (result.num_inliers < options_.min_final_inliers) {
-    result.failure_reason = "too few inliers (" + std::to_string(result.num_inliers) + ")";
-  } else if (sigma_rot_deg > options_.max_sigma_rotation_deg || sigma_t_m > options_.max_sigma_translation_m) {
-    result.failure_reason = "pose too uncertain (sigma " + std::to_string(sigma_rot_deg) + " deg / " +
-                            std::to_string(sigma_t_m) + " m)";
-  } else if (!converged && options_.max_iterations > 1) {
-    result.failure_reason = "did not converge in " + std::to_string(options_.max_iterations) + " iterations";
-  } else {
-    result.success = true;
-  }
+  result.spread = last.spread;
+  result.failure_reason = Verdict(options_, result, best.last_step, prior_cam_from_map);
+  result.success = result.failure_reason.empty();
   result.timings.total_ms = MsSince(t_start);
   return result;
 }

@@ -38,18 +38,32 @@ struct LocalizerOptions {
   std::vector<double> lateral_offsets_m = {0.0};
   // Map up axis; zero = the prior camera's -y axis (cameras are mounted roughly level).
   Eigen::Vector3d up_in_map = Eigen::Vector3d::Zero();
-  double first_search_radius_px = 48.0;   // matcher window at a hypothesis
+  double first_search_radius_px = 48.0;   // matcher window at a hypothesis (full-resolution px)
   double refine_search_radius_px = 12.0;  // after the first pose update
-  int max_iterations = 5;                 // re-render + re-match rounds on the best hypothesis
-  double converged_rotation_deg = 0.02;
-  double converged_translation_m = 0.01;
+  // Hypotheses are rendered and matched at this image scale (cheap ranking); the best ones are
+  // then refined at full resolution. 1 = full resolution throughout.
+  double hypothesis_scale = 0.5;
+  int hypothesis_ransac_iterations = 300;
+  // Hypotheses refined at full resolution: the best, plus the runners-up whose score is at least
+  // refine_score_ratio of the best (at most max_refined_hypotheses in all).
+  int max_refined_hypotheses = 2;
+  double refine_score_ratio = 0.7;
+  int max_iterations = 3;  // full-resolution re-render + re-match rounds per refined hypothesis
+  double converged_rotation_deg = 0.05;
+  double converged_translation_m = 0.02;
   double max_correction_deg = 30.0;  // farther from the prior: failure "diverged"
   double max_correction_m = 6.0;
-  // Honest success: the final pose must be backed by this many inliers, and its 1-sigma
-  // uncertainty (from the covariance) must stay below these bounds.
-  int min_final_inliers = 25;
-  double max_sigma_rotation_deg = 0.5;
-  double max_sigma_translation_m = 0.25;
+  // Honest success: the final round (a re-render at the estimate) must be backed by this many
+  // inliers, this inlier ratio and image coverage (fraction of 4x4 cells with an inlier); its
+  // update must be small (the estimate re-renders onto itself), and its 1-sigma uncertainty
+  // (from the covariance) must stay below the bounds.
+  int min_final_inliers = 30;
+  double min_final_inlier_ratio = 0.3;
+  double min_final_spread = 0.25;
+  double max_final_step_deg = 0.25;
+  double max_final_step_m = 0.1;
+  double max_sigma_rotation_deg = 0.3;
+  double max_sigma_translation_m = 0.15;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
 
@@ -68,7 +82,8 @@ struct LocalizationResult {
   std::vector<Match> matches;     // of the final round (render pixel = exact point projection)
   std::vector<char> inlier_mask;  // per match
   int hypothesis = -1;            // index of the winning hypothesis (yaw-major)
-  int iterations = 0;             // rounds on the winning hypothesis
+  int iterations = 0;             // full-resolution rounds on the winning hypothesis
+  double spread = 0.0;            // fraction of 4x4 image cells holding an inlier (final round)
   StageTimings timings;
 };
 

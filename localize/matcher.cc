@@ -22,6 +22,17 @@ void MatcherOptions::Check() const {
   }
 }
 
+std::shared_ptr<const PreparedQuery> Matcher::Prepare(const cv::Mat& query_gray) const {
+  auto prepared = std::make_shared<PreparedQuery>();
+  prepared->gray = query_gray;
+  return prepared;
+}
+
+std::vector<Match> Matcher::FindMatchesPrepared(const RenderedView& view, const PreparedQuery& query,
+                                                const MatchRequest& request) const {
+  return FindMatches(view, query.gray, request);
+}
+
 std::unique_ptr<Matcher> CreateMatcher(const MatcherOptions& options) {
   options.Check();
   if (options.type == "sift") return std::make_unique<SiftMatcher>(options.sift);

@@ -20,20 +20,37 @@ struct Match {
 
 // What the caller knows about how far apart corresponding pixels can be.
 struct MatchRequest {
-  double search_radius_px = 48.0;  // max displacement between render and query pixels
+  double search_radius_px = 48.0;  // max displacement between render and query pixels (in the view's pixels)
+  // The view (and query) are the original camera resized by this factor; sizes in the matcher
+  // options that set keypoint density (cell_px) refer to scale 1.
+  double scale = 1.0;
 };
 
 struct DenseMatcherOptions {
-  int cell_px = 24;                // one keypoint per cell of the rendered view (at full resolution)
-  int coarse_level = 2;            // pyramid level of the first search (1/4 resolution)
+  int cell_px = 20;                // one keypoint per cell of the rendered view (at scale 1)
+  int coarse_level = 2;            // deepest pyramid level of the first search (1/4 resolution)
+  double coarse_radius_px = 8.0;   // the search uses the shallowest level where the radius fits this
   int coarse_patch_px = 11;        // template size at the coarse level (odd)
-  int fine_patch_px = 21;          // template size at full resolution (odd)
-  int fine_search_px = 4;          // refinement window at full resolution
+  int fine_patch_px = 21;          // template size at the view's resolution (odd)
+  int fine_search_px = 3;          // refinement window at the view's resolution
   double min_score = 0.35;         // normalized correlation of the descriptors
   double min_peak_ratio = 1.05;    // best / second-best score outside the peak
-  double mutual_tolerance_px = 2.0;  // reverse match must return within this distance
-  double min_render_coverage = 0.5;  // fraction of the template with rendered points
-  double render_fill_sigma_px = 2.0;  // normalized-convolution smoothing of the sparse render
+  double mutual_tolerance_px = 1.5;  // reverse coarse match must return within this distance
+  double min_render_coverage = 0.5;  // fraction of the template with rendered (or gap-filled) points
+  // Render clean-up against scan-line artefacts: vertical gaps between laser rings up to this size
+  // are interpolated along the column (same surface) before any gradient is taken, and the
+  // intensity is smoothed vertically by ring_blur_sigma_px so per-laser intensity offsets do not
+  // read as horizontal edges.
+  int max_ring_gap_px = 14;
+  double ring_blur_sigma_px = 2.0;
+  double render_fill_sigma_px = 1.5;  // normalized convolution for the remaining (small) holes
+  // Depth discontinuities (exact in the render, image edges in the query): |d log(depth)/dpx|
+  // above depth_edge_threshold starts to count, fully at twice that; weight vs intensity edges.
+  double depth_edge_threshold = 0.05;
+  double depth_edge_weight = 1.0;
+  // Keypoints need 2D structure: smallest / largest eigenvalue of the render field's structure
+  // tensor over the patch (rejects straight lines, where the match slides along the line).
+  double min_cornerness = 0.12;
   void Check() const;
 };
 
@@ -50,6 +67,14 @@ struct MatcherOptions {
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
 
+// What a matcher computes from the query alone (descriptor fields, pyramids), once per query and
+// reused for every rendered view of the same size. Matchers derive their own.
+class PreparedQuery {
+ public:
+  virtual ~PreparedQuery() = default;
+  cv::Mat gray;  // the query image as given to Prepare
+};
+
 class Matcher {
  public:
   virtual ~Matcher() = default;
@@ -57,6 +82,11 @@ class Matcher {
   // query_gray: CV_8U or CV_32F single channel, the size of view.camera. Matches are one-to-one.
   virtual std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat& query_gray,
                                    const MatchRequest& request) const = 0;
+  // Per-query work done once. Default: keeps the image only.
+  virtual std::shared_ptr<const PreparedQuery> Prepare(const cv::Mat& query_gray) const;
+  // Same as FindMatches with a query from this matcher's Prepare. Default: FindMatches(query.gray).
+  virtual std::vector<Match> FindMatchesPrepared(const RenderedView& view, const PreparedQuery& query,
+                                                 const MatchRequest& request) const;
 };
 
 // Throws std::invalid_argument for an unknown type or bad options.

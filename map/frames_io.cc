@@ -1,5 +1,7 @@
 #include "map/frames_io.h"
 
+#include "map/atomic_file.h"
+
 #include <yaml-cpp/yaml.h>
 
 #include <Eigen/SVD>
@@ -54,23 +56,6 @@ json ReadJson(const std::string& path) {
     return json::parse(ReadText(path));
   } catch (const json::exception& e) {
     Fail(path, std::string("invalid JSON: ") + e.what());
-  }
-}
-
-// Writes `text` to `path` through a temporary file and a rename.
-void WriteTextAtomic(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) Fail(tmp, "cannot open for writing");
-    out << text;
-    if (!out.flush()) Fail(tmp, "write error");
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    fs::remove(tmp, ec);
-    Fail(path, "cannot rename the temporary file into place");
   }
 }
 
@@ -1108,7 +1093,7 @@ void WriteFramesJson(const std::string& path, const std::vector<Frame>& frames) 
     list.push_back(FrameJson(f, dir));
   }
   const json j = {{"format", kFramesFormat}, {"version", kFramesVersion}, {"frames", list}};
-  WriteTextAtomic(path, j.dump(2) + "\n");
+  WriteFileAtomic(path, j.dump(2) + "\n");
 }
 
 }  // namespace camreloc

@@ -1,5 +1,7 @@
 #include "map/georeference.h"
 
+#include "map/atomic_file.h"
+
 #include <unistd.h>
 #include <yaml-cpp/yaml.h>
 
@@ -98,23 +100,6 @@ std::string FormatProjectorInfo(const ProjectorInfo& info) {
       << "  longitude: " << info.origin_longitude_deg << "\n"
       << "  altitude: " << info.origin_altitude_m << "\n";
   return out.str();
-}
-
-// Atomic replace: write a sibling temporary file, then rename over `path`.
-void WriteFileAtomic(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp-" + std::to_string(::getpid());
-  {
-    std::ofstream out(tmp, std::ios::trunc);
-    out << text;
-    out.flush();
-    if (!out) throw std::runtime_error(tmp + ": cannot write");
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    std::filesystem::remove(tmp);
-    throw std::runtime_error(path + ": cannot rename temporary file: " + ec.message());
-  }
 }
 
 double WrapAngleRad(double a) { return std::atan2(std::sin(a), std::cos(a)); }

@@ -1,5 +1,7 @@
 #include "map/scan_io.h"
 
+#include "map/atomic_file.h"
+
 #include <pcl/PCLPointCloud2.h>
 #include <pcl/io/lzf.h>
 #include <pcl/io/ply_io.h>
@@ -545,22 +547,9 @@ void WritePcdBinary(const std::string& path, const PointCloud& cloud) {
     data[4 * i + 2] = cloud.points[i].z();
     data[4 * i + 3] = cloud.intensity[i];
   }
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) Fail(tmp, "cannot open for writing");
-    const std::string h = header.str();
-    out.write(h.data(), static_cast<std::streamsize>(h.size()));
-    out.write(reinterpret_cast<const char*>(data.data()),
-              static_cast<std::streamsize>(data.size() * sizeof(float)));
-    if (!out.flush()) Fail(tmp, "write error");
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) {
-    fs::remove(tmp, ec);
-    Fail(path, "cannot rename the temporary file into place");
-  }
+  std::string bytes = header.str();
+  bytes.append(reinterpret_cast<const char*>(data.data()), data.size() * sizeof(float));
+  WriteFileAtomic(path, bytes);
 }
 
 }  // namespace camreloc

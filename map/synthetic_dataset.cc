@@ -25,12 +25,16 @@ using Eigen::Vector3d;
 using json = nlohmann::json;
 
 constexpr double kDegToRad = M_PI / 180.0;
-constexpr double kFramePeriodS = 0.1;  // 10 Hz
+constexpr double kFramePeriodS = 0.1;      // 10 Hz
 constexpr double kStereoBaselineM = 0.54;  // P1 / P3 only; no right images are rendered
 
 // Random streams of the dataset, each keyed further by frame / query index.
-enum Stream : std::uint64_t { kLidarStream = 0x11, kImageStream = 0x22, kQueryStream = 0x33,
-                              kWobbleStream = 0x44 };
+enum Stream : std::uint64_t {
+  kLidarStream = 0x11,
+  kImageStream = 0x22,
+  kQueryStream = 0x33,
+  kWobbleStream = 0x44
+};
 
 double Elapsed(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
@@ -80,7 +84,8 @@ std::vector<Piece> PlanPath(const TrajectoryOptions& t, double block_m, double n
   auto add_line = [&](const Vector2d& to) {
     const double l = (to - pos).dot(dir);
     if (l < -1e-9) {
-      throw std::invalid_argument("trajectory.turn_radius_m too large for start_before_intersection_m / the block size");
+      throw std::invalid_argument(
+          "trajectory.turn_radius_m too large for start_before_intersection_m / the block size");
     }
     pieces.push_back({pos, std::atan2(dir.y(), dir.x()), std::max(l, 0.0), 0.0});
     pos = to, length += l;
@@ -94,14 +99,15 @@ std::vector<Piece> PlanPath(const TrajectoryOptions& t, double block_m, double n
     const Vector2d next(-side * dir.y(), side * dir.x());
     const Vector2d corner = intersection + t.lane_offset_m * (right_of(dir) + right_of(next));
     add_line(corner - t.turn_radius_m * dir);
-    pieces.push_back({pos, std::atan2(dir.y(), dir.x()), 0.5 * M_PI * t.turn_radius_m,
-                      side / t.turn_radius_m});
+    pieces.push_back(
+        {pos, std::atan2(dir.y(), dir.x()), 0.5 * M_PI * t.turn_radius_m, side / t.turn_radius_m});
     pos = corner + t.turn_radius_m * next;
     length += 0.5 * M_PI * t.turn_radius_m;
     dir = next;
     intersection += block_m * dir;
   }
-  pieces.push_back({pos, std::atan2(dir.y(), dir.x()), std::max(0.0, needed_m - length) + 1.0, 0.0});
+  pieces.push_back(
+      {pos, std::atan2(dir.y(), dir.x()), std::max(0.0, needed_m - length) + 1.0, 0.0});
   return pieces;
 }
 
@@ -152,8 +158,8 @@ std::vector<Isometry3d> PlaceQueries(const SyntheticDatasetOptions& o) {
     Isometry3d T = Isometry3d::Identity();
     const Vector2d xy = s.p + q.lateral_offset_m * left;
     T.translation() = Vector3d(xy.x(), xy.y(), q.height_m);
-    T.linear() = Rz(s.heading + q.yaw_deg * kDegToRad) * Ry(q.pitch_deg * kDegToRad) *
-                 BodyFromCamRotation();
+    T.linear() =
+        Rz(s.heading + q.yaw_deg * kDegToRad) * Ry(q.pitch_deg * kDegToRad) * BodyFromCamRotation();
     poses.push_back(T);
   }
   return poses;
@@ -343,8 +349,14 @@ void ReadIntrinsics(Fields& f, Camera* c) {
 }
 
 json IntrinsicsJson(const Camera& c) {
-  return {{"model", ToString(c.model)}, {"width", c.width}, {"height", c.height},
-          {"fx", c.fx},   {"fy", c.fy},   {"cx", c.cx},   {"cy", c.cy}, {"dist", c.dist}};
+  return {{"model", ToString(c.model)},
+          {"width", c.width},
+          {"height", c.height},
+          {"fx", c.fx},
+          {"fy", c.fy},
+          {"cx", c.cx},
+          {"cy", c.cy},
+          {"dist", c.dist}};
 }
 
 void ReadCamera(const json& j, const std::string& src, SyntheticDatasetOptions* o) {
@@ -413,8 +425,9 @@ QueryCameraSpec ReadQuery(const json& j, const std::string& path, const std::str
 }
 
 json QueryJson(const QueryCameraSpec& q) {
-  json j = {{"name", q.name},         {"frame", q.frame},  {"lateral_offset_m", q.lateral_offset_m},
-            {"height_m", q.height_m}, {"yaw_deg", q.yaw_deg}, {"pitch_deg", q.pitch_deg}};
+  json j = {
+      {"name", q.name},         {"frame", q.frame},     {"lateral_offset_m", q.lateral_offset_m},
+      {"height_m", q.height_m}, {"yaw_deg", q.yaw_deg}, {"pitch_deg", q.pitch_deg}};
   if (q.camera) j["camera"] = IntrinsicsJson(*q.camera);
   return j;
 }
@@ -497,8 +510,8 @@ json Matrix44Json(const Isometry3d& T) {
   return rows;
 }
 
-const char* const kOutputFolders[] = {"velodyne", "velodyne_material", "image_2",
-                                      "image_2_material", "image_2_depth", "queries"};
+const char* const kOutputFolders[] = {"velodyne",         "velodyne_material", "image_2",
+                                      "image_2_material", "image_2_depth",     "queries"};
 
 // Makes out_dir ready: created, or an earlier synth output whose folders are cleared.
 void PrepareOutputDir(const fs::path& dir) {
@@ -638,7 +651,8 @@ void SyntheticDatasetOptions::Check() const {
         "use radtan)");
   }
   if (!cam_in_lidar_m.allFinite()) throw std::invalid_argument("camera.cam_in_lidar_m not finite");
-  if (!(std::abs(cam_pitch_deg) < 60.0)) throw std::invalid_argument("camera.pitch_deg must be in (-60, 60)");
+  if (!(std::abs(cam_pitch_deg) < 60.0))
+    throw std::invalid_argument("camera.pitch_deg must be in (-60, 60)");
   if (num_threads < 1) throw std::invalid_argument("num_threads must be >= 1");
   std::set<std::string> names;
   for (std::size_t i = 0; i < queries.size(); ++i) {
@@ -726,20 +740,21 @@ SyntheticWorld::SyntheticWorld(const SyntheticDatasetOptions& options)
       world_from_query_cam_(PlaceQueries(options_)),
       cam_from_lidar_(CamFromLidar(options_)),
       world_from_map_(world_from_lidar_.front() * cam_from_lidar_.inverse()),
-      scene_(SyntheticScene::Generate(options_.scene, options_.seed,
-                                      SceneRegion(options_, world_from_lidar_,
-                                                  world_from_query_cam_))) {}
+      scene_(SyntheticScene::Generate(
+          options_.scene, options_.seed,
+          SceneRegion(options_, world_from_lidar_, world_from_query_cam_))) {}
 
 double SyntheticWorld::path_length_m() const {
   return (num_frames() - 1) * options_.trajectory.scan_spacing_m;
 }
 
 Isometry3d SyntheticWorld::map_from_lidar(int frame) const {
-  return world_from_map_.inverse() * world_from_lidar_.at(frame);
+  return map_from_cam(frame) * cam_from_lidar_;
 }
 
 Isometry3d SyntheticWorld::map_from_cam(int frame) const {
-  return map_from_lidar(frame) * cam_from_lidar_.inverse();
+  if (frame == 0) return Isometry3d::Identity();  // exact, not up to rounding
+  return world_from_map_.inverse() * world_from_lidar_.at(frame) * cam_from_lidar_.inverse();
 }
 
 Isometry3d SyntheticWorld::query_cam_from_map(int query) const {
@@ -765,10 +780,9 @@ SimulatedImage SyntheticWorld::Image(int frame) const {
 }
 
 SimulatedImage SyntheticWorld::QueryImage(int query) const {
-  return RenderCameraImage(options_.photometry, query_camera(query), scene_,
-                           world_from_query_cam_.at(query),
-                           HashCombine(HashCombine(options_.seed, kQueryStream), query),
-                           options_.num_threads);
+  return RenderCameraImage(
+      options_.photometry, query_camera(query), scene_, world_from_query_cam_.at(query),
+      HashCombine(HashCombine(options_.seed, kQueryStream), query), options_.num_threads);
 }
 
 SyntheticDatasetSummary WriteSyntheticDataset(const SyntheticDatasetOptions& options,

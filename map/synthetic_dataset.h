@@ -23,14 +23,14 @@ namespace camreloc {
 // and takes the listed turns at successive intersections (then drives straight on).
 struct TrajectoryOptions {
   int num_scans = 100;
-  double scan_spacing_m = 1.0;               // path length between scans (10 Hz at 36 km/h)
+  double scan_spacing_m = 1.0;                // path length between scans (10 Hz at 36 km/h)
   double start_before_intersection_m = 30.0;  // first intersection is at world (0, 0)
-  std::string turns = "L";                   // one of L (left), R (right), S (straight) each
+  std::string turns = "L";                    // one of L (left), R (right), S (straight) each
   double turn_radius_m = 8.0;
   double lane_offset_m = 1.75;  // right of the street centre line
   double lidar_height_m = 1.73;
-  double wobble_deg = 0.3;      // amplitude of the smooth pitch / roll of the vehicle body
-  void Check() const;           // throws std::invalid_argument ("trajectory.<field>")
+  double wobble_deg = 0.3;  // amplitude of the smooth pitch / roll of the vehicle body
+  void Check() const;       // throws std::invalid_argument ("trajectory.<field>")
 };
 
 // An extra camera off the mapping trajectory, e.g. a lateral offset or a pole-mounted camera.

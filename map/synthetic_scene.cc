@@ -72,8 +72,8 @@ float ValueNoise(double x, double y, std::uint64_t seed) {
   const double fx = std::floor(x), fy = std::floor(y);
   const auto ix = static_cast<std::int64_t>(fx), iy = static_cast<std::int64_t>(fy);
   auto lattice = [&](std::int64_t i, std::int64_t j) {
-    return HashUniform(HashCombine(seed, HashCombine(static_cast<std::uint64_t>(i),
-                                                     static_cast<std::uint64_t>(j))));
+    return HashUniform(HashCombine(
+        seed, HashCombine(static_cast<std::uint64_t>(i), static_cast<std::uint64_t>(j))));
   };
   double sx = x - fx, sy = y - fy;
   sx = sx * sx * (3.0 - 2.0 * sx);
@@ -115,6 +115,44 @@ void FaceCoords(const Primitive& b, int face, const Vector3d& p, double* u, doub
 }
 
 double PositiveMod(double a, double m) { return a - m * std::floor(a / m); }
+
+// Visible albedo factor of paving tiles: dark joints, per-tile brightness.
+float TileScale(const Vector2d& uv, std::uint64_t seed) {
+  constexpr double kTile = 0.5;
+  if (PositiveMod(uv.x(), kTile) < 0.02 || PositiveMod(uv.y(), kTile) < 0.02) return 0.55f;
+  const auto ti = static_cast<std::uint64_t>(std::floor(uv.x() / kTile) + 1e6);
+  const auto tj = static_cast<std::uint64_t>(std::floor(uv.y() / kTile) + 1e6);
+  return 0.85f + 0.3f * static_cast<float>(HashUniform(HashCombine(seed, ti * 1000003u + tj)));
+}
+
+// Running-bond bricks (0.25 x 0.075 m) with light mortar joints.
+Vector3f BrickAlbedo(const Vector2d& uv, const Vector3f& brick, std::uint64_t seed) {
+  constexpr double kHeight = 0.075, kWidth = 0.25, kJoint = 0.012;
+  const double row = std::floor(uv.y() / kHeight);
+  const double shifted = uv.x() + (PositiveMod(row, 2.0) > 0.5 ? 0.5 * kWidth : 0.0);
+  if (PositiveMod(uv.y(), kHeight) < kJoint || PositiveMod(shifted, kWidth) < kJoint) {
+    return Vector3f(0.45f, 0.43f, 0.40f);
+  }
+  const auto key = static_cast<std::uint64_t>(row + 1e6) * 1000003u +
+                   static_cast<std::uint64_t>(std::floor(shifted / kWidth) + 1e6);
+  return brick * (0.75f + 0.5f * static_cast<float>(HashUniform(HashCombine(seed, key))));
+}
+
+// Printed sign face at plate coordinates q in [-1, 1]^2: coloured rim, white field, black symbol.
+Vector3f SignAlbedo(const SignDetail& sign, const Vector2d& q) {
+  if (q.norm() > 0.72) return sign.color;
+  bool symbol = false;
+  if (sign.symbol == 1) symbol = std::abs(q.y()) < 0.18 && std::abs(q.x()) < 0.55;
+  if (sign.symbol == 2) {
+    symbol = q.y() > -0.4 && q.y() < 0.5 && std::abs(q.x()) < 0.5 * (0.5 - q.y());
+  }
+  return symbol ? Vector3f::Constant(0.03f) : Vector3f(0.8f, 0.8f, 0.78f);
+}
+
+// A row of dark glyphs across the middle of a licence plate (q: metres from its centre).
+bool PlateGlyph(const Vector2d& q) {
+  return std::abs(q.y()) < 0.035 && std::abs(q.x()) < 0.2 && PositiveMod(q.x() * 20.0, 1.0) < 0.6;
+}
 
 // ------------------------------------------------------------------ ray / primitive tests
 
@@ -200,12 +238,14 @@ bool IntersectSphere(const Primitive& s, const Vector3d& o, const Vector3d& d, d
 }
 
 bool IntersectPrimitive(const Primitive& p, const Vector3d& o, const Vector3d& d,
-                        const Vector3d& inv_d, double t_min, double t_max, double* t,
-                        Vector3d* n) {
+                        const Vector3d& inv_d, double t_min, double t_max, double* t, Vector3d* n) {
   switch (p.kind) {
-    case Primitive::Kind::kBox: return IntersectBox(p, o, inv_d, t_min, t_max, t, n);
-    case Primitive::Kind::kCylinder: return IntersectCylinder(p, o, d, t_min, t_max, t, n);
-    case Primitive::Kind::kSphere: return IntersectSphere(p, o, d, t_min, t_max, t, n);
+    case Primitive::Kind::kBox:
+      return IntersectBox(p, o, inv_d, t_min, t_max, t, n);
+    case Primitive::Kind::kCylinder:
+      return IntersectCylinder(p, o, d, t_min, t_max, t, n);
+    case Primitive::Kind::kSphere:
+      return IntersectSphere(p, o, d, t_min, t_max, t, n);
   }
   return false;
 }
@@ -223,7 +263,8 @@ double DistanceToPrimitive(const Primitive& p, const Vector3d& x) {
       if (dr > 0.0 || dz > 0.0) return std::hypot(std::max(dr, 0.0), std::max(dz, 0.0));
       return std::min(-dr, -dz);
     }
-    case Primitive::Kind::kSphere: return std::abs((x - p.lo).norm() - p.radius);
+    case Primitive::Kind::kSphere:
+      return std::abs((x - p.lo).norm() - p.radius);
   }
   return kInf;
 }
@@ -275,9 +316,9 @@ Primitive MakeSphere(const Vector3d& c, double r, MaterialId m) {
 // One side of a block, as a kerb line with an inward direction. Positions along the side are
 // `along` in [begin, end]; `Point(along, inward)` gives world xy.
 struct BlockSide {
-  int axis;         // 0: the side runs along x, 1: along y
-  double line;      // kerb coordinate on the other axis
-  double inward;    // +1 / -1: direction into the block on the other axis
+  int axis;       // 0: the side runs along x, 1: along y
+  double line;    // kerb coordinate on the other axis
+  double inward;  // +1 / -1: direction into the block on the other axis
   double begin, end;
   int facade_face;  // face index of a building facing this street
 
@@ -294,8 +335,10 @@ struct BlockSide {
 std::vector<BlockSide> BlockSides(const SyntheticSceneOptions& o, int i, int j) {
   const double hw = 0.5 * o.road_width_m, P = o.block_size_m;
   const double x0 = i * P + hw, x1 = (i + 1) * P - hw, y0 = j * P + hw, y1 = (j + 1) * P - hw;
-  return {{0, y0, +1.0, x0, x1, 2}, {0, y1, -1.0, x0, x1, 3},
-          {1, x0, +1.0, y0, y1, 0}, {1, x1, -1.0, y0, y1, 1}};
+  return {{0, y0, +1.0, x0, x1, 2},
+          {0, y1, -1.0, x0, x1, 3},
+          {1, x0, +1.0, y0, y1, 0},
+          {1, x1, -1.0, y0, y1, 1}};
 }
 
 Vector3f FacadeTint(Rng& rng) {
@@ -310,10 +353,9 @@ void AddBuilding(SyntheticScene& scene, Rng& rng, const SyntheticSceneOptions& o
   const double depth = rng.Uniform(o.building_depth_min_m, o.building_depth_max_m);
   const double height = rng.Uniform(o.building_height_min_m, o.building_height_max_m);
   const auto [lo, hi] = side.Rect(a0, a1, in0, in0 + depth);
-  static const MaterialId kFacadeMaterials[] = {MaterialId::kBrickFacade,
-                                                MaterialId::kPlasterFacade,
-                                                MaterialId::kConcreteFacade,
-                                                MaterialId::kDarkCladding};
+  static const MaterialId kFacadeMaterials[] = {
+      MaterialId::kBrickFacade, MaterialId::kPlasterFacade, MaterialId::kConcreteFacade,
+      MaterialId::kDarkCladding};
   Primitive b = MakeBox(Vector3d(lo.x(), lo.y(), o.kerb_height_m),
                         Vector3d(hi.x(), hi.y(), o.kerb_height_m + height),
                         kFacadeMaterials[rng.Int(4)], SurfacePattern::kFacade);
@@ -367,7 +409,8 @@ void AddTree(SyntheticScene& scene, Rng& rng, const SyntheticSceneOptions& o, co
 void AddStreetlight(SyntheticScene& scene, const SyntheticSceneOptions& o, const BlockSide& side,
                     double along) {
   const double z0 = o.kerb_height_m, h = 7.0;
-  scene.AddPrimitive(MakeCylinder(side.Point(along, 0.5), 0.09, z0, z0 + h, MaterialId::kPoleMetal));
+  scene.AddPrimitive(
+      MakeCylinder(side.Point(along, 0.5), 0.09, z0, z0 + h, MaterialId::kPoleMetal));
   const auto [alo, ahi] = side.Rect(along - 0.05, along + 0.05, -1.6, 0.5);
   scene.AddPrimitive(MakeBox(Vector3d(alo.x(), alo.y(), z0 + h - 0.2),
                              Vector3d(ahi.x(), ahi.y(), z0 + h - 0.1), MaterialId::kPoleMetal));
@@ -377,14 +420,14 @@ void AddStreetlight(SyntheticScene& scene, const SyntheticSceneOptions& o, const
 }
 
 // A sign at a block corner facing the traffic that approaches the intersection on its right.
-void AddSign(SyntheticScene& scene, Rng& rng, const SyntheticSceneOptions& o,
-             const Vector2d& post, int front_face) {
+void AddSign(SyntheticScene& scene, Rng& rng, const SyntheticSceneOptions& o, const Vector2d& post,
+             int front_face) {
   const double z0 = o.kerb_height_m;
   scene.AddPrimitive(MakeCylinder(post, 0.035, z0, z0 + 2.75, MaterialId::kPoleMetal));
   SignDetail s;
   s.front_face = front_face;
-  static const Vector3f kColors[] = {{0.55f, 0.03f, 0.03f}, {0.03f, 0.12f, 0.45f},
-                                     {0.65f, 0.50f, 0.02f}};
+  static const Vector3f kColors[] = {
+      {0.55f, 0.03f, 0.03f}, {0.03f, 0.12f, 0.45f}, {0.65f, 0.50f, 0.02f}};
   s.color = kColors[rng.Int(3)];
   s.symbol = rng.Int(3);
   const bool normal_x = front_face <= 1;
@@ -401,10 +444,9 @@ void AddSign(SyntheticScene& scene, Rng& rng, const SyntheticSceneOptions& o,
 // A parked car of length len centred at `along` in the parking strip of `side`'s street.
 void AddCar(SyntheticScene& scene, Rng& rng, const SyntheticSceneOptions& o, const BlockSide& side,
             double along, double len) {
-  static const Vector3f kPaints[] = {{0.75f, 0.75f, 0.75f}, {0.03f, 0.03f, 0.035f},
-                                     {0.40f, 0.41f, 0.43f}, {0.50f, 0.04f, 0.04f},
-                                     {0.04f, 0.08f, 0.35f}, {0.12f, 0.12f, 0.13f},
-                                     {0.35f, 0.30f, 0.20f}};
+  static const Vector3f kPaints[] = {
+      {0.75f, 0.75f, 0.75f}, {0.03f, 0.03f, 0.035f}, {0.40f, 0.41f, 0.43f}, {0.50f, 0.04f, 0.04f},
+      {0.04f, 0.08f, 0.35f}, {0.12f, 0.12f, 0.13f},  {0.35f, 0.30f, 0.20f}};
   const Vector3f paint = kPaints[rng.Int(7)];
   const float nir = static_cast<float>(rng.Uniform(0.12, 0.7));  // independent of the colour
   const double c_in = -1.1;  // centre 0.2 m from the kerb, in the road
@@ -471,10 +513,9 @@ void AddBlock(SyntheticScene& scene, Rng& rng, const SyntheticSceneOptions& o, i
     AddSideFurniture(scene, rng, o, side);
   }
   // Corner signs (see AddSign): SW faces +x, SE +y, NE -x, NW -y.
-  const Vector2d corners[4] = {sides[0].Point(sides[0].begin + 1.0, 1.0),
-                               sides[0].Point(sides[0].end - 1.0, 1.0),
-                               sides[1].Point(sides[1].end - 1.0, 1.0),
-                               sides[1].Point(sides[1].begin + 1.0, 1.0)};
+  const Vector2d corners[4] = {
+      sides[0].Point(sides[0].begin + 1.0, 1.0), sides[0].Point(sides[0].end - 1.0, 1.0),
+      sides[1].Point(sides[1].end - 1.0, 1.0), sides[1].Point(sides[1].begin + 1.0, 1.0)};
   const int faces[4] = {1, 3, 0, 2};
   for (int c = 0; c < 4; ++c) {
     if (rng.Bernoulli(o.sign_probability)) AddSign(scene, rng, o, corners[c], faces[c]);
@@ -523,7 +564,8 @@ void SyntheticSceneOptions::Check() const {
   positive(building_width_min_m, "building_width_min_m");
   positive(building_depth_min_m, "building_depth_min_m");
   if (lane_width_m > 0.5 * road_width_m - 2.0) {
-    throw std::invalid_argument("scene.lane_width_m leaves no parking strip (needs <= road_width_m / 2 - 2)");
+    throw std::invalid_argument(
+        "scene.lane_width_m leaves no parking strip (needs <= road_width_m / 2 - 2)");
   }
   if (block_size_m < road_width_m + 2.0 * (sidewalk_width_m + building_depth_max_m) + 4.0 ||
       block_size_m < road_width_m + 2.0 * 12.0) {
@@ -540,8 +582,9 @@ void SyntheticSceneOptions::Check() const {
     throw std::invalid_argument("scene.building_depth_max_m < building_depth_min_m");
   }
   if (building_gap_max_m < 0 || tree_spacing_m < 0 || streetlight_spacing_m < 0) {
-    throw std::invalid_argument("scene: building_gap_max_m / tree_spacing_m / "
-                                "streetlight_spacing_m must be >= 0");
+    throw std::invalid_argument(
+        "scene: building_gap_max_m / tree_spacing_m / "
+        "streetlight_spacing_m must be >= 0");
   }
   if ((tree_spacing_m > 0 && tree_spacing_m < 2.0) ||
       (streetlight_spacing_m > 0 && streetlight_spacing_m < 2.0)) {
@@ -573,8 +616,8 @@ SyntheticScene SyntheticScene::Generate(const SyntheticSceneOptions& options, st
   for (int j = j0; j <= j1; ++j) {
     for (int i = i0; i <= i1; ++i) {
       // Each block has its own generator, so a block does not change when the region grows.
-      Rng rng(HashCombine(seed, HashCombine(static_cast<std::uint64_t>(i) * 7919u,
-                                            static_cast<std::uint64_t>(j))));
+      Rng rng(HashCombine(
+          seed, HashCombine(static_cast<std::uint64_t>(i) * 7919u, static_cast<std::uint64_t>(j))));
       AddBlock(scene, rng, options, i, j);
     }
   }
@@ -586,7 +629,8 @@ int SyntheticScene::AddPrimitive(const Primitive& primitive) {
   if (primitive.kind != Primitive::Kind::kBox && !(primitive.radius > 0.0)) {
     throw std::invalid_argument("SyntheticScene::AddPrimitive: radius must be positive");
   }
-  if (primitive.kind == Primitive::Kind::kBox && !(primitive.lo.array() < primitive.hi.array()).all()) {
+  if (primitive.kind == Primitive::Kind::kBox &&
+      !(primitive.lo.array() < primitive.hi.array()).all()) {
     throw std::invalid_argument("SyntheticScene::AddPrimitive: box needs lo < hi");
   }
   primitives_.push_back(primitive);
@@ -623,10 +667,14 @@ void SyntheticScene::BuildIndex() {
   cell_top_.assign(cells.size(), 0.0f);
   for (int k = 0; k < static_cast<int>(primitives_.size()); ++k) {
     const Eigen::AlignedBox3d b = Bounds(primitives_[k]);
-    const int ia = std::clamp(static_cast<int>((b.min().x() - grid_origin_.x()) / cell_m_), 0, nx_ - 1);
-    const int ib = std::clamp(static_cast<int>((b.max().x() - grid_origin_.x()) / cell_m_), 0, nx_ - 1);
-    const int ja = std::clamp(static_cast<int>((b.min().y() - grid_origin_.y()) / cell_m_), 0, ny_ - 1);
-    const int jb = std::clamp(static_cast<int>((b.max().y() - grid_origin_.y()) / cell_m_), 0, ny_ - 1);
+    const int ia =
+        std::clamp(static_cast<int>((b.min().x() - grid_origin_.x()) / cell_m_), 0, nx_ - 1);
+    const int ib =
+        std::clamp(static_cast<int>((b.max().x() - grid_origin_.x()) / cell_m_), 0, nx_ - 1);
+    const int ja =
+        std::clamp(static_cast<int>((b.min().y() - grid_origin_.y()) / cell_m_), 0, ny_ - 1);
+    const int jb =
+        std::clamp(static_cast<int>((b.max().y() - grid_origin_.y()) / cell_m_), 0, ny_ - 1);
     for (int j = ja; j <= jb; ++j) {
       for (int i = ia; i <= ib; ++i) {
         const std::size_t c = static_cast<std::size_t>(j) * nx_ + i;
@@ -642,81 +690,90 @@ void SyntheticScene::BuildIndex() {
   }
 }
 
-// 2D DDA through the grid cells (Amanatides & Woo 1987), testing each cell's primitives, with the
-// ground plane and the scene's top as bounds on the ray.
-template <bool kAnyHit>
-bool SyntheticScene::Traverse(const Vector3d& o, const Vector3d& d, double t_min, double t_max,
-                              RayHit* hit) const {
-  if (!indexed_) throw std::logic_error("SyntheticScene: BuildIndex() not called");
-  double best = t_max;
-  int best_prim = -2;
-  Vector3d best_n = Vector3d::UnitZ();
-  if (d.z() < 0.0) {
-    const double tg = -o.z() / d.z();
-    if (tg > t_min && tg <= best) {
-      if (kAnyHit) return true;
-      best = tg, best_prim = -1;
-    }
-  }
-  double t_end = best;
-  if (d.z() > 0.0) t_end = std::min(t_end, (max_height_m_ - o.z()) / d.z());
-  else if (o.z() > max_height_m_) t_end = -kInf;
-  // Clip to the grid rectangle in xy.
-  double t0 = t_min, t1 = t_end;
-  for (int k = 0; k < 2 && t0 <= t1; ++k) {
+bool SyntheticScene::ClipToGrid(const Vector3d& o, const Vector3d& d, double* t0,
+                                double* t1) const {
+  for (int k = 0; k < 2 && *t0 <= *t1; ++k) {
     const double lo = grid_origin_[k], hi = lo + (k == 0 ? nx_ : ny_) * cell_m_;
     if (std::abs(d[k]) < 1e-15) {
-      if (o[k] < lo || o[k] > hi) t1 = -kInf;
+      if (o[k] < lo || o[k] > hi) return false;
       continue;
     }
     double ta = (lo - o[k]) / d[k], tb = (hi - o[k]) / d[k];
     if (ta > tb) std::swap(ta, tb);
-    t0 = std::max(t0, ta);
-    t1 = std::min(t1, tb);
+    *t0 = std::max(*t0, ta);
+    *t1 = std::min(*t1, tb);
   }
-  if (nx_ > 0 && t0 <= t1) {
-    const Vector3d inv_d = d.cwiseInverse();
-    const Vector3d entry = o + t0 * d;
-    int ci = std::clamp(static_cast<int>((entry.x() - grid_origin_.x()) / cell_m_), 0, nx_ - 1);
-    int cj = std::clamp(static_cast<int>((entry.y() - grid_origin_.y()) / cell_m_), 0, ny_ - 1);
-    const int si = d.x() > 0 ? 1 : -1, sj = d.y() > 0 ? 1 : -1;
-    auto next_t = [&](int k, int c, int s) {
-      if (std::abs(d[k]) < 1e-15) return kInf;
-      const double edge = grid_origin_[k] + (c + (s > 0 ? 1 : 0)) * cell_m_;
-      return (edge - o[k]) / d[k];
-    };
-    double tx = next_t(0, ci, si), ty = next_t(1, cj, sj);
-    const double dtx = std::abs(cell_m_ / d.x()), dty = std::abs(cell_m_ / d.y());
-    double t_enter = t0;
-    while (true) {
-      const double t_exit = std::min({tx, ty, t1});
-      const int c = cj * nx_ + ci;
-      const double z_low = std::min(o.z() + d.z() * t_enter, o.z() + d.z() * t_exit);
-      if (z_low <= cell_top_[c]) {
-        for (int k = cell_begin_[c]; k < cell_begin_[c + 1]; ++k) {
-          const int pi = cell_items_[k];
-          double t;
-          Vector3d n;
-          if (IntersectPrimitive(primitives_[pi], o, d, inv_d, t_min, best, &t, &n)) {
-            if (kAnyHit) return true;
-            best = t, best_prim = pi, best_n = n;
-          }
+  return nx_ > 0 && *t0 <= *t1;
+}
+
+// 2D DDA through the grid cells (Amanatides & Woo 1987) over t in [t0, t1], testing each cell's
+// primitives; cells whose tallest primitive lies below the ray's segment are skipped.
+template <bool kAnyHit>
+bool SyntheticScene::MarchGrid(const Vector3d& o, const Vector3d& d, double t_min, double t0,
+                               double t1, RayHit* best) const {
+  const Vector3d inv_d = d.cwiseInverse();
+  const Vector3d entry = o + t0 * d;
+  int ci = std::clamp(static_cast<int>((entry.x() - grid_origin_.x()) / cell_m_), 0, nx_ - 1);
+  int cj = std::clamp(static_cast<int>((entry.y() - grid_origin_.y()) / cell_m_), 0, ny_ - 1);
+  const int si = d.x() > 0 ? 1 : -1, sj = d.y() > 0 ? 1 : -1;
+  auto next_t = [&](int k, int c, int s) {
+    if (std::abs(d[k]) < 1e-15) return kInf;
+    return (grid_origin_[k] + (c + (s > 0 ? 1 : 0)) * cell_m_ - o[k]) / d[k];
+  };
+  double tx = next_t(0, ci, si), ty = next_t(1, cj, sj);
+  const double dtx = std::abs(cell_m_ / d.x()), dty = std::abs(cell_m_ / d.y());
+  double t_enter = t0;
+  bool found = false;
+  while (true) {
+    const double t_exit = std::min({tx, ty, t1});
+    const int c = cj * nx_ + ci;
+    if (std::min(o.z() + d.z() * t_enter, o.z() + d.z() * t_exit) <= cell_top_[c]) {
+      for (int k = cell_begin_[c]; k < cell_begin_[c + 1]; ++k) {
+        double t;
+        Vector3d n;
+        const int pi = cell_items_[k];
+        if (IntersectPrimitive(primitives_[pi], o, d, inv_d, t_min, best->t, &t, &n)) {
+          if (kAnyHit) return true;
+          best->t = t, best->primitive = pi, best->normal = n, found = true;
         }
       }
-      if (best <= t_exit || t_exit >= t1) break;
-      if (tx < ty) {
-        ci += si, t_enter = tx, tx += dtx;
-        if (ci < 0 || ci >= nx_) break;
-      } else {
-        cj += sj, t_enter = ty, ty += dty;
-        if (cj < 0 || cj >= ny_) break;
-      }
+    }
+    if (best->t <= t_exit || t_exit >= t1) break;
+    if (tx < ty) {
+      ci += si, t_enter = tx, tx += dtx;
+      if (ci < 0 || ci >= nx_) break;
+    } else {
+      cj += sj, t_enter = ty, ty += dty;
+      if (cj < 0 || cj >= ny_) break;
     }
   }
-  if (best_prim == -2) return false;
-  hit->t = best;
-  hit->primitive = best_prim;
-  hit->normal = best_prim == -1 ? Vector3d::UnitZ() : best_n;
+  return found;
+}
+
+// The ground plane and the scene's top bound the ray; the grid does the rest.
+template <bool kAnyHit>
+bool SyntheticScene::Traverse(const Vector3d& o, const Vector3d& d, double t_min, double t_max,
+                              RayHit* hit) const {
+  if (!indexed_) throw std::logic_error("SyntheticScene: BuildIndex() not called");
+  RayHit best;
+  best.t = t_max;
+  bool found = false;
+  if (d.z() < 0.0) {
+    const double tg = -o.z() / d.z();
+    if (tg > t_min && tg <= best.t) {
+      if (kAnyHit) return true;
+      best.t = tg, best.primitive = -1, best.normal = Vector3d::UnitZ(), found = true;
+    }
+  }
+  double t0 = t_min, t1 = best.t;
+  if (d.z() > 0.0) {
+    t1 = std::min(t1, (max_height_m_ - o.z()) / d.z());
+  } else if (o.z() > max_height_m_) {  // from above everything: start where the ray comes down
+    t0 = d.z() < 0.0 ? std::max(t0, (max_height_m_ - o.z()) / d.z()) : kInf;
+  }
+  if (ClipToGrid(o, d, &t0, &t1)) found = MarchGrid<kAnyHit>(o, d, t_min, t0, t1, &best) || found;
+  if (kAnyHit || !found) return found;
+  *hit = best;
   return true;
 }
 
@@ -769,8 +826,9 @@ MaterialId SyntheticScene::RoadSurface(double x, double y) const {
   }
   {  // repair patches: one candidate rectangle per 8 m cell
     const double cx = std::floor(x / 8.0), cy = std::floor(y / 8.0);
-    const std::uint64_t h = HashCombine(s + 1, HashCombine(static_cast<std::uint64_t>(cx) + 3,
-                                                           static_cast<std::uint64_t>(cy) * 17 + 5));
+    const std::uint64_t h = HashCombine(
+        s + 1,
+        HashCombine(static_cast<std::uint64_t>(cx) + 3, static_cast<std::uint64_t>(cy) * 17 + 5));
     if (HashUniform(h) < options_.patch_probability) {
       const double px = 8.0 * cx + 1.0 + 3.0 * HashUniform(h + 1);
       const double py = 8.0 * cy + 1.0 + 3.0 * HashUniform(h + 2);
@@ -807,18 +865,20 @@ MaterialId SyntheticScene::PatternMaterial(const Primitive& prim, const Vector3d
                                            const Vector3d& n) const {
   const int face = FaceIndex(n);
   switch (prim.pattern) {
-    case SurfacePattern::kUniform: return prim.material;
+    case SurfacePattern::kUniform:
+      return prim.material;
     case SurfacePattern::kPlinth: {
       if (face != 5) return MaterialId::kKerb;
-      const double edge = std::min({p.x() - prim.lo.x(), prim.hi.x() - p.x(), p.y() - prim.lo.y(),
-                                    prim.hi.y() - p.y()});
+      const double edge = std::min(
+          {p.x() - prim.lo.x(), prim.hi.x() - p.x(), p.y() - prim.lo.y(), prim.hi.y() - p.y()});
       return edge < options_.sidewalk_width_m ? MaterialId::kSidewalk : MaterialId::kGrass;
     }
     case SurfacePattern::kCarCabin:
       return face == 5 ? prim.material : MaterialId::kCarGlass;
     case SurfacePattern::kSign:
       return face == signs_[prim.detail].front_face ? MaterialId::kSignFace : prim.material;
-    case SurfacePattern::kFacade: break;
+    case SurfacePattern::kFacade:
+      break;
   }
   if (face >= 4) return MaterialId::kRoof;
   const FacadeDetail& f = facades_[prim.detail];
@@ -853,10 +913,12 @@ MaterialId SyntheticScene::PatternMaterial(const Primitive& prim, const Vector3d
 void SyntheticScene::ApplyTexture(const Primitive* prim, const Vector3d& p, const Vector3d& n,
                                   SurfaceSample* s) const {
   const Vector2d uv = TexCoords(p, n);
+  const Vector3d center = prim ? Vector3d(0.5 * (prim->lo + prim->hi)) : p;
   const std::uint64_t vis = HashCombine(seed_, 101), nir = HashCombine(seed_, 202);
   auto vis_scale = [&](float f) { s->albedo *= f; };
   auto nir_noise = [&](double scale, float amp) {
-    s->nir_reflectivity *= 1.0f + amp * (2.0f * ValueNoise(uv.x() / scale, uv.y() / scale, nir) - 1.0f);
+    s->nir_reflectivity *=
+        1.0f + amp * (2.0f * ValueNoise(uv.x() / scale, uv.y() / scale, nir) - 1.0f);
   };
   switch (s->material) {
     case MaterialId::kAsphalt:
@@ -869,44 +931,27 @@ void SyntheticScene::ApplyTexture(const Primitive* prim, const Vector3d& p, cons
       vis_scale(0.8f + 0.3f * Fbm(uv / 0.3, vis));
       nir_noise(1.5, 0.15f);
       break;
-    case MaterialId::kSidewalk: {
-      const double tile = 0.5;
-      const double a = PositiveMod(uv.x(), tile), b = PositiveMod(uv.y(), tile);
-      if (a < 0.02 || b < 0.02) {
-        vis_scale(0.55f);
-      } else {
-        const auto ti = static_cast<std::uint64_t>(std::floor(uv.x() / tile) + 1e6);
-        const auto tj = static_cast<std::uint64_t>(std::floor(uv.y() / tile) + 1e6);
-        vis_scale(0.85f + 0.3f * static_cast<float>(HashUniform(HashCombine(vis, ti * 1000003u + tj))));
-      }
+    case MaterialId::kSidewalk:
+      vis_scale(TileScale(uv, vis));
       nir_noise(3.0, 0.1f);
       break;
-    }
     case MaterialId::kGrass:
     case MaterialId::kFoliage:
       vis_scale(0.5f + 1.0f * Fbm(uv / 0.3, vis));
       nir_noise(0.9, 0.3f);
       break;
-    case MaterialId::kBrickFacade: {
-      const double bh = 0.075, bw = 0.25;
-      const double row = std::floor(uv.y() / bh);
-      const double shifted = uv.x() + (PositiveMod(row, 2.0) > 0.5 ? 0.5 * bw : 0.0);
-      if (PositiveMod(uv.y(), bh) < 0.012 || PositiveMod(shifted, bw) < 0.012) {
-        s->albedo = Vector3f(0.45f, 0.43f, 0.40f);  // mortar
-      } else {
-        const auto key = static_cast<std::uint64_t>(row + 1e6) * 1000003u +
-                         static_cast<std::uint64_t>(std::floor(shifted / bw) + 1e6);
-        vis_scale(0.75f + 0.5f * static_cast<float>(HashUniform(HashCombine(vis, key))));
-      }
+    case MaterialId::kBrickFacade:
+      s->albedo = BrickAlbedo(uv, s->albedo, vis);
       nir_noise(4.0, 0.1f);
       break;
-    }
     case MaterialId::kPlasterFacade:
       vis_scale(0.8f + 0.3f * Fbm(uv / 1.7, vis));
       break;
     case MaterialId::kConcreteFacade:
-      if (PositiveMod(uv.x(), 3.0) < 0.03 || PositiveMod(uv.y(), 1.5) < 0.03) vis_scale(0.6f);
-      else vis_scale(0.75f + 0.5f * Fbm(uv / 0.6, vis));
+      if (PositiveMod(uv.x(), 3.0) < 0.03 || PositiveMod(uv.y(), 1.5) < 0.03)
+        vis_scale(0.6f);
+      else
+        vis_scale(0.75f + 0.5f * Fbm(uv / 0.6, vis));
       nir_noise(2.0, 0.15f);
       break;
     case MaterialId::kDarkCladding:
@@ -917,27 +962,14 @@ void SyntheticScene::ApplyTexture(const Primitive* prim, const Vector3d& p, cons
       vis_scale(0.7f + 0.6f * Fbm(uv / 0.2, vis));
       nir_noise(1.0, 0.2f);
       break;
-    case MaterialId::kSignFace: {
-      const SignDetail& sd = signs_[prim->detail];
-      const Vector3d c = 0.5 * (prim->lo + prim->hi);
-      const Vector2d q = (TexCoords(p - c, n)) / 0.35;  // [-1, 1]^2 over the plate
-      const double r = q.norm();
-      const Vector3f white(0.8f, 0.8f, 0.78f), black(0.03f, 0.03f, 0.03f);
-      bool symbol = false;
-      if (sd.symbol == 1) symbol = std::abs(q.y()) < 0.18 && std::abs(q.x()) < 0.55;
-      if (sd.symbol == 2) symbol = q.y() > -0.4 && std::abs(q.x()) < 0.5 * (0.5 - q.y()) && q.y() < 0.5;
-      s->albedo = r > 0.72 ? sd.color : (symbol ? black : white);
-      break;  // the printed symbol is transparent in near infrared: NIR stays uniform
-    }
-    case MaterialId::kLicensePlate: {
-      const Vector3d c = 0.5 * (prim->lo + prim->hi);
-      const Vector2d q = TexCoords(p - c, n);
-      const bool glyph = std::abs(q.y() - 0.0) < 0.035 && PositiveMod(q.x() * 20.0, 1.0) < 0.6 &&
-                         std::abs(q.x()) < 0.2;
-      if (glyph) s->albedo = Vector3f::Constant(0.03f);
+    case MaterialId::kSignFace:  // the print is transparent in near infrared: NIR stays uniform
+      s->albedo = SignAlbedo(signs_[prim->detail], TexCoords(p - center, n) / 0.35);
       break;
-    }
-    default: break;
+    case MaterialId::kLicensePlate:
+      if (PlateGlyph(TexCoords(p - center, n))) s->albedo = Vector3f::Constant(0.03f);
+      break;
+    default:
+      break;
   }
   s->albedo = s->albedo.cwiseMax(0.0f).cwiseMin(1.0f);
   s->nir_reflectivity = std::clamp(s->nir_reflectivity, 0.0f, 1.0f);

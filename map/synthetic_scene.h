@@ -121,9 +121,9 @@ struct RayHit {
 };
 
 struct SyntheticSceneOptions {
-  double block_size_m = 60.0;       // street grid period
-  double road_width_m = 12.0;       // kerb to kerb: two lanes and two parking strips
-  double lane_width_m = 3.5;        // each driving lane; the rest is parking
+  double block_size_m = 60.0;  // street grid period
+  double road_width_m = 12.0;  // kerb to kerb: two lanes and two parking strips
+  double lane_width_m = 3.5;   // each driving lane; the rest is parking
   double sidewalk_width_m = 3.0;
   double kerb_height_m = 0.15;
   double building_height_min_m = 6.0, building_height_max_m = 22.0;
@@ -132,7 +132,7 @@ struct SyntheticSceneOptions {
   double building_gap_max_m = 4.0;  // open gaps between neighbouring buildings
   double tree_spacing_m = 12.0;     // along sidewalks; 0 = none
   double streetlight_spacing_m = 25.0;
-  double sign_probability = 0.6;        // per block corner
+  double sign_probability = 0.6;         // per block corner
   double parked_car_probability = 0.35;  // per 6.5 m parking slot
   double hedge_probability = 0.3;        // per building front
   double puddle_probability = 0.08;      // per 10 m x 10 m road cell
@@ -180,6 +180,10 @@ class SyntheticScene {
                              const Eigen::Vector3d& n) const;
   void ApplyTexture(const Primitive* prim, const Eigen::Vector3d& p, const Eigen::Vector3d& n,
                     SurfaceSample* sample) const;
+  bool ClipToGrid(const Eigen::Vector3d& o, const Eigen::Vector3d& d, double* t0, double* t1) const;
+  template <bool kAnyHit>
+  bool MarchGrid(const Eigen::Vector3d& o, const Eigen::Vector3d& d, double t_min, double t0,
+                 double t1, RayHit* best) const;
   template <bool kAnyHit>
   bool Traverse(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir, double t_min,
                 double t_max, RayHit* hit) const;

@@ -92,7 +92,8 @@ cv::Mat Develop(const CameraSimOptions& o, const cv::Mat& radiance, std::uint64_
       for (int c = 0; c < channels; ++c) {
         double lin = o.color ? in[u][c] : 0.0722 * in[u][0] + 0.7152 * in[u][1] + 0.2126 * in[u][2];
         lin *= gain;
-        const double sigma = std::sqrt(o.read_noise * o.read_noise + o.shot_noise * std::max(lin, 0.0));
+        const double sigma =
+            std::sqrt(o.read_noise * o.read_noise + o.shot_noise * std::max(lin, 0.0));
         lin += sigma * Gaussian(HashCombine(key, static_cast<std::uint64_t>(c)), kPixel);
         const double encoded = std::pow(std::clamp(lin, 0.0, 1.0), 1.0 / o.gamma);
         row[u * channels + c] = static_cast<std::uint8_t>(std::lround(255.0 * encoded));
@@ -151,8 +152,10 @@ SimulatedScan SimulateLidarScan(const LidarSimOptions& o, const SyntheticScene& 
   for (int c = 0; c < cols; ++c) {
     const double az = M_PI - c * o.horizontal_resolution_deg * kDegToRad;
     for (int b = 0; b < beams; ++b) {
-      const double el = (o.fov_up_deg - b * (o.fov_up_deg - o.fov_down_deg) / (beams - 1)) * kDegToRad;
-      const Vector3d d_lidar(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+      const double el =
+          (o.fov_up_deg - b * (o.fov_up_deg - o.fov_down_deg) / (beams - 1)) * kDegToRad;
+      const Vector3d d_lidar(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az),
+                             std::sin(el));
       const Vector3d d = R * d_lidar;
       const std::size_t slot = static_cast<std::size_t>(c) * beams + b;
       const std::uint64_t key = HashCombine(seed, slot);
@@ -165,8 +168,8 @@ SimulatedScan SimulateLidarScan(const LidarSimOptions& o, const SyntheticScene& 
                        s.range_jitter_m * Gaussian(key, kJitter);
       if (r < o.min_range_m || r > o.max_range_m) continue;
       const double cos_inc = std::min(1.0, std::abs(hit.normal.dot(d)));
-      const double angular =
-          (1.0 - s.retroreflectivity) * std::pow(cos_inc, o.incidence_exponent) + s.retroreflectivity;
+      const double angular = (1.0 - s.retroreflectivity) * std::pow(cos_inc, o.incidence_exponent) +
+                             s.retroreflectivity;
       double value = s.nir_reflectivity * angular * (1.0 - o.range_falloff * r / o.max_range_m) +
                      o.intensity_noise * Gaussian(key, kIntensity);
       value = std::round(std::clamp(value, 0.0, 1.0) * 255.0) / 255.0;
@@ -210,10 +213,10 @@ SimulatedImage RenderCameraImage(const CameraSimOptions& o, const Camera& camera
   for (int v = 0; v < h; ++v) {
     cv::Vec3f* rad = radiance.ptr<cv::Vec3f>(v);
     for (int u = 0; u < w; ++u) {
-      const Vector3d d_cam = rays.empty() ? Vector3d((u - camera.cx) / camera.fx,
-                                                     (v - camera.cy) / camera.fy, 1.0)
-                                                .normalized()
-                                          : rays[static_cast<std::size_t>(v) * w + u];
+      const Vector3d d_cam =
+          rays.empty()
+              ? Vector3d((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, 1.0).normalized()
+              : rays[static_cast<std::size_t>(v) * w + u];
       const Vector3d d = R * d_cam;
       RayHit hit;
       Vector3f L;

@@ -17,14 +17,14 @@ namespace camreloc {
 
 // Spinning multi-beam LiDAR. Lidar frame: x forward, y left, z up (Velodyne / KITTI).
 struct LidarSimOptions {
-  int num_beams = 64;                    // 16, 32, 64 or 128
-  double fov_up_deg = 2.0;               // elevation of the top beam
-  double fov_down_deg = -24.8;           // elevation of the bottom beam (beams evenly spaced)
+  int num_beams = 64;           // 16, 32, 64 or 128
+  double fov_up_deg = 2.0;      // elevation of the top beam
+  double fov_down_deg = -24.8;  // elevation of the bottom beam (beams evenly spaced)
   double horizontal_resolution_deg = 0.2;
   double min_range_m = 1.0;
   double max_range_m = 100.0;
-  double range_noise_m = 0.02;           // std. dev. along the ray
-  double dropout_probability = 0.01;     // per ray, on top of the material's dropout
+  double range_noise_m = 0.02;        // std. dev. along the ray
+  double dropout_probability = 0.01;  // per ray, on top of the material's dropout
   // Intensity = clamp(nir * [(1 - retro) cos(theta)^incidence_exponent + retro] *
   //                   (1 - range_falloff * r / max_range_m) + N(0, intensity_noise), 0, 1),
   // quantized to 1/255 (theta: incidence angle, r: range).
@@ -36,7 +36,7 @@ struct LidarSimOptions {
 
 // One simulated scan. Points are ordered by column (azimuth, clockwise from behind), then beam.
 struct SimulatedScan {
-  PointCloud cloud;                  // lidar frame, intensity in [0, 1], intensity_scale 1
+  PointCloud cloud;                    // lidar frame, intensity in [0, 1], intensity_scale 1
   std::vector<std::uint8_t> material;  // MaterialId per point
   std::vector<std::uint16_t> beam;     // beam (ring) index per point, 0 = top
 };
@@ -51,19 +51,19 @@ SimulatedScan SimulateLidarScan(const LidarSimOptions& options, const SyntheticS
 // (1 - vignetting * r^2, r = 1 at the image corner), exposure, sensor noise
 // N(0, read_noise^2 + shot_noise * L), gamma encoding and 8-bit quantization.
 struct CameraSimOptions {
-  double sun_azimuth_deg = 135.0;   // direction towards the sun, counter-clockwise from world +x
+  double sun_azimuth_deg = 135.0;  // direction towards the sun, counter-clockwise from world +x
   double sun_elevation_deg = 40.0;
   double sun_irradiance = 1.0;
   double sky_irradiance = 0.35;
-  bool shadows = true;              // shadow rays towards the sun
+  bool shadows = true;  // shadow rays towards the sun
   double exposure = 1.0;
   double gamma = 2.2;
-  double read_noise = 0.004;        // linear units
-  double shot_noise = 0.0006;       // variance per unit linear signal
+  double read_noise = 0.004;   // linear units
+  double shot_noise = 0.0006;  // variance per unit linear signal
   double vignetting = 0.3;
-  double blur_sigma_px = 0.5;       // 0 = none
-  bool color = true;                // BGR (true) or grayscale (false) output
-  void Check() const;               // throws std::invalid_argument ("camera.<field>")
+  double blur_sigma_px = 0.5;  // 0 = none
+  bool color = true;           // BGR (true) or grayscale (false) output
+  void Check() const;          // throws std::invalid_argument ("camera.<field>")
 };
 
 // A rendered image and its per-pixel ground truth.

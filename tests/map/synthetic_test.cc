@@ -4,10 +4,9 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Eigenvalues>
-#include <cstring>
-
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -130,6 +129,13 @@ const fs::path& SmallDataset() {
   return dir;
 }
 
+// Removes the shared dataset after the last test.
+class RemoveSmallDataset : public ::testing::Environment {
+ public:
+  void TearDown() override { fs::remove_all(TempDir("small")); }
+};
+const auto* const kCleanup = ::testing::AddGlobalTestEnvironment(new RemoveSmallDataset);
+
 TEST(SyntheticConfig, DefaultSceneParsesAndRoundTrips) {
   const std::string path = std::string(CAMRELOC_SOURCE_DIR) + "/data/default_scene.json";
   const SyntheticDatasetOptions o = ParseSyntheticDatasetOptions(ReadFile(path), path);
@@ -169,20 +175,25 @@ TEST(SyntheticScene, GridMatchesBruteForce) {
   ASSERT_GT(scene.primitives().size(), 100u);
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
-  int hits = 0;
+  int hits = 0, above_on_objects = 0;
   for (int i = 0; i < 3000; ++i) {
-    const Vector3d o(40 * u(rng), 40 * u(rng), 1.0 + 5.0 * (u(rng) + 1.0));
-    const Vector3d d = Vector3d(u(rng), u(rng), 0.4 * u(rng)).normalized();
+    const bool from_above = i % 4 == 0;  // above the tallest building, looking down
+    const Vector3d o(40 * u(rng), 40 * u(rng), from_above ? 40.0 : 1.0 + 5.0 * (u(rng) + 1.0));
+    const Vector3d d = Vector3d(u(rng), u(rng), from_above ? -1.0 : 0.4 * u(rng)).normalized();
     RayHit a, b;
     const bool ha = scene.Intersect(o, d, 1e-6, 200.0, &a);
     const bool hb = oracle.Intersect(o, d, 1e-6, 200.0, &b);
     ASSERT_EQ(ha, hb) << "ray " << i;
     if (!ha) continue;
     ++hits;
+    above_on_objects += from_above && a.primitive >= 0;
     EXPECT_NEAR(a.t, b.t, 1e-9) << "ray " << i;
+    // The hit point lies on a surface (an independent analytic check of the intersection).
+    EXPECT_LT(scene.DistanceToSurface(o + a.t * d), 1e-6) << "ray " << i;
     EXPECT_EQ(a.primitive, b.primitive) << "ray " << i;
   }
   EXPECT_GT(hits, 1000);
+  EXPECT_GT(above_on_objects, 100);  // roofs, plinths, trees seen from above
 }
 
 TEST(SyntheticLidar, PointsLieOnSurfaces) {
@@ -208,8 +219,8 @@ TEST(SyntheticLidar, PointsLieOnSurfaces) {
   for (std::size_t i = 0; i < noisy_scan.cloud.size(); ++i) {
     const MaterialId m = static_cast<MaterialId>(noisy_scan.material[i]);
     if (GetMaterialInfo(m).range_jitter_m > 0) continue;
-    const double d =
-        noisy.scene().DistanceToSurface(world_from_lidar * noisy_scan.cloud.points[i].cast<double>());
+    const double d = noisy.scene().DistanceToSurface(world_from_lidar *
+                                                     noisy_scan.cloud.points[i].cast<double>());
     ++n;
     within_3sigma += d <= 3 * o.lidar.range_noise_m;
     beyond_tenth_sigma += d > 0.1 * o.lidar.range_noise_m;
@@ -220,10 +231,10 @@ TEST(SyntheticLidar, PointsLieOnSurfaces) {
 
 TEST(SyntheticDataset, KittiLayout) {
   const fs::path& dir = SmallDataset();
-  for (const char* f : {"calib.txt", "poses.txt", "times.txt", "queries.json", "materials.json",
-                        "synth_config.json", "velodyne/000005.bin", "image_2/000005.png",
-                        "velodyne_material/000005.u8", "image_2_material/000005.png",
-                        "queries/pole_6m.png"}) {
+  for (const char* f :
+       {"calib.txt", "poses.txt", "times.txt", "queries.json", "materials.json",
+        "synth_config.json", "velodyne/000005.bin", "image_2/000005.png",
+        "velodyne_material/000005.u8", "image_2_material/000005.png", "queries/pole_6m.png"}) {
     EXPECT_TRUE(fs::exists(dir / f)) << f;
   }
   const auto calib = ReadCalib(dir / "calib.txt");
@@ -261,11 +272,10 @@ TEST(SyntheticDataset, ProjectedScanMatchesCameraMaterial) {
   const Isometry3d cam_from_lidar = ToIsometry(calib.at("Tr"));
   for (const char* name : {"000000", "000003"}) {
     const Scan scan = ReadScanFiles(dir, name);
-    const cv::Mat material =
-        cv::imread((dir / "image_2_material" / (std::string(name) + ".png")).string(),
-                   cv::IMREAD_UNCHANGED);
-    const cv::Mat depth = cv::imread((dir / "image_2_depth" / (std::string(name) + ".png")).string(),
-                                     cv::IMREAD_UNCHANGED);
+    const cv::Mat material = cv::imread(
+        (dir / "image_2_material" / (std::string(name) + ".png")).string(), cv::IMREAD_UNCHANGED);
+    const cv::Mat depth = cv::imread(
+        (dir / "image_2_depth" / (std::string(name) + ".png")).string(), cv::IMREAD_UNCHANGED);
     ASSERT_EQ(material.type(), CV_8U);
     ASSERT_EQ(depth.type(), CV_16U);
     std::size_t visible = 0, agree = 0;
@@ -283,7 +293,8 @@ TEST(SyntheticDataset, ProjectedScanMatchesCameraMaterial) {
     }
     EXPECT_GT(visible, 2000u) << name;
     EXPECT_GE(static_cast<double>(agree) / visible, 0.95) << name;
-    RecordProperty(std::string("agreement_") + name, std::to_string(static_cast<double>(agree) / visible));
+    RecordProperty(std::string("agreement_") + name,
+                   std::to_string(static_cast<double>(agree) / visible));
   }
 }
 
@@ -293,7 +304,8 @@ std::pair<double, double> PlaneResiduals(const Scan& ref, const Isometry3d& map_
                                          const Scan& scan, const Isometry3d& map_from_scan) {
   auto key = [](const Vector3d& p) {
     const Eigen::Vector3i c = (p / 0.4).array().floor().template cast<int>();
-    return (static_cast<std::int64_t>(c.x()) * 73856093) ^ (static_cast<std::int64_t>(c.y()) * 19349663) ^
+    return (static_cast<std::int64_t>(c.x()) * 73856093) ^
+           (static_cast<std::int64_t>(c.y()) * 19349663) ^
            (static_cast<std::int64_t>(c.z()) * 83492791);
   };
   std::unordered_map<std::int64_t, std::vector<Vector3d>> grid;
