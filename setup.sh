@@ -45,6 +45,10 @@ demo() {
     "$cli" render --dataset "$out/sequence" --frame "$frame" --map "$out/map" --out "$out/render_$frame" >/dev/null
     echo "   $out/render_$frame/{intensity,depth,overlay}.png"
   done
+  echo "== 4. localize the query cameras off the trajectory from perturbed priors (paper protocol)"
+  "$cli" eval --dataset "$out/sequence/queries_frames.json" --map "$out/map" --protocol paper \
+    --trials 3 --seed 1 --out "$out/eval"
+  cat "$out/eval/summary.md"
 }
 
 install_missing

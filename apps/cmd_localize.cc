@@ -2,6 +2,9 @@
 #include <algorithm>
 #include <filesystem>
 #include <iostream>
+#ifdef __GLIBC__
+#include <malloc.h>
+#endif
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -65,13 +68,37 @@ cv::Mat MatchPicture(const cv::Mat& render8, const cv::Mat& query, const Localiz
   return out;
 }
 
+// The matches as arrows on the query: from the rendered pixel to the matched query pixel.
+cv::Mat DisplacementPicture(const cv::Mat& gray, const LocalizationResult& r) {
+  cv::Mat out;
+  cv::cvtColor(gray, out, cv::COLOR_GRAY2BGR);
+  for (std::size_t i = 0; i < r.matches.size(); ++i) {
+    const cv::Point2d a(r.matches[i].render_px.x(), r.matches[i].render_px.y());
+    const cv::Point2d b(r.matches[i].query_px.x(), r.matches[i].query_px.y());
+    const cv::Scalar color = r.inlier_mask[i] ? cv::Scalar(0, 220, 0) : cv::Scalar(0, 0, 255);
+    cv::circle(out, a, 2, color, cv::FILLED, cv::LINE_AA);
+    cv::line(out, a, b, color, 1, cv::LINE_AA);
+  }
+  return out;
+}
+
 void WritePng(const std::string& path, const cv::Mat& image) {
   const std::string tmp = path + ".tmp.png";
   if (!cv::imwrite(tmp, image)) throw std::runtime_error(path + ": cannot write image");
   std::filesystem::rename(tmp, path);
 }
 
+// Per-query image buffers are allocated and freed many times; on VMs a page fault per fresh page
+// dominates the run time. Keep freed memory in the process instead of returning it to the OS.
+void KeepFreedMemory() {
+#ifdef __GLIBC__
+  mallopt(M_MMAP_THRESHOLD, 256 << 20);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+#endif
+}
+
 int Run(const LocalizeArgs& args) {
+  KeepFreedMemory();
   const std::vector<Frame> frames = LoadFrames(args.dataset);
   const auto it = std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return args.frame_id.empty() || f.id == args.frame_id; });
   if (it == frames.end()) throw std::runtime_error(args.dataset + ": no frame with id '" + args.frame_id + "'");
@@ -110,6 +137,7 @@ int Run(const LocalizeArgs& args) {
   cv::Mat gray;
   cv::cvtColor(image, gray, cv::COLOR_BGR2GRAY);
   WritePng(args.out + "/matches.png", MatchPicture(after.Intensity8U(), gray, r));
+  WritePng(args.out + "/displacements.png", DisplacementPicture(gray, r));
   nlohmann::json j = {{"success", r.success},
                       {"failure_reason", r.failure_reason},
                       {"cam_from_map", PoseJson(r.cam_from_map)},

@@ -2,9 +2,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
+#include <type_traits>
 #include <chrono>
 #include <cstdio>
 #include <opencv2/imgproc.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <stdexcept>
 
 #include "map/renderer.h"
@@ -99,7 +102,7 @@ RenderFeatures ComputeRenderFeatures(const DenseMatcherOptions& o, const Rendere
   const cv::Mat intensity = VerticalBlur(FillSparse(values[0], valid, fill_sigma, &f.weight), o.ring_blur_sigma_px * scale);
   const cv::Mat depth = FillSparse(values[1], valid, fill_sigma, &unused);
   lap("fill");
-  f.field = OrientationField(intensity, 1.0);
+  f.field = OrientationField(intensity, o.render_blur_sigma_px, o.gradient_floor);
   lap("ofield");
   f.field += o.depth_edge_weight * DepthEdgeField(depth, o.depth_edge_threshold / scale);
   lap("dfield");
@@ -110,6 +113,12 @@ RenderFeatures ComputeRenderFeatures(const DenseMatcherOptions& o, const Rendere
   lap("weight");
   StructureEigenvalues(f.field, o.fine_patch_px / 4.0, &f.lambda_min, &f.lambda_max);
   lap("struct");
+  if (scale == 1.0) {
+    cv::Mat m8; std::vector<cv::Mat> c2; cv::split(f.field, c2); cv::Mat mag; cv::magnitude(c2[0], c2[1], mag);
+    mag.convertTo(m8, CV_8U, 100); cv::imwrite("/tmp/loc_dbg_field.png", m8);
+    intensity.convertTo(m8, CV_8U, 255); cv::imwrite("/tmp/loc_dbg_int.png", m8);
+    cv::Mat lm; cv::Mat ratio = f.lambda_min / (f.lambda_max + 1e-9); ratio.convertTo(m8, CV_8U, 500); cv::imwrite("/tmp/loc_dbg_corner.png", m8);
+  }
   return f;
 }
 
@@ -162,6 +171,16 @@ bool Search(const cv::Mat& from, const cv::Mat& to, cv::Point center, int h, cv:
   *peak = BestPlacement(to(search_rect), from(templ_rect));
   *matched_center = {search_rect.x + peak->location.x + h, search_rect.y + peak->location.y + h};
   return true;
+}
+
+int OddScaled(int px, double scale) { return std::max(5, 2 * static_cast<int>(std::lround(0.5 * (px * scale - 1))) + 1); }
+
+// The options at the view's scale: template sizes follow the image.
+DenseMatcherOptions AtScale(DenseMatcherOptions o, double scale) {
+  o.coarse_patch_px = OddScaled(o.coarse_patch_px, scale);
+  o.fine_patch_px = OddScaled(o.fine_patch_px, scale);
+  o.cell_px = std::max(4, static_cast<int>(std::lround(o.cell_px * scale)));
+  return o;
 }
 
 cv::Mat Downsample(const cv::Mat& m, int levels) {
@@ -277,7 +296,9 @@ cv::Mat FillSparse(const cv::Mat& values, const cv::Mat& valid_mask, double sigm
   return out;
 }
 
-cv::Mat OrientationField(const cv::Mat& image, double blur_sigma_px) {
+cv::Mat OrientationField(const cv::Mat& image, double blur_sigma_px) { return OrientationField(image, blur_sigma_px, 0.0); }
+
+cv::Mat OrientationField(const cv::Mat& image, double blur_sigma_px, double floor_fraction) {
   cv::Mat smooth, gx, gy;
   cv::GaussianBlur(image, smooth, cv::Size(), blur_sigma_px);
   cv::Sobel(smooth, gx, CV_32F, 1, 0, 3);
@@ -290,7 +311,8 @@ cv::Mat OrientationField(const cv::Mat& image, double blur_sigma_px) {
   cv::Mat s = 2.0 * gx.mul(gy).mul(inv_mag);
   cv::Mat local;
   cv::GaussianBlur(mag, local, cv::Size(), 8.0);
-  local += 1e-3f;
+  const cv::Scalar mean_mag = cv::mean(mag, mag > 1e-6f);
+  local += 1e-3f + floor_fraction * mean_mag[0];
   cv::divide(c, local, c);
   cv::divide(s, local, s);
   cv::Mat field;
@@ -315,12 +337,21 @@ void DenseMatcherOptions::Check() const {
   if (!(min_cornerness >= 0 && min_cornerness <= 1)) throw std::invalid_argument("DenseMatcherOptions.min_cornerness must be in [0, 1]");
 }
 
-DenseMatcher::DenseMatcher(const DenseMatcherOptions& options) : options_(options) { options_.Check(); }
+DenseMatcher::DenseMatcher(const DenseMatcherOptions& options) : options_(options) {
+  auto env = [](const char* n, auto* v) { if (const char* e = std::getenv(n)) *v = static_cast<std::remove_pointer_t<decltype(v)>>(std::atof(e)); };
+  env("DBG_DW", &options_.depth_edge_weight); env("DBG_FLOOR", &options_.gradient_floor); env("DBG_RBLUR", &options_.render_blur_sigma_px);
+  env("DBG_CORNER", &options_.min_cornerness); env("DBG_FP", &options_.fine_patch_px); env("DBG_CP", &options_.coarse_patch_px);
+  env("DBG_DT", &options_.depth_edge_threshold); env("DBG_CELL", &options_.cell_px); env("DBG_GAP", &options_.max_ring_gap_px);
+  env("DBG_RING", &options_.ring_blur_sigma_px); env("DBG_QBLUR", &options_.query_blur_sigma_px); env("DBG_MINS", &options_.min_score);
+  options_.Check();
+}
 
 std::shared_ptr<const PreparedQuery> DenseMatcher::Prepare(const cv::Mat& query_gray) const {
   auto prepared = std::make_shared<DenseQuery>();
   prepared->gray = query_gray;
-  prepared->pyramid.push_back(OrientationField(ToFloatGray(query_gray), 1.0));
+  prepared->pyramid.push_back(OrientationField(ToFloatGray(query_gray), options_.query_blur_sigma_px, options_.gradient_floor));
+  { cv::Mat m8; std::vector<cv::Mat> c2; cv::split(prepared->pyramid[0], c2); cv::Mat mag; cv::magnitude(c2[0], c2[1], mag);
+    mag.convertTo(m8, CV_8U, 100); cv::imwrite("/tmp/loc_dbg_qfield" + std::to_string(query_gray.cols) + ".png", m8); }
   for (int level = 1; level <= options_.coarse_level; ++level) prepared->pyramid.push_back(Downsample(prepared->pyramid.back(), 1));
   return prepared;
 }
@@ -341,22 +372,22 @@ std::vector<Match> DenseMatcher::FindMatchesPrepared(const RenderedView& view, c
                                 std::to_string(view.camera.width) + "x" + std::to_string(view.camera.height));
   }
   if (!(request.scale > 0) || !(request.search_radius_px > 0)) throw std::invalid_argument("DenseMatcher: bad MatchRequest");
+  const DenseMatcherOptions o = AtScale(options_, request.scale);
   auto T0 = std::chrono::steady_clock::now();
-  const RenderFeatures f = ComputeRenderFeatures(options_, view, request.scale);
+  const RenderFeatures f = ComputeRenderFeatures(o, view, request.scale);
   auto T1 = std::chrono::steady_clock::now();
-  const int level = CoarseLevel(options_, request.search_radius_px);
+  const int level = CoarseLevel(o, request.search_radius_px);
   const cv::Mat render_coarse = Downsample(f.field, level);
   const cv::Mat& query_coarse = prepared->pyramid[level];
   const int radius_coarse = std::max(1, static_cast<int>(std::ceil(request.search_radius_px / (1 << level))));
-  const int cell = std::max(4, static_cast<int>(std::lround(options_.cell_px * request.scale)));
-  const std::vector<cv::Point> keypoints = SelectKeypoints(options_, view, f, cell, options_.fine_patch_px / 2);
+  const std::vector<cv::Point> keypoints = SelectKeypoints(o, view, f, o.cell_px, o.fine_patch_px / 2);
 
   auto T2 = std::chrono::steady_clock::now();
   std::vector<Match> found(keypoints.size());
   std::vector<char> ok(keypoints.size(), 0);
 #pragma omp parallel for schedule(dynamic, 4)
   for (int i = 0; i < static_cast<int>(keypoints.size()); ++i) {
-    ok[i] = MatchKeypoint(options_, render_coarse, query_coarse, f.field, query_field, keypoints[i], level,
+    ok[i] = MatchKeypoint(o, render_coarse, query_coarse, f.field, query_field, keypoints[i], level,
                           radius_coarse, &found[i]);
   }
   std::vector<Match> matches;

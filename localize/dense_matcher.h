@@ -12,6 +12,9 @@ namespace camreloc {
 // Doubled-angle gradient field of a single-channel CV_32F image: CV_32FC2 with
 // m * (cos 2t, sin 2t) / local mean of m, so edges of either polarity and any contrast look alike.
 cv::Mat OrientationField(const cv::Mat& image, double blur_sigma_px);
+// Same, with the local mean of m raised by floor_fraction * (mean m over the image's pixels with a
+// gradient), so weak texture and noise in low-contrast regions are not amplified to full strength.
+cv::Mat OrientationField(const cv::Mat& image, double blur_sigma_px, double floor_fraction);
 
 // Sparse rendered intensity smoothed by normalized convolution (holes filled from neighbours);
 // *weight receives the smoothed validity in [0, 1].

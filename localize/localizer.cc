@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
@@ -256,6 +257,7 @@ void LocalizerOptions::Check() const {
   }
   if (max_iterations < 1) throw std::invalid_argument("LocalizerOptions.max_iterations must be >= 1");
   if (!(hypothesis_scale > 0.1 && hypothesis_scale <= 1.0)) throw std::invalid_argument("LocalizerOptions.hypothesis_scale must be in (0.1, 1]");
+  if (!(refine_scale > 0.1 && refine_scale <= 1.0)) throw std::invalid_argument("LocalizerOptions.refine_scale must be in (0.1, 1]");
   if (hypothesis_ransac_iterations < 1) throw std::invalid_argument("LocalizerOptions.hypothesis_ransac_iterations must be >= 1");
   if (max_refined_hypotheses < 1) throw std::invalid_argument("LocalizerOptions.max_refined_hypotheses must be >= 1");
   if (!(refine_score_ratio >= 0 && refine_score_ratio <= 1)) throw std::invalid_argument("LocalizerOptions.refine_score_ratio must be in [0, 1]");
@@ -269,6 +271,8 @@ void LocalizerOptions::Check() const {
 }
 
 Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
+  if (const char* e = std::getenv("DBG_RSCALE")) options_.refine_scale = std::atof(e);
+  if (const char* e = std::getenv("DBG_FLOOR_LOC")) options_.min_final_inliers = std::atoi(e);
   options_.Check();
   matcher_ = CreateMatcher(options_.matcher);
 }
@@ -295,9 +299,10 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   const Eigen::Vector3d up = options_.up_in_map.norm() > 0.5
                                  ? options_.up_in_map.normalized()
                                  : Eigen::Vector3d(-(prior_cam_from_map.linear().transpose().col(1)));
-  const QueryLevel full = PrepareLevel(*matcher_, camera, gray, 1.0);
-  const QueryLevel coarse =
-      options_.hypothesis_scale == 1.0 ? full : PrepareLevel(*matcher_, camera, gray, options_.hypothesis_scale);
+  const QueryLevel coarse = PrepareLevel(*matcher_, camera, gray, options_.hypothesis_scale);
+  const QueryLevel fine = options_.refine_scale == options_.hypothesis_scale
+                              ? coarse
+                              : PrepareLevel(*matcher_, camera, gray, options_.refine_scale);
 
   // 1. Hypotheses: one cheap round each, ranked by geometric verification.
   std::string hypothesis_failure;
@@ -313,7 +318,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   double best_score = -1.0;
   for (std::size_t k = 0; k < ranked.size() && static_cast<int>(k) < options_.max_refined_hypotheses; ++k) {
     if (k > 0 && Score(ranked[k]) < options_.refine_score_ratio * Score(ranked[0])) break;
-    Refinement r = Refine(options_, *matcher_, map, full, ranked[k].pnp.cam_from_map, &result.timings);
+    Refinement r = Refine(options_, *matcher_, map, fine, ranked[k].pnp.cam_from_map, &result.timings);
     const double score = Score(r.last);
     if (score > best_score || k == 0) {
       best_score = score;

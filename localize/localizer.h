@@ -43,6 +43,7 @@ struct LocalizerOptions {
   // Hypotheses are rendered and matched at this image scale (cheap ranking); the best ones are
   // then refined at full resolution. 1 = full resolution throughout.
   double hypothesis_scale = 0.5;
+  double refine_scale = 0.5;  // image scale of the re-render + re-match rounds
   int hypothesis_ransac_iterations = 300;
   // Hypotheses refined at full resolution: the best, plus the runners-up whose score is at least
   // refine_score_ratio of the best (at most max_refined_hypotheses in all).

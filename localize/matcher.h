@@ -27,12 +27,14 @@ struct MatchRequest {
 };
 
 struct DenseMatcherOptions {
-  int cell_px = 20;                // one keypoint per cell of the rendered view (at scale 1)
+  // Pixel sizes below refer to the full-resolution camera (scale 1); at MatchRequest::scale they
+  // shrink with the image (patches rounded to odd sizes).
+  int cell_px = 20;                // one keypoint per cell of the rendered view
   int coarse_level = 2;            // deepest pyramid level of the first search (1/4 resolution)
   double coarse_radius_px = 8.0;   // the search uses the shallowest level where the radius fits this
-  int coarse_patch_px = 11;        // template size at the coarse level (odd)
-  int fine_patch_px = 21;          // template size at the view's resolution (odd)
-  int fine_search_px = 3;          // refinement window at the view's resolution
+  int coarse_patch_px = 21;        // template size at the coarse level (odd, at scale 1)
+  int fine_patch_px = 41;          // template size at the view's resolution (odd, at scale 1)
+  int fine_search_px = 3;          // refinement window at the view's resolution (view pixels)
   double min_score = 0.35;         // normalized correlation of the descriptors
   double min_peak_ratio = 1.05;    // best / second-best score outside the peak
   double mutual_tolerance_px = 1.5;  // reverse coarse match must return within this distance
@@ -44,6 +46,9 @@ struct DenseMatcherOptions {
   int max_ring_gap_px = 14;
   double ring_blur_sigma_px = 2.0;
   double render_fill_sigma_px = 1.5;  // normalized convolution for the remaining (small) holes
+  double render_blur_sigma_px = 2.0;  // smoothing before gradients: LiDAR intensity is speckled
+  double query_blur_sigma_px = 1.0;
+  double gradient_floor = 1.0;        // see OrientationField: noise suppression, fraction of the mean
   // Depth discontinuities (exact in the render, image edges in the query): |d log(depth)/dpx|
   // above depth_edge_threshold starts to count, fully at twice that; weight vs intensity edges.
   double depth_edge_threshold = 0.05;

@@ -404,9 +404,10 @@ std::vector<Frame> LoadKittiOdometry(const fs::path& dir) {
       const Camera camera = KittiCamera(calib.P, cam, calib_path, &cam_from_rect0);
       Frame f = MakeFrame(KittiFrameId(scan, cam), images.at(number), scan, camera,
                           cam_from_rect0 * *calib.cam0_from_velo, kKittiIntensityScale);
-      // Map frame = rectified cam0 at frame 0; pose_k = map_from_cam0(k).
+      // pose_k = cam0(0)_from_cam0(k) (KITTI). The map frame is the LiDAR frame of frame 0, so
+      // that map z is up and map tiles lie on the ground: map_from_lidar = Tr^-1 * pose_k * Tr.
       if (number < static_cast<long>(poses.size()))
-        f.map_from_lidar = poses[number] * *calib.cam0_from_velo;
+        f.map_from_lidar = calib.cam0_from_velo->inverse() * poses[number] * *calib.cam0_from_velo;
       frames.push_back(f);
     }
   }

@@ -52,7 +52,8 @@ void ReadImageSize(const std::string& path, int* width, int* height);
 //  - a frames JSON file (the generic format, see README "Frames file"),
 //  - a KITTI object layout (a folder with calib/, image_2/, velodyne/, or a folder whose files are
 //    NNNNNN.bin + NNNNNN(.png|_image.png) + NNNNNN(.txt|_calib.txt)),
-//  - a KITTI odometry sequence folder (calib.txt or calib_with_Tr.txt, poses*.txt, image_2/, velodyne/),
+//  - a KITTI odometry sequence folder (calib.txt or calib_with_Tr.txt, poses*.txt, image_2/, velodyne/);
+//    its map frame is the LiDAR frame of frame 0 (z up): map_from_lidar_k = Tr^-1 * pose_k * Tr,
 //  - an OpenCalib folder (*-intrinsic.json, *-extrinsic.json, one image, one PCD),
 //  - a DGP scene JSON (scene_*.json with calibration/ beside it),
 //  - a SUSTechPOINTS example folder (lidar/, camera/<name>/, calib/camera/<name>.json),

@@ -1,5 +1,7 @@
 #include "map/synthetic_dataset.h"
 
+#include "map/frames_io.h"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -563,7 +565,7 @@ struct FrameWriter {
 std::string PosesText(const SyntheticWorld& world) {
   std::string text;
   for (int k = 0; k < world.num_frames(); ++k) {
-    text += Row34(world.map_from_cam(k).matrix().topRows<3>()) + "\n";
+    text += Row34(world.kitti_pose(k).matrix().topRows<3>()) + "\n";
   }
   return text;
 }
@@ -598,9 +600,33 @@ json WriteQueries(const SyntheticWorld& world, const fs::path& dir, std::size_t*
     }
     list.push_back(entry);
   }
-  return {{"map_frame", "cam0 of frame 0 (the frame of poses.txt)"},
+  return {{"map_frame", "lidar frame of frame 0 (z up; LoadFrames' map frame of this sequence)"},
           {"cam_from_map_layout", "4x4, rows"},
           {"queries", list}};
+}
+
+// The queries as a generic frames file (README "Frames file"), so `camreloc eval --map` scores them:
+// each query borrows the scan of its nearest frame, with cam_from_lidar chosen so that
+// cam_from_lidar * map_from_lidar^-1 is the query's true cam_from_map.
+void WriteQueryFrames(const SyntheticWorld& world, const fs::path& dir) {
+  std::vector<Frame> frames;
+  for (int q = 0; q < static_cast<int>(world.options().queries.size()); ++q) {
+    const QueryCameraSpec& spec = world.options().queries[q];
+    const int k = std::clamp(spec.frame, 0, world.num_frames() - 1);
+    std::ostringstream scan;
+    scan << "velodyne/" << std::setw(6) << std::setfill('0') << k << ".bin";
+    Frame f;
+    f.id = "query/" + spec.name;
+    f.image_path = (dir / "queries" / (spec.name + ".png")).string();
+    f.scan_path = (dir / scan.str()).string();
+    f.scan_options.format = ScanFormat::kKittiBin;
+    f.scan_options.intensity_scale = 1.0f;
+    f.camera = world.query_camera(q);
+    f.map_from_lidar = world.map_from_lidar(k);
+    f.cam_from_lidar = world.query_cam_from_map(q) * world.map_from_lidar(k);
+    frames.push_back(f);
+  }
+  WriteFramesJson((dir / "queries_frames.json").string(), frames);
 }
 
 }  // namespace
@@ -739,7 +765,7 @@ SyntheticWorld::SyntheticWorld(const SyntheticDatasetOptions& options)
       world_from_lidar_(PlanLidarPoses(options_)),
       world_from_query_cam_(PlaceQueries(options_)),
       cam_from_lidar_(CamFromLidar(options_)),
-      world_from_map_(world_from_lidar_.front() * cam_from_lidar_.inverse()),
+      world_from_map_(world_from_lidar_.front()),
       scene_(SyntheticScene::Generate(
           options_.scene, options_.seed,
           SceneRegion(options_, world_from_lidar_, world_from_query_cam_))) {}
@@ -749,12 +775,15 @@ double SyntheticWorld::path_length_m() const {
 }
 
 Isometry3d SyntheticWorld::map_from_lidar(int frame) const {
-  return map_from_cam(frame) * cam_from_lidar_;
+  return world_from_map_.inverse() * world_from_lidar_.at(frame);
 }
 
 Isometry3d SyntheticWorld::map_from_cam(int frame) const {
-  if (frame == 0) return Isometry3d::Identity();  // exact, not up to rounding
-  return world_from_map_.inverse() * world_from_lidar_.at(frame) * cam_from_lidar_.inverse();
+  return map_from_lidar(frame) * cam_from_lidar_.inverse();
+}
+
+Isometry3d SyntheticWorld::kitti_pose(int frame) const {
+  return cam_from_lidar_ * map_from_lidar(frame) * cam_from_lidar_.inverse();
 }
 
 Isometry3d SyntheticWorld::query_cam_from_map(int query) const {
@@ -823,6 +852,7 @@ SyntheticDatasetSummary WriteSyntheticDataset(const SyntheticDatasetOptions& opt
   }
   const auto tq = std::chrono::steady_clock::now();
   bytes += WriteText(dir / "queries.json", WriteQueries(world, dir, &bytes).dump(2) + "\n");
+  if (!options.queries.empty()) WriteQueryFrames(world, dir);
   summary.camera_s += Elapsed(tq);
   if (progress) progress(total, total);
   summary.total_s = Elapsed(start);

@@ -2,8 +2,9 @@
 // query cameras, with exact ground truth, written in the KITTI odometry layout (data/README.md).
 //
 // Frames: world (scene) frame as in synthetic_scene.h; lidar x fwd / y left / z up; cam0 x right /
-// y down / z fwd; the map frame is cam0 of frame 0 (KITTI poses.txt), so
-// map_from_lidar_k = pose_k * Tr with pose_k = map_from_cam0_k and Tr = cam0_from_lidar.
+// y down / z fwd; the map frame is the lidar frame of frame 0 (z up), the frame LoadFrames gives a
+// KITTI odometry sequence: map_from_lidar_k = Tr^-1 * pose_k * Tr with pose_k the poses.txt line
+// (cam0 of frame k in cam0 of frame 0) and Tr = cam0_from_lidar.
 #pragma once
 
 #include <Eigen/Geometry>
@@ -81,9 +82,10 @@ class SyntheticWorld {
 
   Eigen::Isometry3d world_from_lidar(int frame) const { return world_from_lidar_.at(frame); }
   Eigen::Isometry3d cam_from_lidar() const { return cam_from_lidar_; }  // KITTI Tr
-  Eigen::Isometry3d world_from_map() const { return world_from_map_; }  // map = cam0 of frame 0
+  Eigen::Isometry3d world_from_map() const { return world_from_map_; }  // map = lidar of frame 0
   Eigen::Isometry3d map_from_lidar(int frame) const;
-  Eigen::Isometry3d map_from_cam(int frame) const;  // KITTI poses.txt line
+  Eigen::Isometry3d map_from_cam(int frame) const;
+  Eigen::Isometry3d kitti_pose(int frame) const;  // poses.txt line: cam0(0)_from_cam0(frame)
   Eigen::Isometry3d query_cam_from_map(int query) const;
   const Camera& query_camera(int query) const;
 

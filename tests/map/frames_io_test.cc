@@ -392,12 +392,14 @@ TEST(FramesIoReal, ImageSizesAndIds) {
 
 TEST(FramesIoReal, PosesMatchSourceDescription) {
   SKIP_WITHOUT_REAL_DATA();
-  // seq 05 moves 5.1 m between frames 0 and 9; frame 0's cam0 is the map origin.
+  // seq 05 moves 5.1 m between frames 0 and 9; frame 0's lidar frame is the map frame (z up).
   const Frame* f0 = FindFrame("kitti_odometry_minikitti/sequences/05/000000");
   const Frame* f9 = FindFrame("kitti_odometry_minikitti/sequences/05/000009");
   ASSERT_TRUE(f0 && f9);
-  const Eigen::Isometry3d map_from_cam0 = *f0->map_from_lidar * f0->cam_from_lidar.inverse();
-  EXPECT_LT(map_from_cam0.translation().norm(), 0.1);  // cam2 and cam0 differ by ~6 cm
+  EXPECT_TRUE(f0->map_from_lidar->isApprox(Eigen::Isometry3d::Identity(), 1e-6));
+  // The car drives on the ground: the motion stays (nearly) in the map's x/y plane.
+  const Eigen::Vector3d motion = f9->map_from_lidar->translation() - f0->map_from_lidar->translation();
+  EXPECT_LT(std::abs(motion.z()), 0.1 * motion.norm());
   const double moved =
       (f9->map_from_lidar->translation() - f0->map_from_lidar->translation()).norm();
   EXPECT_NEAR(moved, 5.1, 0.2);

@@ -250,7 +250,7 @@ TEST(SyntheticDataset, KittiLayout) {
   EXPECT_EQ(image.channels(), 3);
 }
 
-// The project's KITTI odometry reader sees the exact ground truth: map_from_lidar = pose * Tr.
+// The project's KITTI odometry reader sees the exact ground truth: map_from_lidar = Tr^-1 pose Tr.
 TEST(SyntheticDataset, LoadFramesReadsGroundTruth) {
   const fs::path& dir = SmallDataset();
   const std::vector<Frame> frames = LoadFrames(dir.string());
@@ -298,7 +298,7 @@ TEST(SyntheticDataset, ProjectedScanMatchesCameraMaterial) {
   }
 }
 
-// Point-to-plane residuals of scan k against scan 0 in the map frame (map_from_lidar = pose * Tr)
+// Point-to-plane residuals of scan k against scan 0 in the map frame (map_from_lidar = Tr^-1 pose Tr)
 // on planar materials: median and 90th percentile (m).
 std::pair<double, double> PlaneResiduals(const Scan& ref, const Isometry3d& map_from_ref,
                                          const Scan& scan, const Isometry3d& map_from_scan) {
