@@ -9,6 +9,14 @@ endif()
 option(CAMRELOC_BUILD_TESTS "Build the gtest suite" ON)
 option(CAMRELOC_BUILD_BENCHMARKS "Build the Google Benchmark binary camreloc_bench" OFF)
 option(CAMRELOC_WITH_TORCH "Build the learned matcher (LibTorch)" ON)
+# Shared libraries keep PCL, OctoMap, GeographicLib and yaml-cpp out of the link interface that
+# find_package(camreloc) users see.
+option(CAMRELOC_SHARED_LIBS "Build camreloc::map and camreloc::localize as shared libraries" ON)
+if(CAMRELOC_SHARED_LIBS)
+  set(CAMRELOC_LIBRARY_TYPE SHARED)
+else()
+  set(CAMRELOC_LIBRARY_TYPE STATIC)
+endif()
 
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
@@ -32,7 +40,7 @@ function(camreloc_configure_target target)
 endfunction()
 
 # ---------------------------------------------------------------- camreloc::map
-add_library(camreloc_map
+add_library(camreloc_map ${CAMRELOC_LIBRARY_TYPE}
   map/point_cloud.cc
   map/atomic_file.cc
   map/camera.cc
@@ -64,7 +72,7 @@ target_include_directories(camreloc_map SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(camreloc_map PRIVATE ${PCL_DEFINITIONS})
 
 # ---------------------------------------------------------------- camreloc::localize
-add_library(camreloc_localize
+add_library(camreloc_localize ${CAMRELOC_LIBRARY_TYPE}
   localize/pose_perturbation.cc
   localize/pnp.cc
   localize/matcher.cc
@@ -93,6 +101,7 @@ add_executable(camreloc
   apps/cmd_eval.cc
 )
 camreloc_configure_target(camreloc)
+set_target_properties(camreloc PROPERTIES INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 target_link_libraries(camreloc PRIVATE camreloc_localize camreloc_map CLI11::CLI11
   nlohmann_json::nlohmann_json opencv_imgcodecs opencv_imgproc OpenMP::OpenMP_CXX)
 
