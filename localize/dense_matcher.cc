@@ -2,12 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
-#include <type_traits>
-#include <chrono>
-#include <cstdio>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <stdexcept>
 
 #include "map/renderer.h"
@@ -87,38 +82,24 @@ void StructureEigenvalues(const cv::Mat& field, double sigma, cv::Mat* lambda_mi
 }
 
 RenderFeatures ComputeRenderFeatures(const DenseMatcherOptions& o, const RenderedView& view, double scale) {
-  auto A0 = std::chrono::steady_clock::now();
-  auto lap = [&](const char* n) { fprintf(stderr, " %s %.1f", n, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - A0).count()); A0 = std::chrono::steady_clock::now(); };
   cv::Mat valid = view.index >= 0;
   cv::Mat log_depth;
   cv::log(cv::max(view.depth, 0.1f), log_depth);
   std::vector<cv::Mat> values{view.intensity.clone(), log_depth};
   const int max_gap = std::max(1, static_cast<int>(std::lround(o.max_ring_gap_px * scale)));
   ColumnFill(values[1].clone(), 0.1, max_gap, &values, &valid);
-  lap("colfill");
   RenderFeatures f;
   cv::Mat unused;
   const double fill_sigma = std::max(0.5, o.render_fill_sigma_px * scale);
   const cv::Mat intensity = VerticalBlur(FillSparse(values[0], valid, fill_sigma, &f.weight), o.ring_blur_sigma_px * scale);
   const cv::Mat depth = FillSparse(values[1], valid, fill_sigma, &unused);
-  lap("fill");
   f.field = OrientationField(intensity, o.render_blur_sigma_px, o.gradient_floor);
-  lap("ofield");
   f.field += o.depth_edge_weight * DepthEdgeField(depth, o.depth_edge_threshold / scale);
-  lap("dfield");
   std::vector<cv::Mat> ch;
   cv::split(f.field, ch);
   for (auto& c : ch) c = c.mul(f.weight);
   cv::merge(ch, f.field);
-  lap("weight");
   StructureEigenvalues(f.field, o.fine_patch_px / 4.0, &f.lambda_min, &f.lambda_max);
-  lap("struct");
-  if (scale == 1.0) {
-    cv::Mat m8; std::vector<cv::Mat> c2; cv::split(f.field, c2); cv::Mat mag; cv::magnitude(c2[0], c2[1], mag);
-    mag.convertTo(m8, CV_8U, 100); cv::imwrite("/tmp/loc_dbg_field.png", m8);
-    intensity.convertTo(m8, CV_8U, 255); cv::imwrite("/tmp/loc_dbg_int.png", m8);
-    cv::Mat lm; cv::Mat ratio = f.lambda_min / (f.lambda_max + 1e-9); ratio.convertTo(m8, CV_8U, 500); cv::imwrite("/tmp/loc_dbg_corner.png", m8);
-  }
   return f;
 }
 
@@ -338,11 +319,6 @@ void DenseMatcherOptions::Check() const {
 }
 
 DenseMatcher::DenseMatcher(const DenseMatcherOptions& options) : options_(options) {
-  auto env = [](const char* n, auto* v) { if (const char* e = std::getenv(n)) *v = static_cast<std::remove_pointer_t<decltype(v)>>(std::atof(e)); };
-  env("DBG_DW", &options_.depth_edge_weight); env("DBG_FLOOR", &options_.gradient_floor); env("DBG_RBLUR", &options_.render_blur_sigma_px);
-  env("DBG_CORNER", &options_.min_cornerness); env("DBG_FP", &options_.fine_patch_px); env("DBG_CP", &options_.coarse_patch_px);
-  env("DBG_DT", &options_.depth_edge_threshold); env("DBG_CELL", &options_.cell_px); env("DBG_GAP", &options_.max_ring_gap_px);
-  env("DBG_RING", &options_.ring_blur_sigma_px); env("DBG_QBLUR", &options_.query_blur_sigma_px); env("DBG_MINS", &options_.min_score);
   options_.Check();
 }
 
@@ -350,8 +326,6 @@ std::shared_ptr<const PreparedQuery> DenseMatcher::Prepare(const cv::Mat& query_
   auto prepared = std::make_shared<DenseQuery>();
   prepared->gray = query_gray;
   prepared->pyramid.push_back(OrientationField(ToFloatGray(query_gray), options_.query_blur_sigma_px, options_.gradient_floor));
-  { cv::Mat m8; std::vector<cv::Mat> c2; cv::split(prepared->pyramid[0], c2); cv::Mat mag; cv::magnitude(c2[0], c2[1], mag);
-    mag.convertTo(m8, CV_8U, 100); cv::imwrite("/tmp/loc_dbg_qfield" + std::to_string(query_gray.cols) + ".png", m8); }
   for (int level = 1; level <= options_.coarse_level; ++level) prepared->pyramid.push_back(Downsample(prepared->pyramid.back(), 1));
   return prepared;
 }
@@ -373,16 +347,13 @@ std::vector<Match> DenseMatcher::FindMatchesPrepared(const RenderedView& view, c
   }
   if (!(request.scale > 0) || !(request.search_radius_px > 0)) throw std::invalid_argument("DenseMatcher: bad MatchRequest");
   const DenseMatcherOptions o = AtScale(options_, request.scale);
-  auto T0 = std::chrono::steady_clock::now();
   const RenderFeatures f = ComputeRenderFeatures(o, view, request.scale);
-  auto T1 = std::chrono::steady_clock::now();
   const int level = CoarseLevel(o, request.search_radius_px);
   const cv::Mat render_coarse = Downsample(f.field, level);
   const cv::Mat& query_coarse = prepared->pyramid[level];
   const int radius_coarse = std::max(1, static_cast<int>(std::ceil(request.search_radius_px / (1 << level))));
   const std::vector<cv::Point> keypoints = SelectKeypoints(o, view, f, o.cell_px, o.fine_patch_px / 2);
 
-  auto T2 = std::chrono::steady_clock::now();
   std::vector<Match> found(keypoints.size());
   std::vector<char> ok(keypoints.size(), 0);
 #pragma omp parallel for schedule(dynamic, 4)
@@ -394,10 +365,6 @@ std::vector<Match> DenseMatcher::FindMatchesPrepared(const RenderedView& view, c
   for (std::size_t i = 0; i < found.size(); ++i) {
     if (ok[i]) matches.push_back(found[i]);
   }
-  auto T3 = std::chrono::steady_clock::now();
-  fprintf(stderr, "DBG %dx%d L=%d feat %.1f kp %.1f match %.1f ms, %zu kps %zu matches\n", view.camera.width, view.camera.height, level,
-    std::chrono::duration<double, std::milli>(T1 - T0).count(), std::chrono::duration<double, std::milli>(T2 - T1).count(),
-    std::chrono::duration<double, std::milli>(T3 - T2).count(), keypoints.size(), matches.size());
   return matches;
 }
 

@@ -37,8 +37,9 @@ Eigen::Isometry3d PoseFromJson(const json& j, const std::string& where) {
   return T;
 }
 
-// Priors keyed by (frame id, trial) from an earlier summary.json.
-std::map<std::pair<std::string, int>, Eigen::Isometry3d> ReadPriors(const std::string& path) {
+}  // namespace
+
+std::map<std::pair<std::string, int>, Eigen::Isometry3d> ReadEvalPriors(const std::string& path) {
   std::ifstream in(path);
   if (!in) throw std::runtime_error(path + ": cannot open priors file");
   json j;
@@ -59,6 +60,8 @@ std::map<std::pair<std::string, int>, Eigen::Isometry3d> ReadPriors(const std::s
   }
   return priors;
 }
+
+namespace {
 
 double Median(std::vector<double> v) {
   if (v.empty()) return 0.0;
@@ -163,7 +166,7 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   if (options.frame_ids.empty()) {
     for (const Frame& f : frames) selected.push_back(&f);
   }
-  const auto priors = options.priors_file.empty() ? decltype(ReadPriors("")){} : ReadPriors(options.priors_file);
+  const auto priors = options.priors_file.empty() ? decltype(ReadEvalPriors("")){} : ReadEvalPriors(options.priors_file);
   std::unique_ptr<TiledMap> map;
   if (map_mode) map = std::make_unique<TiledMap>(options.map_dir);
   EvalReport report;
@@ -251,6 +254,12 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"matches", x.result.num_matches},
                             {"inliers", x.result.num_inliers},
                             {"iterations", x.result.iterations},
+                            {"spread", x.result.spread},
+                            {"rms_reproj_error_px", x.result.rms_reproj_error_px},
+                            {"final_update_deg", x.result.final_update_deg},
+                            {"final_update_m", x.result.final_update_m},
+                            {"sigma_rotation_deg", x.result.sigma_rotation_deg},
+                            {"sigma_translation_m", x.result.sigma_translation_m},
                             {"time_ms", x.result.timings.total_ms},
                             {"prior_cam_from_map", PoseToJson(x.prior)},
                             {"cam_from_map", PoseToJson(x.result.cam_from_map)},

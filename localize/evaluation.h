@@ -4,6 +4,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -63,6 +64,10 @@ using EvalProgress = std::function<void(std::size_t done, std::size_t total)>;
 EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& frames,
                          const EvalProgress& progress = {});
 EvalSummary Summarize(const std::vector<EvalSample>& samples);
+
+// Priors keyed by (frame id, trial) from an earlier summary.json (its "samples" rows). Throws
+// std::runtime_error naming the file and the row on malformed input.
+std::map<std::pair<std::string, int>, Eigen::Isometry3d> ReadEvalPriors(const std::string& path);
 
 // DIR/summary.json (summary + per-sample rows with priors), DIR/summary.md (markdown table).
 // Returns the one-line summary.

@@ -5,7 +5,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
-#include <cstdlib>
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
@@ -136,7 +135,7 @@ double Score(const Round& r) {
   return r.pnp.success ? r.pnp.num_inliers * (0.5 + r.spread) : -1.0;
 }
 
-// Full-resolution re-render + re-match rounds from `pose` until the update is small.
+// Re-render + re-match rounds at `level` from `pose` until the update is small.
 struct Refinement {
   Round last;             // the last verified round (pnp.success false if none)
   PoseError last_step;    // its update over the pose it was rendered at
@@ -148,8 +147,17 @@ Refinement Refine(const LocalizerOptions& options, const Matcher& matcher, const
                   const QueryLevel& level, Eigen::Isometry3d pose, StageTimings* timings) {
   Refinement out;
   out.last_step.rotation_deg = out.last_step.center_m = INFINITY;
+  // Pixel thresholds of the PnP options refer to the full-resolution camera.
+  PnpOptions pnp = options.pnp;
+  pnp.ransac_reproj_error_px *= level.scale;
+  pnp.huber_px *= level.scale;
+  pnp.ransac_iterations = options.refine_ransac_iterations;
   for (int it = 0; it < options.max_iterations; ++it) {
-    Round r = RunRound(options, options.pnp, matcher, map, level, pose, options.refine_search_radius_px, timings);
+    // The first round starts from a coarse estimate: wider window, looser inlier threshold.
+    const double radius = it == 0 ? options.refine_first_search_radius_px : options.refine_search_radius_px;
+    PnpOptions round_pnp = pnp;
+    if (it == 0) round_pnp.ransac_reproj_error_px *= 2.0;
+    Round r = RunRound(options, round_pnp, matcher, map, level, pose, radius, timings);
     out.iterations = it + 1;
     if (!r.pnp.success) {
       if (!out.last.pnp.success) out.last = std::move(r);  // keep the reason
@@ -201,10 +209,7 @@ std::string Num(double x) {
 std::string Verdict(const LocalizerOptions& o, const LocalizationResult& r, const PoseError& last_step,
                     const Eigen::Isometry3d& prior) {
   const PoseError correction = ComputePoseError(r.cam_from_map, prior);
-  const double sigma_rot_deg = std::sqrt(LargestEigenvalue(r.covariance.bottomRightCorner<3, 3>())) / kDegToRad;
-  // Camera-centre uncertainty: with the left perturbation, centre' = centre - R^T v to first order,
-  // so the centre covariance is the translation block rotated: same eigenvalues.
-  const double sigma_t_m = std::sqrt(LargestEigenvalue(r.covariance.topLeftCorner<3, 3>()));
+  const double sigma_rot_deg = r.sigma_rotation_deg, sigma_t_m = r.sigma_translation_m;
   const double ratio = r.num_matches > 0 ? static_cast<double>(r.num_inliers) / r.num_matches : 0.0;
   if (correction.rotation_deg > o.max_correction_deg || correction.center_m > o.max_correction_m) {
     return "diverged (moved " + Num(correction.rotation_deg) + " deg / " + Num(correction.center_m) + " m from the prior)";
@@ -217,6 +222,25 @@ std::string Verdict(const LocalizerOptions& o, const LocalizationResult& r, cons
   }
   if (last_step.rotation_deg > o.max_final_step_deg || last_step.center_m > o.max_final_step_m) {
     return "did not converge (last update " + Num(last_step.rotation_deg) + " deg / " + Num(last_step.center_m) + " m)";
+  }
+  return "";
+}
+
+// The weak direction of a camera pose against mostly distant structure is yaw combined with a
+// sideways shift: refine again from the estimate turned and shifted sideways both ways, and require
+// the same pose from both starts (a flat valley or a competing optimum fails this). Empty when
+// reproduced, else the failure reason.
+std::string Reproduce(const LocalizerOptions& o, const Matcher& matcher, const MapSource& map, const QueryLevel& level,
+                      const Eigen::Vector3d& up, const Eigen::Isometry3d& estimate, StageTimings* timings) {
+  for (const double sign : {1.0, -1.0}) {
+    const Eigen::Isometry3d start = Hypothesis(estimate, up, sign * o.verify_yaw_deg, sign * o.verify_shift_m);
+    const Refinement again = Refine(o, matcher, map, level, start, timings);
+    if (!again.last.pnp.success) return "not reproduced from a perturbed start (" + again.last.pnp.failure_reason + ")";
+    const PoseError apart = ComputePoseError(again.last.pnp.cam_from_map, estimate);
+    if (apart.rotation_deg > o.verify_tolerance_deg || apart.center_m > o.verify_tolerance_m) {
+      return "not reproduced from a perturbed start (" + Num(apart.rotation_deg) + " deg / " + Num(apart.center_m) +
+             " m apart): yaw and sideways shift are not separated";
+    }
   }
   return "";
 }
@@ -258,11 +282,14 @@ void LocalizerOptions::Check() const {
   if (max_iterations < 1) throw std::invalid_argument("LocalizerOptions.max_iterations must be >= 1");
   if (!(hypothesis_scale > 0.1 && hypothesis_scale <= 1.0)) throw std::invalid_argument("LocalizerOptions.hypothesis_scale must be in (0.1, 1]");
   if (!(refine_scale > 0.1 && refine_scale <= 1.0)) throw std::invalid_argument("LocalizerOptions.refine_scale must be in (0.1, 1]");
+  if (refine_ransac_iterations < 1) throw std::invalid_argument("LocalizerOptions.refine_ransac_iterations must be >= 1");
   if (hypothesis_ransac_iterations < 1) throw std::invalid_argument("LocalizerOptions.hypothesis_ransac_iterations must be >= 1");
   if (max_refined_hypotheses < 1) throw std::invalid_argument("LocalizerOptions.max_refined_hypotheses must be >= 1");
   if (!(refine_score_ratio >= 0 && refine_score_ratio <= 1)) throw std::invalid_argument("LocalizerOptions.refine_score_ratio must be in [0, 1]");
   if (!(min_final_inlier_ratio >= 0 && min_final_inlier_ratio <= 1)) throw std::invalid_argument("LocalizerOptions.min_final_inlier_ratio must be in [0, 1]");
   if (!(min_final_spread >= 0 && min_final_spread <= 1)) throw std::invalid_argument("LocalizerOptions.min_final_spread must be in [0, 1]");
+  if (!(verify_tolerance_deg > 0) || !(verify_tolerance_m > 0)) throw std::invalid_argument("LocalizerOptions.verify_tolerance_* must be > 0");
+  if (!std::isfinite(verify_yaw_deg) || !std::isfinite(verify_shift_m)) throw std::invalid_argument("LocalizerOptions.verify_yaw_deg / verify_shift_m must be finite");
   if (!(max_final_step_deg > 0) || !(max_final_step_m > 0)) throw std::invalid_argument("LocalizerOptions.max_final_step_* must be > 0");
   if (min_final_inliers < 4) throw std::invalid_argument("LocalizerOptions.min_final_inliers must be >= 4");
   if (!(max_sigma_rotation_deg > 0) || !(max_sigma_translation_m > 0)) {
@@ -271,8 +298,6 @@ void LocalizerOptions::Check() const {
 }
 
 Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
-  if (const char* e = std::getenv("DBG_RSCALE")) options_.refine_scale = std::atof(e);
-  if (const char* e = std::getenv("DBG_FLOOR_LOC")) options_.min_final_inliers = std::atoi(e);
   options_.Check();
   matcher_ = CreateMatcher(options_.matcher);
 }
@@ -342,7 +367,16 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   result.num_inliers = last.pnp.num_inliers;
   result.rms_reproj_error_px = last.pnp.rms_reproj_error_px;
   result.spread = last.spread;
+  result.final_update_deg = best.last_step.rotation_deg;
+  result.final_update_m = best.last_step.center_m;
+  result.sigma_rotation_deg = std::sqrt(LargestEigenvalue(result.covariance.bottomRightCorner<3, 3>())) / kDegToRad;
+  // Camera-centre uncertainty: with the left perturbation, centre' = centre - R^T v to first order,
+  // so the centre covariance is the translation block rotated: same eigenvalues.
+  result.sigma_translation_m = std::sqrt(LargestEigenvalue(result.covariance.topLeftCorner<3, 3>()));
   result.failure_reason = Verdict(options_, result, best.last_step, prior_cam_from_map);
+  if (result.failure_reason.empty() && options_.verify) {
+    result.failure_reason = Reproduce(options_, *matcher_, map, fine, up, result.cam_from_map, &result.timings);
+  }
   result.success = result.failure_reason.empty();
   result.timings.total_ms = MsSince(t_start);
   return result;

@@ -1,6 +1,7 @@
 // The product's main job: the pose of a query camera in the map from a pose prior, or an honest
-// failure. Stages (issue 4): hypotheses around the prior -> render + match + EPnP/RANSAC on each ->
-// keep the best-verified one -> re-render and re-match until the update is small.
+// failure. Stages (issue 4): hypotheses around the prior -> render + match + EPnP/RANSAC on each
+// (reduced resolution) -> keep the best-verified one -> re-render and re-match until the update is
+// small -> verdict (support, uncertainty, convergence) -> reproduction from perturbed starts.
 #pragma once
 
 #include <Eigen/Geometry>
@@ -34,22 +35,24 @@ struct LocalizerOptions {
   PnpOptions pnp;
   // Hypotheses: the prior turned about the map's up axis (through the camera centre) by each yaw
   // offset and shifted sideways (camera x axis projected on the ground) by each lateral offset.
-  std::vector<double> yaw_offsets_deg = {0.0, -4.0, 4.0, -8.0, 8.0};
+  std::vector<double> yaw_offsets_deg = {0.0, -7.0, 7.0};
   std::vector<double> lateral_offsets_m = {0.0};
   // Map up axis; zero = the prior camera's -y axis (cameras are mounted roughly level).
   Eigen::Vector3d up_in_map = Eigen::Vector3d::Zero();
-  double first_search_radius_px = 48.0;   // matcher window at a hypothesis (full-resolution px)
-  double refine_search_radius_px = 12.0;  // after the first pose update
+  double first_search_radius_px = 64.0;   // matcher window at a hypothesis (full-resolution px)
+  double refine_first_search_radius_px = 32.0;  // first re-render round: near points may still be far off
+  double refine_search_radius_px = 12.0;        // later rounds
   // Hypotheses are rendered and matched at this image scale (cheap ranking); the best ones are
-  // then refined at full resolution. 1 = full resolution throughout.
+  // then refined at refine_scale. 1 = full resolution. Pixel sizes of all options refer to scale 1.
   double hypothesis_scale = 0.5;
   double refine_scale = 0.5;  // image scale of the re-render + re-match rounds
   int hypothesis_ransac_iterations = 300;
+  int refine_ransac_iterations = 500;
   // Hypotheses refined at full resolution: the best, plus the runners-up whose score is at least
   // refine_score_ratio of the best (at most max_refined_hypotheses in all).
-  int max_refined_hypotheses = 2;
+  int max_refined_hypotheses = 1;
   double refine_score_ratio = 0.7;
-  int max_iterations = 3;  // full-resolution re-render + re-match rounds per refined hypothesis
+  int max_iterations = 3;  // re-render + re-match rounds per refined hypothesis
   double converged_rotation_deg = 0.05;
   double converged_translation_m = 0.02;
   double max_correction_deg = 30.0;  // farther from the prior: failure "diverged"
@@ -58,13 +61,20 @@ struct LocalizerOptions {
   // inliers, this inlier ratio and image coverage (fraction of 4x4 cells with an inlier); its
   // update must be small (the estimate re-renders onto itself), and its 1-sigma uncertainty
   // (from the covariance) must stay below the bounds.
-  int min_final_inliers = 30;
+  int min_final_inliers = 35;
   double min_final_inlier_ratio = 0.3;
-  double min_final_spread = 0.25;
-  double max_final_step_deg = 0.25;
-  double max_final_step_m = 0.1;
-  double max_sigma_rotation_deg = 0.3;
-  double max_sigma_translation_m = 0.15;
+  double min_final_spread = 0.3;
+  double max_final_step_deg = 1.0;
+  double max_final_step_m = 0.4;
+  // Reproduction check (when verify): refine again from the estimate turned by verify_yaw_deg and
+  // shifted sideways by verify_shift_m; the result must land within the tolerances.
+  bool verify = true;
+  double verify_yaw_deg = 1.0;
+  double verify_shift_m = 0.4;
+  double verify_tolerance_deg = 0.75;
+  double verify_tolerance_m = 0.2;
+  double max_sigma_rotation_deg = 0.15;
+  double max_sigma_translation_m = 0.1;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
 
@@ -83,8 +93,12 @@ struct LocalizationResult {
   std::vector<Match> matches;     // of the final round (render pixel = exact point projection)
   std::vector<char> inlier_mask;  // per match
   int hypothesis = -1;            // index of the winning hypothesis (yaw-major)
-  int iterations = 0;             // full-resolution rounds on the winning hypothesis
+  int iterations = 0;             // refinement rounds on the winning hypothesis
   double spread = 0.0;            // fraction of 4x4 image cells holding an inlier (final round)
+  double final_update_deg = 0.0;  // pose update of the final round over the pose it was rendered at
+  double final_update_m = 0.0;
+  double sigma_rotation_deg = 0.0;  // 1-sigma bounds from the covariance (largest eigenvalue)
+  double sigma_translation_m = 0.0;
   StageTimings timings;
 };
 

@@ -48,7 +48,7 @@ struct DenseMatcherOptions {
   double render_fill_sigma_px = 1.5;  // normalized convolution for the remaining (small) holes
   double render_blur_sigma_px = 2.0;  // smoothing before gradients: LiDAR intensity is speckled
   double query_blur_sigma_px = 1.0;
-  double gradient_floor = 1.0;        // see OrientationField: noise suppression, fraction of the mean
+  double gradient_floor = 3.0;        // see OrientationField: noise suppression, fraction of the mean
   // Depth discontinuities (exact in the render, image edges in the query): |d log(depth)/dpx|
   // above depth_edge_threshold starts to count, fully at twice that; weight vs intensity edges.
   double depth_edge_threshold = 0.05;

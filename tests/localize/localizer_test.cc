@@ -1,0 +1,134 @@
+// The localizer on a small synthetic street with exact ground truth: pose recovery from
+// +-10 deg / 1 m priors, honest failure for a place outside the map, malformed inputs.
+#include "localize/localizer.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <opencv2/imgproc.hpp>
+
+#include "localize/pose_perturbation.h"
+#include "map/synthetic_dataset.h"
+
+namespace camreloc {
+namespace {
+
+constexpr double kDegToRad = M_PI / 180.0;
+
+SyntheticDatasetOptions SmallWorldOptions() {
+  SyntheticDatasetOptions o;
+  o.seed = 3;
+  o.trajectory.num_scans = 60;
+  o.trajectory.scan_spacing_m = 2.0;
+  o.trajectory.turns = "S";
+  o.lidar.num_beams = 64;
+  o.lidar.horizontal_resolution_deg = 0.25;
+  o.camera = SyntheticDatasetOptions::DefaultCamera();
+  return o;
+}
+
+// Shared world and map (scans 0, 2, 4 in the map frame): built once for the whole binary.
+class LocalizerTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    world_ = new SyntheticWorld(SmallWorldOptions());
+    auto map = std::make_shared<PointCloud>();
+    for (int frame : {0, 2, 4}) map->Append(world_->Scan(frame).cloud, world_->map_from_lidar(frame));
+    clouds_ = new std::vector<TilePtr>{map};
+  }
+  static void TearDownTestSuite() {
+    delete world_;
+    delete clouds_;
+    world_ = nullptr;
+    clouds_ = nullptr;
+  }
+  static LocalizerOptions Options() {
+    LocalizerOptions o;
+    o.up_in_map = world_->map_from_lidar(0).linear() * Eigen::Vector3d::UnitZ();
+    return o;
+  }
+  static Eigen::Isometry3d CamFromMap(int frame) { return world_->map_from_cam(frame).inverse(); }
+  // The true camera turned about the up axis and moved on the ground by (right, forward) metres.
+  static Eigen::Isometry3d Prior(int frame, double yaw_deg, double right_m, double forward_m) {
+    const Eigen::Vector3d up = Options().up_in_map;
+    Eigen::Isometry3d map_from_cam = world_->map_from_cam(frame);
+    Eigen::Vector3d right = map_from_cam.linear().col(0), forward = map_from_cam.linear().col(2);
+    right = (right - right.dot(up) * up).normalized();
+    forward = (forward - forward.dot(up) * up).normalized();
+    map_from_cam.linear() = Eigen::AngleAxisd(yaw_deg * kDegToRad, up) * map_from_cam.linear();
+    map_from_cam.translation() += right_m * right + forward_m * forward;
+    return map_from_cam.inverse();
+  }
+  static SyntheticWorld* world_;
+  static std::vector<TilePtr>* clouds_;
+};
+SyntheticWorld* LocalizerTest::world_ = nullptr;
+std::vector<TilePtr>* LocalizerTest::clouds_ = nullptr;
+
+TEST_F(LocalizerTest, RecoversPoseFromPaperPriors) {
+  const Localizer localizer(Options());
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const int frame = 2;
+  const cv::Mat image = world_->Image(frame).image;
+  const Eigen::Isometry3d truth = CamFromMap(frame);
+  struct Case {
+    double yaw_deg, right_m, forward_m;
+  };
+  for (const Case& c : {Case{8.0, 0.7, 0.7}, Case{-9.5, -1.0, 0.0}, Case{4.0, 0.0, -1.0}, Case{-2.0, 0.6, -0.8}}) {
+    const Eigen::Isometry3d prior = Prior(frame, c.yaw_deg, c.right_m, c.forward_m);
+    const LocalizationResult r = localizer.Localize(map, world_->options().camera, image, prior);
+    SCOPED_TRACE("prior yaw " + std::to_string(c.yaw_deg) + " deg, shift " + std::to_string(c.right_m) + ", " +
+                 std::to_string(c.forward_m) + " m: " + r.failure_reason);
+    ASSERT_TRUE(r.success);
+    const PoseError e = ComputePoseError(r.cam_from_map, truth);
+    EXPECT_LT(e.rotation_deg, 0.5);
+    EXPECT_LT(e.center_m, 0.2);
+    EXPECT_GE(r.num_inliers, Options().min_final_inliers);
+    EXPECT_EQ(r.inlier_mask.size(), r.matches.size());
+    EXPECT_GT(r.timings.total_ms, 0.0);
+  }
+}
+
+TEST_F(LocalizerTest, PlaceOutsideTheMapFails) {
+  const Localizer localizer(Options());
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const Camera& camera = world_->options().camera;
+  // A prior hundreds of metres away from every map point.
+  Eigen::Isometry3d far_prior = CamFromMap(2);
+  far_prior.translation() += far_prior.linear() * Eigen::Vector3d(500.0, 0.0, 0.0);
+  const LocalizationResult outside = localizer.Localize(map, camera, world_->Image(2).image, far_prior);
+  EXPECT_FALSE(outside.success);
+  EXPECT_NE(outside.failure_reason.find("outside"), std::string::npos) << outside.failure_reason;
+  // An image of another place (past the intersection, ~100 m on) with a prior inside the map.
+  const LocalizationResult elsewhere = localizer.Localize(map, camera, world_->Image(55).image, Prior(2, 3.0, 0.5, 0.5));
+  EXPECT_FALSE(elsewhere.success);
+  EXPECT_FALSE(elsewhere.failure_reason.empty());
+}
+
+TEST_F(LocalizerTest, MalformedInputsThrow) {
+  const Localizer localizer(Options());
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const Camera& camera = world_->options().camera;
+  const cv::Mat image = world_->Image(2).image;
+  cv::Mat small;
+  cv::resize(image, small, cv::Size(image.cols / 2, image.rows / 2));
+  EXPECT_THROW(localizer.Localize(map, camera, small, CamFromMap(2)), std::invalid_argument);
+  EXPECT_THROW(localizer.Localize(map, camera, cv::Mat(), CamFromMap(2)), std::invalid_argument);
+  Eigen::Isometry3d nan_prior = CamFromMap(2);
+  nan_prior.translation().x() = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THROW(localizer.Localize(map, camera, image, nan_prior), std::invalid_argument);
+  LocalizerOptions bad = Options();
+  bad.yaw_offsets_deg.clear();
+  EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+  bad = Options();
+  bad.hypothesis_scale = 0.0;
+  EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+  bad = Options();
+  bad.matcher.type = "nope";
+  EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace camreloc
