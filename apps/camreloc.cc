@@ -1,4 +1,5 @@
 // camreloc: localize camera images in LiDAR intensity maps. Each subcommand lives in cmd_*.cc.
+#include <malloc.h>
 #include <omp.h>
 
 #include <exception>
@@ -6,8 +7,22 @@
 
 #include "apps/cli_common.h"
 
+namespace {
+
+// Rendering and matching allocate and free image-sized buffers many times per query; on VMs a page
+// fault per fresh page then dominates the run time. Keep freed memory in the process instead.
+void KeepFreedMemory() {
+#ifdef __GLIBC__
+  mallopt(M_MMAP_THRESHOLD, 256 << 20);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+#endif
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   using namespace camreloc::cli;
+  KeepFreedMemory();
   CLI::App app{"camreloc: camera localization in LiDAR intensity maps"};
   app.require_subcommand(1);
   GlobalOptions global;

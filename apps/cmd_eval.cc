@@ -1,7 +1,6 @@
 // camreloc eval: the benchmark harness (see localize/evaluation.h).
 #include <iostream>
 #ifdef __GLIBC__
-#include <malloc.h>
 #endif
 
 #include "apps/cli_common.h"
@@ -15,17 +14,7 @@ struct EvalArgs {
   EvalOptions options;
 };
 
-// Per-query image buffers are allocated and freed many times; on VMs a page fault per fresh page
-// dominates the run time. Keep freed memory in the process instead of returning it to the OS.
-void KeepFreedMemory() {
-#ifdef __GLIBC__
-  mallopt(M_MMAP_THRESHOLD, 256 << 20);
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
-#endif
-}
-
 void Run(EvalArgs& args, const GlobalOptions& global) {
-  KeepFreedMemory();
   args.options.perturbation.protocol = PerturbationProtocolFromString(args.protocol);
   const std::vector<Frame> frames = LoadFrames(args.dataset);
   Progress progress("eval", (args.options.frame_ids.empty() ? frames.size() : args.options.frame_ids.size()) *

@@ -3,7 +3,6 @@
 #include <filesystem>
 #include <iostream>
 #ifdef __GLIBC__
-#include <malloc.h>
 #endif
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -88,17 +87,7 @@ void WritePng(const std::string& path, const cv::Mat& image) {
   std::filesystem::rename(tmp, path);
 }
 
-// Per-query image buffers are allocated and freed many times; on VMs a page fault per fresh page
-// dominates the run time. Keep freed memory in the process instead of returning it to the OS.
-void KeepFreedMemory() {
-#ifdef __GLIBC__
-  mallopt(M_MMAP_THRESHOLD, 256 << 20);
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
-#endif
-}
-
 int Run(const LocalizeArgs& args) {
-  KeepFreedMemory();
   const std::vector<Frame> frames = LoadFrames(args.dataset);
   const auto it = std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return args.frame_id.empty() || f.id == args.frame_id; });
   if (it == frames.end()) throw std::runtime_error(args.dataset + ": no frame with id '" + args.frame_id + "'");
