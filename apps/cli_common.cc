@@ -1,7 +1,5 @@
 #include "apps/cli_common.h"
 
-#include "map/atomic_file.h"
-
 #include <unistd.h>
 
 #include <cstdio>
@@ -9,6 +7,8 @@
 #include <fstream>
 #include <iostream>
 #include <stdexcept>
+
+#include "map/atomic_file.h"
 
 namespace camreloc::cli {
 

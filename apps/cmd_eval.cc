@@ -17,8 +17,11 @@ struct EvalArgs {
 void Run(EvalArgs& args, const GlobalOptions& global) {
   args.options.perturbation.protocol = PerturbationProtocolFromString(args.protocol);
   const std::vector<Frame> frames = LoadFrames(args.dataset);
-  Progress progress("eval", (args.options.frame_ids.empty() ? frames.size() : args.options.frame_ids.size()) *
-                                args.options.trials, global);
+  Progress progress(
+      "eval",
+      (args.options.frame_ids.empty() ? frames.size() : args.options.frame_ids.size()) *
+          args.options.trials,
+      global);
   EvalReport report = RunEvaluation(args.options, frames, progress.Callback());
   report.dataset = args.dataset;
   std::cout << WriteEvalReport(report, args.out) << std::endl;
@@ -28,20 +31,29 @@ void Run(EvalArgs& args, const GlobalOptions& global) {
 
 void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
   auto args = std::make_shared<EvalArgs>();
-  CLI::App* cmd = app.add_subcommand("eval", "Localize perturbed priors of every frame and score the results");
+  CLI::App* cmd =
+      app.add_subcommand("eval", "Localize perturbed priors of every frame and score the results");
   cmd->add_option("--dataset", args->dataset, "Dataset (any layout LoadFrames reads)")->required();
   cmd->add_option("--out", args->out, "Output directory (summary.json, summary.md)")->required();
   cmd->add_option("--protocol", args->protocol, "Prior perturbation: paper or cmrnet")
-      ->check(CLI::IsMember({"paper", "cmrnet"}))->capture_default_str();
+      ->check(CLI::IsMember({"paper", "cmrnet"}))
+      ->capture_default_str();
   cmd->add_option("--trials", args->options.trials, "Priors per frame")->capture_default_str();
   cmd->add_option("--seed", args->options.seed, "Seed of the priors")->capture_default_str();
   cmd->add_option("--matcher", args->options.localizer.matcher.type, "dense or sift")
-      ->check(CLI::IsMember({"dense", "sift"}))->capture_default_str();
-  cmd->add_option("--map", args->options.map_dir, "Tiled map (map mode); default: each frame's own scan");
+      ->check(CLI::IsMember({"dense", "sift"}))
+      ->capture_default_str();
+  cmd->add_option("--map", args->options.map_dir,
+                  "Tiled map (map mode); default: each frame's own scan");
   cmd->add_option("--frames", args->options.frame_ids, "Only these frame ids")->delimiter(',');
-  cmd->add_option("--priors", args->options.priors_file, "Rerun the priors of an earlier summary.json");
-  cmd->add_option("--max-yaw", args->options.perturbation.max_yaw_deg, "Yaw range of the priors (deg)")->capture_default_str();
-  cmd->add_option("--shift", args->options.perturbation.translation_m, "Paper protocol: ground shift of the priors (m)")->capture_default_str();
+  cmd->add_option("--priors", args->options.priors_file,
+                  "Rerun the priors of an earlier summary.json");
+  cmd->add_option("--max-yaw", args->options.perturbation.max_yaw_deg,
+                  "Yaw range of the priors (deg)")
+      ->capture_default_str();
+  cmd->add_option("--shift", args->options.perturbation.translation_m,
+                  "Paper protocol: ground shift of the priors (m)")
+      ->capture_default_str();
   cmd->callback([args, &global] { Run(*args, global); });
 }
 

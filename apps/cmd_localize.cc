@@ -16,7 +16,7 @@ namespace {
 
 struct LocalizeArgs {
   std::string dataset, frame_id, image, map_dir, out, matcher = "dense";
-  std::vector<double> prior;       // 16 numbers, row-major cam_from_map
+  std::vector<double> prior;        // 16 numbers, row-major cam_from_map
   std::vector<double> prior_wgs84;  // lat, lon, alt
   double heading_deg = 0.0;
 };
@@ -39,15 +39,18 @@ Eigen::Isometry3d PriorFromMatrix(const std::vector<double>& m) {
 }
 
 // A level camera at a WGS84 position looking along a compass heading (map z up).
-Eigen::Isometry3d PriorFromWgs84(const TiledMap& map, const std::vector<double>& lla, double heading_deg) {
+Eigen::Isometry3d PriorFromWgs84(const TiledMap& map, const std::vector<double>& lla,
+                                 double heading_deg) {
   const Georeference& geo = map.georeference();
-  if (!geo.georeferenced()) throw std::invalid_argument("--prior-wgs84: the map " + map.dir() + " has no georeference (projector_type Local)");
+  if (!geo.georeferenced())
+    throw std::invalid_argument("--prior-wgs84: the map " + map.dir() +
+                                " has no georeference (projector_type Local)");
   const Eigen::Vector3d lat_lon_alt(lla[0], lla[1], lla[2]);
   const double yaw = geo.MapYawFromHeading(heading_deg, lat_lon_alt);
   const Eigen::Vector3d forward(std::cos(yaw), std::sin(yaw), 0.0), up = Eigen::Vector3d::UnitZ();
   Eigen::Isometry3d map_from_cam = Eigen::Isometry3d::Identity();
-  map_from_cam.linear().col(2) = forward;             // z forward
-  map_from_cam.linear().col(1) = -up;                 // y down
+  map_from_cam.linear().col(2) = forward;               // z forward
+  map_from_cam.linear().col(1) = -up;                   // y down
   map_from_cam.linear().col(0) = (-up).cross(forward);  // x right
   map_from_cam.translation() = geo.MapFromWgs84(lat_lon_alt);
   return map_from_cam.inverse();
@@ -62,7 +65,8 @@ cv::Mat MatchPicture(const cv::Mat& render8, const cv::Mat& query, const Localiz
   for (std::size_t i = 0; i < r.matches.size(); ++i) {
     const cv::Point2d a(r.matches[i].render_px.x(), r.matches[i].render_px.y());
     const cv::Point2d b(r.matches[i].query_px.x(), r.matches[i].query_px.y() + render8.rows);
-    cv::line(out, a, b, r.inlier_mask[i] ? cv::Scalar(0, 220, 0) : cv::Scalar(0, 0, 200), 1, cv::LINE_AA);
+    cv::line(out, a, b, r.inlier_mask[i] ? cv::Scalar(0, 220, 0) : cv::Scalar(0, 0, 200), 1,
+             cv::LINE_AA);
   }
   return out;
 }
@@ -89,15 +93,20 @@ void WritePng(const std::string& path, const cv::Mat& image) {
 
 int Run(const LocalizeArgs& args) {
   const std::vector<Frame> frames = LoadFrames(args.dataset);
-  const auto it = std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return args.frame_id.empty() || f.id == args.frame_id; });
-  if (it == frames.end()) throw std::runtime_error(args.dataset + ": no frame with id '" + args.frame_id + "'");
+  const auto it = std::find_if(frames.begin(), frames.end(), [&](const Frame& f) {
+    return args.frame_id.empty() || f.id == args.frame_id;
+  });
+  if (it == frames.end())
+    throw std::runtime_error(args.dataset + ": no frame with id '" + args.frame_id + "'");
   const Frame& frame = *it;
   const std::string image_path = args.image.empty() ? frame.image_path : args.image;
   const cv::Mat image = cv::imread(image_path, cv::IMREAD_COLOR);
   if (image.empty()) throw std::runtime_error(image_path + ": cannot read image");
   if (image.cols != frame.camera.width || image.rows != frame.camera.height) {
-    throw std::runtime_error(image_path + ": image is " + std::to_string(image.cols) + "x" + std::to_string(image.rows) +
-                             " but the camera is " + std::to_string(frame.camera.width) + "x" + std::to_string(frame.camera.height));
+    throw std::runtime_error(image_path + ": image is " + std::to_string(image.cols) + "x" +
+                             std::to_string(image.rows) + " but the camera is " +
+                             std::to_string(frame.camera.width) + "x" +
+                             std::to_string(frame.camera.height));
   }
   std::unique_ptr<TiledMap> map;
   MapSource source;
@@ -105,11 +114,15 @@ int Run(const LocalizeArgs& args) {
     map = std::make_unique<TiledMap>(args.map_dir);
     source = MapSourceFromTiledMap(map.get());
   } else {
-    source = MapSourceFromClouds({std::make_shared<PointCloud>(ReadScan(frame.scan_path, frame.scan_options))});
+    source = MapSourceFromClouds(
+        {std::make_shared<PointCloud>(ReadScan(frame.scan_path, frame.scan_options))});
   }
-  if (args.prior.empty() == args.prior_wgs84.empty()) throw std::invalid_argument("give exactly one of --prior and --prior-wgs84");
+  if (args.prior.empty() == args.prior_wgs84.empty())
+    throw std::invalid_argument("give exactly one of --prior and --prior-wgs84");
   if (!args.prior_wgs84.empty() && !map) throw std::invalid_argument("--prior-wgs84 needs --map");
-  const Eigen::Isometry3d prior = args.prior.empty() ? PriorFromWgs84(*map, args.prior_wgs84, args.heading_deg) : PriorFromMatrix(args.prior);
+  const Eigen::Isometry3d prior = args.prior.empty()
+                                      ? PriorFromWgs84(*map, args.prior_wgs84, args.heading_deg)
+                                      : PriorFromMatrix(args.prior);
   LocalizerOptions options;
   options.matcher.type = args.matcher;
   if (!map) options.up_in_map = Eigen::Vector3d::UnitZ();  // single scan: the lidar frame, z up
@@ -119,8 +132,11 @@ int Run(const LocalizeArgs& args) {
   std::filesystem::create_directories(args.out);
   RenderOptions pictures = options.render;
   pictures.fill_holes = false;
-  const RenderedView before = Render(pictures, frame.camera, prior, source.clouds(frame.camera, prior, pictures.max_depth_m));
-  const RenderedView after = Render(pictures, frame.camera, r.cam_from_map, source.clouds(frame.camera, r.cam_from_map, pictures.max_depth_m));
+  const RenderedView before = Render(pictures, frame.camera, prior,
+                                     source.clouds(frame.camera, prior, pictures.max_depth_m));
+  const RenderedView after =
+      Render(pictures, frame.camera, r.cam_from_map,
+             source.clouds(frame.camera, r.cam_from_map, pictures.max_depth_m));
   WritePng(args.out + "/overlay_prior.png", DrawOverlay(before, image, 60.0));
   WritePng(args.out + "/overlay_result.png", DrawOverlay(after, image, 60.0));
   cv::Mat gray;
@@ -136,14 +152,19 @@ int Run(const LocalizeArgs& args) {
                       {"rms_reproj_error_px", r.rms_reproj_error_px},
                       {"iterations", r.iterations},
                       {"hypothesis", r.hypothesis},
-                      {"timings_ms", {{"render", r.timings.render_ms}, {"match", r.timings.match_ms}, {"pnp", r.timings.pnp_ms}, {"total", r.timings.total_ms}}}};
+                      {"timings_ms",
+                       {{"render", r.timings.render_ms},
+                        {"match", r.timings.match_ms},
+                        {"pnp", r.timings.pnp_ms},
+                        {"total", r.timings.total_ms}}}};
   nlohmann::json cov = nlohmann::json::array();
   for (int i = 0; i < 36; ++i) cov.push_back(r.covariance(i / 6, i % 6));
   j["covariance_6x6"] = cov;
   WriteJson(j, args.out + "/result.json");
   WriteJson(j, "");
   if (!r.success) {
-    std::cerr << "camreloc: localization failed: " << r.failure_reason << " (the prior is not a result)\n";
+    std::cerr << "camreloc: localization failed: " << r.failure_reason
+              << " (the prior is not a result)\n";
     return 3;
   }
   return 0;
@@ -153,16 +174,28 @@ int Run(const LocalizeArgs& args) {
 
 void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global) {
   auto args = std::make_shared<LocalizeArgs>();
-  CLI::App* cmd = app.add_subcommand("localize", "Pose of a query image in the map from a prior (exit 3: localization failed)");
-  cmd->add_option("--dataset", args->dataset, "Dataset holding the query frame (camera intrinsics, image)")->required();
+  CLI::App* cmd = app.add_subcommand(
+      "localize", "Pose of a query image in the map from a prior (exit 3: localization failed)");
+  cmd->add_option("--dataset", args->dataset,
+                  "Dataset holding the query frame (camera intrinsics, image)")
+      ->required();
   cmd->add_option("--frame", args->frame_id, "Frame id (default: the first)");
   cmd->add_option("--image", args->image, "Query image (default: the frame's image)");
   cmd->add_option("--map", args->map_dir, "Tiled map (default: the frame's own scan)");
-  cmd->add_option("--prior", args->prior, "Prior cam_from_map, 16 numbers row-major")->expected(16)->delimiter(',');
-  cmd->add_option("--prior-wgs84", args->prior_wgs84, "Prior position LAT,LON,ALT (needs a georeferenced map)")->expected(3)->delimiter(',');
-  cmd->add_option("--heading", args->heading_deg, "Prior heading with --prior-wgs84 (deg clockwise from north)");
-  cmd->add_option("--matcher", args->matcher, "dense or sift")->check(CLI::IsMember({"dense", "sift"}))->capture_default_str();
-  cmd->add_option("--out", args->out, "Output directory (result.json, overlays, matches.png)")->required();
+  cmd->add_option("--prior", args->prior, "Prior cam_from_map, 16 numbers row-major")
+      ->expected(16)
+      ->delimiter(',');
+  cmd->add_option("--prior-wgs84", args->prior_wgs84,
+                  "Prior position LAT,LON,ALT (needs a georeferenced map)")
+      ->expected(3)
+      ->delimiter(',');
+  cmd->add_option("--heading", args->heading_deg,
+                  "Prior heading with --prior-wgs84 (deg clockwise from north)");
+  cmd->add_option("--matcher", args->matcher, "dense or sift")
+      ->check(CLI::IsMember({"dense", "sift"}))
+      ->capture_default_str();
+  cmd->add_option("--out", args->out, "Output directory (result.json, overlays, matches.png)")
+      ->required();
   cmd->callback([args] {
     const int code = Run(*args);
     if (code != 0) throw CLI::RuntimeError(code);

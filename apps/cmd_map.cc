@@ -31,7 +31,9 @@ void RunBuild(const BuildArgs& args, const GlobalOptions& global) {
                            : args.projector == "LocalCartesian" ? ProjectorType::kLocalCartesian
                                                                 : ProjectorType::kLocalCartesianUTM;
   if (options.projector.type != ProjectorType::kLocal) {
-    if (args.origin.size() != 3) throw std::invalid_argument("--origin LAT,LON,ALT is required with --projector " + args.projector);
+    if (args.origin.size() != 3)
+      throw std::invalid_argument("--origin LAT,LON,ALT is required with --projector " +
+                                  args.projector);
     options.projector.origin_latitude_deg = args.origin[0];
     options.projector.origin_longitude_deg = args.origin[1];
     options.projector.origin_altitude_m = args.origin[2];
@@ -49,13 +51,14 @@ void RunInfo(const std::string& dir, const std::string& json_out) {
   const char* type = proj.type == ProjectorType::kLocal            ? "Local"
                      : proj.type == ProjectorType::kLocalCartesian ? "LocalCartesian"
                                                                    : "LocalCartesianUTM";
-  nlohmann::json j = {{"map", dir},
-                      {"tiles", info.num_tiles},
-                      {"tile_size_m", map.tile_size_m()},
-                      {"points", info.num_points},
-                      {"bounds_min_m", {info.min_in_map.x(), info.min_in_map.y(), info.min_in_map.z()}},
-                      {"bounds_max_m", {info.max_in_map.x(), info.max_in_map.y(), info.max_in_map.z()}},
-                      {"projector_type", type}};
+  nlohmann::json j = {
+      {"map", dir},
+      {"tiles", info.num_tiles},
+      {"tile_size_m", map.tile_size_m()},
+      {"points", info.num_points},
+      {"bounds_min_m", {info.min_in_map.x(), info.min_in_map.y(), info.min_in_map.z()}},
+      {"bounds_max_m", {info.max_in_map.x(), info.max_in_map.y(), info.max_in_map.z()}},
+      {"projector_type", type}};
   if (map.georeference().georeferenced()) {
     j["origin"] = {{"latitude", proj.origin_latitude_deg},
                    {"longitude", proj.origin_longitude_deg},
@@ -72,20 +75,27 @@ void AddMapCommands(CLI::App& app, const GlobalOptions& global) {
 
   auto args = std::make_shared<BuildArgs>();
   CLI::App* build = map->add_subcommand("build", "Build a tiled map from posed scans");
-  build->add_option("--dataset", args->dataset,
-                    "Posed scans: KITTI odometry sequence, DGP scene or frames JSON")
+  build
+      ->add_option("--dataset", args->dataset,
+                   "Posed scans: KITTI odometry sequence, DGP scene or frames JSON")
       ->required();
   build->add_option("--out", args->out, "Map directory to write")->required();
-  build->add_option("--tile-size", args->options.tile_size_m, "Tile edge (m)")->capture_default_str();
-  build->add_option("--voxel", args->options.voxel_size_m, "Voxel merge size (m)")->capture_default_str();
-  build->add_option("--min-range", args->options.min_range_m, "Drop points nearer the sensor (m)")->capture_default_str();
-  build->add_option("--max-range", args->options.max_range_m, "Drop points farther (m)")->capture_default_str();
+  build->add_option("--tile-size", args->options.tile_size_m, "Tile edge (m)")
+      ->capture_default_str();
+  build->add_option("--voxel", args->options.voxel_size_m, "Voxel merge size (m)")
+      ->capture_default_str();
+  build->add_option("--min-range", args->options.min_range_m, "Drop points nearer the sensor (m)")
+      ->capture_default_str();
+  build->add_option("--max-range", args->options.max_range_m, "Drop points farther (m)")
+      ->capture_default_str();
   build->add_flag("--carve-dynamic", args->options.carve_dynamic,
                   "Remove points in space that later rays pass through (OctoMap)");
   build->add_option("--projector", args->projector, "Georeference of the map frame")
       ->check(CLI::IsMember({"Local", "LocalCartesian", "LocalCartesianUTM"}))
       ->capture_default_str();
-  build->add_option("--origin", args->origin, "Map origin LAT,LON,ALT (deg, deg, m)")->delimiter(',')->expected(3);
+  build->add_option("--origin", args->origin, "Map origin LAT,LON,ALT (deg, deg, m)")
+      ->delimiter(',')
+      ->expected(3);
   build->add_option("--exclude", args->exclude, "Frame ids whose scans stay out of the map");
   build->add_option("--json", args->json_out, "Write the summary JSON here (default stdout)");
   build->callback([args, &global] { RunBuild(*args, global); });

@@ -15,10 +15,12 @@ struct RenderArgs {
   RenderOptions options;
 };
 
-const Frame& SelectFrame(const std::vector<Frame>& frames, const std::string& id, const std::string& dataset) {
+const Frame& SelectFrame(const std::vector<Frame>& frames, const std::string& id,
+                         const std::string& dataset) {
   if (frames.empty()) throw std::runtime_error(dataset + ": no frames");
   if (id.empty()) return frames.front();
-  const auto it = std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return f.id == id; });
+  const auto it =
+      std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return f.id == id; });
   if (it == frames.end()) throw std::runtime_error(dataset + ": no frame with id '" + id + "'");
   return *it;
 }
@@ -55,11 +57,13 @@ void Run(const RenderArgs& args) {
   }
   std::unique_ptr<TiledMap> map;
   if (!args.map_dir.empty()) map = std::make_unique<TiledMap>(args.map_dir);
-  const RenderedView view = RenderFrame(args.options, frame, map.get(), PoseFromArgs(args.cam_from_map));
+  const RenderedView view =
+      RenderFrame(args.options, frame, map.get(), PoseFromArgs(args.cam_from_map));
   std::filesystem::create_directories(args.out);
   WritePng(args.out + "/intensity.png", view.Intensity8U());
   WritePng(args.out + "/depth.png", ColorizeDepth(view.depth, args.options.max_depth_m));
-  WritePng(args.out + "/overlay.png", DrawOverlay(view, image, std::min(args.options.max_depth_m, 60.0)));
+  WritePng(args.out + "/overlay.png",
+           DrawOverlay(view, image, std::min(args.options.max_depth_m, 60.0)));
   const int measured = cv::countNonZero(view.index >= 0);
   WriteJson({{"frame", frame.id},
              {"image", frame.image_path},
@@ -67,7 +71,8 @@ void Run(const RenderArgs& args) {
              {"height", frame.camera.height},
              {"points_in_view", view.num_points_in_view},
              {"measured_pixel_fraction", double(measured) / (view.index.rows * view.index.cols)},
-             {"outputs", {args.out + "/intensity.png", args.out + "/depth.png", args.out + "/overlay.png"}}},
+             {"outputs",
+              {args.out + "/intensity.png", args.out + "/depth.png", args.out + "/overlay.png"}}},
             "");
 }
 
@@ -76,17 +81,22 @@ void Run(const RenderArgs& args) {
 void AddRenderCommand(CLI::App& app, const GlobalOptions& global) {
   auto args = std::make_shared<RenderArgs>();
   CLI::App* cmd = app.add_subcommand(
-      "render", "Render the intensity/depth view a frame's camera sees of a map or of its own scan");
+      "render",
+      "Render the intensity/depth view a frame's camera sees of a map or of its own scan");
   cmd->add_option("--dataset", args->dataset, "Dataset (any layout LoadFrames reads)")->required();
   cmd->add_option("--frame", args->frame_id, "Frame id (default: the first frame)");
   cmd->add_option("--map", args->map_dir, "Tiled map directory (default: the frame's own scan)");
-  cmd->add_option("--cam-from-map", args->cam_from_map, "Camera pose, 16 numbers row-major (default: the frame's true pose)")
-      ->expected(16)->delimiter(',');
+  cmd->add_option("--cam-from-map", args->cam_from_map,
+                  "Camera pose, 16 numbers row-major (default: the frame's true pose)")
+      ->expected(16)
+      ->delimiter(',');
   cmd->add_option("--out", args->out, "Output directory")->required();
   cmd->add_option("--max-depth", args->options.max_depth_m, "Far clip (m)")->capture_default_str();
   cmd->add_option("--surface-spacing", args->options.surface_spacing_m,
-                  "Point spacing that splats close up (m)")->capture_default_str();
-  cmd->add_option("--max-splat", args->options.max_splat_radius_px, "Largest splat half-size (px)")->capture_default_str();
+                  "Point spacing that splats close up (m)")
+      ->capture_default_str();
+  cmd->add_option("--max-splat", args->options.max_splat_radius_px, "Largest splat half-size (px)")
+      ->capture_default_str();
   cmd->callback([args] {
     args->options.fill_holes = false;  // pictures show measured pixels only
     Run(*args);

@@ -18,14 +18,15 @@ cv::Mat OrientationField(const cv::Mat& image, double blur_sigma_px, double floo
 
 // Sparse rendered intensity smoothed by normalized convolution (holes filled from neighbours);
 // *weight receives the smoothed validity in [0, 1].
-cv::Mat FillSparse(const cv::Mat& values, const cv::Mat& valid_mask, double sigma_px, cv::Mat* weight);
+cv::Mat FillSparse(const cv::Mat& values, const cv::Mat& valid_mask, double sigma_px,
+                   cv::Mat* weight);
 
 // Interpolates runs of invalid pixels along each column (CV_32F values, CV_8U mask, in place) when
 // the run is at most max_gap_px long and bounded by valid pixels on both sides; where the two ends
 // differ (|a - b| > max_jump in `same_surface`, e.g. log depth) each half takes its nearer end.
 // Every values image is filled the same way; the mask marks the filled pixels valid.
-void ColumnFill(const cv::Mat& same_surface, double max_jump, int max_gap_px, std::vector<cv::Mat>* values,
-                cv::Mat* valid_mask);
+void ColumnFill(const cv::Mat& same_surface, double max_jump, int max_gap_px,
+                std::vector<cv::Mat>* values, cv::Mat* valid_mask);
 
 class DenseMatcher : public Matcher {
  public:

@@ -27,10 +27,12 @@ json PoseToJson(const Eigen::Isometry3d& T) {
 }
 
 Eigen::Isometry3d PoseFromJson(const json& j, const std::string& where) {
-  if (!j.is_array() || j.size() != 16) throw std::runtime_error(where + ": expected 16 numbers (4x4 row-major)");
+  if (!j.is_array() || j.size() != 16)
+    throw std::runtime_error(where + ": expected 16 numbers (4x4 row-major)");
   Eigen::Isometry3d T;
   for (int i = 0; i < 16; ++i) {
-    if (!j[i].is_number()) throw std::runtime_error(where + ": entry " + std::to_string(i) + " is not a number");
+    if (!j[i].is_number())
+      throw std::runtime_error(where + ": entry " + std::to_string(i) + " is not a number");
     T.matrix()(i / 4, i % 4) = j[i].get<double>();
   }
   if (!T.matrix().allFinite()) throw std::runtime_error(where + ": non-finite entry");
@@ -48,7 +50,8 @@ std::map<std::pair<std::string, int>, Eigen::Isometry3d> ReadEvalPriors(const st
   } catch (const std::exception& e) {
     throw std::runtime_error(path + ": not valid JSON (" + e.what() + ")");
   }
-  if (!j.contains("samples") || !j["samples"].is_array()) throw std::runtime_error(path + ": missing array 'samples'");
+  if (!j.contains("samples") || !j["samples"].is_array())
+    throw std::runtime_error(path + ": missing array 'samples'");
   std::map<std::pair<std::string, int>, Eigen::Isometry3d> priors;
   for (std::size_t i = 0; i < j["samples"].size(); ++i) {
     const json& s = j["samples"][i];
@@ -56,7 +59,8 @@ std::map<std::pair<std::string, int>, Eigen::Isometry3d> ReadEvalPriors(const st
     if (!s.contains("frame") || !s.contains("trial") || !s.contains("prior_cam_from_map")) {
       throw std::runtime_error(where + ": needs frame, trial and prior_cam_from_map");
     }
-    priors[{s["frame"].get<std::string>(), s["trial"].get<int>()}] = PoseFromJson(s["prior_cam_from_map"], where + ".prior_cam_from_map");
+    priors[{s["frame"].get<std::string>(), s["trial"].get<int>()}] =
+        PoseFromJson(s["prior_cam_from_map"], where + ".prior_cam_from_map");
   }
   return priors;
 }
@@ -78,7 +82,9 @@ void MeanStd(const std::vector<double>& v, double* mean, double* std_dev) {
   *std_dev = std::sqrt(*std_dev);
 }
 
-bool Within(const PoseError& e, double deg, double m) { return e.rotation_deg < deg && e.center_m < m; }
+bool Within(const PoseError& e, double deg, double m) {
+  return e.rotation_deg < deg && e.center_m < m;
+}
 
 struct Query {
   std::vector<TilePtr> own_scan;  // single-frame mode
@@ -89,11 +95,14 @@ struct Query {
 Query PrepareQuery(const Frame& frame, bool map_mode) {
   Query q;
   if (map_mode) {
-    if (!frame.map_from_lidar) throw std::runtime_error("frame '" + frame.id + "': map mode needs map_from_lidar ground truth");
+    if (!frame.map_from_lidar)
+      throw std::runtime_error("frame '" + frame.id +
+                               "': map mode needs map_from_lidar ground truth");
     q.cam_from_map_gt = FrameCamFromMap(frame);
     q.up_in_map = frame.map_from_lidar->linear() * Eigen::Vector3d::UnitZ();
   } else {
-    q.own_scan.push_back(std::make_shared<PointCloud>(ReadScan(frame.scan_path, frame.scan_options)));
+    q.own_scan.push_back(
+        std::make_shared<PointCloud>(ReadScan(frame.scan_path, frame.scan_options)));
     q.cam_from_map_gt = frame.cam_from_lidar;
     q.up_in_map = Eigen::Vector3d::UnitZ();  // the lidar's z axis
   }
@@ -154,24 +163,28 @@ EvalSummary Summarize(const std::vector<EvalSample>& samples) {
   return s;
 }
 
-EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& frames, const EvalProgress& progress) {
+EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& frames,
+                         const EvalProgress& progress) {
   options.Check();
   const bool map_mode = !options.map_dir.empty();
   std::vector<const Frame*> selected;
   for (const std::string& id : options.frame_ids) {
-    const auto it = std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return f.id == id; });
+    const auto it =
+        std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return f.id == id; });
     if (it == frames.end()) throw std::runtime_error("--frames: no frame with id '" + id + "'");
     selected.push_back(&*it);
   }
   if (options.frame_ids.empty()) {
     for (const Frame& f : frames) selected.push_back(&f);
   }
-  const auto priors = options.priors_file.empty() ? decltype(ReadEvalPriors("")){} : ReadEvalPriors(options.priors_file);
+  const auto priors = options.priors_file.empty() ? decltype(ReadEvalPriors("")){}
+                                                  : ReadEvalPriors(options.priors_file);
   std::unique_ptr<TiledMap> map;
   if (map_mode) map = std::make_unique<TiledMap>(options.map_dir);
   EvalReport report;
   report.matcher = options.localizer.matcher.type;
-  report.protocol = options.perturbation.protocol == PerturbationProtocol::kPaper ? "paper" : "cmrnet";
+  report.protocol =
+      options.perturbation.protocol == PerturbationProtocol::kPaper ? "paper" : "cmrnet";
   report.mode = map_mode ? "map" : "single-frame";
   const std::size_t total = selected.size() * options.trials;
   for (std::size_t k = 0; k < selected.size(); ++k) {
@@ -182,7 +195,8 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
     LocalizerOptions lo = options.localizer;
     lo.up_in_map = q.up_in_map;
     const Localizer localizer(lo);
-    const MapSource source = map_mode ? MapSourceFromTiledMap(map.get()) : MapSourceFromClouds(q.own_scan);
+    const MapSource source =
+        map_mode ? MapSourceFromTiledMap(map.get()) : MapSourceFromClouds(q.own_scan);
     PerturbationOptions po = options.perturbation;
     po.up_in_map = q.up_in_map;
     for (int trial = 0; trial < options.trials; ++trial) {
@@ -193,11 +207,13 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
       if (!options.priors_file.empty()) {
         const auto it = priors.find({frame.id, trial});
         if (it == priors.end()) {
-          throw std::runtime_error(options.priors_file + ": no prior for frame '" + frame.id + "' trial " + std::to_string(trial));
+          throw std::runtime_error(options.priors_file + ": no prior for frame '" + frame.id +
+                                   "' trial " + std::to_string(trial));
         }
         s.prior = it->second;
       } else {
-        std::seed_seq seq{static_cast<std::uint64_t>(options.seed), static_cast<std::uint64_t>(k), static_cast<std::uint64_t>(trial)};
+        std::seed_seq seq{static_cast<std::uint64_t>(options.seed), static_cast<std::uint64_t>(k),
+                          static_cast<std::uint64_t>(trial)};
         std::mt19937_64 rng(seq);
         s.prior = SamplePrior(po, q.cam_from_map_gt, &rng);
       }
@@ -265,25 +281,33 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"cam_from_map", PoseToJson(x.result.cam_from_map)},
                             {"cam_from_map_gt", PoseToJson(x.cam_from_map_gt)}});
   }
-  auto write = [&](const std::string& name, const std::string& text) { WriteFileAtomic(dir + "/" + name, text); };
+  auto write = [&](const std::string& name, const std::string& text) {
+    WriteFileAtomic(dir + "/" + name, text);
+  };
   write("summary.json", j.dump(2) + "\n");
   std::ostringstream md;
   md.precision(3);
   md << std::fixed;
-  md << "| dataset | mode | protocol | matcher | n | success | precision(2deg/0.5m) | e_r median (deg) | e_t median (m) "
-        "| e_r mean (deg) | e_t mean (m) | Acc 5deg/2m | Acc 2deg/0.5m | Acc 1deg/0.25m | prior Acc 5/2 | time median (ms) |\n"
+  md << "| dataset | mode | protocol | matcher | n | success | precision(2deg/0.5m) | e_r median "
+        "(deg) | e_t median (m) "
+        "| e_r mean (deg) | e_t mean (m) | Acc 5deg/2m | Acc 2deg/0.5m | Acc 1deg/0.25m | prior "
+        "Acc 5/2 | time median (ms) |\n"
      << "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
-     << "| " << report.dataset << " | " << report.mode << " | " << report.protocol << " | " << report.matcher << " | " << s.n
-     << " | " << s.success_rate << " | " << s.success_precision_2deg_0p5m << " | " << s.e_r_median_deg << " | "
-     << s.e_t_median_m << " | " << s.e_r_mean_deg << " | " << s.e_t_mean_m << " | " << s.acc_5deg_2m << " | "
-     << s.acc_2deg_0p5m << " | " << s.acc_1deg_0p25m << " | " << s.prior_acc_5deg_2m << " | " << s.time_ms_median << " |\n";
+     << "| " << report.dataset << " | " << report.mode << " | " << report.protocol << " | "
+     << report.matcher << " | " << s.n << " | " << s.success_rate << " | "
+     << s.success_precision_2deg_0p5m << " | " << s.e_r_median_deg << " | " << s.e_t_median_m
+     << " | " << s.e_r_mean_deg << " | " << s.e_t_mean_m << " | " << s.acc_5deg_2m << " | "
+     << s.acc_2deg_0p5m << " | " << s.acc_1deg_0p25m << " | " << s.prior_acc_5deg_2m << " | "
+     << s.time_ms_median << " |\n";
   write("summary.md", md.str());
   std::ostringstream line;
   line.precision(3);
-  line << std::fixed << "eval " << report.matcher << " " << report.protocol << " " << report.mode << ": n=" << s.n
-       << " success=" << s.success_rate << " precision=" << s.success_precision_2deg_0p5m
-       << " Acc(5/2)=" << s.acc_5deg_2m << " Acc(2/0.5)=" << s.acc_2deg_0p5m << " Acc(1/0.25)=" << s.acc_1deg_0p25m
-       << " e_r_med=" << s.e_r_median_deg << "deg e_t_med=" << s.e_t_median_m << "m time_med=" << s.time_ms_median << "ms";
+  line << std::fixed << "eval " << report.matcher << " " << report.protocol << " " << report.mode
+       << ": n=" << s.n << " success=" << s.success_rate
+       << " precision=" << s.success_precision_2deg_0p5m << " Acc(5/2)=" << s.acc_5deg_2m
+       << " Acc(2/0.5)=" << s.acc_2deg_0p5m << " Acc(1/0.25)=" << s.acc_1deg_0p25m
+       << " e_r_med=" << s.e_r_median_deg << "deg e_t_med=" << s.e_t_median_m
+       << "m time_med=" << s.time_ms_median << "ms";
   return line.str();
 }
 

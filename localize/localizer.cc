@@ -1,11 +1,10 @@
 #include "localize/localizer.h"
 
 #include <Eigen/Eigenvalues>
-
 #include <algorithm>
 #include <chrono>
-#include <cstdio>
 #include <cmath>
+#include <cstdio>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
@@ -53,7 +52,8 @@ struct QueryLevel {
   std::shared_ptr<const PreparedQuery> prepared;
 };
 
-QueryLevel PrepareLevel(const Matcher& matcher, const Camera& camera, const cv::Mat& gray, double scale) {
+QueryLevel PrepareLevel(const Matcher& matcher, const Camera& camera, const cv::Mat& gray,
+                        double scale) {
   QueryLevel level;
   level.scale = scale;
   if (scale == 1.0) {
@@ -77,7 +77,8 @@ struct Round {
   int hypothesis = -1;
 };
 
-double InlierSpread(const std::vector<Match>& matches, const std::vector<char>& inliers, const Camera& camera) {
+double InlierSpread(const std::vector<Match>& matches, const std::vector<char>& inliers,
+                    const Camera& camera) {
   // Fraction of 4x4 image cells holding an inlier.
   bool cells[16] = {};
   for (std::size_t i = 0; i < matches.size(); ++i) {
@@ -89,15 +90,16 @@ double InlierSpread(const std::vector<Match>& matches, const std::vector<char>& 
   return std::count(cells, cells + 16, true) / 16.0;
 }
 
-Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Matcher& matcher, const MapSource& map,
-               const QueryLevel& level, const Eigen::Isometry3d& pose, double search_radius_px,
-               StageTimings* timings) {
+Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Matcher& matcher,
+               const MapSource& map, const QueryLevel& level, const Eigen::Isometry3d& pose,
+               double search_radius_px, StageTimings* timings) {
   Round round;
   const Camera& camera = level.camera;
   auto t0 = Clock::now();
   RenderOptions render = options.render;
   render.fill_holes = false;  // matches lift exact points only
-  const RenderedView view = Render(render, camera, pose, map.clouds(camera, pose, render.max_depth_m));
+  const RenderedView view =
+      Render(render, camera, pose, map.clouds(camera, pose, render.max_depth_m));
   timings->render_ms += MsSince(t0);
   t0 = Clock::now();
   MatchRequest request;
@@ -110,7 +112,8 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
   std::vector<Eigen::Vector3d> points;
   for (const Match& m : raw) {
     Eigen::Vector3f p;
-    const int u = static_cast<int>(std::lround(m.render_px.x())), v = static_cast<int>(std::lround(m.render_px.y()));
+    const int u = static_cast<int>(std::lround(m.render_px.x())),
+              v = static_cast<int>(std::lround(m.render_px.y()));
     if (!view.PointAt(u, v, false, &p, nullptr)) continue;
     // The matched patch is centred at the keypoint pixel; the point itself projects nearby
     // (splat). Move the query pixel by the same offset so the pair is exact.
@@ -131,14 +134,12 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
 }
 
 // Ranking of verified hypotheses: inliers, weighted by how much of the image they cover.
-double Score(const Round& r) {
-  return r.pnp.success ? r.pnp.num_inliers * (0.5 + r.spread) : -1.0;
-}
+double Score(const Round& r) { return r.pnp.success ? r.pnp.num_inliers * (0.5 + r.spread) : -1.0; }
 
 // Re-render + re-match rounds at `level` from `pose` until the update is small.
 struct Refinement {
-  Round last;             // the last verified round (pnp.success false if none)
-  PoseError last_step;    // its update over the pose it was rendered at
+  Round last;           // the last verified round (pnp.success false if none)
+  PoseError last_step;  // its update over the pose it was rendered at
   bool converged = false;
   int iterations = 0;
 };
@@ -154,7 +155,8 @@ Refinement Refine(const LocalizerOptions& options, const Matcher& matcher, const
   pnp.ransac_iterations = options.refine_ransac_iterations;
   for (int it = 0; it < options.max_iterations; ++it) {
     // The first round starts from a coarse estimate: wider window, looser inlier threshold.
-    const double radius = it == 0 ? options.refine_first_search_radius_px : options.refine_search_radius_px;
+    const double radius =
+        it == 0 ? options.refine_first_search_radius_px : options.refine_search_radius_px;
     PnpOptions round_pnp = pnp;
     if (it == 0) round_pnp.ransac_reproj_error_px *= 2.0;
     Round r = RunRound(options, round_pnp, matcher, map, level, pose, radius, timings);
@@ -176,8 +178,9 @@ Refinement Refine(const LocalizerOptions& options, const Matcher& matcher, const
 }
 
 // Hypotheses around the prior, one cheap round each; returns the verified ones, best first.
-std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher& matcher, const MapSource& map,
-                                  const QueryLevel& level, const Eigen::Isometry3d& prior, const Eigen::Vector3d& up,
+std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher& matcher,
+                                  const MapSource& map, const QueryLevel& level,
+                                  const Eigen::Isometry3d& prior, const Eigen::Vector3d& up,
                                   StageTimings* timings, std::string* failure) {
   PnpOptions pnp = options.pnp;
   pnp.ransac_iterations = options.hypothesis_ransac_iterations;
@@ -195,7 +198,8 @@ std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher
       }
     }
   }
-  std::stable_sort(verified.begin(), verified.end(), [](const Round& a, const Round& b) { return Score(a) > Score(b); });
+  std::stable_sort(verified.begin(), verified.end(),
+                   [](const Round& a, const Round& b) { return Score(a) > Score(b); });
   return verified;
 }
 
@@ -206,22 +210,26 @@ std::string Num(double x) {
 }
 
 // Empty when the final estimate is trustworthy, else the failure reason.
-std::string Verdict(const LocalizerOptions& o, const LocalizationResult& r, const PoseError& last_step,
-                    const Eigen::Isometry3d& prior) {
+std::string Verdict(const LocalizerOptions& o, const LocalizationResult& r,
+                    const PoseError& last_step, const Eigen::Isometry3d& prior) {
   const PoseError correction = ComputePoseError(r.cam_from_map, prior);
   const double sigma_rot_deg = r.sigma_rotation_deg, sigma_t_m = r.sigma_translation_m;
   const double ratio = r.num_matches > 0 ? static_cast<double>(r.num_inliers) / r.num_matches : 0.0;
   if (correction.rotation_deg > o.max_correction_deg || correction.center_m > o.max_correction_m) {
-    return "diverged (moved " + Num(correction.rotation_deg) + " deg / " + Num(correction.center_m) + " m from the prior)";
+    return "diverged (moved " + Num(correction.rotation_deg) + " deg / " +
+           Num(correction.center_m) + " m from the prior)";
   }
-  if (r.num_inliers < o.min_final_inliers) return "too few inliers (" + std::to_string(r.num_inliers) + ")";
+  if (r.num_inliers < o.min_final_inliers)
+    return "too few inliers (" + std::to_string(r.num_inliers) + ")";
   if (ratio < o.min_final_inlier_ratio) return "inlier ratio too low (" + Num(ratio) + ")";
-  if (r.spread < o.min_final_spread) return "inliers cover too little of the image (" + Num(r.spread) + ")";
+  if (r.spread < o.min_final_spread)
+    return "inliers cover too little of the image (" + Num(r.spread) + ")";
   if (sigma_rot_deg > o.max_sigma_rotation_deg || sigma_t_m > o.max_sigma_translation_m) {
     return "pose too uncertain (sigma " + Num(sigma_rot_deg) + " deg / " + Num(sigma_t_m) + " m)";
   }
   if (last_step.rotation_deg > o.max_final_step_deg || last_step.center_m > o.max_final_step_m) {
-    return "did not converge (last update " + Num(last_step.rotation_deg) + " deg / " + Num(last_step.center_m) + " m)";
+    return "did not converge (last update " + Num(last_step.rotation_deg) + " deg / " +
+           Num(last_step.center_m) + " m)";
   }
   return "";
 }
@@ -230,16 +238,19 @@ std::string Verdict(const LocalizerOptions& o, const LocalizationResult& r, cons
 // sideways shift: refine again from the estimate turned and shifted sideways both ways, and require
 // the same pose from both starts (a flat valley or a competing optimum fails this). Empty when
 // reproduced, else the failure reason.
-std::string Reproduce(const LocalizerOptions& o, const Matcher& matcher, const MapSource& map, const QueryLevel& level,
-                      const Eigen::Vector3d& up, const Eigen::Isometry3d& estimate, StageTimings* timings) {
+std::string Reproduce(const LocalizerOptions& o, const Matcher& matcher, const MapSource& map,
+                      const QueryLevel& level, const Eigen::Vector3d& up,
+                      const Eigen::Isometry3d& estimate, StageTimings* timings) {
   for (const double sign : {1.0, -1.0}) {
-    const Eigen::Isometry3d start = Hypothesis(estimate, up, sign * o.verify_yaw_deg, sign * o.verify_shift_m);
+    const Eigen::Isometry3d start =
+        Hypothesis(estimate, up, sign * o.verify_yaw_deg, sign * o.verify_shift_m);
     const Refinement again = Refine(o, matcher, map, level, start, timings);
-    if (!again.last.pnp.success) return "not reproduced from a perturbed start (" + again.last.pnp.failure_reason + ")";
+    if (!again.last.pnp.success)
+      return "not reproduced from a perturbed start (" + again.last.pnp.failure_reason + ")";
     const PoseError apart = ComputePoseError(again.last.pnp.cam_from_map, estimate);
     if (apart.rotation_deg > o.verify_tolerance_deg || apart.center_m > o.verify_tolerance_m) {
-      return "not reproduced from a perturbed start (" + Num(apart.rotation_deg) + " deg / " + Num(apart.center_m) +
-             " m apart): yaw and sideways shift are not separated";
+      return "not reproduced from a perturbed start (" + Num(apart.rotation_deg) + " deg / " +
+             Num(apart.center_m) + " m apart): yaw and sideways shift are not separated";
     }
   }
   return "";
@@ -249,7 +260,8 @@ std::string Reproduce(const LocalizerOptions& o, const Matcher& matcher, const M
 
 MapSource MapSourceFromTiledMap(TiledMap* map) {
   MapSource source;
-  source.clouds = [map](const Camera& camera, const Eigen::Isometry3d& cam_from_map, double range_m) {
+  source.clouds = [map](const Camera& camera, const Eigen::Isometry3d& cam_from_map,
+                        double range_m) {
     return map->Tiles(map->TilesInFrustum(camera, cam_from_map, range_m));
   };
   source.contains = [map](const Eigen::Vector3d& c) { return map->Contains(c); };
@@ -273,25 +285,41 @@ void LocalizerOptions::Check() const {
   render.Check();
   matcher.Check();
   pnp.Check();
-  if (yaw_offsets_deg.empty()) throw std::invalid_argument("LocalizerOptions.yaw_offsets_deg must not be empty");
-  if (lateral_offsets_m.empty()) throw std::invalid_argument("LocalizerOptions.lateral_offsets_m must not be empty");
-  if (!up_in_map.allFinite()) throw std::invalid_argument("LocalizerOptions.up_in_map must be finite");
+  if (yaw_offsets_deg.empty())
+    throw std::invalid_argument("LocalizerOptions.yaw_offsets_deg must not be empty");
+  if (lateral_offsets_m.empty())
+    throw std::invalid_argument("LocalizerOptions.lateral_offsets_m must not be empty");
+  if (!up_in_map.allFinite())
+    throw std::invalid_argument("LocalizerOptions.up_in_map must be finite");
   if (!(first_search_radius_px > 0) || !(refine_search_radius_px > 0)) {
     throw std::invalid_argument("LocalizerOptions.*_search_radius_px must be > 0");
   }
-  if (max_iterations < 1) throw std::invalid_argument("LocalizerOptions.max_iterations must be >= 1");
-  if (!(hypothesis_scale > 0.1 && hypothesis_scale <= 1.0)) throw std::invalid_argument("LocalizerOptions.hypothesis_scale must be in (0.1, 1]");
-  if (!(refine_scale > 0.1 && refine_scale <= 1.0)) throw std::invalid_argument("LocalizerOptions.refine_scale must be in (0.1, 1]");
-  if (refine_ransac_iterations < 1) throw std::invalid_argument("LocalizerOptions.refine_ransac_iterations must be >= 1");
-  if (hypothesis_ransac_iterations < 1) throw std::invalid_argument("LocalizerOptions.hypothesis_ransac_iterations must be >= 1");
-  if (max_refined_hypotheses < 1) throw std::invalid_argument("LocalizerOptions.max_refined_hypotheses must be >= 1");
-  if (!(refine_score_ratio >= 0 && refine_score_ratio <= 1)) throw std::invalid_argument("LocalizerOptions.refine_score_ratio must be in [0, 1]");
-  if (!(min_final_inlier_ratio >= 0 && min_final_inlier_ratio <= 1)) throw std::invalid_argument("LocalizerOptions.min_final_inlier_ratio must be in [0, 1]");
-  if (!(min_final_spread >= 0 && min_final_spread <= 1)) throw std::invalid_argument("LocalizerOptions.min_final_spread must be in [0, 1]");
-  if (!(verify_tolerance_deg > 0) || !(verify_tolerance_m > 0)) throw std::invalid_argument("LocalizerOptions.verify_tolerance_* must be > 0");
-  if (!std::isfinite(verify_yaw_deg) || !std::isfinite(verify_shift_m)) throw std::invalid_argument("LocalizerOptions.verify_yaw_deg / verify_shift_m must be finite");
-  if (!(max_final_step_deg > 0) || !(max_final_step_m > 0)) throw std::invalid_argument("LocalizerOptions.max_final_step_* must be > 0");
-  if (min_final_inliers < 4) throw std::invalid_argument("LocalizerOptions.min_final_inliers must be >= 4");
+  if (max_iterations < 1)
+    throw std::invalid_argument("LocalizerOptions.max_iterations must be >= 1");
+  if (!(hypothesis_scale > 0.1 && hypothesis_scale <= 1.0))
+    throw std::invalid_argument("LocalizerOptions.hypothesis_scale must be in (0.1, 1]");
+  if (!(refine_scale > 0.1 && refine_scale <= 1.0))
+    throw std::invalid_argument("LocalizerOptions.refine_scale must be in (0.1, 1]");
+  if (refine_ransac_iterations < 1)
+    throw std::invalid_argument("LocalizerOptions.refine_ransac_iterations must be >= 1");
+  if (hypothesis_ransac_iterations < 1)
+    throw std::invalid_argument("LocalizerOptions.hypothesis_ransac_iterations must be >= 1");
+  if (max_refined_hypotheses < 1)
+    throw std::invalid_argument("LocalizerOptions.max_refined_hypotheses must be >= 1");
+  if (!(refine_score_ratio >= 0 && refine_score_ratio <= 1))
+    throw std::invalid_argument("LocalizerOptions.refine_score_ratio must be in [0, 1]");
+  if (!(min_final_inlier_ratio >= 0 && min_final_inlier_ratio <= 1))
+    throw std::invalid_argument("LocalizerOptions.min_final_inlier_ratio must be in [0, 1]");
+  if (!(min_final_spread >= 0 && min_final_spread <= 1))
+    throw std::invalid_argument("LocalizerOptions.min_final_spread must be in [0, 1]");
+  if (!(verify_tolerance_deg > 0) || !(verify_tolerance_m > 0))
+    throw std::invalid_argument("LocalizerOptions.verify_tolerance_* must be > 0");
+  if (!std::isfinite(verify_yaw_deg) || !std::isfinite(verify_shift_m))
+    throw std::invalid_argument("LocalizerOptions.verify_yaw_deg / verify_shift_m must be finite");
+  if (!(max_final_step_deg > 0) || !(max_final_step_m > 0))
+    throw std::invalid_argument("LocalizerOptions.max_final_step_* must be > 0");
+  if (min_final_inliers < 4)
+    throw std::invalid_argument("LocalizerOptions.min_final_inliers must be >= 4");
   if (!(max_sigma_rotation_deg > 0) || !(max_sigma_translation_m > 0)) {
     throw std::invalid_argument("LocalizerOptions.max_sigma_* must be > 0");
   }
@@ -302,16 +330,18 @@ Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
   matcher_ = CreateMatcher(options_.matcher);
 }
 
-LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camera, const cv::Mat& query,
+LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camera,
+                                       const cv::Mat& query,
                                        const Eigen::Isometry3d& prior_cam_from_map) const {
   const auto t_start = Clock::now();
   camera.Check();
   if (query.empty() || query.cols != camera.width || query.rows != camera.height) {
     throw std::invalid_argument("Localize: query image is " + std::to_string(query.cols) + "x" +
-                                std::to_string(query.rows) + ", camera is " + std::to_string(camera.width) +
-                                "x" + std::to_string(camera.height));
+                                std::to_string(query.rows) + ", camera is " +
+                                std::to_string(camera.width) + "x" + std::to_string(camera.height));
   }
-  if (!prior_cam_from_map.matrix().allFinite()) throw std::invalid_argument("Localize: prior has non-finite entries");
+  if (!prior_cam_from_map.matrix().allFinite())
+    throw std::invalid_argument("Localize: prior has non-finite entries");
   LocalizationResult result;
   result.cam_from_map = prior_cam_from_map;
   const Eigen::Vector3d prior_center = prior_cam_from_map.inverse().translation();
@@ -321,9 +351,10 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
     return result;
   }
   const cv::Mat gray = ToGray(query);
-  const Eigen::Vector3d up = options_.up_in_map.norm() > 0.5
-                                 ? options_.up_in_map.normalized()
-                                 : Eigen::Vector3d(-(prior_cam_from_map.linear().transpose().col(1)));
+  const Eigen::Vector3d up =
+      options_.up_in_map.norm() > 0.5
+          ? options_.up_in_map.normalized()
+          : Eigen::Vector3d(-(prior_cam_from_map.linear().transpose().col(1)));
   const QueryLevel coarse = PrepareLevel(*matcher_, camera, gray, options_.hypothesis_scale);
   const QueryLevel fine = options_.refine_scale == options_.hypothesis_scale
                               ? coarse
@@ -332,18 +363,23 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   // 1. Hypotheses: one cheap round each, ranked by geometric verification.
   std::string hypothesis_failure;
   const std::vector<Round> ranked =
-      RankHypotheses(options_, *matcher_, map, coarse, prior_cam_from_map, up, &result.timings, &hypothesis_failure);
+      RankHypotheses(options_, *matcher_, map, coarse, prior_cam_from_map, up, &result.timings,
+                     &hypothesis_failure);
   if (ranked.empty()) {
-    result.failure_reason = "no hypothesis verified: " + (hypothesis_failure.empty() ? std::string("no matches") : hypothesis_failure);
+    result.failure_reason =
+        "no hypothesis verified: " +
+        (hypothesis_failure.empty() ? std::string("no matches") : hypothesis_failure);
     result.timings.total_ms = MsSince(t_start);
     return result;
   }
   // 2. Refine the best (and close runners-up) at full resolution; keep the best final round.
   Refinement best;
   double best_score = -1.0;
-  for (std::size_t k = 0; k < ranked.size() && static_cast<int>(k) < options_.max_refined_hypotheses; ++k) {
+  for (std::size_t k = 0;
+       k < ranked.size() && static_cast<int>(k) < options_.max_refined_hypotheses; ++k) {
     if (k > 0 && Score(ranked[k]) < options_.refine_score_ratio * Score(ranked[0])) break;
-    Refinement r = Refine(options_, *matcher_, map, fine, ranked[k].pnp.cam_from_map, &result.timings);
+    Refinement r =
+        Refine(options_, *matcher_, map, fine, ranked[k].pnp.cam_from_map, &result.timings);
     const double score = Score(r.last);
     if (score > best_score || k == 0) {
       best_score = score;
@@ -369,13 +405,16 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   result.spread = last.spread;
   result.final_update_deg = best.last_step.rotation_deg;
   result.final_update_m = best.last_step.center_m;
-  result.sigma_rotation_deg = std::sqrt(LargestEigenvalue(result.covariance.bottomRightCorner<3, 3>())) / kDegToRad;
+  result.sigma_rotation_deg =
+      std::sqrt(LargestEigenvalue(result.covariance.bottomRightCorner<3, 3>())) / kDegToRad;
   // Camera-centre uncertainty: with the left perturbation, centre' = centre - R^T v to first order,
   // so the centre covariance is the translation block rotated: same eigenvalues.
-  result.sigma_translation_m = std::sqrt(LargestEigenvalue(result.covariance.topLeftCorner<3, 3>()));
+  result.sigma_translation_m =
+      std::sqrt(LargestEigenvalue(result.covariance.topLeftCorner<3, 3>()));
   result.failure_reason = Verdict(options_, result, best.last_step, prior_cam_from_map);
   if (result.failure_reason.empty() && options_.verify) {
-    result.failure_reason = Reproduce(options_, *matcher_, map, fine, up, result.cam_from_map, &result.timings);
+    result.failure_reason =
+        Reproduce(options_, *matcher_, map, fine, up, result.cam_from_map, &result.timings);
   }
   result.success = result.failure_reason.empty();
   result.timings.total_ms = MsSince(t_start);

@@ -21,7 +21,9 @@ namespace camreloc {
 // Where the localizer gets map points: the clouds (map frame) to render for a camera pose, and
 // whether a camera centre lies inside the map.
 struct MapSource {
-  std::function<std::vector<TilePtr>(const Camera&, const Eigen::Isometry3d& cam_from_map, double range_m)> clouds;
+  std::function<std::vector<TilePtr>(const Camera&, const Eigen::Isometry3d& cam_from_map,
+                                     double range_m)>
+      clouds;
   std::function<bool(const Eigen::Vector3d& center_in_map)> contains;
 };
 MapSource MapSourceFromTiledMap(TiledMap* map);  // the map must outlive the source
@@ -39,9 +41,10 @@ struct LocalizerOptions {
   std::vector<double> lateral_offsets_m = {0.0};
   // Map up axis; zero = the prior camera's -y axis (cameras are mounted roughly level).
   Eigen::Vector3d up_in_map = Eigen::Vector3d::Zero();
-  double first_search_radius_px = 64.0;   // matcher window at a hypothesis (full-resolution px)
-  double refine_first_search_radius_px = 32.0;  // first re-render round: near points may still be far off
-  double refine_search_radius_px = 12.0;        // later rounds
+  double first_search_radius_px = 64.0;  // matcher window at a hypothesis (full-resolution px)
+  double refine_first_search_radius_px =
+      32.0;                               // first re-render round: near points may still be far off
+  double refine_search_radius_px = 12.0;  // later rounds
   // Hypotheses are rendered and matched at this image scale (cheap ranking); the best ones are
   // then refined at refine_scale. 1 = full resolution. Pixel sizes of all options refer to scale 1.
   double hypothesis_scale = 0.5;
@@ -84,7 +87,8 @@ struct StageTimings {
 
 struct LocalizationResult {
   bool success = false;
-  std::string failure_reason;  // set when !success; cam_from_map is then the last estimate, not a result
+  std::string
+      failure_reason;  // set when !success; cam_from_map is then the last estimate, not a result
   Eigen::Isometry3d cam_from_map = Eigen::Isometry3d::Identity();
   Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();  // see PnpResult
   int num_matches = 0;

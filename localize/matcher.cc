@@ -8,8 +8,10 @@
 namespace camreloc {
 
 void SiftMatcherOptions::Check() const {
-  if (max_features < 10) throw std::invalid_argument("SiftMatcherOptions.max_features must be >= 10");
-  if (!(ratio > 0.0 && ratio <= 1.0)) throw std::invalid_argument("SiftMatcherOptions.ratio must be in (0, 1]");
+  if (max_features < 10)
+    throw std::invalid_argument("SiftMatcherOptions.max_features must be >= 10");
+  if (!(ratio > 0.0 && ratio <= 1.0))
+    throw std::invalid_argument("SiftMatcherOptions.ratio must be in (0, 1]");
 }
 
 void MatcherOptions::Check() const {
@@ -18,7 +20,8 @@ void MatcherOptions::Check() const {
   } else if (type == "sift") {
     sift.Check();
   } else {
-    throw std::invalid_argument("MatcherOptions.type: unknown matcher '" + type + "' (expected dense or sift)");
+    throw std::invalid_argument("MatcherOptions.type: unknown matcher '" + type +
+                                "' (expected dense or sift)");
   }
 }
 
@@ -28,7 +31,8 @@ std::shared_ptr<const PreparedQuery> Matcher::Prepare(const cv::Mat& query_gray)
   return prepared;
 }
 
-std::vector<Match> Matcher::FindMatchesPrepared(const RenderedView& view, const PreparedQuery& query,
+std::vector<Match> Matcher::FindMatchesPrepared(const RenderedView& view,
+                                                const PreparedQuery& query,
                                                 const MatchRequest& request) const {
   return FindMatches(view, query.gray, request);
 }

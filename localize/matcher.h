@@ -20,7 +20,8 @@ struct Match {
 
 // What the caller knows about how far apart corresponding pixels can be.
 struct MatchRequest {
-  double search_radius_px = 48.0;  // max displacement between render and query pixels (in the view's pixels)
+  double search_radius_px =
+      48.0;  // max displacement between render and query pixels (in the view's pixels)
   // The view (and query) are the original camera resized by this factor; sizes in the matcher
   // options that set keypoint density (cell_px) refer to scale 1.
   double scale = 1.0;
@@ -29,16 +30,17 @@ struct MatchRequest {
 struct DenseMatcherOptions {
   // Pixel sizes below refer to the full-resolution camera (scale 1); at MatchRequest::scale they
   // shrink with the image (patches rounded to odd sizes).
-  int cell_px = 20;                // one keypoint per cell of the rendered view
-  int coarse_level = 2;            // deepest pyramid level of the first search (1/4 resolution)
-  double coarse_radius_px = 8.0;   // the search uses the shallowest level where the radius fits this
-  int coarse_patch_px = 21;        // template size at the coarse level (odd, at scale 1)
-  int fine_patch_px = 41;          // template size at the view's resolution (odd, at scale 1)
-  int fine_search_px = 3;          // refinement window at the view's resolution (view pixels)
-  double min_score = 0.35;         // normalized correlation of the descriptors
-  double min_peak_ratio = 1.05;    // best / second-best score outside the peak
+  int cell_px = 20;               // one keypoint per cell of the rendered view
+  int coarse_level = 2;           // deepest pyramid level of the first search (1/4 resolution)
+  double coarse_radius_px = 8.0;  // the search uses the shallowest level where the radius fits this
+  int coarse_patch_px = 21;       // template size at the coarse level (odd, at scale 1)
+  int fine_patch_px = 41;         // template size at the view's resolution (odd, at scale 1)
+  int fine_search_px = 3;         // refinement window at the view's resolution (view pixels)
+  double min_score = 0.35;        // normalized correlation of the descriptors
+  double min_peak_ratio = 1.05;   // best / second-best score outside the peak
   double mutual_tolerance_px = 1.5;  // reverse coarse match must return within this distance
-  double min_render_coverage = 0.5;  // fraction of the template with rendered (or gap-filled) points
+  double min_render_coverage =
+      0.5;  // fraction of the template with rendered (or gap-filled) points
   // Render clean-up against scan-line artefacts: vertical gaps between laser rings up to this size
   // are interpolated along the column (same surface) before any gradient is taken, and the
   // intensity is smoothed vertically by ring_blur_sigma_px so per-laser intensity offsets do not
@@ -48,7 +50,7 @@ struct DenseMatcherOptions {
   double render_fill_sigma_px = 1.5;  // normalized convolution for the remaining (small) holes
   double render_blur_sigma_px = 2.0;  // smoothing before gradients: LiDAR intensity is speckled
   double query_blur_sigma_px = 1.0;
-  double gradient_floor = 3.0;        // see OrientationField: noise suppression, fraction of the mean
+  double gradient_floor = 3.0;  // see OrientationField: noise suppression, fraction of the mean
   // Depth discontinuities (exact in the render, image edges in the query): |d log(depth)/dpx|
   // above depth_edge_threshold starts to count, fully at twice that; weight vs intensity edges.
   double depth_edge_threshold = 0.05;
@@ -86,11 +88,12 @@ class Matcher {
   virtual std::string name() const = 0;
   // query_gray: CV_8U or CV_32F single channel, the size of view.camera. Matches are one-to-one.
   virtual std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat& query_gray,
-                                   const MatchRequest& request) const = 0;
+                                         const MatchRequest& request) const = 0;
   // Per-query work done once. Default: keeps the image only.
   virtual std::shared_ptr<const PreparedQuery> Prepare(const cv::Mat& query_gray) const;
   // Same as FindMatches with a query from this matcher's Prepare. Default: FindMatches(query.gray).
-  virtual std::vector<Match> FindMatchesPrepared(const RenderedView& view, const PreparedQuery& query,
+  virtual std::vector<Match> FindMatchesPrepared(const RenderedView& view,
+                                                 const PreparedQuery& query,
                                                  const MatchRequest& request) const;
 };
 

@@ -51,8 +51,9 @@ struct Residuals {
 
 // Robust (Huber) normal equations of the ideal-pixel reprojection error at pose T.
 Residuals Linearize(const PnpOptions& options, const Camera& camera,
-                    const std::vector<cv::Point2d>& ideal, const std::vector<Eigen::Vector3d>& p_in_map,
-                    const Eigen::Isometry3d& T, Matrix6d* H, Vector6d* g) {
+                    const std::vector<cv::Point2d>& ideal,
+                    const std::vector<Eigen::Vector3d>& p_in_map, const Eigen::Isometry3d& T,
+                    Matrix6d* H, Vector6d* g) {
   Residuals r;
   if (H) H->setZero();
   if (g) g->setZero();
@@ -86,8 +87,10 @@ Residuals Linearize(const PnpOptions& options, const Camera& camera,
 }  // namespace
 
 void PnpOptions::Check() const {
-  if (!(ransac_reproj_error_px > 0.0)) throw std::invalid_argument("PnpOptions.ransac_reproj_error_px must be > 0");
-  if (ransac_iterations < 1) throw std::invalid_argument("PnpOptions.ransac_iterations must be >= 1");
+  if (!(ransac_reproj_error_px > 0.0))
+    throw std::invalid_argument("PnpOptions.ransac_reproj_error_px must be > 0");
+  if (ransac_iterations < 1)
+    throw std::invalid_argument("PnpOptions.ransac_iterations must be >= 1");
   if (!(ransac_confidence > 0.0 && ransac_confidence < 1.0)) {
     throw std::invalid_argument("PnpOptions.ransac_confidence must be in (0, 1)");
   }
@@ -95,7 +98,8 @@ void PnpOptions::Check() const {
   if (!(min_inlier_ratio >= 0.0 && min_inlier_ratio <= 1.0)) {
     throw std::invalid_argument("PnpOptions.min_inlier_ratio must be in [0, 1]");
   }
-  if (refine_iterations < 0) throw std::invalid_argument("PnpOptions.refine_iterations must be >= 0");
+  if (refine_iterations < 0)
+    throw std::invalid_argument("PnpOptions.refine_iterations must be >= 0");
   if (!(huber_px > 0.0)) throw std::invalid_argument("PnpOptions.huber_px must be > 0");
 }
 
@@ -114,7 +118,8 @@ Eigen::Isometry3d ExpSE3(const Vector6d& delta) {
   return T;
 }
 
-void RefinePose(const PnpOptions& options, const Camera& camera, const std::vector<Eigen::Vector2d>& uv,
+void RefinePose(const PnpOptions& options, const Camera& camera,
+                const std::vector<Eigen::Vector2d>& uv,
                 const std::vector<Eigen::Vector3d>& p_in_map, const Eigen::Isometry3d& initial,
                 PnpResult* result) {
   const std::vector<cv::Point2d> ideal = IdealPixels(camera, uv);
@@ -145,11 +150,13 @@ void RefinePose(const PnpOptions& options, const Camera& camera, const std::vect
   const int dof = std::max(1, 2 * current.count - 6);
   const double sigma2 = current.sum_sq / dof;
   Eigen::FullPivLU<Matrix6d> lu(H);
-  result->covariance = lu.isInvertible() ? Matrix6d(sigma2 * lu.inverse()) : Matrix6d::Constant(INFINITY);
+  result->covariance =
+      lu.isInvertible() ? Matrix6d(sigma2 * lu.inverse()) : Matrix6d::Constant(INFINITY);
 }
 
 PnpResult EstimatePose(const PnpOptions& options, const Camera& camera,
-                       const std::vector<Eigen::Vector2d>& uv, const std::vector<Eigen::Vector3d>& p_in_map) {
+                       const std::vector<Eigen::Vector2d>& uv,
+                       const std::vector<Eigen::Vector3d>& p_in_map) {
   options.Check();
   if (uv.size() != p_in_map.size()) {
     throw std::invalid_argument("EstimatePose: " + std::to_string(uv.size()) + " pixels but " +
@@ -207,14 +214,16 @@ PnpResult EstimatePose(const PnpOptions& options, const Camera& camera,
     for (std::size_t i = 0; i < uv.size(); ++i) {
       const Eigen::Vector3d pc = T * p_in_map[i];
       Eigen::Vector2d proj;
-      const bool in = camera.Project(pc, &proj) && (proj - uv[i]).norm() <= options.ransac_reproj_error_px;
+      const bool in =
+          camera.Project(pc, &proj) && (proj - uv[i]).norm() <= options.ransac_reproj_error_px;
       result.inlier_mask[i] = in;
       result.num_inliers += in;
     }
   }
   const double ratio = static_cast<double>(result.num_inliers) / uv.size();
   if (result.num_inliers < options.min_inliers) {
-    result.failure_reason = "too few inliers after refinement (" + std::to_string(result.num_inliers) + ")";
+    result.failure_reason =
+        "too few inliers after refinement (" + std::to_string(result.num_inliers) + ")";
   } else if (ratio < options.min_inlier_ratio) {
     result.failure_reason = "inlier ratio too low (" + std::to_string(ratio) + ")";
   } else if (!result.covariance.allFinite()) {

@@ -16,11 +16,11 @@ struct PnpOptions {
   double ransac_reproj_error_px = 4.0;  // inlier threshold of RANSAC and of the final inlier set
   int ransac_iterations = 2000;
   double ransac_confidence = 0.9999;
-  int min_inliers = 15;               // fewer: failure "too few inliers"
-  double min_inlier_ratio = 0.15;     // lower: failure "inlier ratio too low"
-  int refine_iterations = 30;         // Levenberg-Marquardt steps on the inliers
-  double huber_px = 2.0;              // robust loss scale of the refinement
-  void Check() const;                 // throws std::invalid_argument naming the bad field
+  int min_inliers = 15;            // fewer: failure "too few inliers"
+  double min_inlier_ratio = 0.15;  // lower: failure "inlier ratio too low"
+  int refine_iterations = 30;      // Levenberg-Marquardt steps on the inliers
+  double huber_px = 2.0;           // robust loss scale of the refinement
+  void Check() const;              // throws std::invalid_argument naming the bad field
 };
 
 struct PnpResult {
@@ -46,8 +46,9 @@ PnpResult EstimatePose(const PnpOptions& options, const Camera& camera,
 // Levenberg-Marquardt on given correspondences (all treated as inliers) from `initial`; fills
 // cam_from_map, rms_reproj_error_px and covariance. Exposed for tests and the iterative localizer.
 void RefinePose(const PnpOptions& options, const Camera& camera,
-                const std::vector<Eigen::Vector2d>& uv, const std::vector<Eigen::Vector3d>& p_in_map,
-                const Eigen::Isometry3d& initial, PnpResult* result);
+                const std::vector<Eigen::Vector2d>& uv,
+                const std::vector<Eigen::Vector3d>& p_in_map, const Eigen::Isometry3d& initial,
+                PnpResult* result);
 
 // SE(3) exponential of a left perturbation [translation, rotation].
 Eigen::Isometry3d ExpSE3(const Eigen::Matrix<double, 6, 1>& delta);

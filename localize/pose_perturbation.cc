@@ -40,7 +40,8 @@ void PerturbationOptions::Check() const {
   non_negative(max_xy_m, "max_xy_m");
   non_negative(max_z_m, "max_z_m");
   non_negative(max_roll_pitch_deg, "max_roll_pitch_deg");
-  if (!(up_in_map.norm() > 0.5)) throw std::invalid_argument("PerturbationOptions.up_in_map must be a unit vector");
+  if (!(up_in_map.norm() > 0.5))
+    throw std::invalid_argument("PerturbationOptions.up_in_map must be a unit vector");
 }
 
 Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
@@ -54,8 +55,9 @@ Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
   Eigen::Matrix3d rotation;
   Eigen::Vector3d shift;
   if (options.protocol == PerturbationProtocol::kPaper) {
-    rotation = Eigen::AngleAxisd(Uniform(-options.max_yaw_deg, options.max_yaw_deg, rng) * kDegToRad, up)
-                   .toRotationMatrix();
+    rotation =
+        Eigen::AngleAxisd(Uniform(-options.max_yaw_deg, options.max_yaw_deg, rng) * kDegToRad, up)
+            .toRotationMatrix();
     const double heading = Uniform(-M_PI, M_PI, rng);
     shift = options.translation_m * (std::cos(heading) * e1 + std::sin(heading) * e2);
   } else {
@@ -82,7 +84,8 @@ PoseError ComputePoseError(const Eigen::Isometry3d& cam_from_map_est,
   const Eigen::Matrix3d dR = cam_from_map_gt.linear().transpose() * cam_from_map_est.linear();
   const double c = std::clamp((dR.trace() - 1.0) * 0.5, -1.0, 1.0);
   e.rotation_deg = std::acos(c) / kDegToRad;
-  e.center_m = (cam_from_map_est.inverse().translation() - cam_from_map_gt.inverse().translation()).norm();
+  e.center_m =
+      (cam_from_map_est.inverse().translation() - cam_from_map_gt.inverse().translation()).norm();
   e.translation_m = (cam_from_map_est.translation() - cam_from_map_gt.translation()).norm();
   return e;
 }

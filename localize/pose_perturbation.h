@@ -15,11 +15,11 @@ PerturbationProtocol PerturbationProtocolFromString(const std::string& name);
 
 struct PerturbationOptions {
   PerturbationProtocol protocol = PerturbationProtocol::kPaper;
-  double max_yaw_deg = 10.0;        // paper and cmrnet
-  double translation_m = 1.0;       // paper: fixed length on the ground plane
-  double max_xy_m = 2.0;            // cmrnet
-  double max_z_m = 1.0;             // cmrnet
-  double max_roll_pitch_deg = 10.0; // cmrnet
+  double max_yaw_deg = 10.0;         // paper and cmrnet
+  double translation_m = 1.0;        // paper: fixed length on the ground plane
+  double max_xy_m = 2.0;             // cmrnet
+  double max_z_m = 1.0;              // cmrnet
+  double max_roll_pitch_deg = 10.0;  // cmrnet
   Eigen::Vector3d up_in_map = Eigen::Vector3d::UnitZ();
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
@@ -30,9 +30,9 @@ Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
                               const Eigen::Isometry3d& cam_from_map, std::mt19937_64* rng);
 
 struct PoseError {
-  double rotation_deg = 0.0;          // geodesic angle of R_gt^-1 R_est
-  double center_m = 0.0;              // distance between the camera centres
-  double translation_m = 0.0;         // the paper's ||t_est - t_gt|| of cam_from_map
+  double rotation_deg = 0.0;   // geodesic angle of R_gt^-1 R_est
+  double center_m = 0.0;       // distance between the camera centres
+  double translation_m = 0.0;  // the paper's ||t_est - t_gt|| of cam_from_map
 };
 PoseError ComputePoseError(const Eigen::Isometry3d& cam_from_map_est,
                            const Eigen::Isometry3d& cam_from_map_gt);

@@ -8,12 +8,16 @@
 
 namespace camreloc {
 
-SiftMatcher::SiftMatcher(const SiftMatcherOptions& options) : options_(options) { options_.Check(); }
+SiftMatcher::SiftMatcher(const SiftMatcherOptions& options) : options_(options) {
+  options_.Check();
+}
 
 std::vector<Match> SiftMatcher::FindMatches(const RenderedView& view, const cv::Mat& query_gray,
                                             const MatchRequest& request) const {
-  if (query_gray.cols != view.camera.width || query_gray.rows != view.camera.height || query_gray.channels() != 1) {
-    throw std::invalid_argument("SiftMatcher: query must be a single-channel image of the view's size");
+  if (query_gray.cols != view.camera.width || query_gray.rows != view.camera.height ||
+      query_gray.channels() != 1) {
+    throw std::invalid_argument(
+        "SiftMatcher: query must be a single-channel image of the view's size");
   }
   cv::Mat query8;
   if (query_gray.depth() == CV_8U) {

@@ -1,7 +1,6 @@
 #include "map/camera.h"
 
 #include <Eigen/LU>
-
 #include <cmath>
 #include <stdexcept>
 
@@ -17,9 +16,12 @@ CameraModel CameraModelFromString(const std::string& name) {
 
 std::string ToString(CameraModel model) {
   switch (model) {
-    case CameraModel::kPinhole: return "pinhole";
-    case CameraModel::kRadTan: return "radtan";
-    case CameraModel::kFisheye: return "fisheye";
+    case CameraModel::kPinhole:
+      return "pinhole";
+    case CameraModel::kRadTan:
+      return "radtan";
+    case CameraModel::kFisheye:
+      return "fisheye";
   }
   return "unknown";
 }
@@ -62,7 +64,8 @@ void Camera::Check() const {
 Eigen::Vector2d Camera::Distort(const Eigen::Vector2d& xy) const {
   const double x = xy.x(), y = xy.y();
   switch (model) {
-    case CameraModel::kPinhole: return xy;
+    case CameraModel::kPinhole:
+      return xy;
     case CameraModel::kRadTan: {
       const double r2 = x * x + y * y;
       const double k3 = dist.size() > 4 ? dist[4] : 0.0;

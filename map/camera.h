@@ -17,20 +17,22 @@ enum class CameraModel {
 CameraModel CameraModelFromString(const std::string& name);
 std::string ToString(CameraModel model);
 
-// Camera frame: x right, y down, z forward (OpenCV). Pixel (0,0) is the centre of the top-left pixel.
+// Camera frame: x right, y down, z forward (OpenCV). Pixel (0,0) is the centre of the top-left
+// pixel.
 struct Camera {
   CameraModel model = CameraModel::kPinhole;
-  int width = 0;   // px
-  int height = 0;  // px
+  int width = 0;                                  // px
+  int height = 0;                                 // px
   double fx = 0.0, fy = 0.0, cx = 0.0, cy = 0.0;  // px
-  std::vector<double> dist;  // model-specific coefficients, see CameraModel
+  std::vector<double> dist;                       // model-specific coefficients, see CameraModel
 
   // Throws std::invalid_argument naming the bad field (size, focal length, coefficient count).
   void Check() const;
 
   // Pixel of a point in the camera frame. Returns false for points with z <= min_depth_m.
   // The result may lie outside the image; see InImage().
-  bool Project(const Eigen::Vector3d& p_in_cam, Eigen::Vector2d* uv, double min_depth_m = 1e-3) const;
+  bool Project(const Eigen::Vector3d& p_in_cam, Eigen::Vector2d* uv,
+               double min_depth_m = 1e-3) const;
   // Normalized, undistorted image coordinates (x/z, y/z) of a pixel (iterative inverse).
   Eigen::Vector2d Undistort(const Eigen::Vector2d& uv) const;
   // Ray through a pixel with z = 1.

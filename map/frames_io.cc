@@ -1,7 +1,5 @@
 #include "map/frames_io.h"
 
-#include "map/atomic_file.h"
-
 #include <yaml-cpp/yaml.h>
 
 #include <Eigen/SVD>
@@ -19,6 +17,8 @@
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+#include "map/atomic_file.h"
 
 namespace camreloc {
 namespace {

@@ -19,7 +19,7 @@ struct Frame {
   std::string image_path;  // absolute or relative to the working directory
   std::string scan_path;
   ScanReadOptions scan_options;
-  Camera camera;                    // intrinsics of image_path, width/height of the actual image
+  Camera camera;  // intrinsics of image_path, width/height of the actual image
   Eigen::Isometry3d cam_from_lidar = Eigen::Isometry3d::Identity();
   std::optional<Eigen::Isometry3d> map_from_lidar;  // scan pose in the dataset's map frame
 };
@@ -43,7 +43,8 @@ std::vector<Eigen::Isometry3d> ReadKittiPoses(const std::string& path);
 
 // Pinhole camera and the transform from its rectified frame from a 3x4 rectified projection
 // P = K [I | K^-1 p4] (KITTI): returns K as a Camera (width/height left 0) and cam_from_rect0.
-Camera CameraFromProjection(const Eigen::Matrix<double, 3, 4>& P, Eigen::Isometry3d* cam_from_rect0);
+Camera CameraFromProjection(const Eigen::Matrix<double, 3, 4>& P,
+                            Eigen::Isometry3d* cam_from_rect0);
 
 // Image width/height from the file header (PNG, JPEG; other formats through OpenCV).
 void ReadImageSize(const std::string& path, int* width, int* height);
@@ -52,7 +53,8 @@ void ReadImageSize(const std::string& path, int* width, int* height);
 //  - a frames JSON file (the generic format, see README "Frames file"),
 //  - a KITTI object layout (a folder with calib/, image_2/, velodyne/, or a folder whose files are
 //    NNNNNN.bin + NNNNNN(.png|_image.png) + NNNNNN(.txt|_calib.txt)),
-//  - a KITTI odometry sequence folder (calib.txt or calib_with_Tr.txt, poses*.txt, image_2/, velodyne/);
+//  - a KITTI odometry sequence folder (calib.txt or calib_with_Tr.txt, poses*.txt, image_2/,
+//  velodyne/);
 //    its map frame is the LiDAR frame of frame 0 (z up): map_from_lidar_k = Tr^-1 * pose_k * Tr,
 //  - an OpenCalib folder (*-intrinsic.json, *-extrinsic.json, one image, one PCD),
 //  - a DGP scene JSON (scene_*.json with calibration/ beside it),

@@ -1,7 +1,5 @@
 #include "map/georeference.h"
 
-#include "map/atomic_file.h"
-
 #include <unistd.h>
 #include <yaml-cpp/yaml.h>
 
@@ -14,6 +12,8 @@
 #include <sstream>
 #include <stdexcept>
 #include <vector>
+
+#include "map/atomic_file.h"
 
 namespace camreloc {
 namespace {

@@ -10,8 +10,8 @@ ScanSource PosedScansFromFrames(const std::vector<Frame>& frames,
                                 const std::vector<std::string>& exclude_ids) {
   std::unordered_set<std::string> excluded_scans;
   for (const std::string& id : exclude_ids) {
-    const auto it = std::find_if(frames.begin(), frames.end(),
-                                 [&](const Frame& f) { return f.id == id; });
+    const auto it =
+        std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return f.id == id; });
     if (it == frames.end()) throw std::runtime_error("--exclude: no frame with id '" + id + "'");
     excluded_scans.insert(it->scan_path);
   }

@@ -67,8 +67,7 @@ std::size_t RenderCloud(const RenderOptions& options, const Projector& project,
   const Eigen::Vector3f t = cam_from_map.translation();
   const float min_z = static_cast<float>(options.min_depth_m);
   const float max_z = static_cast<float>(options.max_depth_m);
-  const float splat_num =
-      static_cast<float>(0.5 * project.camera.fx * options.surface_spacing_m);
+  const float splat_num = static_cast<float>(0.5 * project.camera.fx * options.surface_spacing_m);
   const int max_r = options.max_splat_radius_px;
   const float max_u = target->width - 0.5f, max_v = target->height - 0.5f;
   std::size_t in_view = 0;
@@ -164,7 +163,8 @@ void Render(const RenderOptions& options, const Camera& camera,
       throw std::invalid_argument("Render: more than 2^31 points in one view");
     }
     view->cloud_offsets.push_back(offset);
-    view->num_points_in_view += RenderCloud(options, project, cam_from_map_f, *cloud, offset, &target);
+    view->num_points_in_view +=
+        RenderCloud(options, project, cam_from_map_f, *cloud, offset, &target);
     offset += cloud->size();
   }
   if (options.fill_holes) {
@@ -213,7 +213,8 @@ void FillHoles(const RenderOptions& options, RenderedView* view) {
     int32_t* fi = view->filled_index.ptr<int32_t>(y);
     for (int x = 0; x < index.cols; ++x) {
       const int l = lab[x];
-      const int src = (l > 0 && l < static_cast<int>(pixel_of_label.size())) ? pixel_of_label[l] : -1;
+      const int src =
+          (l > 0 && l < static_cast<int>(pixel_of_label.size())) ? pixel_of_label[l] : -1;
       if (src < 0 || dd[x] > max_d) {
         fd[x] = 0.0f;
         fi[x] = -1;
@@ -246,8 +247,8 @@ bool RenderedView::PointAt(int u, int v, bool allow_filled, Eigen::Vector3f* p_i
     used_fill = i >= 0;
   }
   if (i < 0) return false;
-  const auto it = std::upper_bound(cloud_offsets.begin(), cloud_offsets.end(),
-                                   static_cast<std::size_t>(i));
+  const auto it =
+      std::upper_bound(cloud_offsets.begin(), cloud_offsets.end(), static_cast<std::size_t>(i));
   const std::size_t k = static_cast<std::size_t>(it - cloud_offsets.begin()) - 1;
   *p_in_map = clouds[k]->points[static_cast<std::size_t>(i) - cloud_offsets[k]];
   if (filled) *filled = used_fill;

@@ -32,14 +32,14 @@ struct RenderOptions {
 struct RenderedView {
   Camera camera;
   Eigen::Isometry3d cam_from_map = Eigen::Isometry3d::Identity();
-  cv::Mat intensity;      // CV_32F, normalized intensity of the visible point, 0 where none
-  cv::Mat depth;          // CV_32F, z in the camera frame (m), 0 where no point
-  cv::Mat index;          // CV_32S, index of the visible point (see Render), -1 where none
+  cv::Mat intensity;  // CV_32F, normalized intensity of the visible point, 0 where none
+  cv::Mat depth;      // CV_32F, z in the camera frame (m), 0 where no point
+  cv::Mat index;      // CV_32S, index of the visible point (see Render), -1 where none
   // Filled only when RenderOptions::fill_holes: depth and point index of the nearest measured
   // pixel (0 / -1 beyond max_fill_distance_px), and the mask of measured (255) vs filled (0).
-  cv::Mat filled_depth;   // CV_32F
-  cv::Mat filled_index;   // CV_32S
-  cv::Mat measured_mask;  // CV_8U
+  cv::Mat filled_depth;                // CV_32F
+  cv::Mat filled_index;                // CV_32S
+  cv::Mat measured_mask;               // CV_8U
   std::size_t num_points_in_view = 0;  // points that project inside the image (before z-test)
 
   cv::Mat Intensity8U() const;  // intensity * 255, CV_8U
@@ -61,7 +61,8 @@ RenderedView Render(const RenderOptions& options, const Camera& camera,
                     const std::vector<std::shared_ptr<const PointCloud>>& clouds);
 
 // Same, reusing the buffers of `view` (no allocation when the image size is unchanged).
-void Render(const RenderOptions& options, const Camera& camera, const Eigen::Isometry3d& cam_from_map,
+void Render(const RenderOptions& options, const Camera& camera,
+            const Eigen::Isometry3d& cam_from_map,
             const std::vector<std::shared_ptr<const PointCloud>>& clouds, RenderedView* view);
 
 // Nearest-neighbour hole fill of a view rendered without it (sets filled_* and measured_mask).

@@ -1,7 +1,5 @@
 #include "map/scan_io.h"
 
-#include "map/atomic_file.h"
-
 #include <pcl/PCLPointCloud2.h>
 #include <pcl/io/lzf.h>
 #include <pcl/io/ply_io.h>
@@ -17,6 +15,8 @@
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+#include "map/atomic_file.h"
 
 namespace camreloc {
 namespace {

@@ -1,7 +1,5 @@
 #include "map/synthetic_dataset.h"
 
-#include "map/frames_io.h"
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -14,6 +12,8 @@
 #include <set>
 #include <sstream>
 #include <stdexcept>
+
+#include "map/frames_io.h"
 
 namespace camreloc {
 
@@ -605,8 +605,8 @@ json WriteQueries(const SyntheticWorld& world, const fs::path& dir, std::size_t*
           {"queries", list}};
 }
 
-// The queries as a generic frames file (README "Frames file"), so `camreloc eval --map` scores them:
-// each query borrows the scan of its nearest frame, with cam_from_lidar chosen so that
+// The queries as a generic frames file (README "Frames file"), so `camreloc eval --map` scores
+// them: each query borrows the scan of its nearest frame, with cam_from_lidar chosen so that
 // cam_from_lidar * map_from_lidar^-1 is the query's true cam_from_map.
 void WriteQueryFrames(const SyntheticWorld& world, const fs::path& dir) {
   std::vector<Frame> frames;

@@ -102,7 +102,8 @@ TEST(Cli, MissingInputsNameTheFile) {
 TEST(Cli, BuildInfoRenderRoundTrip) {
   const std::string dir = TempDir("roundtrip");
   const std::string frames = WriteTinyDataset(dir, 160);
-  const RunResult build = RunCli("map build --dataset " + frames + " --out " + dir + "/map --voxel 0.05");
+  const RunResult build =
+      RunCli("map build --dataset " + frames + " --out " + dir + "/map --voxel 0.05");
   ASSERT_EQ(build.exit_code, 0) << build.output;
   const nlohmann::json stats = nlohmann::json::parse(build.output);
   EXPECT_EQ(stats["scans"], 2);
@@ -116,8 +117,8 @@ TEST(Cli, BuildInfoRenderRoundTrip) {
   EXPECT_EQ(j["points"], stats["points_out"]);
   EXPECT_NEAR(j["bounds_min_m"][0].get<double>(), 10.0, 0.06);
 
-  const RunResult render =
-      RunCli("render --dataset " + frames + " --frame f1 --map " + dir + "/map --out " + dir + "/view");
+  const RunResult render = RunCli("render --dataset " + frames + " --frame f1 --map " + dir +
+                                  "/map --out " + dir + "/view");
   ASSERT_EQ(render.exit_code, 0) << render.output;
   const cv::Mat intensity = cv::imread(dir + "/view/intensity.png", cv::IMREAD_UNCHANGED);
   ASSERT_EQ(intensity.size(), cv::Size(160, 120));
@@ -141,8 +142,9 @@ TEST(Cli, PriorOutsideTheMapIsAnError) {
   const std::string frames = WriteTinyDataset(dir, 160);
   ASSERT_EQ(RunCli("map build --dataset " + frames + " --out " + dir + "/map").exit_code, 0);
   // Camera 500 m away from every tile.
-  const RunResult r = RunCli("render --dataset " + frames + " --map " + dir +
-                             "/map --cam-from-map 0,-1,0,0,0,0,-1,0,1,0,0,-500,0,0,0,1 --out " + dir + "/view");
+  const RunResult r =
+      RunCli("render --dataset " + frames + " --map " + dir +
+             "/map --cam-from-map 0,-1,0,0,0,0,-1,0,1,0,0,-500,0,0,0,1 --out " + dir + "/view");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.output.find("outside the map"), std::string::npos) << r.output;
 }

@@ -6,8 +6,8 @@
 
 #include <chrono>
 #include <filesystem>
-#include <functional>
 #include <fstream>
+#include <functional>
 #include <random>
 
 #include "map/renderer.h"
@@ -27,9 +27,10 @@ Camera KittiCamera() {
   return c;
 }
 
-// A 64-beam spinning LiDAR (KITTI geometry: +2 to -24.8 deg, 1.73 m above the road) in a street with
-// facades 8 m to either side and a wall 80 m ahead, sampled only inside the camera's +-45 deg field of
-// view, ring by ring as a real scan is stored: n points in the camera frame (z forward, y down).
+// A 64-beam spinning LiDAR (KITTI geometry: +2 to -24.8 deg, 1.73 m above the road) in a street
+// with facades 8 m to either side and a wall 80 m ahead, sampled only inside the camera's +-45 deg
+// field of view, ring by ring as a real scan is stored: n points in the camera frame (z forward, y
+// down).
 std::shared_ptr<PointCloud> StreetCloud(std::size_t n) {
   constexpr int kBeams = 64;
   const int azimuths = static_cast<int>(n / kBeams);
@@ -42,7 +43,8 @@ std::shared_ptr<PointCloud> StreetCloud(std::size_t n) {
     for (int a = 0; a < azimuths; ++a) {
       const float az = (-45.0f + 90.0f * a / azimuths) * static_cast<float>(M_PI) / 180.0f;
       // Ray in the lidar frame (x forward, y left, z up).
-      const Eigen::Vector3f ray(std::cos(elev) * std::cos(az), std::cos(elev) * std::sin(az), std::sin(elev));
+      const Eigen::Vector3f ray(std::cos(elev) * std::cos(az), std::cos(elev) * std::sin(az),
+                                std::sin(elev));
       float t = 80.0f / ray.x();
       if (ray.z() < 0.0f) t = std::min(t, -1.73f / ray.z());
       if (std::abs(ray.y()) > 1e-6f) t = std::min(t, 8.0f / std::abs(ray.y()));
@@ -76,7 +78,8 @@ void BareLoop(const PointCloud& cloud, const Camera& cam, std::vector<float>* zb
 double MeanMs(const std::function<void()>& f, int reps) {
   const auto t0 = std::chrono::steady_clock::now();
   for (int i = 0; i < reps; ++i) f();
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count() / reps;
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count() /
+         reps;
 }
 
 void BM_ProjectBare(benchmark::State& state) {
@@ -87,7 +90,8 @@ void BM_ProjectBare(benchmark::State& state) {
   state.counters["points"] = static_cast<double>(cloud->size());
 }
 
-void RenderCase(benchmark::State& state, bool fill, double surface_spacing_m = RenderOptions{}.surface_spacing_m) {
+void RenderCase(benchmark::State& state, bool fill,
+                double surface_spacing_m = RenderOptions{}.surface_spacing_m) {
   const auto cloud = StreetCloud(static_cast<std::size_t>(state.range(0)));
   RenderOptions options;
   options.fill_holes = fill;
@@ -102,7 +106,8 @@ void RenderCase(benchmark::State& state, bool fill, double surface_spacing_m = R
   std::vector<float> zbuf(static_cast<std::size_t>(cam.width) * cam.height);
   const int reps = std::max(5, static_cast<int>(std::min<std::int64_t>(state.iterations(), 200)));
   const double bare_ms = MeanMs([&] { BareLoop(*cloud, cam, &zbuf); }, reps);
-  const double full_ms = MeanMs([&] { Render(options, cam, Eigen::Isometry3d::Identity(), {cloud}, &view); }, reps);
+  const double full_ms =
+      MeanMs([&] { Render(options, cam, Eigen::Isometry3d::Identity(), {cloud}, &view); }, reps);
   state.counters["x_bare"] = full_ms / bare_ms;
   state.counters["points"] = static_cast<double>(cloud->size());
   state.counters["measured_px"] = cv::countNonZero(view.index >= 0);
@@ -124,7 +129,8 @@ BENCHMARK(BM_RenderWithFill)->Arg(40000)->Arg(200000)->Unit(benchmark::kMillisec
 // A 50M-point map on disk: a 2 km x 200 m corridor of 20 m tiles (1000 tiles x 50k points),
 // written once into the temp directory and reused by later runs.
 std::string LargeMapDir() {
-  const std::string dir = (std::filesystem::temp_directory_path() / "camreloc_bench_map_50M").string();
+  const std::string dir =
+      (std::filesystem::temp_directory_path() / "camreloc_bench_map_50M").string();
   if (std::filesystem::exists(dir + "/pointcloud_map_metadata.yaml")) return dir;
   std::filesystem::create_directories(dir);
   std::mt19937_64 rng(2);
@@ -144,7 +150,8 @@ std::string LargeMapDir() {
     }
   }
   meta.close();
-  std::filesystem::rename(dir + "/pointcloud_map_metadata.yaml.tmp", dir + "/pointcloud_map_metadata.yaml");
+  std::filesystem::rename(dir + "/pointcloud_map_metadata.yaml.tmp",
+                          dir + "/pointcloud_map_metadata.yaml");
   return dir;
 }
 
@@ -184,7 +191,8 @@ void BM_TileQueryRenderWarm(benchmark::State& state) {
   RenderedView view;
   map.Tiles(map.TilesInFrustum(cam, cam_from_map, 100.0));
   for (auto _ : state) {
-    Render(options, cam, cam_from_map, map.Tiles(map.TilesInFrustum(cam, cam_from_map, 100.0)), &view);
+    Render(options, cam, cam_from_map, map.Tiles(map.TilesInFrustum(cam, cam_from_map, 100.0)),
+           &view);
     benchmark::DoNotOptimize(view.depth.data);
   }
   state.counters["points_in_view"] = static_cast<double>(view.num_points_in_view);

@@ -10,7 +10,8 @@
 namespace camreloc {
 namespace {
 
-EvalSample Sample(const std::string& frame, int trial, bool success, double e_r_deg, double e_t_m, double total_ms) {
+EvalSample Sample(const std::string& frame, int trial, bool success, double e_r_deg, double e_t_m,
+                  double total_ms) {
   EvalSample s;
   s.frame_id = frame;
   s.trial = trial;
@@ -28,9 +29,9 @@ EvalSample Sample(const std::string& frame, int trial, bool success, double e_r_
 
 TEST(Summarize, LiteralMetrics) {
   const std::vector<EvalSample> samples = {
-      Sample("a", 0, true, 0.5, 0.1, 100.0),   // within every tier
-      Sample("a", 1, true, 1.5, 0.4, 200.0),   // within 2 deg / 0.5 m only
-      Sample("b", 0, true, 3.0, 1.0, 300.0),   // within 5 deg / 2 m only: a dishonest success
+      Sample("a", 0, true, 0.5, 0.1, 100.0),    // within every tier
+      Sample("a", 1, true, 1.5, 0.4, 200.0),    // within 2 deg / 0.5 m only
+      Sample("b", 0, true, 3.0, 1.0, 300.0),    // within 5 deg / 2 m only: a dishonest success
       Sample("b", 1, false, 0.2, 0.05, 400.0),  // failure: counts as failure even though close
   };
   const EvalSummary s = Summarize(samples);
@@ -56,7 +57,8 @@ TEST(Summarize, EmptyAndAllFailed) {
   const EvalSummary empty = Summarize({});
   EXPECT_EQ(empty.n, 0);
   EXPECT_DOUBLE_EQ(empty.success_rate, 0.0);
-  const EvalSummary failed = Summarize({Sample("a", 0, false, 0.1, 0.1, 10.0), Sample("a", 1, false, 0.1, 0.1, 30.0)});
+  const EvalSummary failed =
+      Summarize({Sample("a", 0, false, 0.1, 0.1, 10.0), Sample("a", 1, false, 0.1, 0.1, 30.0)});
   EXPECT_EQ(failed.failures, 2);
   EXPECT_DOUBLE_EQ(failed.acc_1deg_0p25m, 0.0);
   EXPECT_DOUBLE_EQ(failed.success_precision_2deg_0p5m, 0.0);
@@ -64,7 +66,8 @@ TEST(Summarize, EmptyAndAllFailed) {
 }
 
 TEST(EvalReport, PriorsRoundTrip) {
-  const std::string dir = (std::filesystem::temp_directory_path() / "camreloc_evaluation_test").string();
+  const std::string dir =
+      (std::filesystem::temp_directory_path() / "camreloc_evaluation_test").string();
   std::filesystem::remove_all(dir);
   EvalReport report;
   report.dataset = "hand-made";
@@ -74,7 +77,8 @@ TEST(EvalReport, PriorsRoundTrip) {
   for (int k = 0; k < 3; ++k) {
     EvalSample s = Sample(k == 2 ? "seq/000009" : "frame", k, k != 1, 0.1 * k, 0.05 * k, 10.0);
     Eigen::Isometry3d prior = Eigen::Isometry3d::Identity();
-    prior.linear() = Eigen::AngleAxisd(0.1 + 0.2 * k, Eigen::Vector3d(0.2, 1.0, 0.1).normalized()).toRotationMatrix();
+    prior.linear() = Eigen::AngleAxisd(0.1 + 0.2 * k, Eigen::Vector3d(0.2, 1.0, 0.1).normalized())
+                         .toRotationMatrix();
     prior.translation() = Eigen::Vector3d(1.0 / 3.0 + k, -2.0, 0.123456789);
     s.prior = prior;
     report.samples.push_back(s);

@@ -35,7 +35,8 @@ class LocalizerTest : public ::testing::Test {
   static void SetUpTestSuite() {
     world_ = new SyntheticWorld(SmallWorldOptions());
     auto map = std::make_shared<PointCloud>();
-    for (int frame : {0, 2, 4}) map->Append(world_->Scan(frame).cloud, world_->map_from_lidar(frame));
+    for (int frame : {0, 2, 4})
+      map->Append(world_->Scan(frame).cloud, world_->map_from_lidar(frame));
     clouds_ = new std::vector<TilePtr>{map};
   }
   static void TearDownTestSuite() {
@@ -76,11 +77,13 @@ TEST_F(LocalizerTest, RecoversPoseFromPaperPriors) {
   struct Case {
     double yaw_deg, right_m, forward_m;
   };
-  for (const Case& c : {Case{8.0, 0.7, 0.7}, Case{-9.5, -1.0, 0.0}, Case{4.0, 0.0, -1.0}, Case{-2.0, 0.6, -0.8}}) {
+  for (const Case& c :
+       {Case{8.0, 0.7, 0.7}, Case{-9.5, -1.0, 0.0}, Case{4.0, 0.0, -1.0}, Case{-2.0, 0.6, -0.8}}) {
     const Eigen::Isometry3d prior = Prior(frame, c.yaw_deg, c.right_m, c.forward_m);
     const LocalizationResult r = localizer.Localize(map, world_->options().camera, image, prior);
-    SCOPED_TRACE("prior yaw " + std::to_string(c.yaw_deg) + " deg, shift " + std::to_string(c.right_m) + ", " +
-                 std::to_string(c.forward_m) + " m: " + r.failure_reason);
+    SCOPED_TRACE("prior yaw " + std::to_string(c.yaw_deg) + " deg, shift " +
+                 std::to_string(c.right_m) + ", " + std::to_string(c.forward_m) +
+                 " m: " + r.failure_reason);
     ASSERT_TRUE(r.success);
     const PoseError e = ComputePoseError(r.cam_from_map, truth);
     EXPECT_LT(e.rotation_deg, 0.5);
@@ -98,11 +101,13 @@ TEST_F(LocalizerTest, PlaceOutsideTheMapFails) {
   // A prior hundreds of metres away from every map point.
   Eigen::Isometry3d far_prior = CamFromMap(2);
   far_prior.translation() += far_prior.linear() * Eigen::Vector3d(500.0, 0.0, 0.0);
-  const LocalizationResult outside = localizer.Localize(map, camera, world_->Image(2).image, far_prior);
+  const LocalizationResult outside =
+      localizer.Localize(map, camera, world_->Image(2).image, far_prior);
   EXPECT_FALSE(outside.success);
   EXPECT_NE(outside.failure_reason.find("outside"), std::string::npos) << outside.failure_reason;
   // An image of another place (past the intersection, ~100 m on) with a prior inside the map.
-  const LocalizationResult elsewhere = localizer.Localize(map, camera, world_->Image(55).image, Prior(2, 3.0, 0.5, 0.5));
+  const LocalizationResult elsewhere =
+      localizer.Localize(map, camera, world_->Image(55).image, Prior(2, 3.0, 0.5, 0.5));
   EXPECT_FALSE(elsewhere.success);
   EXPECT_FALSE(elsewhere.failure_reason.empty());
 }

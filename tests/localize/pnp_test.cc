@@ -31,7 +31,8 @@ Eigen::Isometry3d TruePose() {
 void MakeCorrespondences(const Camera& camera, const Eigen::Isometry3d& cam_from_map, int n,
                          double noise_px, double outlier_fraction, std::mt19937_64* rng,
                          std::vector<Eigen::Vector2d>* uv, std::vector<Eigen::Vector3d>* p_in_map) {
-  std::uniform_real_distribution<double> u(0, camera.width - 1), v(0, camera.height - 1), d(4, 40), unit(0, 1);
+  std::uniform_real_distribution<double> u(0, camera.width - 1), v(0, camera.height - 1), d(4, 40),
+      unit(0, 1);
   std::normal_distribution<double> noise(0.0, noise_px);
   const Eigen::Isometry3d map_from_cam = cam_from_map.inverse();
   for (int i = 0; i < n; ++i) {
@@ -120,14 +121,17 @@ TEST(Pnp, FailsHonestlyOnNoise) {
   const PnpResult r = EstimatePose(PnpOptions{}, KittiLike(), uv, p);
   EXPECT_FALSE(r.success);
   EXPECT_FALSE(r.failure_reason.empty());
-  const PnpResult few = EstimatePose(PnpOptions{}, KittiLike(), {uv.begin(), uv.begin() + 5}, {p.begin(), p.begin() + 5});
+  const PnpResult few = EstimatePose(PnpOptions{}, KittiLike(), {uv.begin(), uv.begin() + 5},
+                                     {p.begin(), p.begin() + 5});
   EXPECT_FALSE(few.success);
   EXPECT_NE(few.failure_reason.find("too few matches"), std::string::npos);
 }
 
 TEST(Pnp, RejectsMalformedInput) {
-  EXPECT_THROW(EstimatePose(PnpOptions{}, KittiLike(), {Eigen::Vector2d(1, 2)}, {}), std::invalid_argument);
-  EXPECT_THROW(EstimatePose(PnpOptions{}, KittiLike(), {Eigen::Vector2d(NAN, 2)}, {Eigen::Vector3d(1, 2, 3)}),
+  EXPECT_THROW(EstimatePose(PnpOptions{}, KittiLike(), {Eigen::Vector2d(1, 2)}, {}),
+               std::invalid_argument);
+  EXPECT_THROW(EstimatePose(PnpOptions{}, KittiLike(), {Eigen::Vector2d(NAN, 2)},
+                            {Eigen::Vector3d(1, 2, 3)}),
                std::invalid_argument);
   PnpOptions bad;
   bad.min_inliers = 2;

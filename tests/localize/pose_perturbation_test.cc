@@ -37,7 +37,8 @@ TEST(SamplePrior, PaperProtocolIsYawAboutUpAndOneMetreOnTheGround) {
     EXPECT_NEAR(shift.head<2>().norm(), 1.0, 1e-9);
     EXPECT_NEAR(shift.z(), 0.0, 1e-9);
     // The rotation difference is about the map up axis only.
-    const Eigen::Matrix3d delta = prior.inverse().linear() * gt.linear();  // map_from_cam' * cam_from_map
+    const Eigen::Matrix3d delta =
+        prior.inverse().linear() * gt.linear();  // map_from_cam' * cam_from_map
     const Eigen::AngleAxisd aa(delta);
     const double angle_deg = aa.angle() * 180.0 / M_PI;
     EXPECT_LE(angle_deg, 10.0 + 1e-9);

@@ -398,7 +398,8 @@ TEST(FramesIoReal, PosesMatchSourceDescription) {
   ASSERT_TRUE(f0 && f9);
   EXPECT_TRUE(f0->map_from_lidar->isApprox(Eigen::Isometry3d::Identity(), 1e-6));
   // The car drives on the ground: the motion stays (nearly) in the map's x/y plane.
-  const Eigen::Vector3d motion = f9->map_from_lidar->translation() - f0->map_from_lidar->translation();
+  const Eigen::Vector3d motion =
+      f9->map_from_lidar->translation() - f0->map_from_lidar->translation();
   EXPECT_LT(std::abs(motion.z()), 0.1 * motion.norm());
   const double moved =
       (f9->map_from_lidar->translation() - f0->map_from_lidar->translation()).norm();

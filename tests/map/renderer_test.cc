@@ -34,7 +34,8 @@ RenderOptions NoSplat() {
 TEST(Renderer, SinglePointLandsOnExactPixelAndDepth) {
   // Camera at map origin looking along map +z (identity pose): (0.2, -0.1, 5) -> (33.5, 22.5).
   const auto cloud = CloudOf({{0.2f, -0.1f, 5.0f}}, {0.75f});
-  const RenderedView view = Render(NoSplat(), SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
+  const RenderedView view =
+      Render(NoSplat(), SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
   EXPECT_EQ(view.num_points_in_view, 1u);
   // u = 50*0.04 + 31.5 = 33.5 -> rounds to 34 (half-up), v = 50*(-0.02) + 23.5 = 22.5 -> 23.
   EXPECT_FLOAT_EQ(view.depth.at<float>(23, 34), 5.0f);
@@ -68,7 +69,8 @@ TEST(Renderer, NearPlaneHidesFarPoint) {
   const auto cloud = CloudOf(pts, inten);
   const int far_index = static_cast<int>(pts.size()) - 1;
   // Without splats the far point shows through the gaps between plane samples.
-  const RenderedView bare = Render(NoSplat(), SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
+  const RenderedView bare =
+      Render(NoSplat(), SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
   EXPECT_EQ(bare.index.at<int32_t>(25, 33), far_index);
   RenderOptions splat;
   splat.surface_spacing_m = 0.25;
@@ -77,7 +79,8 @@ TEST(Renderer, NearPlaneHidesFarPoint) {
   EXPECT_EQ(cv::countNonZero(view.index == far_index), 0) << "far point visible through the plane";
   // The plane's footprint (u 19..44, v 11..36) is closed: every pixel has depth 4.
   for (int v = 12; v <= 35; ++v) {
-    for (int u = 20; u <= 43; ++u) EXPECT_FLOAT_EQ(view.depth.at<float>(v, u), 4.0f) << u << "," << v;
+    for (int u = 20; u <= 43; ++u)
+      EXPECT_FLOAT_EQ(view.depth.at<float>(v, u), 4.0f) << u << "," << v;
   }
 }
 
@@ -147,7 +150,8 @@ TEST(Renderer, LazyFillMatchesFullFill) {
       ASSERT_TRUE(SmallCamera().Project(a.cast<double>(), &pa));
       ASSERT_TRUE(SmallCamera().Project(b.cast<double>(), &pb));
       const Eigen::Vector2d q(u, v);
-      EXPECT_NEAR((pa.array().round().matrix() - q).norm(), (pb.array().round().matrix() - q).norm(), 1.01);
+      EXPECT_NEAR((pa.array().round().matrix() - q).norm(),
+                  (pb.array().round().matrix() - q).norm(), 1.01);
       ++compared;
     }
   }
@@ -177,10 +181,12 @@ TEST(Renderer, RejectsBadInput) {
   const auto cloud = CloudOf({{0.0f, 0.0f, 5.0f}}, {0.5f});
   RenderOptions o;
   o.max_depth_m = 0.1;
-  EXPECT_THROW(Render(o, SmallCamera(), Eigen::Isometry3d::Identity(), {cloud}), std::invalid_argument);
+  EXPECT_THROW(Render(o, SmallCamera(), Eigen::Isometry3d::Identity(), {cloud}),
+               std::invalid_argument);
   Camera c = SmallCamera();
   c.height = -1;
-  EXPECT_THROW(Render(RenderOptions{}, c, Eigen::Isometry3d::Identity(), {cloud}), std::invalid_argument);
+  EXPECT_THROW(Render(RenderOptions{}, c, Eigen::Isometry3d::Identity(), {cloud}),
+               std::invalid_argument);
   Eigen::Isometry3d nan_pose = Eigen::Isometry3d::Identity();
   nan_pose(0, 3) = std::nan("");
   EXPECT_THROW(Render(RenderOptions{}, SmallCamera(), nan_pose, {cloud}), std::invalid_argument);
@@ -188,7 +194,8 @@ TEST(Renderer, RejectsBadInput) {
 
 TEST(Renderer, ColorizeAndOverlayKeepImageSize) {
   const auto cloud = CloudOf({{0.0f, 0.0f, 5.0f}}, {0.5f});
-  const RenderedView view = Render(NoSplat(), SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
+  const RenderedView view =
+      Render(NoSplat(), SmallCamera(), Eigen::Isometry3d::Identity(), {cloud});
   const cv::Mat colour = ColorizeDepth(view.depth, 50.0);
   EXPECT_EQ(colour.type(), CV_8UC3);
   EXPECT_EQ(colour.at<cv::Vec3b>(0, 0), cv::Vec3b(0, 0, 0));

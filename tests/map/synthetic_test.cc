@@ -298,8 +298,8 @@ TEST(SyntheticDataset, ProjectedScanMatchesCameraMaterial) {
   }
 }
 
-// Point-to-plane residuals of scan k against scan 0 in the map frame (map_from_lidar = Tr^-1 pose Tr)
-// on planar materials: median and 90th percentile (m).
+// Point-to-plane residuals of scan k against scan 0 in the map frame (map_from_lidar = Tr^-1 pose
+// Tr) on planar materials: median and 90th percentile (m).
 std::pair<double, double> PlaneResiduals(const Scan& ref, const Isometry3d& map_from_ref,
                                          const Scan& scan, const Isometry3d& map_from_scan) {
   auto key = [](const Vector3d& p) {
