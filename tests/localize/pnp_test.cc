@@ -5,19 +5,12 @@
 #include <random>
 
 #include "localize/pose_perturbation.h"
+#include "test_support.h"
 
 namespace camreloc {
 namespace {
 
-Camera KittiLike() {
-  Camera c;
-  c.width = 1242;
-  c.height = 375;
-  c.fx = c.fy = 721.5;
-  c.cx = 609.6;
-  c.cy = 172.9;
-  return c;
-}
+Camera KittiLike() { return test::KittiCamera(); }
 
 Eigen::Isometry3d TruePose() {
   Eigen::Isometry3d map_from_cam = Eigen::Isometry3d::Identity();

@@ -16,8 +16,13 @@
 #include <string>
 #include <vector>
 
+#include "test_support.h"
+
 namespace camreloc {
 namespace {
+
+using test::ExpectError;
+using test::WriteText;
 
 namespace fs = std::filesystem;
 
@@ -27,24 +32,6 @@ std::string TempDir(const std::string& name) {
   const fs::path dir = fs::path(::testing::TempDir()) / "camreloc_frames_io_test" / name;
   fs::create_directories(dir);
   return dir.string();
-}
-
-void WriteText(const std::string& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out << text;
-}
-
-template <typename Fn>
-void ExpectError(Fn fn, const std::vector<std::string>& parts) {
-  try {
-    fn();
-    ADD_FAILURE() << "no exception thrown";
-  } catch (const std::runtime_error& e) {
-    for (const auto& part : parts) {
-      EXPECT_NE(std::string(e.what()).find(part), std::string::npos)
-          << "message '" << e.what() << "' lacks '" << part << "'";
-    }
-  }
 }
 
 // kitti_object_kuixu3/training/calib/000000.txt, verbatim.

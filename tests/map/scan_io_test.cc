@@ -11,8 +11,13 @@
 #include <string>
 #include <vector>
 
+#include "test_support.h"
+
 namespace camreloc {
 namespace {
+
+using test::ExpectError;
+using test::WriteText;
 
 namespace fs = std::filesystem;
 
@@ -28,25 +33,6 @@ void WriteFloats(const std::string& path, const std::vector<float>& values) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   out.write(reinterpret_cast<const char*>(values.data()),
             static_cast<std::streamsize>(values.size() * sizeof(float)));
-}
-
-void WriteText(const std::string& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  out << text;
-}
-
-// Runs `fn`, expects a std::runtime_error whose message contains every one of `parts`.
-template <typename Fn>
-void ExpectError(Fn fn, const std::vector<std::string>& parts) {
-  try {
-    fn();
-    ADD_FAILURE() << "no exception thrown";
-  } catch (const std::runtime_error& e) {
-    for (const auto& part : parts) {
-      EXPECT_NE(std::string(e.what()).find(part), std::string::npos)
-          << "message '" << e.what() << "' lacks '" << part << "'";
-    }
-  }
 }
 
 PointCloud RandomCloud(int n, unsigned seed) {
