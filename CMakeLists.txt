@@ -89,6 +89,40 @@ target_include_directories(camreloc_localize PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/camreloc>)
 target_link_libraries(camreloc_localize PUBLIC camreloc_map PRIVATE opencv_calib3d opencv_features2d opencv_imgproc opencv_imgcodecs nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX)
 
+# ---------------------------------------------------------------- camreloc::learned (LibTorch)
+# Torch-free pieces of the learned matcher: pair shards (read by the trainer, so no OpenCV/PCL),
+# geometric ground truth and pair generation (the `camreloc pairs` command).
+add_library(camreloc_shard_io OBJECT localize/pair_shard.cc)
+camreloc_configure_target(camreloc_shard_io)
+target_include_directories(camreloc_shard_io PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}>)
+target_link_libraries(camreloc_shard_io PRIVATE nlohmann_json::nlohmann_json)
+add_library(camreloc_learned_data ${CAMRELOC_LIBRARY_TYPE}
+  localize/learned_ground_truth.cc localize/pair_generator.cc $<TARGET_OBJECTS:camreloc_shard_io>)
+camreloc_configure_target(camreloc_learned_data)
+target_link_libraries(camreloc_learned_data PUBLIC camreloc_localize PRIVATE opencv_imgproc opencv_imgcodecs nlohmann_json::nlohmann_json)
+if(CAMRELOC_WITH_TORCH)
+  find_package(Torch QUIET)
+  if(NOT Torch_FOUND)
+    message(STATUS "camreloc: LibTorch not found (set Torch_DIR); building without the learned matcher")
+  endif()
+endif()
+if(CAMRELOC_WITH_TORCH AND Torch_FOUND)
+  # The network, losses and weights IO (one compile), shared by the library and the trainer.
+  add_library(camreloc_learned_core OBJECT localize/learned_model.cc)
+  camreloc_configure_target(camreloc_learned_core)
+  target_include_directories(camreloc_learned_core PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}>)
+  target_link_libraries(camreloc_learned_core PRIVATE torch nlohmann_json::nlohmann_json)
+  add_library(camreloc_learned SHARED localize/learned_matcher.cc $<TARGET_OBJECTS:camreloc_learned_core>)
+  add_library(camreloc::learned ALIAS camreloc_learned)
+  camreloc_configure_target(camreloc_learned)
+  target_link_libraries(camreloc_learned PUBLIC camreloc_localize PRIVATE torch opencv_imgproc nlohmann_json::nlohmann_json)
+  # Trainer: LibTorch + shards only (runs where LibTorch runs, no PCL/OpenCV); not a test.
+  add_executable(camreloc_train apps/train.cc $<TARGET_OBJECTS:camreloc_learned_core> $<TARGET_OBJECTS:camreloc_shard_io>)
+  camreloc_configure_target(camreloc_train)
+  target_include_directories(camreloc_train PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(camreloc_train PRIVATE torch nlohmann_json::nlohmann_json)
+endif()
+
 # ---------------------------------------------------------------- CLI
 find_package(CLI11 REQUIRED)
 add_executable(camreloc
@@ -99,14 +133,19 @@ add_executable(camreloc
   apps/cmd_synth.cc
   apps/cmd_localize.cc
   apps/cmd_eval.cc
+  apps/cmd_pairs.cc
 )
 camreloc_configure_target(camreloc)
 set_target_properties(camreloc PROPERTIES INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
-target_link_libraries(camreloc PRIVATE camreloc_localize camreloc_map CLI11::CLI11
+target_link_libraries(camreloc PRIVATE camreloc_learned_data camreloc_localize camreloc_map CLI11::CLI11
   nlohmann_json::nlohmann_json opencv_imgcodecs opencv_imgproc OpenMP::OpenMP_CXX)
 
 # ---------------------------------------------------------------- install / export
-install(TARGETS camreloc_map camreloc_localize EXPORT camrelocTargets
+set(CAMRELOC_INSTALL_LIBS camreloc_map camreloc_localize camreloc_learned_data)
+if(TARGET camreloc_learned)
+  list(APPEND CAMRELOC_INSTALL_LIBS camreloc_learned)
+endif()
+install(TARGETS ${CAMRELOC_INSTALL_LIBS} EXPORT camrelocTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(TARGETS camreloc RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -34,6 +34,7 @@ int main(int argc, char** argv) {
   AddSynthCommand(app, global);
   AddLocalizeCommand(app, global);
   AddEvalCommand(app, global);
+  AddPairsCommand(app, global);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {

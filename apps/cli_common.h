@@ -42,5 +42,6 @@ void AddRenderCommand(CLI::App& app, const GlobalOptions& global);
 void AddSynthCommand(CLI::App& app, const GlobalOptions& global);
 void AddEvalCommand(CLI::App& app, const GlobalOptions& global);
 void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global);
+void AddPairsCommand(CLI::App& app, const GlobalOptions& global);
 
 }  // namespace camreloc::cli

@@ -1,0 +1,96 @@
+// camreloc pairs: training pairs of the learned matcher into shard files (localize/pair_shard.h).
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+#include "apps/cli_common.h"
+#include "localize/pair_generator.h"
+#include "map/frames_io.h"
+#include "map/synthetic_dataset.h"
+
+namespace camreloc::cli {
+namespace {
+
+struct PairsArgs {
+  std::string dataset, synthetic, out;
+  std::vector<std::string> include, exclude;  // frame id substrings
+  int count = 100, per_shard = 32;
+  std::uint64_t seed = 1;
+  PairGeneratorOptions options;
+};
+
+bool Selected(const std::string& id, const PairsArgs& args) {
+  auto any = [&](const std::vector<std::string>& parts) {
+    for (const auto& p : parts)
+      if (id.find(p) != std::string::npos) return true;
+    return false;
+  };
+  return (args.include.empty() || any(args.include)) && !any(args.exclude);
+}
+
+std::vector<PairSource> LoadSources(const PairsArgs& args, const GlobalOptions& global) {
+  std::vector<PairSource> sources;
+  if (!args.dataset.empty()) {
+    std::vector<Frame> frames;
+    for (const Frame& f : LoadFrames(args.dataset))
+      if (Selected(f.id, args)) frames.push_back(f);
+    sources = PairSourcesFromFrames(frames);
+  }
+  if (!args.synthetic.empty()) {
+    std::ifstream in(args.synthetic);
+    if (!in) throw std::runtime_error(args.synthetic + ": cannot open synthetic config");
+    std::stringstream text;
+    text << in.rdbuf();
+    const SyntheticWorld world(ParseSyntheticDatasetOptions(text.str(), args.synthetic));
+    for (auto& s : PairSourcesFromSynthetic(world))
+      sources.push_back(std::move(s));
+  }
+  if (sources.empty())
+    throw std::runtime_error("pairs: no frames selected (--dataset / --synthetic / --include)");
+  return sources;
+}
+
+void Run(const PairsArgs& args, const GlobalOptions& global) {
+  const std::vector<PairSource> sources = LoadSources(args, global);
+  Info(global, "pairs: " + std::to_string(sources.size()) + " source frames");
+  Progress progress("pairs", static_cast<std::size_t>(args.count), global);
+  const PairShardSummary s = WritePairShards(args.options, sources, args.out, args.count, args.seed,
+                                             args.per_shard, progress.Callback());
+  nlohmann::json j = {{"out", args.out},
+                      {"sources", sources.size()},
+                      {"pairs", s.num_pairs},
+                      {"shards", s.num_shards},
+                      {"mean_repeatable_fraction", s.mean_repeatable_fraction}};
+  std::cout << j.dump(2) << std::endl;
+}
+
+}  // namespace
+
+void AddPairsCommand(CLI::App& app, const GlobalOptions& global) {
+  auto args = std::make_shared<PairsArgs>();
+  CLI::App* cmd =
+      app.add_subcommand("pairs", "Render training pairs of the learned matcher into shard files");
+  cmd->add_option("--dataset", args->dataset, "Real frames (any layout LoadFrames reads)");
+  cmd->add_option("--synthetic", args->synthetic,
+                  "Synthetic world config (JSON, e.g. data/default_scene.json)");
+  cmd->add_option("--out", args->out, "Output folder for pairs_NNNNN.shard")->required();
+  cmd->add_option("--count", args->count, "Number of pairs")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--seed", args->seed, "Seed of the priors and dropout")->capture_default_str();
+  cmd->add_option("--per-shard", args->per_shard, "Pairs per shard file")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  cmd->add_option("--include", args->include, "Only frames whose id contains one of these")
+      ->delimiter(',');
+  cmd->add_option("--exclude", args->exclude, "Skip frames whose id contains one of these")
+      ->delimiter(',');
+  cmd->add_option("--scale", args->options.scale, "Image scale")->capture_default_str();
+  cmd->add_option("--max-yaw", args->options.max_yaw_deg, "Largest prior yaw (deg)")
+      ->capture_default_str();
+  cmd->add_option("--max-shift", args->options.max_translation_m, "Largest prior shift (m)")
+      ->capture_default_str();
+  cmd->callback([args, &global] { Run(*args, global); });
+}
+
+}  // namespace camreloc::cli

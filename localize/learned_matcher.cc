@@ -1,0 +1,102 @@
+#include "localize/learned_matcher.h"
+
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+#include <stdexcept>
+
+#include "localize/learned_model.h"
+#include "localize/matcher.h"
+#include "map/renderer.h"
+
+namespace camreloc {
+namespace {
+
+int RoundTo8(double v) { return std::max(8, static_cast<int>(std::lround(v / 8.0)) * 8); }
+
+// [1, 1, H, W] float tensor of a CV_32F image (copied).
+torch::Tensor ToTensor(const cv::Mat& image32f) {
+  cv::Mat c = image32f.isContinuous() ? image32f : image32f.clone();
+  return torch::from_blob(c.data, {1, 1, c.rows, c.cols}, torch::kFloat32).clone();
+}
+
+class LearnedMatcher : public Matcher {
+ public:
+  explicit LearnedMatcher(const LearnedMatcherOptions& options)
+      : options_(options), model_(LoadLearnedModel(options.model_path)) {
+    model_->eval();
+  }
+  std::string name() const override { return "learned"; }
+
+  std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat& query_gray,
+                                 const MatchRequest& request) const override {
+    const int w = RoundTo8(options_.input_width);
+    const int h = RoundTo8(static_cast<double>(view.camera.height) * w / view.camera.width);
+    const double sx = static_cast<double>(w) / view.camera.width,
+                 sy = static_cast<double>(h) / view.camera.height;
+    torch::NoGradGuard no_grad;
+    const CoarseOutput coarse =
+        model_->ForwardCoarse(LidarInput(view, w, h), QueryInput(query_gray, w, h));
+    const CoarseMatches m = MutualNearestNeighbours(coarse.confidence, options_.coarse_threshold);
+    torch::Tensor offset = torch::zeros({m.b.size(0), 2});
+    if (options_.use_fine && m.b.size(0) > 0)
+      offset = model_->ForwardFine(coarse, m.b, m.i, m.j).offset;
+    return ToMatches(m, offset, coarse.grid_w, sx, sy, request);
+  }
+
+ private:
+  static torch::Tensor LidarInput(const RenderedView& view, int w, int h) {
+    cv::Mat resized;
+    cv::resize(view.intensity, resized, cv::Size(w, h), 0, 0, cv::INTER_NEAREST);
+    return ToTensor(resized);
+  }
+  static torch::Tensor QueryInput(const cv::Mat& gray, int w, int h) {
+    if (gray.channels() != 1)
+      throw std::invalid_argument("LearnedMatcher: query must be single channel");
+    cv::Mat f, resized;
+    gray.convertTo(f, CV_32F, gray.depth() == CV_8U ? 1.0 / 255.0 : 1.0);
+    cv::resize(f, resized, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+    return ToTensor(resized);
+  }
+  std::vector<Match> ToMatches(const CoarseMatches& m, const torch::Tensor& offset, int grid_w,
+                               double sx, double sy, const MatchRequest& request) const {
+    const auto i = m.i.accessor<int64_t, 1>();
+    const auto j = m.j.accessor<int64_t, 1>();
+    const auto c = m.confidence.accessor<float, 1>();
+    const auto o = offset.accessor<float, 2>();
+    const double fine_px = model_->FineOffsetScalePx();
+    std::vector<Match> matches;
+    for (int64_t k = 0; k < m.i.size(0); ++k) {
+      Match match;
+      match.render_px = {8.0 * (i[k] % grid_w) / sx, 8.0 * (i[k] / grid_w) / sy};
+      match.query_px = {(8.0 * (j[k] % grid_w) + fine_px * o[k][0]) / sx,
+                        (8.0 * (j[k] / grid_w) + fine_px * o[k][1]) / sy};
+      match.confidence = std::clamp(static_cast<double>(c[k]), 0.0, 1.0);
+      if (request.search_radius_px > 0.0 &&
+          (match.query_px - match.render_px).norm() > request.search_radius_px)
+        continue;
+      matches.push_back(match);
+    }
+    return matches;
+  }
+
+  LearnedMatcherOptions options_;
+  mutable LearnedModel model_;
+};
+
+}  // namespace
+
+void LearnedMatcherOptions::Check() const {
+  if (model_path.empty()) throw std::invalid_argument("LearnedMatcherOptions.model_path: empty");
+  if (!(coarse_threshold >= 0.0 && coarse_threshold <= 1.0)) {
+    throw std::invalid_argument("LearnedMatcherOptions.coarse_threshold: must be in [0, 1]");
+  }
+  if (input_width < 64 || input_width > 4096)
+    throw std::invalid_argument("LearnedMatcherOptions.input_width: must be in [64, 4096]");
+}
+
+std::unique_ptr<Matcher> CreateLearnedMatcher(const LearnedMatcherOptions& options) {
+  options.Check();
+  return std::make_unique<LearnedMatcher>(options);
+}
+
+}  // namespace camreloc

@@ -1,0 +1,30 @@
+// The learned cross-modal matcher (paper: dual backbones, LoFTR attention, repeatability scoring,
+// coarse-to-fine matching) behind the Matcher interface. Its LibTorch stays private to
+// camreloc_learned: this header includes no torch (pimpl). It does not include matcher.h either,
+// so that MatcherOptions (localize/matcher.h) can embed LearnedMatcherOptions.
+#pragma once
+
+#include <memory>
+#include <string>
+
+namespace camreloc {
+
+class Matcher;  // localize/matcher.h
+
+struct LearnedMatcherOptions {
+  std::string model_path;         // weights file (format in localize/learned_model.h)
+  double coarse_threshold = 0.2;  // theta_c: minimum S(i, j) of a coarse match (Eq. 4)
+  // The view and the query are resized to input_width (and the height in proportion), both
+  // rounded to multiples of 8, before the network sees them; matches come back in view pixels.
+  int input_width = 640;
+  bool use_fine = true;  // sub-pixel refinement; false: coarse cell anchors only
+  void Check() const;    // throws std::invalid_argument naming the bad field
+};
+
+// Loads the weights (throws std::runtime_error naming the file and the tensor on a missing,
+// corrupt or mismatched file; std::invalid_argument on bad options).
+// Network inputs: the view's intensity in [0, 1] (0 where no point) and the query gray / 255.
+// Threads: LibTorch's intra-op pool, set once by the application (at::set_num_threads).
+std::unique_ptr<Matcher> CreateLearnedMatcher(const LearnedMatcherOptions& options);
+
+}  // namespace camreloc
