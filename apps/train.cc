@@ -44,9 +44,19 @@ struct TrainArgs {
   int steps = 1000, threads = 1, crop_w = 512, crop_h = 160, max_shift_px = 48, min_shift_px = 8;
   int curriculum_steps = 4000, val_every = 250, save_every = 250, log_every = 10, max_fine = 256;
   double lr = 3e-4, real_fraction = 0.5, curriculum_start_deg = 3.0, threshold = 0.2;
-  bool resume = false;
+  bool resume = false, help = false;
   uint64_t seed = 1;
 };
+
+constexpr const char* kUsage =
+    R"(camreloc_train: train the learned matcher from pair shards (camreloc pairs)
+usage: camreloc_train --train DIR [--train DIR ...] --out DIR [options]
+       camreloc_train --bench WxH [--threads N] [--config cpu|paper|tiny]
+options: --val DIR  --config cpu|paper|tiny  --device cpu  --steps N  --threads N  --crop WxH
+         --max-shift-px N  --min-shift-px N  --curriculum-steps N  --curriculum-start-deg X
+         --val-every N  --save-every N  --log-every N  --max-fine N  --lr X  --real-fraction X
+         --threshold X  --seed N  --resume  --help
+)";
 
 void ParseSize(const std::string& text, int* w, int* h) {
   if (std::sscanf(text.c_str(), "%dx%d", w, h) != 2 || *w % 8 || *h % 8 || *w < 16 || *h < 16) {
@@ -79,6 +89,10 @@ TrainArgs ParseArgs(int argc, char** argv) {
     if (key == "--resume") {
       a.resume = true;
       continue;
+    }
+    if (key == "--help" || key == "-h") {
+      a.help = true;
+      return a;
     }
     if (k + 1 >= argc) throw std::invalid_argument(key + ": missing value");
     const std::string value = argv[++k];
@@ -454,6 +468,10 @@ int RunTraining(const TrainArgs& a) {
 int main(int argc, char** argv) {
   try {
     const camreloc::TrainArgs args = camreloc::ParseArgs(argc, argv);
+    if (args.help) {
+      std::cout << camreloc::kUsage;
+      return 0;
+    }
     at::set_num_threads(args.threads);
     return args.bench.empty() ? camreloc::RunTraining(args) : camreloc::RunBench(args);
   } catch (const std::exception& e) {
