@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <opencv2/imgcodecs.hpp>
 #include <stdexcept>
 
 #include "map/atomic_file.h"
@@ -38,6 +39,14 @@ void WriteJson(const nlohmann::json& j, const std::string& path) {
     return;
   }
   WriteFileAtomic(path, j.dump(2) + "\n");
+}
+
+void WritePng(const std::string& path, const cv::Mat& image) {
+  std::vector<uchar> bytes;
+  if (image.empty() || !cv::imencode(".png", image, bytes)) {
+    throw std::runtime_error(path + ": cannot encode image as PNG");
+  }
+  WriteFileAtomic(path, std::string(bytes.begin(), bytes.end()));
 }
 
 void Info(const GlobalOptions& global, const std::string& message) {

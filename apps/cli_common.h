@@ -5,6 +5,7 @@
 #include <cstddef>
 #include <functional>
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
 
@@ -32,6 +33,8 @@ class Progress {
 
 // Writes `j` (pretty) to `path` atomically, or to stdout when path is "-" or empty.
 void WriteJson(const nlohmann::json& j, const std::string& path);
+// Encodes `image` as PNG and writes it atomically (WriteFileAtomic).
+void WritePng(const std::string& path, const cv::Mat& image);
 // Informational line on stderr (suppressed by --quiet).
 void Info(const GlobalOptions& global, const std::string& message);
 

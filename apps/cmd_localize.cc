@@ -85,12 +85,6 @@ cv::Mat DisplacementPicture(const cv::Mat& gray, const LocalizationResult& r) {
   return out;
 }
 
-void WritePng(const std::string& path, const cv::Mat& image) {
-  const std::string tmp = path + ".tmp.png";
-  if (!cv::imwrite(tmp, image)) throw std::runtime_error(path + ": cannot write image");
-  std::filesystem::rename(tmp, path);
-}
-
 int Run(const LocalizeArgs& args) {
   const std::vector<Frame> frames = LoadFrames(args.dataset);
   const auto it = std::find_if(frames.begin(), frames.end(), [&](const Frame& f) {

@@ -38,12 +38,6 @@ std::optional<Eigen::Isometry3d> PoseFromArgs(const std::vector<double>& m) {
   return pose;
 }
 
-void WritePng(const std::string& path, const cv::Mat& image) {
-  const std::string tmp = path + ".tmp.png";
-  if (!cv::imwrite(tmp, image)) throw std::runtime_error(path + ": cannot write image");
-  std::filesystem::rename(tmp, path);
-}
-
 void Run(const RenderArgs& args) {
   const std::vector<Frame> frames = LoadFrames(args.dataset);
   const Frame& frame = SelectFrame(frames, args.frame_id, args.dataset);

@@ -17,6 +17,7 @@
 #include "localize/pair_generator.h"
 #include "localize/pair_shard.h"
 #include "map/renderer.h"
+#include "test_support.h"
 
 namespace camreloc {
 namespace {
@@ -46,18 +47,6 @@ std::string WeightsBytes(const nlohmann::json& header, const std::string& blob) 
   const std::string text = header.dump();
   const uint64_t n = text.size();
   return std::string("CRLWGT01") + std::string(reinterpret_cast<const char*>(&n), 8) + text + blob;
-}
-
-// Expects `f` to throw std::runtime_error whose message contains every string in `parts`.
-template <typename F>
-void ExpectErrorWith(F f, const std::vector<std::string>& parts) {
-  try {
-    f();
-    FAIL() << "no exception";
-  } catch (const std::runtime_error& e) {
-    for (const auto& p : parts)
-      EXPECT_NE(std::string(e.what()).find(p), std::string::npos) << e.what();
-  }
 }
 
 // The 2 x 2 toy of the tests below: sim = [[0, ln 2], [0, 0]], S_rep = [0.5, 1].
@@ -190,7 +179,7 @@ TEST(LearnedWeights, SaveLoadRoundTripIsBitExact) {
   EXPECT_TRUE(
       torch::equal(model->ForwardCoarse(x, x).confidence, loaded->ForwardCoarse(x, x).confidence));
   LearnedModel other(LearnedModelConfig::Cpu());
-  ExpectErrorWith([&] { LoadLearnedWeights(path, other); }, {path, "config"});
+  test::ExpectError([&] { LoadLearnedWeights(path, other); }, {path, "config"});
   std::filesystem::remove(path);
 }
 
@@ -207,21 +196,21 @@ TEST(LearnedWeights, LoaderRejectsBadFiles) {
   nlohmann::json wrong_shape = header;
   wrong_shape["tensors"][0]["shape"] = {1, 2};
   WriteAll(path, WeightsBytes(wrong_shape, blob));
-  ExpectErrorWith([&] { LoadLearnedModel(path); }, {path, first, "shape"});
+  test::ExpectError([&] { LoadLearnedModel(path); }, {path, first, "shape"});
 
   nlohmann::json missing = header;
   missing["tensors"].erase(missing["tensors"].begin());
   WriteAll(path, WeightsBytes(missing, blob));
-  ExpectErrorWith([&] { LoadLearnedModel(path); }, {path, "missing tensor", first});
+  test::ExpectError([&] { LoadLearnedModel(path); }, {path, "missing tensor", first});
 
   WriteAll(path, good.substr(0, good.size() - 10));
-  ExpectErrorWith([&] { LoadLearnedModel(path); }, {path, "truncated"});
+  test::ExpectError([&] { LoadLearnedModel(path); }, {path, "truncated"});
   WriteAll(path, good.substr(0, 40));
-  ExpectErrorWith([&] { LoadLearnedModel(path); }, {path, "truncated"});
+  test::ExpectError([&] { LoadLearnedModel(path); }, {path, "truncated"});
 
   WriteAll(path, "XXXXXXXX" + good.substr(8));
-  ExpectErrorWith([&] { LoadLearnedModel(path); }, {path, "magic"});
-  ExpectErrorWith([&] { LoadLearnedModel(path + ".absent"); }, {path + ".absent"});
+  test::ExpectError([&] { LoadLearnedModel(path); }, {path, "magic"});
+  test::ExpectError([&] { LoadLearnedModel(path + ".absent"); }, {path + ".absent"});
   std::filesystem::remove(path);
 }
 
@@ -335,7 +324,7 @@ TEST(PairShard, WriteReadRoundTripAndErrors) {
   EXPECT_EQ(ListPairShards(dir), std::vector<std::string>{path});
   const std::string bytes = ReadAll(path);
   WriteAll(path, bytes.substr(0, bytes.size() - 5));
-  ExpectErrorWith([&] { ReadPairShard(path); }, {path, "record 1", "truncated"});
+  test::ExpectError([&] { ReadPairShard(path); }, {path, "record 1", "truncated"});
   TrainingPair bad = RandomPair(3);
   bad.repeatable.pop_back();
   EXPECT_THROW(WritePairShard(path, {bad}), std::invalid_argument);
@@ -461,7 +450,7 @@ TEST(LearnedMatcher, LoadsWeightsAndReturnsMatchesInsideTheImages) {
     EXPECT_LE(m.confidence, 1.0);
   }
   options.model_path = path + ".absent";
-  ExpectErrorWith([&] { CreateLearnedMatcher(options); }, {options.model_path});
+  test::ExpectError([&] { CreateLearnedMatcher(options); }, {options.model_path});
   std::filesystem::remove(path);
 }
 
