@@ -139,6 +139,13 @@ camreloc_configure_target(camreloc)
 set_target_properties(camreloc PROPERTIES INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 target_link_libraries(camreloc PRIVATE camreloc_learned_data camreloc_localize camreloc_map CLI11::CLI11
   nlohmann_json::nlohmann_json opencv_imgcodecs opencv_imgproc OpenMP::OpenMP_CXX)
+# The shipped weights of the learned matcher (data/models/README.md); --model overrides.
+set(CAMRELOC_DEFAULT_MODEL "${CMAKE_CURRENT_SOURCE_DIR}/data/models/camreloc_learned_cpu.weights")
+target_compile_definitions(camreloc PRIVATE CAMRELOC_DEFAULT_MODEL="${CAMRELOC_DEFAULT_MODEL}")
+if(TARGET camreloc_learned)
+  target_link_libraries(camreloc PRIVATE camreloc_learned)
+  target_compile_definitions(camreloc PRIVATE CAMRELOC_HAVE_LEARNED)
+endif()
 
 # ---------------------------------------------------------------- install / export
 set(CAMRELOC_INSTALL_LIBS camreloc_map camreloc_localize camreloc_learned_data)

@@ -6,6 +6,9 @@
 #include <iostream>
 
 #include "apps/cli_common.h"
+#ifdef CAMRELOC_HAVE_LEARNED
+#include "localize/learned_matcher.h"
+#endif
 
 namespace {
 
@@ -28,7 +31,15 @@ int main(int argc, char** argv) {
   GlobalOptions global;
   app.add_flag("-q,--quiet", global.quiet, "No progress output on stderr");
   app.add_option("-j,--threads", global.num_threads, "Worker threads")->check(CLI::Range(1, 256));
-  app.parse_complete_callback([&] { omp_set_num_threads(global.num_threads); });
+#ifdef CAMRELOC_HAVE_LEARNED
+  camreloc::RegisterLearnedMatcher();
+#endif
+  app.parse_complete_callback([&] {
+    omp_set_num_threads(global.num_threads);
+#ifdef CAMRELOC_HAVE_LEARNED
+    camreloc::SetLearnedMatcherThreads(global.num_threads);
+#endif
+  });
   AddMapCommands(app, global);
   AddRenderCommand(app, global);
   AddSynthCommand(app, global);

@@ -9,9 +9,25 @@
 #include <opencv2/imgcodecs.hpp>
 #include <stdexcept>
 
+#include "localize/matcher.h"
 #include "map/atomic_file.h"
 
 namespace camreloc::cli {
+
+void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options) {
+#ifdef CAMRELOC_DEFAULT_MODEL
+  if (options->learned.model_path.empty()) options->learned.model_path = CAMRELOC_DEFAULT_MODEL;
+#endif
+  cmd->add_option("--matcher", options->type, "dense, sift or learned")
+      ->check(CLI::IsMember({"dense", "sift", "learned"}))
+      ->capture_default_str();
+  cmd->add_option("--model", options->learned.model_path,
+                  "Weights of the learned matcher (default: the shipped ones)")
+      ->capture_default_str();
+  cmd->add_option("--coarse-threshold", options->learned.coarse_threshold,
+                  "Learned matcher: minimum coarse confidence (negative: the weights' own)")
+      ->capture_default_str();
+}
 
 Progress::Progress(std::string label, std::size_t total, const GlobalOptions& global)
     : label_(std::move(label)), total_(total), enabled_(!global.quiet && isatty(STDERR_FILENO)) {}

@@ -9,6 +9,10 @@
 #include <string>
 #include <vector>
 
+namespace camreloc {
+struct MatcherOptions;
+}
+
 namespace camreloc::cli {
 
 struct GlobalOptions {
@@ -35,6 +39,9 @@ class Progress {
 void WriteJson(const nlohmann::json& j, const std::string& path);
 // Encodes `image` as PNG and writes it atomically (WriteFileAtomic).
 void WritePng(const std::string& path, const cv::Mat& image);
+// --matcher dense|sift|learned, --model PATH (learned weights; default: the shipped ones) and
+// --coarse-threshold X on `cmd`, writing into *options.
+void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options);
 // Informational line on stderr (suppressed by --quiet).
 void Info(const GlobalOptions& global, const std::string& message);
 

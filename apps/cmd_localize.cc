@@ -15,7 +15,8 @@ namespace camreloc::cli {
 namespace {
 
 struct LocalizeArgs {
-  std::string dataset, frame_id, image, map_dir, out, matcher = "dense";
+  std::string dataset, frame_id, image, map_dir, out;
+  MatcherOptions matcher;
   std::vector<double> prior;        // 16 numbers, row-major cam_from_map
   std::vector<double> prior_wgs84;  // lat, lon, alt
   double heading_deg = 0.0;
@@ -118,7 +119,7 @@ int Run(const LocalizeArgs& args) {
                                       ? PriorFromWgs84(*map, args.prior_wgs84, args.heading_deg)
                                       : PriorFromMatrix(args.prior);
   LocalizerOptions options;
-  options.matcher.type = args.matcher;
+  options.matcher = args.matcher;
   if (!map) options.up_in_map = Eigen::Vector3d::UnitZ();  // single scan: the lidar frame, z up
   const Localizer localizer(options);
   const LocalizationResult r = localizer.Localize(source, frame.camera, image, prior);
@@ -185,9 +186,7 @@ void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global) {
       ->delimiter(',');
   cmd->add_option("--heading", args->heading_deg,
                   "Prior heading with --prior-wgs84 (deg clockwise from north)");
-  cmd->add_option("--matcher", args->matcher, "dense or sift")
-      ->check(CLI::IsMember({"dense", "sift"}))
-      ->capture_default_str();
+  AddMatcherOptions(cmd, &args->matcher);
   cmd->add_option("--out", args->out, "Output directory (result.json, overlays, matches.png)")
       ->required();
   cmd->callback([args] {

@@ -43,6 +43,7 @@ struct TrainArgs {
   std::string val_dir, out_dir, config = "cpu", device = "cpu", bench;
   int steps = 1000, threads = 1, crop_w = 512, crop_h = 160, max_shift_px = 48, min_shift_px = 8;
   int curriculum_steps = 4000, val_every = 250, save_every = 250, log_every = 10, max_fine = 256;
+  int fine_after = 0;  // steps of coarse-only training before the fine loss joins
   double lr = 3e-4, real_fraction = 0.5, curriculum_start_deg = 3.0, threshold = 0.2;
   bool resume = false, help = false;
   uint64_t seed = 1;
@@ -54,7 +55,8 @@ usage: camreloc_train --train DIR [--train DIR ...] --out DIR [options]
        camreloc_train --bench WxH [--threads N] [--config cpu|paper|tiny]
 options: --val DIR  --config cpu|paper|tiny  --device cpu  --steps N  --threads N  --crop WxH
          --max-shift-px N  --min-shift-px N  --curriculum-steps N  --curriculum-start-deg X
-         --val-every N  --save-every N  --log-every N  --max-fine N  --lr X  --real-fraction X
+         --val-every N  --save-every N  --log-every N  --max-fine N  --fine-after N  --lr X
+         --real-fraction X
          --threshold X  --seed N  --resume  --help
 )";
 
@@ -79,7 +81,8 @@ TrainArgs ParseArgs(int argc, char** argv) {
                                       {"--val-every", &a.val_every},
                                       {"--save-every", &a.save_every},
                                       {"--log-every", &a.log_every},
-                                      {"--max-fine", &a.max_fine}};
+                                      {"--max-fine", &a.max_fine},
+                                      {"--fine-after", &a.fine_after}};
   std::map<std::string, double*> doubles = {{"--lr", &a.lr},
                                             {"--real-fraction", &a.real_fraction},
                                             {"--curriculum-start-deg", &a.curriculum_start_deg},
@@ -252,11 +255,16 @@ struct StepLosses {
 };
 
 StepLosses ComputeLosses(LearnedModel& model, const CoarseOutput& out, const Sample& s,
-                         int max_fine, std::mt19937_64* rng) {
+                         int max_fine, bool with_fine) {
   StepLosses l;
   const torch::Tensor b = torch::zeros_like(s.gt_i);
   l.coarse = CoarseLoss(out.confidence, b, s.gt_i, s.gt_j);
   l.rep = RepeatabilityLoss(out.repeatability, s.repeatable);
+  if (!with_fine) {
+    l.fine = torch::zeros({});
+    l.total = l.coarse + l.rep;
+    return l;
+  }
   torch::Tensor fi = s.gt_i, fj = s.gt_j, fo = s.gt_offset;
   if (fi.size(0) > max_fine) {
     torch::Tensor pick = torch::randperm(fi.size(0), torch::TensorOptions().dtype(torch::kInt64))
@@ -408,7 +416,7 @@ int RunTraining(const TrainArgs& a) {
     const TrainingPair& p = PickPair(a, real, synthetic, step, &rng);
     const Sample s = RandomSample(a, p, model->FineOffsetScalePx(), &rng);
     const CoarseOutput out = model->ForwardCoarse(s.lidar, s.camera);
-    StepLosses l = ComputeLosses(model, out, s, a.max_fine, &rng);
+    StepLosses l = ComputeLosses(model, out, s, a.max_fine, step >= a.fine_after);
     adam.zero_grad();
     l.total.backward();
     adam.step();

@@ -1,6 +1,7 @@
 #include "localize/learned_matcher.h"
 
 #include <cmath>
+#include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
@@ -21,11 +22,19 @@ torch::Tensor ToTensor(const cv::Mat& image32f) {
 
 class LearnedMatcher : public Matcher {
  public:
-  explicit LearnedMatcher(const LearnedMatcherOptions& options)
-      : options_(options), model_(LoadLearnedModel(options.model_path)) {
+  explicit LearnedMatcher(const LearnedMatcherOptions& options) : options_(options) {
+    std::string metadata;
+    model_ = LoadLearnedModel(options.model_path, &metadata);
     model_->eval();
+    threshold_ = options.coarse_threshold >= 0.0 ? options.coarse_threshold
+                                                 : RecommendedThreshold(metadata, 0.2);
   }
   std::string name() const override { return "learned"; }
+  // Half a coarse cell of the network input, in view pixels: a cell anchor on an empty pixel
+  // lifts through the cell's nearest point.
+  double LiftRadiusPx(const RenderedView& view) const override {
+    return 4.0 * view.camera.width / RoundTo8(options_.input_width);
+  }
 
   std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat& query_gray,
                                  const MatchRequest& request) const override {
@@ -36,7 +45,7 @@ class LearnedMatcher : public Matcher {
     torch::NoGradGuard no_grad;
     const CoarseOutput coarse =
         model_->ForwardCoarse(LidarInput(view, w, h), QueryInput(query_gray, w, h));
-    const CoarseMatches m = MutualNearestNeighbours(coarse.confidence, options_.coarse_threshold);
+    const CoarseMatches m = MutualNearestNeighbours(coarse.confidence, threshold_);
     torch::Tensor offset = torch::zeros({m.b.size(0), 2});
     if (options_.use_fine && m.b.size(0) > 0)
       offset = model_->ForwardFine(coarse, m.b, m.i, m.j).offset;
@@ -79,24 +88,39 @@ class LearnedMatcher : public Matcher {
     return matches;
   }
 
+  // metadata.inference.coarse_threshold of the weights file, if it is a number in [0, 1].
+  static double RecommendedThreshold(const std::string& metadata, double fallback) {
+    const nlohmann::json j = nlohmann::json::parse(metadata, nullptr, false);
+    if (j.is_discarded() || !j.is_object() || !j.contains("inference")) return fallback;
+    const nlohmann::json& inference = j["inference"];
+    if (!inference.is_object() || !inference.contains("coarse_threshold") ||
+        !inference["coarse_threshold"].is_number())
+      return fallback;
+    const double t = inference["coarse_threshold"].get<double>();
+    return t >= 0.0 && t <= 1.0 ? t : fallback;
+  }
+
   LearnedMatcherOptions options_;
-  mutable LearnedModel model_;
+  mutable LearnedModel model_{nullptr};
+  double threshold_ = 0.2;
 };
 
 }  // namespace
 
-void LearnedMatcherOptions::Check() const {
-  if (model_path.empty()) throw std::invalid_argument("LearnedMatcherOptions.model_path: empty");
-  if (!(coarse_threshold >= 0.0 && coarse_threshold <= 1.0)) {
-    throw std::invalid_argument("LearnedMatcherOptions.coarse_threshold: must be in [0, 1]");
-  }
-  if (input_width < 64 || input_width > 4096)
-    throw std::invalid_argument("LearnedMatcherOptions.input_width: must be in [64, 4096]");
-}
-
 std::unique_ptr<Matcher> CreateLearnedMatcher(const LearnedMatcherOptions& options) {
   options.Check();
   return std::make_unique<LearnedMatcher>(options);
+}
+
+void RegisterLearnedMatcher() {
+  RegisterMatcherType("learned", [](const MatcherOptions& options) {
+    return CreateLearnedMatcher(options.learned);
+  });
+}
+
+void SetLearnedMatcherThreads(int num_threads) {
+  if (num_threads < 1) throw std::invalid_argument("SetLearnedMatcherThreads: must be >= 1");
+  at::set_num_threads(num_threads);
 }
 
 }  // namespace camreloc

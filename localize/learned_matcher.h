@@ -1,7 +1,8 @@
 // The learned cross-modal matcher (paper: dual backbones, LoFTR attention, repeatability scoring,
 // coarse-to-fine matching) behind the Matcher interface. Its LibTorch stays private to
 // camreloc_learned: this header includes no torch (pimpl). It does not include matcher.h either,
-// so that MatcherOptions (localize/matcher.h) can embed LearnedMatcherOptions.
+// so that MatcherOptions (localize/matcher.h) can embed LearnedMatcherOptions; the options (and
+// their Check) belong to camreloc::localize, the matcher itself to camreloc::learned.
 #pragma once
 
 #include <memory>
@@ -12,8 +13,10 @@ namespace camreloc {
 class Matcher;  // localize/matcher.h
 
 struct LearnedMatcherOptions {
-  std::string model_path;         // weights file (format in localize/learned_model.h)
-  double coarse_threshold = 0.2;  // theta_c: minimum S(i, j) of a coarse match (Eq. 4)
+  std::string model_path;  // weights file (format in localize/learned_model.h)
+  // theta_c: minimum S(i, j) of a coarse match (Eq. 4). Negative: the value the weights file
+  // recommends (metadata "inference.coarse_threshold", chosen on validation pairs), else 0.2.
+  double coarse_threshold = -1.0;
   // The view and the query are resized to input_width (and the height in proportion), both
   // rounded to multiples of 8, before the network sees them; matches come back in view pixels.
   int input_width = 640;
@@ -26,5 +29,11 @@ struct LearnedMatcherOptions {
 // Network inputs: the view's intensity in [0, 1] (0 where no point) and the query gray / 255.
 // Threads: LibTorch's intra-op pool, set once by the application (at::set_num_threads).
 std::unique_ptr<Matcher> CreateLearnedMatcher(const LearnedMatcherOptions& options);
+
+// Adds "learned" to CreateMatcher (localize/matcher.h): MatcherOptions::learned configures it.
+void RegisterLearnedMatcher();
+
+// LibTorch's intra-op threads for the learned matcher (call once, before matching).
+void SetLearnedMatcherThreads(int num_threads);
 
 }  // namespace camreloc

@@ -90,6 +90,25 @@ double InlierSpread(const std::vector<Match>& matches, const std::vector<char>& 
   return std::count(cells, cells + 16, true) / 16.0;
 }
 
+// The measured point nearest to (u, v) within radius_px (exact pixel first); false if none.
+bool NearestPoint(const RenderedView& view, int u, int v, double radius_px, Eigen::Vector3f* p) {
+  if (view.PointAt(u, v, false, p, nullptr)) return true;
+  const int r = static_cast<int>(std::floor(radius_px));
+  int best_u = -1, best_v = -1, best_d2 = r * r + 1;
+  for (int y = std::max(0, v - r); y <= std::min(view.index.rows - 1, v + r); ++y) {
+    const int* row = view.index.ptr<int>(y);
+    for (int x = std::max(0, u - r); x <= std::min(view.index.cols - 1, u + r); ++x) {
+      const int d2 = (x - u) * (x - u) + (y - v) * (y - v);
+      if (row[x] >= 0 && d2 < best_d2) {
+        best_d2 = d2;
+        best_u = x;
+        best_v = y;
+      }
+    }
+  }
+  return best_u >= 0 && view.PointAt(best_u, best_v, false, p, nullptr);
+}
+
 Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Matcher& matcher,
                const MapSource& map, const QueryLevel& level, const Eigen::Isometry3d& pose,
                double search_radius_px, StageTimings* timings) {
@@ -110,11 +129,12 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
   t0 = Clock::now();
   std::vector<Eigen::Vector2d> uv;
   std::vector<Eigen::Vector3d> points;
+  const double lift_radius_px = matcher.LiftRadiusPx(view);
   for (const Match& m : raw) {
     Eigen::Vector3f p;
     const int u = static_cast<int>(std::lround(m.render_px.x())),
               v = static_cast<int>(std::lround(m.render_px.y()));
-    if (!view.PointAt(u, v, false, &p, nullptr)) continue;
+    if (!NearestPoint(view, u, v, lift_radius_px, &p)) continue;
     // The matched patch is centred at the keypoint pixel; the point itself projects nearby
     // (splat). Move the query pixel by the same offset so the pair is exact.
     Eigen::Vector2d proj;

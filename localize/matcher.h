@@ -3,10 +3,13 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <functional>
 #include <memory>
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
+
+#include "localize/learned_matcher.h"
 
 namespace camreloc {
 
@@ -68,9 +71,10 @@ struct SiftMatcherOptions {
 };
 
 struct MatcherOptions {
-  std::string type = "dense";  // dense | sift
+  std::string type = "dense";  // dense | sift | learned (registered, see RegisterMatcherType)
   DenseMatcherOptions dense;
   SiftMatcherOptions sift;
+  LearnedMatcherOptions learned;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
 
@@ -95,9 +99,22 @@ class Matcher {
   virtual std::vector<Match> FindMatchesPrepared(const RenderedView& view,
                                                  const PreparedQuery& query,
                                                  const MatchRequest& request) const;
+  // Matches whose render pixel shows no point may be lifted through the nearest point within this
+  // distance (view pixels; the query pixel moves by the same offset). 0: exact pixels only.
+  // Matchers on a fixed grid (learned: 1/8 cells) need this on sparse renders.
+  virtual double LiftRadiusPx(const RenderedView& view) const { return 0.0; }
 };
 
-// Throws std::invalid_argument for an unknown type or bad options.
+// Throws std::invalid_argument for an unknown or unavailable type or bad options; whatever the
+// factory throws (e.g. std::runtime_error for an unreadable weights file).
 std::unique_ptr<Matcher> CreateMatcher(const MatcherOptions& options);
+
+// Matchers from other libraries join the factory by type name: "dense" and "sift" are built in;
+// camreloc::learned registers "learned" with RegisterLearnedMatcher() (localize/learned_matcher.h),
+// so camreloc::localize itself needs no LibTorch. Registering a type again replaces its factory.
+// Thread-safe.
+using MatcherFactory = std::function<std::unique_ptr<Matcher>(const MatcherOptions&)>;
+void RegisterMatcherType(const std::string& type, MatcherFactory factory);
+bool IsMatcherTypeAvailable(const std::string& type);
 
 }  // namespace camreloc

@@ -28,13 +28,13 @@ inline void WriteText(const std::string& path, const std::string& text) {
   out << text;
 }
 
-// Runs `fn`, expects a std::runtime_error whose message contains every one of `parts`.
+// Runs `fn`, expects a std::exception whose message contains every one of `parts`.
 template <typename Fn>
 void ExpectError(Fn fn, const std::vector<std::string>& parts) {
   try {
     fn();
     ADD_FAILURE() << "no exception thrown";
-  } catch (const std::runtime_error& e) {
+  } catch (const std::exception& e) {  // runtime_error (files) or invalid_argument (options)
     for (const auto& part : parts) {
       EXPECT_NE(std::string(e.what()).find(part), std::string::npos)
           << "message '" << e.what() << "' lacks '" << part << "'";

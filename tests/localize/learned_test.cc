@@ -419,6 +419,18 @@ TEST(LearnedTraining, FewStepsLowerTheLoss) {
   EXPECT_LT(final_loss, 0.8 * initial) << initial << " -> " << final_loss;
 }
 
+// A 128 x 64 view of random intensity and a random gray query of the same size.
+std::pair<RenderedView, cv::Mat> RandomViewAndQuery() {
+  RenderedView view;
+  view.camera.width = 128;
+  view.camera.height = 64;
+  view.intensity = cv::Mat(64, 128, CV_32F);
+  cv::randu(view.intensity, 0.0f, 1.0f);
+  cv::Mat query(64, 128, CV_8U);
+  cv::randu(query, 0, 255);
+  return {view, query};
+}
+
 TEST(LearnedMatcher, LoadsWeightsAndReturnsMatchesInsideTheImages) {
   torch::manual_seed(4);
   LearnedModel model(LearnedModelConfig::Tiny());
@@ -430,13 +442,7 @@ TEST(LearnedMatcher, LoadsWeightsAndReturnsMatchesInsideTheImages) {
   options.coarse_threshold = 0.0;
   const auto matcher = CreateLearnedMatcher(options);
   EXPECT_EQ(matcher->name(), "learned");
-  RenderedView view;
-  view.camera.width = 128;
-  view.camera.height = 64;
-  view.intensity = cv::Mat(64, 128, CV_32F);
-  cv::randu(view.intensity, 0.0f, 1.0f);
-  cv::Mat query(64, 128, CV_8U);
-  cv::randu(query, 0, 255);
+  const auto [view, query] = RandomViewAndQuery();
   MatchRequest request;
   request.search_radius_px = 1e9;
   const std::vector<Match> matches = matcher->FindMatches(view, query, request);
@@ -451,6 +457,34 @@ TEST(LearnedMatcher, LoadsWeightsAndReturnsMatchesInsideTheImages) {
   }
   options.model_path = path + ".absent";
   test::ExpectError([&] { CreateLearnedMatcher(options); }, {options.model_path});
+  std::filesystem::remove(path);
+}
+
+TEST(LearnedMatcher, JoinsTheMatcherFactoryOnceRegistered) {
+  torch::manual_seed(5);
+  LearnedModel model(LearnedModelConfig::Tiny());
+  const std::string path = TempPath("factory.weights");
+  // The weights recommend a threshold no match can reach: the matcher must use it.
+  SaveLearnedWeights(path, model, R"({"inference": {"coarse_threshold": 1.0}})");
+  MatcherOptions options;
+  options.type = "learned";
+  options.learned.model_path = path;
+  options.learned.input_width = 64;
+  RegisterLearnedMatcher();
+  ASSERT_TRUE(IsMatcherTypeAvailable("learned"));
+  const auto [view, query] = RandomViewAndQuery();
+  MatchRequest request;
+  request.search_radius_px = 1e9;
+  const auto strict = CreateMatcher(options);
+  EXPECT_EQ(strict->name(), "learned");
+  EXPECT_TRUE(strict->FindMatches(view, query, request).empty());
+  EXPECT_GT(strict->LiftRadiusPx(view), 0.0);
+  options.learned.coarse_threshold = 0.0;  // explicit option wins over the weights' value
+  EXPECT_FALSE(CreateMatcher(options)->FindMatches(view, query, request).empty());
+  options.learned.model_path.clear();
+  test::ExpectError([&] { CreateMatcher(options); }, {"model_path"});
+  options.type = "nonsense";
+  test::ExpectError([&] { CreateMatcher(options); }, {"nonsense"});
   std::filesystem::remove(path);
 }
 

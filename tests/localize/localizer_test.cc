@@ -133,6 +133,16 @@ TEST_F(LocalizerTest, MalformedInputsThrow) {
   bad = Options();
   bad.matcher.type = "nope";
   EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+  // This binary does not link camreloc::learned, so nothing registered "learned".
+  bad = Options();
+  bad.matcher.type = "learned";
+  bad.matcher.learned.model_path = "/nonexistent.weights";
+  try {
+    Localizer{bad};
+    ADD_FAILURE() << "learned matcher without registration did not throw";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("not available"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace
