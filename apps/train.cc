@@ -7,6 +7,8 @@
 //                  [--real-fraction 0.5] [--curriculum-steps 4000] [--val-every 250]
 //                  [--save-every 250] [--resume] [--seed S] [--device cpu|cuda]
 //   camreloc_train --bench 640x192 [--threads 2] [--config cpu]   (forward-pass timing)
+//   camreloc_train --finalize IN.weights --val DIR --out OUT.weights   (shipping step: picks the
+//                  coarse threshold on the validation pairs and records it with the metrics)
 //
 // Shortcut breaking: the LiDAR crop and the camera crop of each training pair are taken at
 // independent offsets (at least min-shift-px apart), so the answer is never "the same position".
@@ -40,7 +42,7 @@ using nlohmann::json;
 
 struct TrainArgs {
   std::vector<std::string> train_dirs;
-  std::string val_dir, out_dir, config = "cpu", device = "cpu", bench;
+  std::string val_dir, out_dir, config = "cpu", device = "cpu", bench, finalize, init;
   int steps = 1000, threads = 1, crop_w = 512, crop_h = 160, max_shift_px = 48, min_shift_px = 8;
   int curriculum_steps = 4000, val_every = 250, save_every = 250, log_every = 10, max_fine = 256;
   int fine_after = 0;  // steps of coarse-only training before the fine loss joins
@@ -53,7 +55,9 @@ constexpr const char* kUsage =
     R"(camreloc_train: train the learned matcher from pair shards (camreloc pairs)
 usage: camreloc_train --train DIR [--train DIR ...] --out DIR [options]
        camreloc_train --bench WxH [--threads N] [--config cpu|paper|tiny]
-options: --val DIR  --config cpu|paper|tiny  --device cpu  --steps N  --threads N  --crop WxH
+       camreloc_train --finalize IN.weights --val DIR --out OUT.weights
+options: --val DIR  --config cpu|paper|tiny  --init WEIGHTS  --device cpu  --steps N  --threads N
+         --crop WxH
          --max-shift-px N  --min-shift-px N  --curriculum-steps N  --curriculum-start-deg X
          --val-every N  --save-every N  --log-every N  --max-fine N  --fine-after N  --lr X
          --real-fraction X
@@ -68,11 +72,10 @@ void ParseSize(const std::string& text, int* w, int* h) {
 
 TrainArgs ParseArgs(int argc, char** argv) {
   TrainArgs a;
-  std::map<std::string, std::string*> strings = {{"--val", &a.val_dir},
-                                                 {"--out", &a.out_dir},
-                                                 {"--config", &a.config},
-                                                 {"--device", &a.device},
-                                                 {"--bench", &a.bench}};
+  std::map<std::string, std::string*> strings = {
+      {"--val", &a.val_dir},   {"--out", &a.out_dir}, {"--config", &a.config},
+      {"--device", &a.device}, {"--bench", &a.bench}, {"--finalize", &a.finalize},
+      {"--init", &a.init}};
   std::map<std::string, int*> ints = {{"--steps", &a.steps},
                                       {"--threads", &a.threads},
                                       {"--max-shift-px", &a.max_shift_px},
@@ -114,7 +117,9 @@ TrainArgs ParseArgs(int argc, char** argv) {
     else
       throw std::invalid_argument("unknown option " + key);
   }
-  if (a.bench.empty() && (a.train_dirs.empty() || a.out_dir.empty())) {
+  if (!a.finalize.empty() && (a.val_dir.empty() || a.out_dir.empty()))
+    throw std::invalid_argument("--finalize needs --val DIR and --out FILE");
+  if (a.bench.empty() && a.finalize.empty() && (a.train_dirs.empty() || a.out_dir.empty())) {
     throw std::invalid_argument("--train DIR and --out DIR are required (or --bench WxH)");
   }
   return a;
@@ -330,6 +335,7 @@ json Metadata(const TrainArgs& a, const LearnedModelConfig& config, int step, co
           {"normalization", "lidar: intensity in [0, 1] (0 = no point); camera: gray / 255"},
           {"steps", step},
           {"train_dirs", a.train_dirs},
+          {"init", a.init},
           {"val_dir", a.val_dir},
           {"lr", a.lr},
           {"real_fraction", a.real_fraction},
@@ -371,6 +377,69 @@ int RunBench(const TrainArgs& a) {
   return 0;
 }
 
+// Coarse threshold for inference: of the thresholds tried, the one that maximizes
+// correct^2 / verified over the validation pairs (many correct matches at a good ratio, what
+// RANSAC needs), with the precision and counts of every threshold in the metadata.
+int RunFinalize(const TrainArgs& a) {
+  std::string meta_text;
+  LearnedModel model = LoadLearnedModel(a.finalize, &meta_text);
+  const std::vector<TrainingPair> val = LoadPairs({a.val_dir});
+  if (val.empty()) throw std::runtime_error(a.val_dir + ": no validation pairs");
+  torch::NoGradGuard no_grad;
+  model->eval();
+  const std::vector<double> thresholds = {0.0,  1e-4, 3e-4, 1e-3, 3e-3, 0.01,
+                                          0.03, 0.1,  0.2,  0.3,  0.5};
+  std::vector<MatchStats> stats(thresholds.size());
+  for (const auto& p : val) {
+    const Sample s = CentreSample(a, p, model->FineOffsetScalePx());
+    const CoarseOutput out = model->ForwardCoarse(s.lidar, s.camera);
+    for (std::size_t k = 0; k < thresholds.size(); ++k)
+      stats[k].Add(MutualNearestNeighbours(out.confidence, thresholds[k]), s, out.grid_w,
+                   p.cell_px);
+  }
+  json sweep = json::array();
+  std::size_t best = 0;
+  double best_score = -1.0;
+  for (std::size_t k = 0; k < thresholds.size(); ++k) {
+    const MatchStats& m = stats[k];
+    const double score = m.verified > 0 ? m.correct * m.correct / m.verified : 0.0;
+    sweep.push_back({{"threshold", thresholds[k]},
+                     {"precision", m.precision()},
+                     {"matches_per_pair", m.matches / val.size()},
+                     {"correct_per_pair", m.correct / val.size()},
+                     {"own_cell_fraction", m.own_fraction()}});
+    if (score > best_score) {
+      best_score = score;
+      best = k;
+    }
+  }
+  json meta = json::parse(meta_text.empty() ? "{}" : meta_text);
+  meta["inference"] = {{"coarse_threshold", thresholds[best]},
+                       {"chosen_on", a.val_dir},
+                       {"rule", "max correct^2 / verified over validation pairs"},
+                       {"sweep", sweep}};
+  SaveLearnedWeights(a.out_dir, model, meta.dump());
+  std::printf("%s\n", meta["inference"].dump(2).c_str());
+  return 0;
+}
+
+// Copies every tensor of `path` whose name and shape the model shares (warm start of a changed
+// configuration); returns how many.
+int InitFrom(const std::string& path, LearnedModel& model) {
+  LearnedModel source = LoadLearnedModel(path);
+  const auto from = source->named_parameters();
+  torch::NoGradGuard no_grad;
+  int copied = 0;
+  for (auto& item : model->named_parameters()) {
+    const torch::Tensor* t = from.find(item.key());
+    if (t && t->sizes().equals(item.value().sizes())) {
+      item.value().copy_(*t);
+      ++copied;
+    }
+  }
+  return copied;
+}
+
 int RunTraining(const TrainArgs& a) {
   torch::manual_seed(a.seed);
   std::mt19937_64 rng(a.seed);
@@ -395,6 +464,11 @@ int RunTraining(const TrainArgs& a) {
                            ? LoadLearnedModel(latest, &meta_text)
                            : LearnedModel(ConfigByName(a.config));
   if (!meta_text.empty()) step = json::parse(meta_text).value("steps", 0);
+  if (step == 0 && !a.init.empty()) {
+    const int copied = InitFrom(a.init, model);
+    std::printf("init: %d of %zu tensors from %s\n", copied, model->parameters().size(),
+                a.init.c_str());
+  }
   model->train();
   torch::optim::Adam adam(model->parameters(), torch::optim::AdamOptions(a.lr));
   if (step > 0 && std::filesystem::exists(optimizer_path)) torch::load(adam, optimizer_path);
@@ -481,6 +555,7 @@ int main(int argc, char** argv) {
       return 0;
     }
     at::set_num_threads(args.threads);
+    if (!args.finalize.empty()) return camreloc::RunFinalize(args);
     return args.bench.empty() ? camreloc::RunTraining(args) : camreloc::RunBench(args);
   } catch (const std::exception& e) {
     std::cerr << "camreloc_train: error: " << e.what() << "\n";

@@ -85,7 +85,11 @@ torch::Tensor CropWindows(const torch::Tensor& fine, const torch::Tensor& b,
 
 // ---------------------------------------------------------------- config
 
-LearnedModelConfig LearnedModelConfig::Cpu() { return LearnedModelConfig(); }
+LearnedModelConfig LearnedModelConfig::Cpu() {
+  LearnedModelConfig c;
+  c.positional_encoding = false;
+  return c;
+}
 
 LearnedModelConfig LearnedModelConfig::Paper() {
   LearnedModelConfig c;
@@ -141,7 +145,7 @@ std::string LearnedModelConfig::ToJson() const {
             {"num_heads", num_heads},         {"num_layers", num_layers},
             {"fine_window", fine_window},     {"fine_layers", fine_layers},
             {"fine_heads", fine_heads},       {"repeatability_hidden", repeatability_hidden},
-            {"temperature", temperature}};
+            {"temperature", temperature},     {"positional_encoding", positional_encoding}};
   return j.dump();
 }
 
@@ -165,6 +169,8 @@ LearnedModelConfig LearnedModelConfig::FromJson(const std::string& json_text,
         c.stem_kernel = value.get<int>();
       else if (key == "light_fpn")
         c.light_fpn = value.get<bool>();
+      else if (key == "positional_encoding")
+        c.positional_encoding = value.get<bool>();
       else if (key == "coarse_dim")
         c.coarse_dim = value.get<int>();
       else if (key == "fine_dim")
@@ -378,8 +384,12 @@ CoarseOutput LearnedModelImpl::ForwardCoarse(const torch::Tensor& lidar,
   out.grid_w = static_cast<int>(c0.size(3));
   out.feat_f0 = f0;
   out.feat_f1 = f1;
-  torch::Tensor t0 = AddPositionalEncoding(c0).flatten(2).transpose(1, 2);  // [N, L, C]
-  torch::Tensor t1 = AddPositionalEncoding(c1).flatten(2).transpose(1, 2);
+  if (config_.positional_encoding) {
+    c0 = AddPositionalEncoding(c0);
+    c1 = AddPositionalEncoding(c1);
+  }
+  torch::Tensor t0 = c0.flatten(2).transpose(1, 2);  // [N, L, C]
+  torch::Tensor t1 = c1.flatten(2).transpose(1, 2);
   coarse_encoder_->forward(&t0, &t1);
   out.feat_c0 = t0;
   out.feat_c1 = t1;

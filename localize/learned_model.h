@@ -63,8 +63,13 @@ struct LearnedModelConfig {
   int fine_heads = 4;
   int repeatability_hidden = 64;
   double temperature = 0.1;  // cosine similarity / temperature before the dual-softmax
+  // LoFTR's absolute sinusoidal encoding before the coarse encoder. With it, a model trained from
+  // scratch on aligned LiDAR/camera pairs learns to match cells by position ("same cell as the
+  // prior") long before content; without it the coarse stage (convolutions + attention) cannot
+  // see absolute position, so it must match by content. Files without the key: true.
+  bool positional_encoding = true;
 
-  static LearnedModelConfig Cpu();    // coarse 128 / fine 64, 4 layers (the default values)
+  static LearnedModelConfig Cpu();    // coarse 128 / fine 64, 4 layers, no positional encoding
   static LearnedModelConfig Paper();  // LoFTR sizes: 128/196/256, fine 128, 8 layers
   static LearnedModelConfig Tiny();   // for unit tests
   void Check() const;                 // throws std::invalid_argument naming the field
