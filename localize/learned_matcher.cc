@@ -38,21 +38,53 @@ class LearnedMatcher : public Matcher {
 
   std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat& query_gray,
                                  const MatchRequest& request) const override {
+    return MatchEncoded(view, *Encode(query_gray), request);
+  }
+  std::shared_ptr<const PreparedQuery> Prepare(const cv::Mat& query_gray) const override {
+    return Encode(query_gray);
+  }
+  std::vector<Match> FindMatchesPrepared(const RenderedView& view, const PreparedQuery& query,
+                                         const MatchRequest& request) const override {
+    const auto* prepared = dynamic_cast<const EncodedQuery*>(&query);
+    if (!prepared) return FindMatches(view, query.gray, request);
+    return MatchEncoded(view, *prepared, request);
+  }
+
+ private:
+  // The query's camera-branch features at the network input size.
+  struct EncodedQuery : PreparedQuery {
+    int width = 0, height = 0;  // the query image's size
+    std::pair<torch::Tensor, torch::Tensor> features;
+  };
+  std::pair<int, int> InputSize(int width, int height) const {
     const int w = RoundTo8(options_.input_width);
-    const int h = RoundTo8(static_cast<double>(view.camera.height) * w / view.camera.width);
+    return {w, RoundTo8(static_cast<double>(height) * w / width)};
+  }
+  std::shared_ptr<const EncodedQuery> Encode(const cv::Mat& query_gray) const {
+    auto q = std::make_shared<EncodedQuery>();
+    q->gray = query_gray;
+    q->width = query_gray.cols;
+    q->height = query_gray.rows;
+    const auto [w, h] = InputSize(query_gray.cols, query_gray.rows);
+    torch::NoGradGuard no_grad;
+    q->features = model_->EncodeCamera(QueryInput(query_gray, w, h));
+    return q;
+  }
+  std::vector<Match> MatchEncoded(const RenderedView& view, const EncodedQuery& query,
+                                  const MatchRequest& request) const {
+    if (query.width != view.camera.width || query.height != view.camera.height)
+      throw std::invalid_argument("LearnedMatcher: query and view differ in size");
+    const auto [w, h] = InputSize(view.camera.width, view.camera.height);
     const double sx = static_cast<double>(w) / view.camera.width,
                  sy = static_cast<double>(h) / view.camera.height;
     torch::NoGradGuard no_grad;
-    const CoarseOutput coarse =
-        model_->ForwardCoarse(LidarInput(view, w, h), QueryInput(query_gray, w, h));
+    const CoarseOutput coarse = model_->ForwardCoarse(LidarInput(view, w, h), query.features);
     const CoarseMatches m = MutualNearestNeighbours(coarse.confidence, threshold_);
     torch::Tensor offset = torch::zeros({m.b.size(0), 2});
     if (options_.use_fine && m.b.size(0) > 0)
       offset = model_->ForwardFine(coarse, m.b, m.i, m.j).offset;
     return ToMatches(m, offset, coarse.grid_w, sx, sy, request);
   }
-
- private:
   static torch::Tensor LidarInput(const RenderedView& view, int w, int h) {
     cv::Mat resized;
     cv::resize(view.intensity, resized, cv::Size(w, h), 0, 0, cv::INTER_NEAREST);

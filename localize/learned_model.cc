@@ -370,16 +370,39 @@ LearnedModelImpl::LearnedModelImpl(const LearnedModelConfig& config) : config_(c
   }
 }
 
-CoarseOutput LearnedModelImpl::ForwardCoarse(const torch::Tensor& lidar,
-                                             const torch::Tensor& camera) {
-  if (lidar.dim() != 4 || lidar.size(1) != 1 || !lidar.sizes().equals(camera.sizes()) ||
-      lidar.size(2) % 8 != 0 || lidar.size(3) % 8 != 0) {
+namespace {
+
+void CheckInput(const torch::Tensor& image) {
+  if (image.dim() != 4 || image.size(1) != 1 || image.size(2) % 8 != 0 || image.size(3) % 8 != 0) {
     throw std::invalid_argument(
         "LearnedModel: inputs must both be [N, 1, H, W] with H, W multiples of 8");
   }
+}
+
+}  // namespace
+
+std::pair<torch::Tensor, torch::Tensor> LearnedModelImpl::EncodeCamera(
+    const torch::Tensor& camera) {
+  CheckInput(camera);
+  return backbone1_->forward(camera);
+}
+
+CoarseOutput LearnedModelImpl::ForwardCoarse(const torch::Tensor& lidar,
+                                             const torch::Tensor& camera) {
+  CheckInput(lidar);
+  if (!lidar.sizes().equals(camera.sizes()))
+    throw std::invalid_argument("LearnedModel: inputs must both be [N, 1, H, W] of one size");
+  return ForwardCoarse(lidar, EncodeCamera(camera));
+}
+
+CoarseOutput LearnedModelImpl::ForwardCoarse(
+    const torch::Tensor& lidar, const std::pair<torch::Tensor, torch::Tensor>& camera_features) {
+  CheckInput(lidar);
   CoarseOutput out;
   auto [c0, f0] = backbone0_->forward(lidar);
-  auto [c1, f1] = backbone1_->forward(camera);
+  torch::Tensor c1 = camera_features.first, f1 = camera_features.second;
+  if (!c0.sizes().equals(c1.sizes()) || !f0.sizes().equals(f1.sizes()))
+    throw std::invalid_argument("LearnedModel: camera features of another input size");
   out.grid_h = static_cast<int>(c0.size(2));
   out.grid_w = static_cast<int>(c0.size(3));
   out.feat_f0 = f0;

@@ -145,6 +145,11 @@ class LearnedModelImpl : public torch::nn::Module {
   const LearnedModelConfig& config() const { return config_; }
 
   CoarseOutput ForwardCoarse(const torch::Tensor& lidar, const torch::Tensor& camera);
+  // The camera branch alone ({coarse, fine} backbone maps), and the coarse stage from it: a query
+  // matched against several renders runs its backbone once.
+  std::pair<torch::Tensor, torch::Tensor> EncodeCamera(const torch::Tensor& camera);
+  CoarseOutput ForwardCoarse(const torch::Tensor& lidar,
+                             const std::pair<torch::Tensor, torch::Tensor>& camera_features);
   // Fine refinement of the given matches (b, i, j index the coarse grids of `coarse`).
   FineOutput ForwardFine(const CoarseOutput& coarse, const torch::Tensor& b, const torch::Tensor& i,
                          const torch::Tensor& j);

@@ -8,6 +8,7 @@
 #include <fstream>
 #include <limits>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
 #include <random>
 
 #include "localize/learned_ground_truth.h"
@@ -17,6 +18,7 @@
 #include "localize/pair_generator.h"
 #include "localize/pair_shard.h"
 #include "map/renderer.h"
+#include "map/synthetic_dataset.h"
 #include "test_support.h"
 
 namespace camreloc {
@@ -480,13 +482,100 @@ TEST(LearnedMatcher, JoinsTheMatcherFactoryOnceRegistered) {
   EXPECT_TRUE(strict->FindMatches(view, query, request).empty());
   EXPECT_GT(strict->LiftRadiusPx(view), 0.0);
   options.learned.coarse_threshold = 0.0;  // explicit option wins over the weights' value
-  EXPECT_FALSE(CreateMatcher(options)->FindMatches(view, query, request).empty());
+  const auto loose = CreateMatcher(options);
+  const std::vector<Match> direct = loose->FindMatches(view, query, request);
+  EXPECT_FALSE(direct.empty());
+  // A prepared query (camera branch run once) gives the same matches.
+  const std::vector<Match> prepared =
+      loose->FindMatchesPrepared(view, *loose->Prepare(query), request);
+  ASSERT_EQ(prepared.size(), direct.size());
+  for (std::size_t k = 0; k < direct.size(); ++k)
+    EXPECT_LT((prepared[k].query_px - direct[k].query_px).norm(), 1e-4);
   options.learned.model_path.clear();
   test::ExpectError([&] { CreateMatcher(options); }, {"model_path"});
   options.type = "nonsense";
   test::ExpectError([&] { CreateMatcher(options); }, {"nonsense"});
   std::filesystem::remove(path);
 }
+
+// The shipped weights on a synthetic world none of the training scenes came from (the default
+// scene's seed; training used other seeds): from a prior 4 deg / 0.4 m off, the matches must
+// point at the true positions of their points far better than the prior does.
+#ifdef CAMRELOC_SHIPPED_MODEL
+// Fraction of matches within 8 px (one network cell at the training scale) of the truth.
+constexpr double kShippedWithin8px = 0.5;
+
+TEST(ShippedWeights, MatchUnseenSyntheticFramesFarBetterThanThePrior) {
+  SyntheticDatasetOptions o;
+  o.seed = 7;
+  o.trajectory.num_scans = 12;
+  o.trajectory.turns = "L";
+  const SyntheticWorld world(o);
+  LearnedMatcherOptions lo;
+  lo.model_path = CAMRELOC_SHIPPED_MODEL;
+  const auto matcher = CreateLearnedMatcher(lo);
+  const Camera camera = world.options().camera.Scaled(0.5);  // the training scale
+  const Eigen::Isometry3d cam_from_lidar = world.cam_from_lidar();
+  std::vector<double> errors, prior_errors;
+  int matches_total = 0;
+  for (int frame : {1, 4, 7, 10}) {
+    cv::Mat gray = world.Image(frame).image;
+    if (gray.channels() == 3) cv::cvtColor(gray, gray, cv::COLOR_BGR2GRAY);
+    cv::resize(gray, gray, cv::Size(camera.width, camera.height), 0, 0, cv::INTER_AREA);
+    const auto cloud = std::make_shared<PointCloud>(world.Scan(frame).cloud);
+    Eigen::Isometry3d lidar_from_prior = cam_from_lidar.inverse();
+    const double yaw = (frame % 2 ? 4.0 : -4.0) * M_PI / 180.0;
+    lidar_from_prior.linear() =
+        Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()) * lidar_from_prior.linear();
+    lidar_from_prior.translation() += Eigen::Vector3d(0.0, frame % 2 ? 0.4 : -0.4, 0.0);
+    const Eigen::Isometry3d prior = lidar_from_prior.inverse();
+    RenderOptions render;
+    render.fill_holes = false;
+    const RenderedView view = Render(render, camera, prior, {cloud});
+    MatchRequest request;
+    request.search_radius_px = 1e9;
+    const double lift = matcher->LiftRadiusPx(view);
+    for (const Match& m : matcher->FindMatches(view, gray, request)) {
+      ++matches_total;
+      // The point nearest the match's render pixel, and where it appears at the prior and truly.
+      Eigen::Vector3f p = Eigen::Vector3f::Zero();
+      bool found = false;
+      double best = lift * lift + 1e-9;
+      for (int dy = -static_cast<int>(lift); dy <= static_cast<int>(lift); ++dy) {
+        for (int dx = -static_cast<int>(lift); dx <= static_cast<int>(lift); ++dx) {
+          Eigen::Vector3f q;
+          const int u = static_cast<int>(std::lround(m.render_px.x())) + dx,
+                    v = static_cast<int>(std::lround(m.render_px.y())) + dy;
+          if (dx * dx + dy * dy < best && view.PointAt(u, v, false, &q, nullptr)) {
+            best = dx * dx + dy * dy;
+            p = q;
+            found = true;
+          }
+        }
+      }
+      if (!found) continue;
+      Eigen::Vector2d at_prior, at_truth;
+      if (!camera.Project(prior * p.cast<double>(), &at_prior) ||
+          !camera.Project(cam_from_lidar * p.cast<double>(), &at_truth))
+        continue;
+      const Eigen::Vector2d target = at_truth + (m.render_px - at_prior);
+      errors.push_back((m.query_px - target).norm());
+      prior_errors.push_back((m.render_px - target).norm());
+    }
+  }
+  ASSERT_GE(errors.size(), 40u) << matches_total << " matches";
+  auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  const double within =
+      std::count_if(errors.begin(), errors.end(), [](double e) { return e <= 8.0; }) /
+      static_cast<double>(errors.size());
+  EXPECT_GE(within, kShippedWithin8px) << "median error " << median(errors) << " px";
+  EXPECT_LT(median(errors), 0.5 * median(prior_errors))
+      << "matches " << median(errors) << " px, prior " << median(prior_errors) << " px";
+}
+#endif
 
 }  // namespace
 }  // namespace camreloc
