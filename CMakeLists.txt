@@ -134,6 +134,7 @@ add_executable(camreloc
   apps/cmd_localize.cc
   apps/cmd_eval.cc
   apps/cmd_pairs.cc
+  apps/cmd_train_plot.cc
 )
 camreloc_configure_target(camreloc)
 set_target_properties(camreloc PROPERTIES INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")

@@ -46,6 +46,7 @@ int main(int argc, char** argv) {
   AddLocalizeCommand(app, global);
   AddEvalCommand(app, global);
   AddPairsCommand(app, global);
+  AddTrainPlotCommand(app, global);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {

@@ -53,5 +53,6 @@ void AddSynthCommand(CLI::App& app, const GlobalOptions& global);
 void AddEvalCommand(CLI::App& app, const GlobalOptions& global);
 void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global);
 void AddPairsCommand(CLI::App& app, const GlobalOptions& global);
+void AddTrainPlotCommand(CLI::App& app, const GlobalOptions& global);
 
 }  // namespace camreloc::cli

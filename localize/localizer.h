@@ -65,7 +65,7 @@ struct LocalizerOptions {
   // update must be small (the estimate re-renders onto itself), and its 1-sigma uncertainty
   // (from the covariance) must stay below the bounds.
   int min_final_inliers = 35;
-  double min_final_inlier_ratio = 0.3;
+  double min_final_inlier_ratio = 0.4;
   double min_final_spread = 0.3;
   double max_final_step_deg = 1.0;
   double max_final_step_m = 0.4;
