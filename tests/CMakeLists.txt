@@ -32,7 +32,7 @@ camreloc_add_test(localize/pose_perturbation localize/pose_perturbation_test.cc)
 camreloc_add_test(localize/pnp localize/pnp_test.cc)
 camreloc_add_test(localize/localizer localize/localizer_test.cc opencv_imgcodecs opencv_imgproc)
 camreloc_add_test(localize/evaluation localize/evaluation_test.cc opencv_imgcodecs opencv_imgproc)
-camreloc_add_test(apps/cli apps/cli_test.cc opencv_imgcodecs nlohmann_json::nlohmann_json)
+camreloc_add_test(apps/cli apps/cli_test.cc opencv_imgcodecs opencv_core nlohmann_json::nlohmann_json)
 add_dependencies(test_apps_cli camreloc)
 if(TARGET camreloc_learned)
   camreloc_add_test(localize/learned localize/learned_test.cc camreloc_learned camreloc_learned_data torch

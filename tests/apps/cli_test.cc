@@ -5,6 +5,7 @@
 #include <array>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -147,6 +148,32 @@ TEST(Cli, PriorOutsideTheMapIsAnError) {
              "/map --cam-from-map 0,-1,0,0,0,0,-1,0,1,0,0,-500,0,0,0,1 --out " + dir + "/view");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.output.find("outside the map"), std::string::npos) << r.output;
+}
+
+TEST(Cli, TrainPlotDrawsCurvesAndNamesAMissingLog) {
+  const std::string dir = TempDir("train_plot");
+  {
+    std::ofstream log(dir + "/log.csv"), val(dir + "/val.csv");
+    log << "step,loss,coarse,fine,rep,mnn_precision,mnn_own_cell_fraction,mnn_same_position,"
+           "mnn_matches,sec_per_step\n";
+    for (int s = 20; s <= 400; s += 20)
+      log << s << "," << 12.0 - s / 100.0 << "," << 11.0 - s / 100.0 << ",0,0.3," << s / 1000.0
+          << ",0.01,0.02,200,0.3\n";
+    val << "step,precision,matches_per_pair,own_cell_fraction,gt_own_cell_fraction,coarse_loss,"
+           "mnn_precision,mnn_matches_per_pair,mnn_own_cell_fraction\n";
+    val << "200,0,0,0,0.06,10,0.05,150,0.01\n400,0,0,0,0.06,9,0.1,170,0.02\n";
+  }
+  const RunResult r = RunCli("train-plot --run " + dir);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const cv::Mat png = cv::imread(dir + "/curves.png");
+  ASSERT_FALSE(png.empty());
+  // Curves were drawn: coloured (non-gray) pixels exist.
+  cv::Mat channels[3];
+  cv::split(png, channels);
+  EXPECT_GT(cv::countNonZero(cv::abs(channels[0] - channels[2]) > 100), 100);
+  const RunResult missing = RunCli("train-plot --run " + dir + "/absent");
+  EXPECT_NE(missing.exit_code, 0);
+  EXPECT_NE(missing.output.find("absent/log.csv"), std::string::npos) << missing.output;
 }
 
 }  // namespace
