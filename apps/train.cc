@@ -47,7 +47,7 @@ struct TrainArgs {
   int curriculum_steps = 4000, val_every = 250, save_every = 250, log_every = 10, max_fine = 256;
   int fine_after = 0;  // steps of coarse-only training before the fine loss joins
   double lr = 3e-4, real_fraction = 0.5, curriculum_start_deg = 3.0, threshold = 0.2;
-  bool resume = false, help = false;
+  bool resume = false, help = false, no_fine = false;
   uint64_t seed = 1;
 };
 
@@ -55,7 +55,7 @@ constexpr const char* kUsage =
     R"(camreloc_train: train the learned matcher from pair shards (camreloc pairs)
 usage: camreloc_train --train DIR [--train DIR ...] --out DIR [options]
        camreloc_train --bench WxH [--threads N] [--config cpu|paper|tiny]
-       camreloc_train --finalize IN.weights --val DIR --out OUT.weights
+       camreloc_train --finalize IN.weights --val DIR --out OUT.weights [--no-fine]
 options: --val DIR  --config cpu|paper|tiny  --init WEIGHTS  --device cpu  --steps N  --threads N
          --crop WxH
          --max-shift-px N  --min-shift-px N  --curriculum-steps N  --curriculum-start-deg X
@@ -94,6 +94,10 @@ TrainArgs ParseArgs(int argc, char** argv) {
     const std::string key = argv[k];
     if (key == "--resume") {
       a.resume = true;
+      continue;
+    }
+    if (key == "--no-fine") {  // --finalize: the matcher skips the fine stage by default
+      a.no_fine = true;
       continue;
     }
     if (key == "--help" || key == "-h") {
@@ -415,6 +419,7 @@ int RunFinalize(const TrainArgs& a) {
   }
   json meta = json::parse(meta_text.empty() ? "{}" : meta_text);
   meta["inference"] = {{"coarse_threshold", thresholds[best]},
+                       {"use_fine", !a.no_fine},
                        {"chosen_on", a.val_dir},
                        {"rule", "max correct^2 / verified over validation pairs"},
                        {"sweep", sweep}};

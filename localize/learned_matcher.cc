@@ -28,12 +28,19 @@ class LearnedMatcher : public Matcher {
     model_->eval();
     threshold_ = options.coarse_threshold >= 0.0 ? options.coarse_threshold
                                                  : RecommendedThreshold(metadata, 0.2);
+    use_fine_ = options.use_fine >= 0 ? options.use_fine > 0 : RecommendedUseFine(metadata);
   }
   std::string name() const override { return "learned"; }
   // Half a coarse cell of the network input, in view pixels: a cell anchor on an empty pixel
   // lifts through the cell's nearest point.
   double LiftRadiusPx(const RenderedView& view) const override {
     return 4.0 * view.camera.width / RoundTo8(options_.input_width);
+  }
+  // In network input pixels: the fine stage ~1; the 3 x 3 expectation ~2; a bare cell anchor is
+  // uniform over the 8 px cell (8 / sqrt(12)).
+  double MatchNoisePx(const RenderedView& view) const override {
+    const double input_px = use_fine_ ? 1.0 : options_.coarse_subcell ? 2.0 : 2.3;
+    return input_px * view.camera.width / RoundTo8(options_.input_width);
   }
 
   std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat& query_gray,
@@ -81,8 +88,10 @@ class LearnedMatcher : public Matcher {
     const CoarseOutput coarse = model_->ForwardCoarse(LidarInput(view, w, h), query.features);
     const CoarseMatches m = MutualNearestNeighbours(coarse.confidence, threshold_);
     torch::Tensor offset = torch::zeros({m.b.size(0), 2});
-    if (options_.use_fine && m.b.size(0) > 0)
+    if (use_fine_ && m.b.size(0) > 0)
       offset = model_->ForwardFine(coarse, m.b, m.i, m.j).offset;
+    else if (options_.coarse_subcell && m.b.size(0) > 0)
+      offset = CoarseExpectation(coarse, m) / model_->FineOffsetScalePx();
     return ToMatches(m, offset, coarse.grid_w, sx, sy, request);
   }
   static torch::Tensor LidarInput(const RenderedView& view, int w, int h) {
@@ -98,6 +107,37 @@ class LearnedMatcher : public Matcher {
     cv::resize(f, resized, cv::Size(w, h), 0, 0, cv::INTER_AREA);
     return ToTensor(resized);
   }
+  // Sub-cell position of each coarse match without the fine stage: the mean camera-cell position
+  // over the 3 x 3 cells around j, weighted by S(i, .), as an offset from j's anchor (input px).
+  static torch::Tensor CoarseExpectation(const CoarseOutput& coarse, const CoarseMatches& m) {
+    const auto conf = coarse.confidence.accessor<float, 3>();
+    const auto b = m.b.accessor<int64_t, 1>();
+    const auto i = m.i.accessor<int64_t, 1>();
+    const auto j = m.j.accessor<int64_t, 1>();
+    const int gw = coarse.grid_w, gh = coarse.grid_h;
+    torch::Tensor out = torch::zeros({m.i.size(0), 2});
+    auto o = out.accessor<float, 2>();
+    for (int64_t k = 0; k < m.i.size(0); ++k) {
+      const int jx = static_cast<int>(j[k] % gw), jy = static_cast<int>(j[k] / gw);
+      double sw = 0.0, sx = 0.0, sy = 0.0;
+      for (int dy = -1; dy <= 1; ++dy) {
+        for (int dx = -1; dx <= 1; ++dx) {
+          const int x = jx + dx, y = jy + dy;
+          if (x < 0 || y < 0 || x >= gw || y >= gh) continue;
+          const double w = conf[b[k]][i[k]][y * gw + x];
+          sw += w;
+          sx += w * dx;
+          sy += w * dy;
+        }
+      }
+      if (sw > 0.0) {
+        o[k][0] = static_cast<float>(8.0 * sx / sw);
+        o[k][1] = static_cast<float>(8.0 * sy / sw);
+      }
+    }
+    return out;
+  }
+
   std::vector<Match> ToMatches(const CoarseMatches& m, const torch::Tensor& offset, int grid_w,
                                double sx, double sy, const MatchRequest& request) const {
     const auto i = m.i.accessor<int64_t, 1>();
@@ -120,21 +160,33 @@ class LearnedMatcher : public Matcher {
     return matches;
   }
 
-  // metadata.inference.coarse_threshold of the weights file, if it is a number in [0, 1].
-  static double RecommendedThreshold(const std::string& metadata, double fallback) {
+  // metadata.inference of the weights file (an empty object when absent or malformed).
+  static nlohmann::json Inference(const std::string& metadata) {
     const nlohmann::json j = nlohmann::json::parse(metadata, nullptr, false);
-    if (j.is_discarded() || !j.is_object() || !j.contains("inference")) return fallback;
-    const nlohmann::json& inference = j["inference"];
-    if (!inference.is_object() || !inference.contains("coarse_threshold") ||
-        !inference["coarse_threshold"].is_number())
+    if (j.is_discarded() || !j.is_object() || !j.contains("inference") ||
+        !j["inference"].is_object())
+      return nlohmann::json::object();
+    return j["inference"];
+  }
+  // inference.coarse_threshold, if it is a number in [0, 1].
+  static double RecommendedThreshold(const std::string& metadata, double fallback) {
+    const nlohmann::json inference = Inference(metadata);
+    if (!inference.contains("coarse_threshold") || !inference["coarse_threshold"].is_number())
       return fallback;
     const double t = inference["coarse_threshold"].get<double>();
     return t >= 0.0 && t <= 1.0 ? t : fallback;
+  }
+  // inference.use_fine, if it is a boolean; else true.
+  static bool RecommendedUseFine(const std::string& metadata) {
+    const nlohmann::json inference = Inference(metadata);
+    return !inference.contains("use_fine") || !inference["use_fine"].is_boolean() ||
+           inference["use_fine"].get<bool>();
   }
 
   LearnedMatcherOptions options_;
   mutable LearnedModel model_{nullptr};
   double threshold_ = 0.2;
+  bool use_fine_ = true;
 };
 
 }  // namespace

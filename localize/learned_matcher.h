@@ -20,8 +20,13 @@ struct LearnedMatcherOptions {
   // The view and the query are resized to input_width (and the height in proportion), both
   // rounded to multiples of 8, before the network sees them; matches come back in view pixels.
   int input_width = 640;
-  bool use_fine = true;  // sub-pixel refinement; false: coarse cell anchors only
-  void Check() const;    // throws std::invalid_argument naming the bad field
+  // Sub-pixel refinement by the fine stage: 1 on, 0 off, -1 as the weights' metadata says
+  // ("inference.use_fine", default on). Without it, coarse_subcell places each match at the
+  // confidence-weighted mean of the 3 x 3 camera cells around the coarse match (else: the cell
+  // anchor itself).
+  int use_fine = -1;
+  bool coarse_subcell = true;
+  void Check() const;  // throws std::invalid_argument naming the bad field
 };
 
 // Loads the weights (throws std::runtime_error naming the file and the tensor on a missing,

@@ -147,7 +147,12 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
     points.push_back(p.cast<double>());
   }
   round.num_matches = static_cast<int>(round.matches.size());
-  round.pnp = EstimatePose(pnp, camera, uv, points);
+  // Matchers on a coarse grid localize a correct match less precisely than RANSAC's threshold.
+  PnpOptions round_pnp = pnp;
+  const double noise_px = matcher.MatchNoisePx(view);
+  round_pnp.ransac_reproj_error_px = std::max(round_pnp.ransac_reproj_error_px, 2.5 * noise_px);
+  round_pnp.huber_px = std::max(round_pnp.huber_px, noise_px);
+  round.pnp = EstimatePose(round_pnp, camera, uv, points);
   if (round.pnp.success) round.spread = InlierSpread(round.matches, round.pnp.inlier_mask, camera);
   timings->pnp_ms += MsSince(t0);
   return round;

@@ -103,6 +103,9 @@ class Matcher {
   // distance (view pixels; the query pixel moves by the same offset). 0: exact pixels only.
   // Matchers on a fixed grid (learned: 1/8 cells) need this on sparse renders.
   virtual double LiftRadiusPx(const RenderedView& view) const { return 0.0; }
+  // Typical position error of a correct match (1 sigma, view pixels); the pose solver's inlier
+  // threshold is at least 2.5 times this. 0: as precise as the solver's options assume.
+  virtual double MatchNoisePx(const RenderedView& view) const { return 0.0; }
 };
 
 // Throws std::invalid_argument for an unknown or unavailable type or bad options; whatever the
