@@ -79,6 +79,7 @@ add_library(camreloc_localize ${CAMRELOC_LIBRARY_TYPE}
   localize/dense_matcher.cc
   localize/sift_matcher.cc
   localize/localizer.cc
+  localize/result_pictures.cc
   localize/evaluation.cc
 )
 add_library(camreloc::localize ALIAS camreloc_localize)

@@ -2,13 +2,12 @@
 #include <algorithm>
 #include <filesystem>
 #include <iostream>
-#ifdef __GLIBC__
-#endif
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "apps/cli_common.h"
 #include "localize/localizer.h"
+#include "localize/result_pictures.h"
 #include "map/frame_view.h"
 
 namespace camreloc::cli {
@@ -39,51 +38,12 @@ Eigen::Isometry3d PriorFromMatrix(const std::vector<double>& m) {
   return T;
 }
 
-// A level camera at a WGS84 position looking along a compass heading (map z up).
 Eigen::Isometry3d PriorFromWgs84(const TiledMap& map, const std::vector<double>& lla,
                                  double heading_deg) {
-  const Georeference& geo = map.georeference();
-  if (!geo.georeferenced())
+  if (!map.georeference().georeferenced())
     throw std::invalid_argument("--prior-wgs84: the map " + map.dir() +
                                 " has no georeference (projector_type Local)");
-  const Eigen::Vector3d lat_lon_alt(lla[0], lla[1], lla[2]);
-  const double yaw = geo.MapYawFromHeading(heading_deg, lat_lon_alt);
-  const Eigen::Vector3d forward(std::cos(yaw), std::sin(yaw), 0.0), up = Eigen::Vector3d::UnitZ();
-  Eigen::Isometry3d map_from_cam = Eigen::Isometry3d::Identity();
-  map_from_cam.linear().col(2) = forward;               // z forward
-  map_from_cam.linear().col(1) = -up;                   // y down
-  map_from_cam.linear().col(0) = (-up).cross(forward);  // x right
-  map_from_cam.translation() = geo.MapFromWgs84(lat_lon_alt);
-  return map_from_cam.inverse();
-}
-
-cv::Mat MatchPicture(const cv::Mat& render8, const cv::Mat& query, const LocalizationResult& r) {
-  cv::Mat left, right, out;
-  cv::cvtColor(render8, left, cv::COLOR_GRAY2BGR);
-  right = query.channels() == 1 ? cv::Mat() : query.clone();
-  if (query.channels() == 1) cv::cvtColor(query, right, cv::COLOR_GRAY2BGR);
-  cv::vconcat(left, right, out);
-  for (std::size_t i = 0; i < r.matches.size(); ++i) {
-    const cv::Point2d a(r.matches[i].render_px.x(), r.matches[i].render_px.y());
-    const cv::Point2d b(r.matches[i].query_px.x(), r.matches[i].query_px.y() + render8.rows);
-    cv::line(out, a, b, r.inlier_mask[i] ? cv::Scalar(0, 220, 0) : cv::Scalar(0, 0, 200), 1,
-             cv::LINE_AA);
-  }
-  return out;
-}
-
-// The matches as arrows on the query: from the rendered pixel to the matched query pixel.
-cv::Mat DisplacementPicture(const cv::Mat& gray, const LocalizationResult& r) {
-  cv::Mat out;
-  cv::cvtColor(gray, out, cv::COLOR_GRAY2BGR);
-  for (std::size_t i = 0; i < r.matches.size(); ++i) {
-    const cv::Point2d a(r.matches[i].render_px.x(), r.matches[i].render_px.y());
-    const cv::Point2d b(r.matches[i].query_px.x(), r.matches[i].query_px.y());
-    const cv::Scalar color = r.inlier_mask[i] ? cv::Scalar(0, 220, 0) : cv::Scalar(0, 0, 255);
-    cv::circle(out, a, 2, color, cv::FILLED, cv::LINE_AA);
-    cv::line(out, a, b, color, 1, cv::LINE_AA);
-  }
-  return out;
+  return map.georeference().LevelCamFromMap({lla[0], lla[1], lla[2]}, heading_deg);
 }
 
 int Run(const LocalizeArgs& args) {
@@ -136,8 +96,8 @@ int Run(const LocalizeArgs& args) {
   WritePng(args.out + "/overlay_result.png", DrawOverlay(after, image, 60.0));
   cv::Mat gray;
   cv::cvtColor(image, gray, cv::COLOR_BGR2GRAY);
-  WritePng(args.out + "/matches.png", MatchPicture(after.Intensity8U(), gray, r));
-  WritePng(args.out + "/displacements.png", DisplacementPicture(gray, r));
+  WritePng(args.out + "/matches.png", DrawMatchPairs(after.Intensity8U(), gray, r));
+  WritePng(args.out + "/displacements.png", DrawMatchDisplacements(gray, r));
   nlohmann::json j = {{"success", r.success},
                       {"failure_reason", r.failure_reason},
                       {"cam_from_map", PoseJson(r.cam_from_map)},

@@ -3,7 +3,7 @@
 // OpenCV), so it runs wherever LibTorch runs.
 //
 //   camreloc_train --train DIR [--train DIR2 ...] [--val DIR] --out DIR [--steps N] [--threads T]
-//                  [--config cpu|paper|tiny] [--lr 3e-4] [--crop 512x160] [--max-shift-px 48]
+//                  [--config cpu|cpu-pe|paper|tiny] [--lr 3e-4] [--crop 512x160] [--max-shift-px 48]
 //                  [--real-fraction 0.5] [--curriculum-steps 4000] [--val-every 250]
 //                  [--save-every 250] [--resume] [--seed S] [--device cpu|cuda]
 //   camreloc_train --bench 640x192 [--threads 2] [--config cpu]   (forward-pass timing)
@@ -54,9 +54,9 @@ struct TrainArgs {
 constexpr const char* kUsage =
     R"(camreloc_train: train the learned matcher from pair shards (camreloc pairs)
 usage: camreloc_train --train DIR [--train DIR ...] --out DIR [options]
-       camreloc_train --bench WxH [--threads N] [--config cpu|paper|tiny]
+       camreloc_train --bench WxH [--threads N] [--config cpu|cpu-pe|paper|tiny]
        camreloc_train --finalize IN.weights --val DIR --out OUT.weights [--no-fine]
-options: --val DIR  --config cpu|paper|tiny  --init WEIGHTS  --device cpu  --steps N  --threads N
+options: --val DIR  --config cpu|cpu-pe|paper|tiny  --init WEIGHTS  --device cpu  --steps N  --threads N
          --crop WxH
          --max-shift-px N  --min-shift-px N  --curriculum-steps N  --curriculum-start-deg X
          --val-every N  --save-every N  --log-every N  --max-fine N  --fine-after N  --lr X
@@ -133,7 +133,12 @@ LearnedModelConfig ConfigByName(const std::string& name) {
   if (name == "cpu") return LearnedModelConfig::Cpu();
   if (name == "paper") return LearnedModelConfig::Paper();
   if (name == "tiny") return LearnedModelConfig::Tiny();
-  throw std::invalid_argument("--config: expected cpu, paper or tiny, got '" + name + "'");
+  if (name == "cpu-pe") {  // the CPU sizes with LoFTR's positional encoding (first training phase)
+    LearnedModelConfig c = LearnedModelConfig::Cpu();
+    c.positional_encoding = true;
+    return c;
+  }
+  throw std::invalid_argument("--config: expected cpu, cpu-pe, paper or tiny, got '" + name + "'");
 }
 
 std::vector<TrainingPair> LoadPairs(const std::vector<std::string>& dirs) {

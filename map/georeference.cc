@@ -192,6 +192,18 @@ Eigen::Vector3d Georeference::Wgs84FromMap(const Eigen::Vector3d& p_in_map) cons
   return lla;
 }
 
+Eigen::Isometry3d Georeference::LevelCamFromMap(const Eigen::Vector3d& lat_lon_alt,
+                                                double heading_deg) const {
+  const double yaw = MapYawFromHeading(heading_deg, lat_lon_alt);
+  const Eigen::Vector3d forward(std::cos(yaw), std::sin(yaw), 0.0), up = Eigen::Vector3d::UnitZ();
+  Eigen::Isometry3d map_from_cam = Eigen::Isometry3d::Identity();
+  map_from_cam.linear().col(2) = forward;               // z forward
+  map_from_cam.linear().col(1) = -up;                   // y down
+  map_from_cam.linear().col(0) = (-up).cross(forward);  // x right
+  map_from_cam.translation() = MapFromWgs84(lat_lon_alt);
+  return map_from_cam.inverse();
+}
+
 double Georeference::MapYawFromHeading(double heading_deg, const Eigen::Vector3d& lla) const {
   if (!georeferenced()) throw std::logic_error("Georeference: map projector is Local");
   const double heading_rad = heading_deg * kDegToRad;

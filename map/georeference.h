@@ -3,6 +3,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <string>
 
 namespace camreloc {
@@ -37,6 +38,9 @@ class Georeference {
   // Heading (deg, clockwise from north, as compasses give it) -> yaw of the map x axis convention
   // (rad, counter-clockwise from map +x). Grid convergence of UTM is taken into account.
   double MapYawFromHeading(double heading_deg, const Eigen::Vector3d& lat_lon_alt) const;
+  // cam_from_map of a level camera (x right, y down, z forward; map z up) at a WGS84 position,
+  // looking along a compass heading (deg clockwise from north). Throws for kLocal.
+  Eigen::Isometry3d LevelCamFromMap(const Eigen::Vector3d& lat_lon_alt, double heading_deg) const;
 
  private:
   ProjectorInfo info_;

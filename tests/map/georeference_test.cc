@@ -144,6 +144,24 @@ TEST(Georeference, HeadingAtTheOrigin) {
   EXPECT_NEAR(convergence_deg, -std::sin(35.0 * kPi / 180) * 2.0, 0.01);
 }
 
+TEST(Georeference, LevelCameraLooksAlongTheHeading) {
+  const Georeference enu(Origin(ProjectorType::kLocalCartesian, 35.0, 139.0, 10.0));
+  // 100 m north of the origin, heading east: the camera centre is at map (0, ~100, 0), its
+  // optical axis (z) along map +x (east), its y axis down.
+  const Eigen::Vector3d lla(35.0 + 100.0 / 110940.0, 139.0, 10.0);
+  const Eigen::Isometry3d cam_from_map = enu.LevelCamFromMap(lla, 90.0);
+  const Eigen::Isometry3d map_from_cam = cam_from_map.inverse();
+  EXPECT_NEAR(map_from_cam.translation().y(), 100.0, 0.5);
+  EXPECT_NEAR(map_from_cam.translation().x(), 0.0, 1e-3);
+  EXPECT_LT((map_from_cam.linear().col(2) - Eigen::Vector3d::UnitX()).norm(), 1e-4);
+  EXPECT_LT((map_from_cam.linear().col(1) + Eigen::Vector3d::UnitZ()).norm(), 1e-9);
+  EXPECT_NEAR(map_from_cam.linear().determinant(), 1.0, 1e-12);
+  // A point 5 m east of the camera lies 5 m straight ahead.
+  const Eigen::Vector3d ahead =
+      cam_from_map * (map_from_cam.translation() + Eigen::Vector3d(5.0, 0.0, 0.0));
+  EXPECT_LT((ahead - Eigen::Vector3d(0.0, 0.0, 5.0)).norm(), 1e-3);
+}
+
 TEST(Georeference, LocalThrows) {
   const Georeference local{ProjectorInfo{}};
   EXPECT_FALSE(local.georeferenced());
