@@ -37,8 +37,6 @@ add_dependencies(test_apps_cli camreloc)
 if(TARGET camreloc_learned)
   camreloc_add_test(localize/learned localize/learned_test.cc camreloc_learned camreloc_learned_data torch
     nlohmann_json::nlohmann_json opencv_imgproc)
-  if(EXISTS "${CAMRELOC_DEFAULT_MODEL}")
-    target_compile_definitions(test_localize_learned PRIVATE
-      CAMRELOC_SHIPPED_MODEL="${CAMRELOC_DEFAULT_MODEL}")
-  endif()
+  target_compile_definitions(test_localize_learned PRIVATE
+    CAMRELOC_SHIPPED_MODEL="${CAMRELOC_DEFAULT_MODEL}")
 endif()

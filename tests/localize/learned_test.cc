@@ -503,7 +503,7 @@ TEST(LearnedMatcher, JoinsTheMatcherFactoryOnceRegistered) {
 // point at the true positions of their points far better than the prior does.
 #ifdef CAMRELOC_SHIPPED_MODEL
 // Fraction of matches within 8 px (one network cell at the training scale) of the truth.
-constexpr double kShippedWithin8px = 0.5;
+constexpr double kShippedWithin8px = 0.55;  // measured 0.68 (median 4.2 px vs 41.7 px)
 
 TEST(ShippedWeights, MatchUnseenSyntheticFramesFarBetterThanThePrior) {
   SyntheticDatasetOptions o;
@@ -572,7 +572,7 @@ TEST(ShippedWeights, MatchUnseenSyntheticFramesFarBetterThanThePrior) {
       std::count_if(errors.begin(), errors.end(), [](double e) { return e <= 8.0; }) /
       static_cast<double>(errors.size());
   EXPECT_GE(within, kShippedWithin8px) << "median error " << median(errors) << " px";
-  EXPECT_LT(median(errors), 0.5 * median(prior_errors))
+  EXPECT_LT(median(errors), 0.25 * median(prior_errors))
       << "matches " << median(errors) << " px, prior " << median(prior_errors) << " px";
 }
 #endif
