@@ -481,7 +481,12 @@ int RunTraining(const TrainArgs& a) {
   }
   model->train();
   torch::optim::Adam adam(model->parameters(), torch::optim::AdamOptions(a.lr));
-  if (step > 0 && std::filesystem::exists(optimizer_path)) torch::load(adam, optimizer_path);
+  if (step > 0 && std::filesystem::exists(optimizer_path)) {
+    torch::load(adam, optimizer_path);
+    // The saved state carries its learning rate; --lr on a resumed run takes precedence.
+    for (auto& group : adam.param_groups())
+      static_cast<torch::optim::AdamOptions&>(group.options()).lr(a.lr);
+  }
   std::ofstream log(a.out_dir + "/log.csv", std::ios::app),
       val_log(a.out_dir + "/val.csv", std::ios::app);
   if (step == 0) {

@@ -42,7 +42,9 @@ TEST(SamplePrior, PaperProtocolIsYawAboutUpAndOneMetreOnTheGround) {
     const Eigen::AngleAxisd aa(delta);
     const double angle_deg = aa.angle() * 180.0 / M_PI;
     EXPECT_LE(angle_deg, 10.0 + 1e-9);
-    if (angle_deg > 1e-3) EXPECT_NEAR(std::abs(aa.axis().z()), 1.0, 1e-6);
+    if (angle_deg > 1e-3) {
+      EXPECT_NEAR(std::abs(aa.axis().z()), 1.0, 1e-6);
+    }
     max_yaw = std::max(max_yaw, angle_deg);
     EXPECT_NEAR(ComputePoseError(prior, gt).rotation_deg, angle_deg, 1e-6);
   }
