@@ -3,7 +3,8 @@
 // OpenCV), so it runs wherever LibTorch runs.
 //
 //   camreloc_train --train DIR [--train DIR2 ...] [--val DIR] --out DIR [--steps N] [--threads T]
-//                  [--config cpu|cpu-pe|paper|tiny] [--lr 3e-4] [--crop 512x160] [--max-shift-px 48]
+//                  [--config cpu|cpu-pe|paper|tiny] [--lr 3e-4] [--crop 512x160] [--max-shift-px
+//                  48]
 //                  [--real-fraction 0.5] [--curriculum-steps 4000] [--val-every 250]
 //                  [--save-every 250] [--resume] [--seed S] [--device cpu|cuda]
 //   camreloc_train --bench 640x192 [--threads 2] [--config cpu]   (forward-pass timing)
@@ -56,7 +57,7 @@ constexpr const char* kUsage =
 usage: camreloc_train --train DIR [--train DIR ...] --out DIR [options]
        camreloc_train --bench WxH [--threads N] [--config cpu|cpu-pe|paper|tiny]
        camreloc_train --finalize IN.weights --val DIR --out OUT.weights [--no-fine]
-options: --val DIR  --config cpu|cpu-pe|paper|tiny  --init WEIGHTS  --device cpu  --steps N  --threads N
+options: --val DIR  --config cpu|cpu-pe|paper|tiny  --init WEIGHTS  --device cpu|cuda  --steps N  --threads N
          --crop WxH
          --max-shift-px N  --min-shift-px N  --curriculum-steps N  --curriculum-start-deg X
          --val-every N  --save-every N  --log-every N  --max-fine N  --fine-after N  --lr X
@@ -159,7 +160,28 @@ struct Sample {
   std::vector<int> gt_cell;             // per LiDAR crop cell: GT camera cell or -1
   std::vector<int> own_cell;      // per LiDAR crop cell: the camera cell at the same map position
   std::vector<float> gt_u, gt_v;  // GT camera-crop pixel per LiDAR crop cell (NaN: no point)
+
+  Sample& To(const torch::Device& device) {
+    lidar = lidar.to(device);
+    camera = camera.to(device);
+    gt_i = gt_i.to(device);
+    gt_j = gt_j.to(device);
+    gt_offset = gt_offset.to(device);
+    repeatable = repeatable.to(device);
+    return *this;
+  }
 };
+
+// --device cpu|cuda; cuda needs a LibTorch built with CUDA (e.g. a PyTorch install's).
+torch::Device DeviceOf(const TrainArgs& a) {
+  if (a.device == "cpu") return torch::kCPU;
+  if (a.device != "cuda") throw std::invalid_argument("--device: expected cpu or cuda");
+  if (!torch::cuda::is_available())
+    throw std::invalid_argument("--device cuda: this LibTorch has no usable CUDA device");
+  return torch::kCUDA;
+}
+
+torch::Device DeviceOf(LearnedModel& model) { return model->parameters().front().device(); }
 
 // Crops the pair: LiDAR window at (lx, ly) (multiples of the cell), camera window at (qx, qy).
 Sample MakeSample(const TrainingPair& p, int w, int h, int lx, int ly, int qx, int qy,
@@ -243,8 +265,9 @@ Sample CentreSample(const TrainArgs& a, const TrainingPair& p, double fine_scale
 struct MatchStats {
   double matches = 0, verified = 0, correct = 0, own_cell = 0, gt_own_cell = 0, gt = 0;
   void Add(const CoarseMatches& m, const Sample& s, int grid_w, int cell_px) {
-    const auto i = m.i.accessor<int64_t, 1>();
-    const auto j = m.j.accessor<int64_t, 1>();
+    const torch::Tensor ic = m.i.cpu(), jc = m.j.cpu();
+    const auto i = ic.accessor<int64_t, 1>();
+    const auto j = jc.accessor<int64_t, 1>();
     for (int64_t k = 0; k < m.i.size(0); ++k) {
       ++matches;
       if (j[k] == s.own_cell[i[k]]) ++own_cell;
@@ -275,14 +298,13 @@ StepLosses ComputeLosses(LearnedModel& model, const CoarseOutput& out, const Sam
   l.coarse = CoarseLoss(out.confidence, b, s.gt_i, s.gt_j);
   l.rep = RepeatabilityLoss(out.repeatability, s.repeatable);
   if (!with_fine) {
-    l.fine = torch::zeros({});
+    l.fine = torch::zeros({}, l.coarse.options());
     l.total = l.coarse + l.rep;
     return l;
   }
   torch::Tensor fi = s.gt_i, fj = s.gt_j, fo = s.gt_offset;
   if (fi.size(0) > max_fine) {
-    torch::Tensor pick = torch::randperm(fi.size(0), torch::TensorOptions().dtype(torch::kInt64))
-                             .slice(0, 0, max_fine);
+    torch::Tensor pick = torch::randperm(fi.size(0), fi.options()).slice(0, 0, max_fine);
     fi = fi.index({pick});
     fj = fj.index({pick});
     fo = fo.index({pick});
@@ -297,8 +319,10 @@ json Validate(const TrainArgs& a, LearnedModel& model, const std::vector<Trainin
   model->eval();
   MatchStats stats, all;  // MNN with S >= threshold, and every mutual nearest neighbour
   double coarse_loss = 0.0;
+  const torch::Device device = DeviceOf(model);
   for (const auto& p : val) {
-    const Sample s = CentreSample(a, p, model->FineOffsetScalePx());
+    Sample s = CentreSample(a, p, model->FineOffsetScalePx());
+    s.To(device);
     const CoarseOutput out = model->ForwardCoarse(s.lidar, s.camera);
     stats.Add(MutualNearestNeighbours(out.confidence, a.threshold), s, out.grid_w, p.cell_px);
     all.Add(MutualNearestNeighbours(out.confidence, 0.0), s, out.grid_w, p.cell_px);
@@ -453,9 +477,7 @@ int InitFrom(const std::string& path, LearnedModel& model) {
 int RunTraining(const TrainArgs& a) {
   torch::manual_seed(a.seed);
   std::mt19937_64 rng(a.seed);
-  const torch::Device device(a.device == "cuda" ? torch::kCUDA : torch::kCPU);
-  if (!device.is_cpu())
-    throw std::invalid_argument("--device cuda: not implemented in this build (CPU tensors)");
+  const torch::Device device = DeviceOf(a);
   std::filesystem::create_directories(a.out_dir);
   const std::string latest = a.out_dir + "/latest.weights", best = a.out_dir + "/best.weights";
   const std::string optimizer_path = a.out_dir + "/optimizer.pt";
@@ -479,10 +501,11 @@ int RunTraining(const TrainArgs& a) {
     std::printf("init: %d of %zu tensors from %s\n", copied, model->parameters().size(),
                 a.init.c_str());
   }
+  model->to(device);
   model->train();
   torch::optim::Adam adam(model->parameters(), torch::optim::AdamOptions(a.lr));
   if (step > 0 && std::filesystem::exists(optimizer_path)) {
-    torch::load(adam, optimizer_path);
+    torch::load(adam, optimizer_path, device);
     // The saved state carries its learning rate; --lr on a resumed run takes precedence.
     for (auto& group : adam.param_groups())
       static_cast<torch::optim::AdamOptions&>(group.options()).lr(a.lr);
@@ -503,7 +526,8 @@ int RunTraining(const TrainArgs& a) {
   const int first = step;
   while (step < first + a.steps) {
     const TrainingPair& p = PickPair(a, real, synthetic, step, &rng);
-    const Sample s = RandomSample(a, p, model->FineOffsetScalePx(), &rng);
+    Sample s = RandomSample(a, p, model->FineOffsetScalePx(), &rng);
+    s.To(device);
     const CoarseOutput out = model->ForwardCoarse(s.lidar, s.camera);
     StepLosses l = ComputeLosses(model, out, s, a.max_fine, step >= a.fine_after);
     adam.zero_grad();
