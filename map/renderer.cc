@@ -29,15 +29,23 @@ struct Projector {
 };
 
 // Frame buffers of one view, written in place. depth == 0 marks an empty pixel.
+//
+// Depths are compared as the bit patterns of positive floats, which order like the values, with
+// one unsigned test: `bits(d) - 1 >= bits(z)` holds when the pixel is empty (0 - 1 wraps to the
+// largest value) or farther than z (every stored depth is > min_depth_m > 0).
 struct Target {
   float* depth;
   float* intensity;
   int32_t* index;
   int width, height;
 
+  static inline uint32_t Bits(float f) {
+    uint32_t b;
+    std::memcpy(&b, &f, sizeof(b));
+    return b;
+  }
   inline void Write(int pixel, float z, float i, int32_t idx) {
-    const float d = depth[pixel];
-    if (d == 0.0f || z < d) {
+    if (Bits(depth[pixel]) - 1u >= Bits(z)) {
       depth[pixel] = z;
       intensity[pixel] = i;
       index[pixel] = idx;
@@ -53,9 +61,17 @@ struct Target {
     if (d != 0.0f && d <= z * kSameSurface) return;
     const int v0 = std::max(v - r, 0), v1 = std::min(v + r, height - 1);
     const int u0 = std::max(u - r, 0), u1 = std::min(u + r, width - 1);
+    const uint32_t z_bits = Bits(z);
     for (int y = v0; y <= v1; ++y) {
-      const int row = y * width;
-      for (int x = u0; x <= u1; ++x) Write(row + x, z, i, idx);
+      float* __restrict drow = depth + y * width;
+      float* __restrict irow = intensity + y * width;
+      int32_t* __restrict xrow = index + y * width;
+      for (int x = u0; x <= u1; ++x) {
+        const bool nearer = Bits(drow[x]) - 1u >= z_bits;
+        drow[x] = nearer ? z : drow[x];
+        irow[x] = nearer ? i : irow[x];
+        xrow[x] = nearer ? idx : xrow[x];
+      }
     }
   }
 };
