@@ -29,6 +29,25 @@ void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options) {
       ->capture_default_str();
 }
 
+void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
+  AddMatcherOptions(cmd, &options->matcher);
+  cmd->add_option("--yaw-hypotheses", options->yaw_offsets_deg,
+                  "Yaw offsets (deg) about the up axis tried around the prior")
+      ->delimiter(',')
+      ->capture_default_str();
+  cmd->add_option("--lateral-hypotheses", options->lateral_offsets_m,
+                  "Sideways offsets (m) tried around the prior, with each yaw offset")
+      ->delimiter(',')
+      ->capture_default_str();
+  cmd->add_option("--fallback-hypotheses", options->fallback_hypotheses,
+                  "Hypotheses refined when the winner's pose has support but is rejected")
+      ->capture_default_str();
+  cmd->add_option("--fallback-lateral", options->fallback_lateral_offsets_m,
+                  "Sideways offsets (m) ranked for the fallback")
+      ->delimiter(',')
+      ->capture_default_str();
+}
+
 Progress::Progress(std::string label, std::size_t total, const GlobalOptions& global)
     : label_(std::move(label)), total_(total), enabled_(!global.quiet && isatty(STDERR_FILENO)) {}
 

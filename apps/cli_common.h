@@ -9,9 +9,9 @@
 #include <string>
 #include <vector>
 
-namespace camreloc {
-struct MatcherOptions;
-}
+#include "localize/localizer.h"
+
+namespace camreloc {}
 
 namespace camreloc::cli {
 
@@ -42,6 +42,9 @@ void WritePng(const std::string& path, const cv::Mat& image);
 // --matcher dense|sift|learned, --model PATH (learned weights; default: the shipped ones) and
 // --coarse-threshold X on `cmd`, writing into *options.
 void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options);
+// The matcher options plus the localizer's hypothesis search: --yaw-hypotheses,
+// --lateral-hypotheses and --fallback-hypotheses.
+void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options);
 // Informational line on stderr (suppressed by --quiet).
 void Info(const GlobalOptions& global, const std::string& message);
 

@@ -38,7 +38,7 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   cmd->add_option("--trials", args->options.trials, "Priors per frame")->capture_default_str();
   cmd->add_option("--seed", args->options.seed, "Seed of the priors")->capture_default_str();
-  AddMatcherOptions(cmd, &args->options.localizer.matcher);
+  AddLocalizerOptions(cmd, &args->options.localizer);
   cmd->add_option("--map", args->options.map_dir,
                   "Tiled map (map mode); default: each frame's own scan");
   cmd->add_option("--frames", args->options.frame_ids, "Only these frame ids")->delimiter(',');

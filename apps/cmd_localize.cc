@@ -15,7 +15,7 @@ namespace {
 
 struct LocalizeArgs {
   std::string dataset, frame_id, image, map_dir, out;
-  MatcherOptions matcher;
+  LocalizerOptions localizer;
   std::vector<double> prior;        // 16 numbers, row-major cam_from_map
   std::vector<double> prior_wgs84;  // lat, lon, alt
   double heading_deg = 0.0;
@@ -78,8 +78,7 @@ int Run(const LocalizeArgs& args) {
   const Eigen::Isometry3d prior = args.prior.empty()
                                       ? PriorFromWgs84(*map, args.prior_wgs84, args.heading_deg)
                                       : PriorFromMatrix(args.prior);
-  LocalizerOptions options;
-  options.matcher = args.matcher;
+  LocalizerOptions options = args.localizer;
   if (!map) options.up_in_map = Eigen::Vector3d::UnitZ();  // single scan: the lidar frame, z up
   const Localizer localizer(options);
   const LocalizationResult r = localizer.Localize(source, frame.camera, image, prior);
@@ -146,7 +145,7 @@ void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global) {
       ->delimiter(',');
   cmd->add_option("--heading", args->heading_deg,
                   "Prior heading with --prior-wgs84 (deg clockwise from north)");
-  AddMatcherOptions(cmd, &args->matcher);
+  AddLocalizerOptions(cmd, &args->localizer);
   cmd->add_option("--out", args->out, "Output directory (result.json, overlays, matches.png)")
       ->required();
   cmd->callback([args] {

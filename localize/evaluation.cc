@@ -2,8 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -67,8 +69,12 @@ std::map<std::pair<std::string, int>, Eigen::Isometry3d> ReadEvalPriors(const st
 
 namespace {
 
+constexpr double kUndefined = std::numeric_limits<double>::quiet_NaN();
+
+// Median; NaN for none (statistics over successes when nothing succeeded); 0 for no samples at
+// all is the caller's choice.
 double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
+  if (v.empty()) return kUndefined;
   std::sort(v.begin(), v.end());
   const std::size_t n = v.size();
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
@@ -76,7 +82,10 @@ double Median(std::vector<double> v) {
 
 void MeanStd(const std::vector<double>& v, double* mean, double* std_dev) {
   *mean = *std_dev = 0.0;
-  if (v.empty()) return;
+  if (v.empty()) {
+    *mean = *std_dev = kUndefined;
+    return;
+  }
   for (double x : v) *mean += x / v.size();
   for (double x : v) *std_dev += (x - *mean) * (x - *mean) / v.size();
   *std_dev = std::sqrt(*std_dev);
@@ -144,7 +153,8 @@ EvalSummary Summarize(const std::vector<EvalSample>& samples) {
   const double n = std::max(1, s.n);
   const int successes = s.n - s.failures;
   s.success_rate = successes / n;
-  s.success_precision_2deg_0p5m = successes > 0 ? static_cast<double>(ok_precise) / successes : 0.0;
+  s.success_precision_2deg_0p5m =
+      successes > 0 ? static_cast<double>(ok_precise) / successes : kUndefined;
   MeanStd(et, &s.e_t_mean_m, &s.e_t_std_m);
   MeanStd(er, &s.e_r_mean_deg, &s.e_r_std_deg);
   double unused;
@@ -156,10 +166,13 @@ EvalSummary Summarize(const std::vector<EvalSample>& samples) {
   s.acc_1deg_0p25m = a1 / n;
   s.prior_acc_5deg_2m = p5 / n;
   s.prior_acc_2deg_0p5m = p2 / n;
-  s.time_ms_median = Median(total);
-  s.render_ms_median = Median(render);
-  s.match_ms_median = Median(match);
-  s.pnp_ms_median = Median(pnp);
+  const auto median_or_zero = [](const std::vector<double>& v) {
+    return v.empty() ? 0.0 : Median(v);
+  };
+  s.time_ms_median = median_or_zero(total);
+  s.render_ms_median = median_or_zero(render);
+  s.match_ms_median = median_or_zero(match);
+  s.pnp_ms_median = median_or_zero(pnp);
   return s;
 }
 
@@ -285,6 +298,13 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
     WriteFileAtomic(dir + "/" + name, text);
   };
   write("summary.json", j.dump(2) + "\n");
+  // Undefined statistics (nothing succeeded) read "-" in the table and the summary line.
+  const auto num = [](double x) {
+    if (std::isnan(x)) return std::string("-");
+    char buf[32];
+    std::snprintf(buf, sizeof(buf), "%.3f", x);
+    return std::string(buf);
+  };
   std::ostringstream md;
   md.precision(3);
   md << std::fixed;
@@ -295,18 +315,18 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
      << "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
      << "| " << report.dataset << " | " << report.mode << " | " << report.protocol << " | "
      << report.matcher << " | " << s.n << " | " << s.success_rate << " | "
-     << s.success_precision_2deg_0p5m << " | " << s.e_r_median_deg << " | " << s.e_t_median_m
-     << " | " << s.e_r_mean_deg << " | " << s.e_t_mean_m << " | " << s.acc_5deg_2m << " | "
-     << s.acc_2deg_0p5m << " | " << s.acc_1deg_0p25m << " | " << s.prior_acc_5deg_2m << " | "
-     << s.time_ms_median << " |\n";
+     << num(s.success_precision_2deg_0p5m) << " | " << num(s.e_r_median_deg) << " | "
+     << num(s.e_t_median_m) << " | " << num(s.e_r_mean_deg) << " | " << num(s.e_t_mean_m) << " | "
+     << s.acc_5deg_2m << " | " << s.acc_2deg_0p5m << " | " << s.acc_1deg_0p25m << " | "
+     << s.prior_acc_5deg_2m << " | " << s.time_ms_median << " |\n";
   write("summary.md", md.str());
   std::ostringstream line;
   line.precision(3);
   line << std::fixed << "eval " << report.matcher << " " << report.protocol << " " << report.mode
        << ": n=" << s.n << " success=" << s.success_rate
-       << " precision=" << s.success_precision_2deg_0p5m << " Acc(5/2)=" << s.acc_5deg_2m
+       << " precision=" << num(s.success_precision_2deg_0p5m) << " Acc(5/2)=" << s.acc_5deg_2m
        << " Acc(2/0.5)=" << s.acc_2deg_0p5m << " Acc(1/0.25)=" << s.acc_1deg_0p25m
-       << " e_r_med=" << s.e_r_median_deg << "deg e_t_med=" << s.e_t_median_m
+       << " e_r_med=" << num(s.e_r_median_deg) << "deg e_t_med=" << num(s.e_t_median_m)
        << "m time_med=" << s.time_ms_median << "ms";
   return line.str();
 }

@@ -40,8 +40,10 @@ struct EvalSample {
 struct EvalSummary {
   int n = 0, failures = 0;
   double success_rate = 0.0;
-  double success_precision_2deg_0p5m = 0.0;  // of the successes, the fraction within 2 deg / 0.5 m
-  // Over successful samples (the paper's "means over non-failed samples").
+  // Of the successes, the fraction within 2 deg / 0.5 m; NaN when nothing succeeded.
+  double success_precision_2deg_0p5m = 0.0;
+  // Over successful samples (the paper's "means over non-failed samples"); NaN when there are none
+  // (summary.json writes null, summary.md "-").
   double e_t_mean_m = 0.0, e_t_std_m = 0.0, e_t_median_m = 0.0;
   double e_t_paper_mean_m = 0.0;  // ||t_est - t_gt||
   double e_r_mean_deg = 0.0, e_r_std_deg = 0.0, e_r_median_deg = 0.0;

@@ -281,6 +281,42 @@ std::string Reproduce(const LocalizerOptions& o, const Matcher& matcher, const M
   return "";
 }
 
+// The result of a refinement: its final round's pose, covariance and support, the verdict and
+// (when the verdict passes and options.verify) the reproduction check. Sets result->success.
+void Conclude(const LocalizerOptions& options, const Matcher& matcher, const MapSource& map,
+              const QueryLevel& level, const Eigen::Vector3d& up, const Eigen::Isometry3d& prior,
+              const Refinement& refinement, LocalizationResult* result) {
+  result->iterations = refinement.iterations;
+  result->success = false;
+  if (!refinement.last.pnp.success) {
+    result->failure_reason = "refinement failed: " + refinement.last.pnp.failure_reason;
+    return;
+  }
+  const Round& last = refinement.last;
+  result->cam_from_map = last.pnp.cam_from_map;
+  result->covariance = last.pnp.covariance;
+  result->matches = last.matches;
+  result->inlier_mask = last.pnp.inlier_mask;
+  result->num_matches = last.num_matches;
+  result->num_inliers = last.pnp.num_inliers;
+  result->rms_reproj_error_px = last.pnp.rms_reproj_error_px;
+  result->spread = last.spread;
+  result->final_update_deg = refinement.last_step.rotation_deg;
+  result->final_update_m = refinement.last_step.center_m;
+  result->sigma_rotation_deg =
+      std::sqrt(LargestEigenvalue(result->covariance.bottomRightCorner<3, 3>())) / kDegToRad;
+  // Camera-centre uncertainty: with the left perturbation, centre' = centre - R^T v to first order,
+  // so the centre covariance is the translation block rotated: same eigenvalues.
+  result->sigma_translation_m =
+      std::sqrt(LargestEigenvalue(result->covariance.topLeftCorner<3, 3>()));
+  result->failure_reason = Verdict(options, *result, refinement.last_step, prior);
+  if (result->failure_reason.empty() && options.verify) {
+    result->failure_reason =
+        Reproduce(options, matcher, map, level, up, result->cam_from_map, &result->timings);
+  }
+  result->success = result->failure_reason.empty();
+}
+
 }  // namespace
 
 MapSource MapSourceFromTiledMap(TiledMap* map) {
@@ -331,6 +367,12 @@ void LocalizerOptions::Check() const {
     throw std::invalid_argument("LocalizerOptions.hypothesis_ransac_iterations must be >= 1");
   if (max_refined_hypotheses < 1)
     throw std::invalid_argument("LocalizerOptions.max_refined_hypotheses must be >= 1");
+  if (fallback_hypotheses < 0)
+    throw std::invalid_argument("LocalizerOptions.fallback_hypotheses must be >= 0");
+  for (const double x : fallback_lateral_offsets_m) {
+    if (!std::isfinite(x))
+      throw std::invalid_argument("LocalizerOptions.fallback_lateral_offsets_m must be finite");
+  }
   if (!(refine_score_ratio >= 0 && refine_score_ratio <= 1))
     throw std::invalid_argument("LocalizerOptions.refine_score_ratio must be in [0, 1]");
   if (!(min_final_inlier_ratio >= 0 && min_final_inlier_ratio <= 1))
@@ -400,9 +442,11 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   // 2. Refine the best (and close runners-up) at full resolution; keep the best final round.
   Refinement best;
   double best_score = -1.0;
+  std::size_t next = 0;  // the first hypothesis not refined yet
   for (std::size_t k = 0;
        k < ranked.size() && static_cast<int>(k) < options_.max_refined_hypotheses; ++k) {
     if (k > 0 && Score(ranked[k]) < options_.refine_score_ratio * Score(ranked[0])) break;
+    next = k + 1;
     Refinement r =
         Refine(options_, *matcher_, map, fine, ranked[k].pnp.cam_from_map, &result.timings);
     const double score = Score(r.last);
@@ -412,36 +456,46 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
       result.hypothesis = ranked[k].hypothesis;
     }
   }
-  result.iterations = best.iterations;
-  if (!best.last.pnp.success) {
-    result.failure_reason = "refinement failed: " + best.last.pnp.failure_reason;
-    result.timings.total_ms = MsSince(t_start);
-    return result;
+  Conclude(options_, *matcher_, map, fine, up, prior_cam_from_map, best, &result);
+  // 3. Fallback, when the winner's pose has support (enough inliers) but is rejected: the
+  //    signature of a competing optimum near the right one (a poor inlier ratio, no reproduction).
+  //    Candidates are the primary hypotheses not refined yet plus, ranked the same way, the prior
+  //    shifted sideways by each fallback offset with each yaw offset; the best
+  //    fallback_hypotheses of them are refined and the first pose that passes the same verdict
+  //    and reproduction check is reported. Poses without support skip this (more hypotheses
+  //    rarely help a matcher that finds no structure, and it would only cost time).
+  if (!result.success && result.num_inliers >= options_.min_final_inliers &&
+      options_.fallback_hypotheses > 0) {
+    std::vector<Round> candidates(std::make_move_iterator(ranked.begin() + next),
+                                  std::make_move_iterator(ranked.end()));
+    if (!options_.fallback_lateral_offsets_m.empty()) {
+      LocalizerOptions lateral = options_;
+      lateral.lateral_offsets_m = options_.fallback_lateral_offsets_m;
+      std::string ignored;
+      const int first_index =
+          static_cast<int>(options_.yaw_offsets_deg.size() * options_.lateral_offsets_m.size());
+      for (Round& r : RankHypotheses(lateral, *matcher_, map, coarse, prior_cam_from_map, up,
+                                     &result.timings, &ignored)) {
+        r.hypothesis += first_index;
+        candidates.push_back(std::move(r));
+      }
+    }
+    std::stable_sort(candidates.begin(), candidates.end(),
+                     [](const Round& a, const Round& b) { return Score(a) > Score(b); });
+    for (std::size_t k = 0; !result.success && k < candidates.size() &&
+                            static_cast<int>(k) < options_.fallback_hypotheses;
+         ++k) {
+      Refinement r =
+          Refine(options_, *matcher_, map, fine, candidates[k].pnp.cam_from_map, &result.timings);
+      if (!r.last.pnp.success) continue;
+      LocalizationResult candidate;
+      candidate.timings = result.timings;
+      candidate.hypothesis = candidates[k].hypothesis;
+      Conclude(options_, *matcher_, map, fine, up, prior_cam_from_map, r, &candidate);
+      result.timings = candidate.timings;
+      if (candidate.success) result = std::move(candidate);
+    }
   }
-  const Round& last = best.last;
-  // 3. Verdict.
-  result.cam_from_map = last.pnp.cam_from_map;
-  result.covariance = last.pnp.covariance;
-  result.matches = last.matches;
-  result.inlier_mask = last.pnp.inlier_mask;
-  result.num_matches = last.num_matches;
-  result.num_inliers = last.pnp.num_inliers;
-  result.rms_reproj_error_px = last.pnp.rms_reproj_error_px;
-  result.spread = last.spread;
-  result.final_update_deg = best.last_step.rotation_deg;
-  result.final_update_m = best.last_step.center_m;
-  result.sigma_rotation_deg =
-      std::sqrt(LargestEigenvalue(result.covariance.bottomRightCorner<3, 3>())) / kDegToRad;
-  // Camera-centre uncertainty: with the left perturbation, centre' = centre - R^T v to first order,
-  // so the centre covariance is the translation block rotated: same eigenvalues.
-  result.sigma_translation_m =
-      std::sqrt(LargestEigenvalue(result.covariance.topLeftCorner<3, 3>()));
-  result.failure_reason = Verdict(options_, result, best.last_step, prior_cam_from_map);
-  if (result.failure_reason.empty() && options_.verify) {
-    result.failure_reason =
-        Reproduce(options_, *matcher_, map, fine, up, result.cam_from_map, &result.timings);
-  }
-  result.success = result.failure_reason.empty();
   result.timings.total_ms = MsSince(t_start);
   return result;
 }

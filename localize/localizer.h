@@ -55,6 +55,12 @@ struct LocalizerOptions {
   // refine_score_ratio of the best (at most max_refined_hypotheses in all).
   int max_refined_hypotheses = 1;
   double refine_score_ratio = 0.7;
+  // Fallback when the refined winner has support (>= min_final_inliers) but fails the verdict:
+  // the primary hypotheses not refined yet and the prior shifted sideways by each of
+  // fallback_lateral_offsets_m (with each yaw offset) are ranked, the best fallback_hypotheses
+  // of them refined, and the first that passes is reported (0 = report the winner's failure).
+  int fallback_hypotheses = 2;
+  std::vector<double> fallback_lateral_offsets_m = {-0.75, 0.75};
   int max_iterations = 3;  // re-render + re-match rounds per refined hypothesis
   double converged_rotation_deg = 0.05;
   double converged_translation_m = 0.02;
@@ -96,9 +102,9 @@ struct LocalizationResult {
   double rms_reproj_error_px = 0.0;
   std::vector<Match> matches;     // of the final round (render pixel = exact point projection)
   std::vector<char> inlier_mask;  // per match
-  int hypothesis = -1;            // index of the winning hypothesis (yaw-major)
-  int iterations = 0;             // refinement rounds on the winning hypothesis
-  double spread = 0.0;            // fraction of 4x4 image cells holding an inlier (final round)
+  int hypothesis = -1;  // winning hypothesis: yaw-major index; fallback lateral ones follow
+  int iterations = 0;   // refinement rounds on the winning hypothesis
+  double spread = 0.0;  // fraction of 4x4 image cells holding an inlier (final round)
   double final_update_deg = 0.0;  // pose update of the final round over the pose it was rendered at
   double final_update_m = 0.0;
   double sigma_rotation_deg = 0.0;  // 1-sigma bounds from the covariance (largest eigenvalue)

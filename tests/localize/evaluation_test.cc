@@ -61,7 +61,10 @@ TEST(Summarize, EmptyAndAllFailed) {
       Summarize({Sample("a", 0, false, 0.1, 0.1, 10.0), Sample("a", 1, false, 0.1, 0.1, 30.0)});
   EXPECT_EQ(failed.failures, 2);
   EXPECT_DOUBLE_EQ(failed.acc_1deg_0p25m, 0.0);
-  EXPECT_DOUBLE_EQ(failed.success_precision_2deg_0p5m, 0.0);
+  // Statistics over successes are undefined, not zero (a zero error would read as perfect).
+  EXPECT_TRUE(std::isnan(failed.success_precision_2deg_0p5m));
+  EXPECT_TRUE(std::isnan(failed.e_r_median_deg));
+  EXPECT_TRUE(std::isnan(failed.e_t_mean_m));
   EXPECT_DOUBLE_EQ(failed.time_ms_median, 20.0);
 }
 

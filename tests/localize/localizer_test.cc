@@ -94,6 +94,36 @@ TEST_F(LocalizerTest, RecoversPoseFromPaperPriors) {
   }
 }
 
+// A prior 2 m off sideways, beyond what the only primary hypothesis (no shift) recovers: its pose
+// has support but is rejected; the fallback's sideways hypotheses find the true pose, and the
+// result names the fallback hypothesis that won.
+TEST_F(LocalizerTest, FallbackHypothesesRecoverALargeSidewaysError) {
+  LocalizerOptions options = Options();
+  options.yaw_offsets_deg = {0.0};
+  options.lateral_offsets_m = {0.0};
+  options.fallback_lateral_offsets_m = {-2.0, 2.0};
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const int frame = 2;
+  const cv::Mat image = world_->Image(frame).image;
+  for (const double right_m : {2.0, -2.0}) {
+    SCOPED_TRACE("prior 1 deg, " + std::to_string(right_m) + " m sideways");
+    const Eigen::Isometry3d prior = Prior(frame, 1.0, right_m, 0.0);
+    options.fallback_hypotheses = 0;
+    const LocalizationResult without =
+        Localizer(options).Localize(map, world_->options().camera, image, prior);
+    EXPECT_FALSE(without.success);
+    EXPECT_GE(without.num_inliers, options.min_final_inliers) << without.failure_reason;
+    options.fallback_hypotheses = 2;
+    const LocalizationResult with =
+        Localizer(options).Localize(map, world_->options().camera, image, prior);
+    ASSERT_TRUE(with.success) << with.failure_reason;
+    EXPECT_GE(with.hypothesis, 1);  // 0 is the primary hypothesis
+    const PoseError e = ComputePoseError(with.cam_from_map, CamFromMap(frame));
+    EXPECT_LT(e.rotation_deg, 0.5);
+    EXPECT_LT(e.center_m, 0.2);
+  }
+}
+
 TEST_F(LocalizerTest, PlaceOutsideTheMapFails) {
   const Localizer localizer(Options());
   const MapSource map = MapSourceFromClouds(*clouds_);
@@ -129,6 +159,12 @@ TEST_F(LocalizerTest, MalformedInputsThrow) {
   EXPECT_THROW(Localizer{bad}, std::invalid_argument);
   bad = Options();
   bad.hypothesis_scale = 0.0;
+  EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+  bad = Options();
+  bad.fallback_hypotheses = -1;
+  EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+  bad = Options();
+  bad.fallback_lateral_offsets_m = {std::numeric_limits<double>::quiet_NaN()};
   EXPECT_THROW(Localizer{bad}, std::invalid_argument);
   bad = Options();
   bad.matcher.type = "nope";
