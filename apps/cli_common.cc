@@ -27,6 +27,10 @@ void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options) {
   cmd->add_option("--coarse-threshold", options->learned.coarse_threshold,
                   "Learned matcher: minimum coarse confidence (negative: the weights' own)")
       ->capture_default_str();
+  cmd->add_option("--fine", options->learned.use_fine,
+                  "Learned matcher: fine stage 1 on, 0 off, -1 as the weights recommend")
+      ->check(CLI::Range(-1, 1))
+      ->capture_default_str();
 }
 
 void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {

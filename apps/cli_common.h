@@ -39,8 +39,8 @@ class Progress {
 void WriteJson(const nlohmann::json& j, const std::string& path);
 // Encodes `image` as PNG and writes it atomically (WriteFileAtomic).
 void WritePng(const std::string& path, const cv::Mat& image);
-// --matcher dense|sift|learned, --model PATH (learned weights; default: the shipped ones) and
-// --coarse-threshold X on `cmd`, writing into *options.
+// --matcher dense|sift|learned, --model PATH (learned weights; default: the shipped ones),
+// --coarse-threshold X and --fine -1|0|1 on `cmd`, writing into *options.
 void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options);
 // The matcher options plus the localizer's hypothesis search: --yaw-hypotheses,
 // --lateral-hypotheses and --fallback-hypotheses.
