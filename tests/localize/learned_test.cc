@@ -571,6 +571,11 @@ TEST(ShippedWeights, MatchUnseenSyntheticFramesFarBetterThanThePrior) {
   const double within =
       std::count_if(errors.begin(), errors.end(), [](double e) { return e <= 8.0; }) /
       static_cast<double>(errors.size());
+  // The measured figures, for the weights' documentation (ctest --verbose shows them).
+  RecordProperty("matches", static_cast<int>(errors.size()));
+  RecordProperty("within_8px_percent", static_cast<int>(std::lround(100.0 * within)));
+  RecordProperty("median_error_px_x10", static_cast<int>(std::lround(10.0 * median(errors))));
+  RecordProperty("prior_median_px_x10", static_cast<int>(std::lround(10.0 * median(prior_errors))));
   EXPECT_GE(within, kShippedWithin8px) << "median error " << median(errors) << " px";
   EXPECT_LT(median(errors), 0.25 * median(prior_errors))
       << "matches " << median(errors) << " px, prior " << median(prior_errors) << " px";
