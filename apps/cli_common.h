@@ -11,8 +11,6 @@
 
 #include "localize/localizer.h"
 
-namespace camreloc {}
-
 namespace camreloc::cli {
 
 struct GlobalOptions {
@@ -43,7 +41,7 @@ void WritePng(const std::string& path, const cv::Mat& image);
 // --coarse-threshold X and --fine -1|0|1 on `cmd`, writing into *options.
 void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options);
 // The matcher options plus the localizer's hypothesis search: --yaw-hypotheses,
-// --lateral-hypotheses and --fallback-hypotheses.
+// --lateral-hypotheses, --fallback-hypotheses and --fallback-lateral.
 void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options);
 // Informational line on stderr (suppressed by --quiet).
 void Info(const GlobalOptions& global, const std::string& message);

@@ -81,11 +81,8 @@ double Median(std::vector<double> v) {
 }
 
 void MeanStd(const std::vector<double>& v, double* mean, double* std_dev) {
-  *mean = *std_dev = 0.0;
-  if (v.empty()) {
-    *mean = *std_dev = kUndefined;
-    return;
-  }
+  *mean = *std_dev = v.empty() ? kUndefined : 0.0;
+  if (v.empty()) return;
   for (double x : v) *mean += x / v.size();
   for (double x : v) *std_dev += (x - *mean) * (x - *mean) / v.size();
   *std_dev = std::sqrt(*std_dev);

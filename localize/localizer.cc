@@ -466,19 +466,16 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   //    rarely help a matcher that finds no structure, and it would only cost time).
   if (!result.success && result.num_inliers >= options_.min_final_inliers &&
       options_.fallback_hypotheses > 0) {
-    std::vector<Round> candidates(std::make_move_iterator(ranked.begin() + next),
-                                  std::make_move_iterator(ranked.end()));
-    if (!options_.fallback_lateral_offsets_m.empty()) {
-      LocalizerOptions lateral = options_;
-      lateral.lateral_offsets_m = options_.fallback_lateral_offsets_m;
-      std::string ignored;
-      const int first_index =
-          static_cast<int>(options_.yaw_offsets_deg.size() * options_.lateral_offsets_m.size());
-      for (Round& r : RankHypotheses(lateral, *matcher_, map, coarse, prior_cam_from_map, up,
-                                     &result.timings, &ignored)) {
-        r.hypothesis += first_index;
-        candidates.push_back(std::move(r));
-      }
+    std::vector<Round> candidates(ranked.begin() + next, ranked.end());
+    LocalizerOptions lateral = options_;
+    lateral.lateral_offsets_m = options_.fallback_lateral_offsets_m;
+    std::string ignored;
+    const int first_index =
+        static_cast<int>(options_.yaw_offsets_deg.size() * options_.lateral_offsets_m.size());
+    for (Round& r : RankHypotheses(lateral, *matcher_, map, coarse, prior_cam_from_map, up,
+                                   &result.timings, &ignored)) {
+      r.hypothesis += first_index;
+      candidates.push_back(std::move(r));
     }
     std::stable_sort(candidates.begin(), candidates.end(),
                      [](const Round& a, const Round& b) { return Score(a) > Score(b); });
