@@ -70,6 +70,8 @@ target_include_directories(camreloc_map SYSTEM PRIVATE
   ${PCL_INCLUDE_DIRS} ${OCTOMAP_INCLUDE_DIRS} ${GeographicLib_INCLUDE_DIRS})
 target_include_directories(camreloc_map SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(camreloc_map PRIVATE ${PCL_DEFINITIONS})
+# The renderer's scalar and SIMD kernels agree bit for bit only without fused multiply-adds.
+set_source_files_properties(map/renderer.cc PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 # ---------------------------------------------------------------- camreloc::localize
 add_library(camreloc_localize ${CAMRELOC_LIBRARY_TYPE}

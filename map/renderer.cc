@@ -5,28 +5,250 @@
 #include <cstring>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
+#include <string>
+
+#if defined(__GNUC__) && defined(__x86_64__)
+#define CAMRELOC_X86_KERNELS 1
+#include <immintrin.h>
+#else
+#define CAMRELOC_X86_KERNELS 0
+#endif
 
 namespace camreloc {
 namespace {
 
-// Per-point projection for one camera model; Distort() is the only model-dependent step.
-struct Projector {
-  const Camera& camera;
-  bool pinhole;
-  inline bool operator()(const Eigen::Vector3f& p, float* u, float* v) const {
+// A point that projects into the image, ready to draw: pixel (u, v), splat half-size r.
+struct ProjectedPoint {
+  int32_t u, v, r;
+  float z, intensity;
+  int32_t index;
+};
+
+// What every projection kernel needs of the view, in float.
+struct ProjectionParams {
+  float R[9], t[3];  // cam_from_map, row-major rotation
+  float fx, fy, cx, cy;
+  float min_z, max_z, max_u, max_v;
+  float splat_num, max_r;  // splat half-size r = min(max_r, splat_num / z + 0.5), truncated
+};
+
+ProjectionParams MakeParams(const RenderOptions& options, const Camera& camera,
+                            const Eigen::Isometry3f& cam_from_map) {
+  ProjectionParams q;
+  for (int i = 0; i < 3; ++i) {
+    for (int k = 0; k < 3; ++k) q.R[3 * i + k] = cam_from_map.linear()(i, k);
+    q.t[i] = cam_from_map.translation()(i);
+  }
+  q.fx = static_cast<float>(camera.fx);
+  q.fy = static_cast<float>(camera.fy);
+  q.cx = static_cast<float>(camera.cx);
+  q.cy = static_cast<float>(camera.cy);
+  q.min_z = static_cast<float>(options.min_depth_m);
+  q.max_z = static_cast<float>(options.max_depth_m);
+  q.max_u = camera.width - 0.5f;
+  q.max_v = camera.height - 0.5f;
+  q.splat_num = static_cast<float>(0.5 * camera.fx * options.surface_spacing_m);
+  q.max_r = static_cast<float>(options.max_splat_radius_px);
+  return q;
+}
+
+// The arithmetic every kernel does per point, in this order (so that all agree bit for bit; the
+// file is compiled with -ffp-contract=off), which is also the order of Eigen's R * q + t, so the
+// images are those of the earlier one-pass renderer: p_i = R_i0 x + (R_i1 y + R_i2 z) + t_i,
+// u = fx * x * (1 / z) + cx. Returns false for points outside the depth range or the image.
+inline bool InView(const ProjectionParams& q, float u, float v) {
+  return u >= -0.5f && v >= -0.5f && u < q.max_u && v < q.max_v;
+}
+inline ProjectedPoint Rounded(const ProjectionParams& q, float u, float v, float z, float i,
+                              int32_t index) {
+  return {static_cast<int32_t>(u + 0.5f),
+          static_cast<int32_t>(v + 0.5f),
+          static_cast<int32_t>(std::min(q.max_r, q.splat_num / z + 0.5f)),
+          z,
+          i,
+          index};
+}
+inline Eigen::Vector3f Transform(const ProjectionParams& q, const Eigen::Vector3f& m) {
+  return {q.R[0] * m.x() + (q.R[1] * m.y() + q.R[2] * m.z()) + q.t[0],
+          q.R[3] * m.x() + (q.R[4] * m.y() + q.R[5] * m.z()) + q.t[1],
+          q.R[6] * m.x() + (q.R[7] * m.y() + q.R[8] * m.z()) + q.t[2]};
+}
+
+// Scalar projection of points [begin, end) of `cloud`, any camera model; writes like ProjectCloud.
+void ProjectScalar(const ProjectionParams& q, const Camera& camera, const PointCloud& cloud,
+                   std::size_t begin, std::size_t end, std::size_t offset, ProjectedPoint** out) {
+  const bool pinhole = camera.model == CameraModel::kPinhole;
+  for (std::size_t j = begin; j < end; ++j) {
+    const Eigen::Vector3f p = Transform(q, cloud.points[j]);
+    if (!(p.z() > q.min_z && p.z() < q.max_z)) continue;
+    float u, v;
     if (pinhole) {
       const float inv_z = 1.0f / p.z();
-      *u = static_cast<float>(camera.fx) * p.x() * inv_z + static_cast<float>(camera.cx);
-      *v = static_cast<float>(camera.fy) * p.y() * inv_z + static_cast<float>(camera.cy);
-      return true;
+      u = q.fx * p.x() * inv_z + q.cx;
+      v = q.fy * p.y() * inv_z + q.cy;
+    } else {
+      Eigen::Vector2d uv;
+      if (!camera.Project(p.cast<double>(), &uv)) continue;
+      u = static_cast<float>(uv.x());
+      v = static_cast<float>(uv.y());
+      if (!std::isfinite(u) || !std::isfinite(v)) continue;
     }
-    Eigen::Vector2d uv;
-    if (!camera.Project(p.cast<double>(), &uv)) return false;
-    *u = static_cast<float>(uv.x());
-    *v = static_cast<float>(uv.y());
-    return std::isfinite(*u) && std::isfinite(*v);
+    if (!InView(q, u, v)) continue;
+    *(*out)++ = Rounded(q, u, v, p.z(), cloud.intensity[j], static_cast<int32_t>(offset + j));
   }
-};
+}
+
+#if CAMRELOC_X86_KERNELS
+// Pinhole projection, 8 points per step. Points are stored x y z x y z ...: three loads, blends
+// and one permute per coordinate give x0..x7, y0..y7, z0..z7. Returns the first point not done.
+__attribute__((target("avx2"))) std::size_t ProjectPinholeAvx2(const ProjectionParams& q,
+                                                               const PointCloud& cloud,
+                                                               std::size_t offset,
+                                                               ProjectedPoint** out) {
+  const std::size_t n = cloud.size() / 8 * 8;
+  const float* xyz = cloud.points.empty() ? nullptr : cloud.points[0].data();
+  const __m256i perm_x = _mm256_setr_epi32(0, 3, 6, 1, 4, 7, 2, 5);
+  const __m256i perm_y = _mm256_setr_epi32(1, 4, 7, 2, 5, 0, 3, 6);
+  const __m256i perm_z = _mm256_setr_epi32(2, 5, 0, 3, 6, 1, 4, 7);
+  __m256 R[9], t[3];
+  for (int k = 0; k < 9; ++k) R[k] = _mm256_set1_ps(q.R[k]);
+  for (int k = 0; k < 3; ++k) t[k] = _mm256_set1_ps(q.t[k]);
+  const __m256 fx = _mm256_set1_ps(q.fx), fy = _mm256_set1_ps(q.fy);
+  const __m256 cx = _mm256_set1_ps(q.cx), cy = _mm256_set1_ps(q.cy);
+  const __m256 min_z = _mm256_set1_ps(q.min_z), max_z = _mm256_set1_ps(q.max_z);
+  const __m256 max_u = _mm256_set1_ps(q.max_u), max_v = _mm256_set1_ps(q.max_v);
+  const __m256 lo = _mm256_set1_ps(-0.5f), one = _mm256_set1_ps(1.0f);
+  alignas(32) float us[8], vs[8], zs[8];
+  for (std::size_t j = 0; j < n; j += 8) {
+    const __m256 a = _mm256_loadu_ps(xyz + 3 * j);
+    const __m256 b = _mm256_loadu_ps(xyz + 3 * j + 8);
+    const __m256 c = _mm256_loadu_ps(xyz + 3 * j + 16);
+    const __m256 mx =
+        _mm256_permutevar8x32_ps(_mm256_blend_ps(_mm256_blend_ps(a, b, 0x92), c, 0x24), perm_x);
+    const __m256 my =
+        _mm256_permutevar8x32_ps(_mm256_blend_ps(_mm256_blend_ps(a, b, 0x24), c, 0x49), perm_y);
+    const __m256 mz =
+        _mm256_permutevar8x32_ps(_mm256_blend_ps(_mm256_blend_ps(a, b, 0x49), c, 0x92), perm_z);
+    __m256 p[3];
+    for (int i = 0; i < 3; ++i) {
+      p[i] = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(R[3 * i], mx),
+                                         _mm256_add_ps(_mm256_mul_ps(R[3 * i + 1], my),
+                                                       _mm256_mul_ps(R[3 * i + 2], mz))),
+                           t[i]);
+    }
+    const __m256 in_depth = _mm256_and_ps(_mm256_cmp_ps(p[2], min_z, _CMP_GT_OQ),
+                                          _mm256_cmp_ps(p[2], max_z, _CMP_LT_OQ));
+    if (_mm256_movemask_ps(in_depth) == 0) continue;
+    const __m256 inv_z = _mm256_div_ps(one, p[2]);
+    const __m256 u = _mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(fx, p[0]), inv_z), cx);
+    const __m256 v = _mm256_add_ps(_mm256_mul_ps(_mm256_mul_ps(fy, p[1]), inv_z), cy);
+    const __m256 in_image = _mm256_and_ps(
+        _mm256_and_ps(_mm256_cmp_ps(u, lo, _CMP_GE_OQ), _mm256_cmp_ps(v, lo, _CMP_GE_OQ)),
+        _mm256_and_ps(_mm256_cmp_ps(u, max_u, _CMP_LT_OQ), _mm256_cmp_ps(v, max_v, _CMP_LT_OQ)));
+    unsigned mask = static_cast<unsigned>(_mm256_movemask_ps(_mm256_and_ps(in_depth, in_image)));
+    if (mask == 0) continue;
+    _mm256_store_ps(us, u);
+    _mm256_store_ps(vs, v);
+    _mm256_store_ps(zs, p[2]);
+    for (; mask != 0; mask &= mask - 1) {
+      const int k = __builtin_ctz(mask);
+      *(*out)++ = Rounded(q, us[k], vs[k], zs[k], cloud.intensity[j + k],
+                          static_cast<int32_t>(offset + j + k));
+    }
+  }
+  return n;
+}
+
+// The same, 16 points per step: two-source permutes gather each coordinate from the three loads.
+__attribute__((target("avx512f"))) std::size_t ProjectPinholeAvx512(const ProjectionParams& q,
+                                                                    const PointCloud& cloud,
+                                                                    std::size_t offset,
+                                                                    ProjectedPoint** out) {
+  const std::size_t n = cloud.size() / 16 * 16;
+  const float* xyz = cloud.points.empty() ? nullptr : cloud.points[0].data();
+  // Coordinate c of point k is element 3k + c of a|b|c (48 floats). The first permute takes the
+  // elements below 32 from a|b, the second the rest from c (indices >= 16 pick the second source).
+  __m512i first[3], second[3];
+  for (int coord = 0; coord < 3; ++coord) {
+    alignas(64) int32_t f[16], s2[16];
+    for (int k = 0; k < 16; ++k) {
+      const int e = 3 * k + coord;
+      f[k] = e < 32 ? e : 0;
+      s2[k] = e < 32 ? k : 16 + (e - 32);
+    }
+    first[coord] = _mm512_load_si512(f);
+    second[coord] = _mm512_load_si512(s2);
+  }
+  __m512 R[9], t[3];
+  for (int k = 0; k < 9; ++k) R[k] = _mm512_set1_ps(q.R[k]);
+  for (int k = 0; k < 3; ++k) t[k] = _mm512_set1_ps(q.t[k]);
+  const __m512 fx = _mm512_set1_ps(q.fx), fy = _mm512_set1_ps(q.fy);
+  const __m512 cx = _mm512_set1_ps(q.cx), cy = _mm512_set1_ps(q.cy);
+  const __m512 min_z = _mm512_set1_ps(q.min_z), max_z = _mm512_set1_ps(q.max_z);
+  const __m512 max_u = _mm512_set1_ps(q.max_u), max_v = _mm512_set1_ps(q.max_v);
+  const __m512 lo = _mm512_set1_ps(-0.5f), one = _mm512_set1_ps(1.0f);
+  alignas(64) float us[16], vs[16], zs[16];
+  for (std::size_t j = 0; j < n; j += 16) {
+    const __m512 a = _mm512_loadu_ps(xyz + 3 * j);
+    const __m512 b = _mm512_loadu_ps(xyz + 3 * j + 16);
+    const __m512 c = _mm512_loadu_ps(xyz + 3 * j + 32);
+    __m512 m[3];
+    for (int coord = 0; coord < 3; ++coord) {
+      m[coord] =
+          _mm512_permutex2var_ps(_mm512_permutex2var_ps(a, first[coord], b), second[coord], c);
+    }
+    __m512 p[3];
+    for (int i = 0; i < 3; ++i) {
+      p[i] = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(R[3 * i], m[0]),
+                                         _mm512_add_ps(_mm512_mul_ps(R[3 * i + 1], m[1]),
+                                                       _mm512_mul_ps(R[3 * i + 2], m[2]))),
+                           t[i]);
+    }
+    const __mmask16 in_depth =
+        _mm512_cmp_ps_mask(p[2], min_z, _CMP_GT_OQ) & _mm512_cmp_ps_mask(p[2], max_z, _CMP_LT_OQ);
+    if (in_depth == 0) continue;
+    const __m512 inv_z = _mm512_div_ps(one, p[2]);
+    const __m512 u = _mm512_add_ps(_mm512_mul_ps(_mm512_mul_ps(fx, p[0]), inv_z), cx);
+    const __m512 v = _mm512_add_ps(_mm512_mul_ps(_mm512_mul_ps(fy, p[1]), inv_z), cy);
+    unsigned mask =
+        in_depth & _mm512_cmp_ps_mask(u, lo, _CMP_GE_OQ) & _mm512_cmp_ps_mask(v, lo, _CMP_GE_OQ) &
+        _mm512_cmp_ps_mask(u, max_u, _CMP_LT_OQ) & _mm512_cmp_ps_mask(v, max_v, _CMP_LT_OQ);
+    if (mask == 0) continue;
+    _mm512_store_ps(us, u);
+    _mm512_store_ps(vs, v);
+    _mm512_store_ps(zs, p[2]);
+    for (; mask != 0; mask &= mask - 1) {
+      const int k = __builtin_ctz(mask);
+      *(*out)++ = Rounded(q, us[k], vs[k], zs[k], cloud.intensity[j + k],
+                          static_cast<int32_t>(offset + j + k));
+    }
+  }
+  return n;
+}
+#endif  // CAMRELOC_X86_KERNELS
+
+RenderKernel Resolve(RenderKernel kernel);
+
+// Projects the in-view points of `cloud` (in order) to *out onwards and advances *out past them.
+void ProjectCloud(RenderKernel kernel, const ProjectionParams& q, const Camera& camera,
+                  const PointCloud& cloud, std::size_t offset, ProjectedPoint** out) {
+  std::size_t done = 0;
+#if CAMRELOC_X86_KERNELS
+  if (camera.model == CameraModel::kPinhole) {
+    switch (Resolve(kernel)) {
+      case RenderKernel::kAvx512:
+        done = ProjectPinholeAvx512(q, cloud, offset, out);
+        break;
+      case RenderKernel::kAvx2:
+        done = ProjectPinholeAvx2(q, cloud, offset, out);
+        break;
+      default:
+        break;
+    }
+  }
+#endif
+  ProjectScalar(q, camera, cloud, done, cloud.size(), offset, out);
+}
 
 // Frame buffers of one view, written in place. depth == 0 marks an empty pixel.
 //
@@ -44,67 +266,263 @@ struct Target {
     std::memcpy(&b, &f, sizeof(b));
     return b;
   }
-  inline void Write(int pixel, float z, float i, int32_t idx) {
-    if (Bits(depth[pixel]) - 1u >= Bits(z)) {
-      depth[pixel] = z;
-      intensity[pixel] = i;
-      index[pixel] = idx;
+  inline void Write(const ProjectedPoint& p) {
+    const int pixel = p.v * width + p.u;
+    if (Bits(depth[pixel]) - 1u >= Bits(p.z)) {
+      depth[pixel] = p.z;
+      intensity[pixel] = p.intensity;
+      index[pixel] = p.index;
     }
   }
-  // A square splat. Skipped when its centre already shows a point of the same surface (depth within
-  // kSameSurface) or a nearer one: that surface was splatted already, or it hides this point. This
-  // keeps dense clouds from re-painting the same pixels many times; every pixel still shows the
-  // nearest of the splats drawn over it.
+  // The clipped square [u0, u1] x [v0, v1] of a splat (r > 0), or false to skip it: its centre
+  // already shows a point of the same surface (depth within kSameSurface) or a nearer one, so that
+  // surface was splatted already or hides this point. This keeps dense clouds from re-painting the
+  // same pixels many times; every pixel still shows the nearest of the splats drawn over it.
   static constexpr float kSameSurface = 1.02f;
-  inline void Splat(int u, int v, int r, float z, float i, int32_t idx) {
-    const float d = depth[v * width + u];
-    if (d != 0.0f && d <= z * kSameSurface) return;
-    const int v0 = std::max(v - r, 0), v1 = std::min(v + r, height - 1);
-    const int u0 = std::max(u - r, 0), u1 = std::min(u + r, width - 1);
-    const uint32_t z_bits = Bits(z);
-    for (int y = v0; y <= v1; ++y) {
-      float* __restrict drow = depth + y * width;
-      float* __restrict irow = intensity + y * width;
-      int32_t* __restrict xrow = index + y * width;
-      for (int x = u0; x <= u1; ++x) {
-        const bool nearer = Bits(drow[x]) - 1u >= z_bits;
-        drow[x] = nearer ? z : drow[x];
-        irow[x] = nearer ? i : irow[x];
-        xrow[x] = nearer ? idx : xrow[x];
-      }
-    }
+  inline bool SplatBox(const ProjectedPoint& p, int* u0, int* u1, int* v0, int* v1) const {
+    const float d = depth[p.v * width + p.u];
+    if (d != 0.0f && d <= p.z * kSameSurface) return false;
+    *v0 = std::max(p.v - p.r, 0);
+    *v1 = std::min(p.v + p.r, height - 1);
+    *u0 = std::max(p.u - p.r, 0);
+    *u1 = std::min(p.u + p.r, width - 1);
+    return true;
   }
 };
 
-std::size_t RenderCloud(const RenderOptions& options, const Projector& project,
-                        const Eigen::Isometry3f& cam_from_map, const PointCloud& cloud,
-                        std::size_t offset, Target* target) {
-  const Eigen::Matrix3f R = cam_from_map.linear();
-  const Eigen::Vector3f t = cam_from_map.translation();
-  const float min_z = static_cast<float>(options.min_depth_m);
-  const float max_z = static_cast<float>(options.max_depth_m);
-  const float splat_num = static_cast<float>(0.5 * project.camera.fx * options.surface_spacing_m);
-  const int max_r = options.max_splat_radius_px;
-  const float max_u = target->width - 0.5f, max_v = target->height - 0.5f;
-  std::size_t in_view = 0;
-  const std::size_t n = cloud.size();
-  for (std::size_t j = 0; j < n; ++j) {
-    const Eigen::Vector3f p = R * cloud.points[j] + t;
-    if (!(p.z() > min_z && p.z() < max_z)) continue;
-    float u, v;
-    if (!project(p, &u, &v)) continue;
-    if (!(u >= -0.5f && v >= -0.5f && u < max_u && v < max_v)) continue;
-    ++in_view;
-    const int iu = static_cast<int>(u + 0.5f), iv = static_cast<int>(v + 0.5f);
-    const int r = std::min(max_r, static_cast<int>(splat_num / p.z() + 0.5f));
-    const int32_t idx = static_cast<int32_t>(offset + j);
-    if (r == 0) {
-      target->Write(iv * target->width + iu, p.z(), cloud.intensity[j], idx);
-    } else {
-      target->Splat(iu, iv, r, p.z(), cloud.intensity[j], idx);
+void DrawScalar(const ProjectedPoint* begin, const ProjectedPoint* end, Target* t) {
+  for (const ProjectedPoint* it = begin; it != end; ++it) {
+    const ProjectedPoint& p = *it;
+    int u0, u1, v0, v1;
+    if (p.r == 0) {
+      t->Write(p);
+    } else if (t->SplatBox(p, &u0, &u1, &v0, &v1)) {
+      const uint32_t z_bits = Target::Bits(p.z);
+      for (int y = v0; y <= v1; ++y) {
+        float* __restrict drow = t->depth + y * t->width;
+        float* __restrict irow = t->intensity + y * t->width;
+        int32_t* __restrict xrow = t->index + y * t->width;
+        for (int x = u0; x <= u1; ++x) {
+          const bool nearer = Target::Bits(drow[x]) - 1u >= z_bits;
+          drow[x] = nearer ? p.z : drow[x];
+          irow[x] = nearer ? p.intensity : irow[x];
+          xrow[x] = nearer ? p.index : xrow[x];
+        }
+      }
     }
   }
-  return in_view;
+}
+
+#if CAMRELOC_X86_KERNELS
+// 8 pixels of a splat row per step. Lanes past the splat's right edge are loaded and stored back
+// unchanged (so they must lie inside the buffer: the last 7 pixels of the image take the scalar
+// path). Unsigned `a >= b` is the signed `!(b > a)` after flipping the sign bits.
+__attribute__((target("avx2"))) void DrawAvx2(const ProjectedPoint* begin,
+                                              const ProjectedPoint* end, Target* t) {
+  const std::size_t pixels = static_cast<std::size_t>(t->width) * t->height;
+  const __m256i sign = _mm256_set1_epi32(INT32_MIN);
+  const __m256i one = _mm256_set1_epi32(1);
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  for (const ProjectedPoint* it = begin; it != end; ++it) {
+    const ProjectedPoint& p = *it;
+    int u0, u1, v0, v1;
+    if (p.r == 0) {
+      t->Write(p);
+      continue;
+    }
+    if (!t->SplatBox(p, &u0, &u1, &v0, &v1)) continue;
+    const __m256i z_flipped =
+        _mm256_xor_si256(_mm256_set1_epi32(static_cast<int32_t>(Target::Bits(p.z))), sign);
+    const __m256 vz = _mm256_set1_ps(p.z), vi = _mm256_set1_ps(p.intensity);
+    const __m256i vidx = _mm256_set1_epi32(p.index);
+    for (int y = v0; y <= v1; ++y) {
+      const std::size_t row = static_cast<std::size_t>(y) * t->width;
+      for (int x = u0; x <= u1; x += 8) {
+        if (row + x + 8 > pixels) {  // scalar tail at the very end of the buffer
+          for (int k = x; k <= u1; ++k) {
+            const std::size_t i = row + k;
+            if (Target::Bits(t->depth[i]) - 1u >= Target::Bits(p.z)) {
+              t->depth[i] = p.z;
+              t->intensity[i] = p.intensity;
+              t->index[i] = p.index;
+            }
+          }
+          break;
+        }
+        float* d = t->depth + row + x;
+        float* in = t->intensity + row + x;
+        int32_t* ix = t->index + row + x;
+        const __m256i old = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(d));
+        const __m256i old_flipped = _mm256_xor_si256(_mm256_sub_epi32(old, one), sign);
+        const __m256i inside = _mm256_cmpgt_epi32(_mm256_set1_epi32(u1 - x + 1), lane);
+        const __m256i nearer =
+            _mm256_andnot_si256(_mm256_cmpgt_epi32(z_flipped, old_flipped), inside);
+        const __m256 m = _mm256_castsi256_ps(nearer);
+        _mm256_storeu_ps(d, _mm256_blendv_ps(_mm256_castsi256_ps(old), vz, m));
+        _mm256_storeu_ps(in, _mm256_blendv_ps(_mm256_loadu_ps(in), vi, m));
+        _mm256_storeu_si256(
+            reinterpret_cast<__m256i*>(ix),
+            _mm256_castps_si256(_mm256_blendv_ps(
+                _mm256_castsi256_ps(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(ix))),
+                _mm256_castsi256_ps(vidx), m)));
+      }
+    }
+  }
+}
+
+// One splat, 16 pixels of a row per step, with masked loads and stores (nothing outside the splat
+// is touched).
+__attribute__((target("avx512f"))) inline void DrawOneAvx512(const ProjectedPoint& p, int u0,
+                                                             int u1, int v0, int v1, Target* t) {
+  const __m512i one = _mm512_set1_epi32(1);
+  const __m512i z_bits = _mm512_set1_epi32(static_cast<int32_t>(Target::Bits(p.z)));
+  const __m512 vz = _mm512_set1_ps(p.z), vi = _mm512_set1_ps(p.intensity);
+  const __m512i vidx = _mm512_set1_epi32(p.index);
+  for (int y = v0; y <= v1; ++y) {
+    float* drow = t->depth + static_cast<std::size_t>(y) * t->width;
+    float* irow = t->intensity + static_cast<std::size_t>(y) * t->width;
+    int32_t* xrow = t->index + static_cast<std::size_t>(y) * t->width;
+    for (int x = u0; x <= u1; x += 16) {
+      const int n = std::min(16, u1 - x + 1);
+      const __mmask16 in_splat = static_cast<__mmask16>((1u << n) - 1u);
+      const __m512i old = _mm512_maskz_loadu_epi32(in_splat, drow + x);
+      const __mmask16 nearer =
+          _mm512_mask_cmp_epu32_mask(in_splat, _mm512_sub_epi32(old, one), z_bits, _MM_CMPINT_NLT);
+      _mm512_mask_storeu_ps(drow + x, nearer, vz);
+      _mm512_mask_storeu_ps(irow + x, nearer, vi);
+      _mm512_mask_storeu_epi32(xrow + x, nearer, vidx);
+    }
+  }
+}
+
+// Bits lo..hi (inclusive, hi - lo < 32) set.
+inline uint32_t BitRange(int lo, int hi) {
+  const int n = hi - lo + 1;
+  return (n >= 32 ? ~0u : (1u << n) - 1u) << lo;
+}
+
+// Consecutive splats of a scan ring usually share their rows (same v and r) and overlap. A run of
+// up to kMaxRun such splats whose union spans at most 32 columns is drawn at once, exactly as
+// drawing its splats one by one would:
+// - SplatBox's centre test is decided first, splat by splat, on the centre row as the earlier
+//   splats of the run leave it (in registers).
+// - Every row of the run sees the same splats over the same columns. Applied in order to a pixel
+//   of depth D, they leave min(D, C) (ties to the splat), where C is what they leave on an empty
+//   pixel: one z-test against that composite row C per pixel gives the same images.
+__attribute__((target("avx512f"))) void DrawAvx512(const ProjectedPoint* begin,
+                                                   const ProjectedPoint* end, Target* t) {
+  constexpr int kWindow = 32, kMaxRun = 32;
+  const __m512i one = _mm512_set1_epi32(1);
+  const int w = t->width, h = t->height;
+  const ProjectedPoint* it = begin;
+  while (it != end) {
+    const ProjectedPoint& p = *it;
+    if (p.r == 0) {
+      t->Write(p);
+      ++it;
+      continue;
+    }
+    const int v0 = std::max(p.v - p.r, 0), v1 = std::min(p.v + p.r, h - 1);
+    int x0 = std::max(p.u - p.r, 0), x1 = std::min(p.u + p.r, w - 1);
+    if (x1 - x0 + 1 > kWindow) {  // wider than the window (r > 15): one by one
+      int u0, u1, sv0, sv1;
+      if (t->SplatBox(p, &u0, &u1, &sv0, &sv1)) DrawOneAvx512(p, u0, u1, sv0, sv1, t);
+      ++it;
+      continue;
+    }
+    const ProjectedPoint* run_end = it + 1;
+    while (run_end != end && run_end - it < kMaxRun && run_end->r == p.r && run_end->v == p.v) {
+      const int nx0 = std::min(x0, std::max(run_end->u - p.r, 0));
+      const int nx1 = std::max(x1, std::min(run_end->u + p.r, w - 1));
+      if (nx1 - nx0 + 1 > kWindow) break;
+      x0 = nx0;
+      x1 = nx1;
+      ++run_end;
+    }
+    const uint32_t window = BitRange(0, x1 - x0);
+    // Centre row (from the image) and composite row (from empty), low and high 16 columns.
+    const float* centre = t->depth + static_cast<std::size_t>(p.v) * w + x0;
+    __m512i c_lo = _mm512_maskz_loadu_epi32(static_cast<__mmask16>(window), centre);
+    __m512i c_hi = _mm512_maskz_loadu_epi32(static_cast<__mmask16>(window >> 16), centre + 16);
+    __m512i d_lo = _mm512_setzero_si512(), d_hi = d_lo, i_lo = d_lo, i_hi = d_lo;
+    __m512i x_lo = d_lo, x_hi = d_lo;
+    uint32_t covered = 0;
+    for (const ProjectedPoint* q = it; q != run_end; ++q) {
+      const int c = q->u - x0;
+      const int32_t centre_bits = _mm512_cvtsi512_si32(
+          _mm512_permutexvar_epi32(_mm512_set1_epi32(c & 15), c < 16 ? c_lo : c_hi));
+      float d;
+      std::memcpy(&d, &centre_bits, sizeof(d));
+      if (d != 0.0f && d <= q->z * Target::kSameSurface) continue;
+      const uint32_t m = BitRange(std::max(q->u - q->r, 0) - x0, std::min(q->u + q->r, w - 1) - x0);
+      covered |= m;
+      const __mmask16 m_lo = static_cast<__mmask16>(m), m_hi = static_cast<__mmask16>(m >> 16);
+      const __m512i z = _mm512_set1_epi32(static_cast<int32_t>(Target::Bits(q->z)));
+      const __m512i i = _mm512_set1_epi32(static_cast<int32_t>(Target::Bits(q->intensity)));
+      const __m512i x = _mm512_set1_epi32(q->index);
+      c_lo = _mm512_mask_mov_epi32(
+          c_lo, _mm512_mask_cmp_epu32_mask(m_lo, _mm512_sub_epi32(c_lo, one), z, _MM_CMPINT_NLT),
+          z);
+      c_hi = _mm512_mask_mov_epi32(
+          c_hi, _mm512_mask_cmp_epu32_mask(m_hi, _mm512_sub_epi32(c_hi, one), z, _MM_CMPINT_NLT),
+          z);
+      const __mmask16 n_lo =
+          _mm512_mask_cmp_epu32_mask(m_lo, _mm512_sub_epi32(d_lo, one), z, _MM_CMPINT_NLT);
+      const __mmask16 n_hi =
+          _mm512_mask_cmp_epu32_mask(m_hi, _mm512_sub_epi32(d_hi, one), z, _MM_CMPINT_NLT);
+      d_lo = _mm512_mask_mov_epi32(d_lo, n_lo, z);
+      i_lo = _mm512_mask_mov_epi32(i_lo, n_lo, i);
+      x_lo = _mm512_mask_mov_epi32(x_lo, n_lo, x);
+      d_hi = _mm512_mask_mov_epi32(d_hi, n_hi, z);
+      i_hi = _mm512_mask_mov_epi32(i_hi, n_hi, i);
+      x_hi = _mm512_mask_mov_epi32(x_hi, n_hi, x);
+    }
+    const __mmask16 cov_lo = static_cast<__mmask16>(covered);
+    const __mmask16 cov_hi = static_cast<__mmask16>(covered >> 16);
+    for (int y = v0; covered != 0 && y <= v1; ++y) {
+      const std::size_t row = static_cast<std::size_t>(y) * w + x0;
+      int32_t* d = reinterpret_cast<int32_t*>(t->depth + row);
+      int32_t* in = reinterpret_cast<int32_t*>(t->intensity + row);
+      int32_t* ix = t->index + row;
+      const __mmask16 n_lo = _mm512_mask_cmp_epu32_mask(
+          cov_lo, _mm512_sub_epi32(_mm512_maskz_loadu_epi32(cov_lo, d), one), d_lo, _MM_CMPINT_NLT);
+      _mm512_mask_storeu_epi32(d, n_lo, d_lo);
+      _mm512_mask_storeu_epi32(in, n_lo, i_lo);
+      _mm512_mask_storeu_epi32(ix, n_lo, x_lo);
+      if (cov_hi == 0) continue;
+      const __mmask16 n_hi = _mm512_mask_cmp_epu32_mask(
+          cov_hi, _mm512_sub_epi32(_mm512_maskz_loadu_epi32(cov_hi, d + 16), one), d_hi,
+          _MM_CMPINT_NLT);
+      _mm512_mask_storeu_epi32(d + 16, n_hi, d_hi);
+      _mm512_mask_storeu_epi32(in + 16, n_hi, i_hi);
+      _mm512_mask_storeu_epi32(ix + 16, n_hi, x_hi);
+    }
+    it = run_end;
+  }
+}
+#endif  // CAMRELOC_X86_KERNELS
+
+RenderKernel Resolve(RenderKernel kernel) {
+  if (kernel != RenderKernel::kAuto) return kernel;
+  if (RenderKernelSupported(RenderKernel::kAvx512)) return RenderKernel::kAvx512;
+  if (RenderKernelSupported(RenderKernel::kAvx2)) return RenderKernel::kAvx2;
+  return RenderKernel::kScalar;
+}
+
+void Draw(RenderKernel kernel, const ProjectedPoint* begin, const ProjectedPoint* end,
+          Target* target) {
+  switch (Resolve(kernel)) {
+#if CAMRELOC_X86_KERNELS
+    case RenderKernel::kAvx512:
+      DrawAvx512(begin, end, target);
+      return;
+    case RenderKernel::kAvx2:
+      DrawAvx2(begin, end, target);
+      return;
+#endif
+    default:
+      DrawScalar(begin, end, target);
+  }
 }
 
 // Nearest measured pixel to (u, v) within max_dist_px by a square-ring search; -1 if none.
@@ -147,6 +565,40 @@ void RenderOptions::Check() const {
   if (!(max_fill_distance_px >= 0.0)) {
     throw std::invalid_argument("RenderOptions.max_fill_distance_px must be >= 0");
   }
+  if (!RenderKernelSupported(kernel)) {
+    throw std::invalid_argument(std::string("RenderOptions.kernel: ") + RenderKernelName(kernel) +
+                                " is not supported by this CPU or build");
+  }
+}
+
+bool RenderKernelSupported(RenderKernel kernel) {
+  switch (kernel) {
+    case RenderKernel::kAuto:
+    case RenderKernel::kScalar:
+      return true;
+#if CAMRELOC_X86_KERNELS
+    case RenderKernel::kAvx2:
+      return __builtin_cpu_supports("avx2");
+    case RenderKernel::kAvx512:
+      return __builtin_cpu_supports("avx512f");
+#endif
+    default:
+      return false;
+  }
+}
+
+const char* RenderKernelName(RenderKernel kernel) {
+  switch (kernel) {
+    case RenderKernel::kAuto:
+      return "auto";
+    case RenderKernel::kScalar:
+      return "scalar";
+    case RenderKernel::kAvx2:
+      return "avx2";
+    case RenderKernel::kAvx512:
+      return "avx512";
+  }
+  return "unknown";
 }
 
 void Render(const RenderOptions& options, const Camera& camera,
@@ -164,25 +616,33 @@ void Render(const RenderOptions& options, const Camera& camera,
   view->depth.create(camera.height, camera.width, CV_32F);
   view->intensity.create(camera.height, camera.width, CV_32F);
   view->index.create(camera.height, camera.width, CV_32S);
-  view->depth.setTo(0.0f);
-  view->intensity.setTo(0.0f);
-  view->index.setTo(-1);
-  Target target{view->depth.ptr<float>(), view->intensity.ptr<float>(), view->index.ptr<int32_t>(),
-                camera.width, camera.height};
-  const Projector project{camera, camera.model == CameraModel::kPinhole};
-  const Eigen::Isometry3f cam_from_map_f = cam_from_map.cast<float>();
+  // Plain memsets (create() allocates continuous images): 0.0f is all zero bits, -1 all one bits.
+  const std::size_t pixels = static_cast<std::size_t>(camera.width) * camera.height;
+  std::memset(view->depth.data, 0, pixels * sizeof(float));
+  std::memset(view->intensity.data, 0, pixels * sizeof(float));
+  std::memset(view->index.data, 0xFF, pixels * sizeof(int32_t));
+  const ProjectionParams params = MakeParams(options, camera, cam_from_map.cast<float>());
+  // Project everything first, then draw: the drawing loop is then free of projection branches and
+  // runs on the widest kernel. The scratch list is kept per thread across renders.
+  thread_local std::vector<ProjectedPoint> projected;
+  std::size_t total = 0;
+  for (const auto& cloud : clouds) total += cloud ? cloud->size() : 0;
+  if (projected.size() < total) projected.resize(total);
+  ProjectedPoint* end = projected.data();
   std::size_t offset = 0;
-  view->num_points_in_view = 0;
   for (const auto& cloud : clouds) {
     if (!cloud) throw std::invalid_argument("Render: null cloud");
     if (offset + cloud->size() > static_cast<std::size_t>(INT32_MAX)) {
       throw std::invalid_argument("Render: more than 2^31 points in one view");
     }
     view->cloud_offsets.push_back(offset);
-    view->num_points_in_view +=
-        RenderCloud(options, project, cam_from_map_f, *cloud, offset, &target);
+    ProjectCloud(options.kernel, params, camera, *cloud, offset, &end);
     offset += cloud->size();
   }
+  view->num_points_in_view = static_cast<std::size_t>(end - projected.data());
+  Target target{view->depth.ptr<float>(), view->intensity.ptr<float>(), view->index.ptr<int32_t>(),
+                camera.width, camera.height};
+  Draw(options.kernel, projected.data(), end, &target);
   if (options.fill_holes) {
     FillHoles(options, view);
   } else {

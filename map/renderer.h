@@ -12,6 +12,12 @@
 
 namespace camreloc {
 
+// Instruction set of the splat loop. All kernels give bit-identical images; kAuto picks the widest
+// this CPU supports (the others exist for tests and benchmarks).
+enum class RenderKernel { kAuto, kScalar, kAvx2, kAvx512 };
+bool RenderKernelSupported(RenderKernel kernel);  // kAuto and kScalar always are
+const char* RenderKernelName(RenderKernel kernel);
+
 struct RenderOptions {
   double min_depth_m = 0.5;
   double max_depth_m = 150.0;
@@ -25,6 +31,7 @@ struct RenderOptions {
   // than max_fill_distance_px from any measured pixel stay empty.
   bool fill_holes = true;
   double max_fill_distance_px = 50.0;
+  RenderKernel kernel = RenderKernel::kAuto;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
 

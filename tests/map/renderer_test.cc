@@ -4,6 +4,8 @@
 
 #include <random>
 
+#include "test_support.h"
+
 namespace camreloc {
 namespace {
 
@@ -177,6 +179,88 @@ TEST(Renderer, DistortedCameraMatchesCameraProject) {
   }
 }
 
+// A spinning-LiDAR scan stored ring by ring (as real scans are), in the camera frame (z forward,
+// y down): the ground 1.7 m below and walls 6 m to either side, with range noise.
+std::shared_ptr<PointCloud> RingScan(int beams, int azimuths, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<float> unit(0.0f, 1.0f);
+  auto cloud = std::make_shared<PointCloud>();
+  for (int b = 0; b < beams; ++b) {
+    const float elev = (2.0f - 26.0f * b / (beams - 1)) * static_cast<float>(M_PI) / 180.0f;
+    for (int a = 0; a < azimuths; ++a) {
+      const float az = (-50.0f + 100.0f * a / azimuths) * static_cast<float>(M_PI) / 180.0f;
+      const Eigen::Vector3f ray(std::cos(elev) * std::sin(az), -std::sin(elev),
+                                std::cos(elev) * std::cos(az));
+      float t = 60.0f / ray.z();
+      if (ray.y() > 0.0f) t = std::min(t, 1.7f / ray.y());
+      if (std::abs(ray.x()) > 1e-6f) t = std::min(t, 6.0f / std::abs(ray.x()));
+      cloud->Add(ray * t * (1.0f + 0.004f * (unit(rng) - 0.5f)), unit(rng));
+    }
+  }
+  return cloud;
+}
+
+TEST(Renderer, EveryKernelGivesTheScalarImages) {
+  std::vector<RenderKernel> simd;
+  for (RenderKernel k : {RenderKernel::kAvx2, RenderKernel::kAvx512}) {
+    if (RenderKernelSupported(k)) simd.push_back(k);
+  }
+  if (simd.empty()) GTEST_SKIP() << "this CPU runs only the scalar kernel";
+  const Camera kitti = test::KittiCamera().Scaled(0.5);
+  Camera distorted = kitti;
+  distorted.model = CameraModel::kRadTan;
+  distorted.dist = {-0.3, 0.1, 0.001, -0.001};
+  // Ring-ordered scans (runs of splats sharing rows), a shuffled copy (no runs), a cloud whose size
+  // is no multiple of 16 with a NaN point, and an empty cloud.
+  const auto rings = RingScan(32, 700, 1);
+  auto shuffled = std::make_shared<PointCloud>(*rings);
+  std::mt19937_64 rng(2);
+  for (std::size_t i = shuffled->size() - 1; i > 0; --i) {
+    const std::size_t j = std::uniform_int_distribution<std::size_t>(0, i)(rng);
+    std::swap(shuffled->points[i], shuffled->points[j]);
+    std::swap(shuffled->intensity[i], shuffled->intensity[j]);
+  }
+  auto odd = RingScan(5, 99, 3);
+  odd->points[17] = Eigen::Vector3f(std::nanf(""), 0.0f, 5.0f);
+  const auto empty = std::make_shared<PointCloud>();
+  const std::vector<std::vector<std::shared_ptr<const PointCloud>>> scenes = {
+      {rings}, {shuffled}, {odd, empty, rings}};
+  int compared = 0;
+  for (const auto& clouds : scenes) {
+    for (const Camera& camera : {kitti, distorted}) {
+      for (const double yaw : {0.0, 0.3}) {
+        Eigen::Isometry3d cam_from_map = Eigen::Isometry3d::Identity();
+        cam_from_map.linear() =
+            Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY()).toRotationMatrix() *
+            Eigen::AngleAxisd(0.05, Eigen::Vector3d::UnitX()).toRotationMatrix();
+        cam_from_map.translation() << 0.2, 0.1, -0.5;
+        // Default splats, and wide ones (r up to 20: wider than the SIMD run window).
+        for (const int max_r : {4, 20}) {
+          RenderOptions options;
+          options.max_splat_radius_px = max_r;
+          options.surface_spacing_m = max_r > 4 ? 0.4 : 0.1;
+          options.kernel = RenderKernel::kScalar;
+          const RenderedView want = Render(options, camera, cam_from_map, clouds);
+          ASSERT_GT(cv::countNonZero(want.index >= 0), 1000);
+          for (RenderKernel k : simd) {
+            options.kernel = k;
+            const RenderedView got = Render(options, camera, cam_from_map, clouds);
+            const std::string what = std::string(RenderKernelName(k)) + " yaw " +
+                                     std::to_string(yaw) + " max_r " + std::to_string(max_r);
+            EXPECT_EQ(cv::countNonZero(got.depth != want.depth), 0) << what;
+            EXPECT_EQ(cv::countNonZero(got.intensity != want.intensity), 0) << what;
+            EXPECT_EQ(cv::countNonZero(got.index != want.index), 0) << what;
+            EXPECT_EQ(cv::countNonZero(got.filled_index != want.filled_index), 0) << what;
+            EXPECT_EQ(got.num_points_in_view, want.num_points_in_view) << what;
+            ++compared;
+          }
+        }
+      }
+    }
+  }
+  EXPECT_EQ(compared, 24 * static_cast<int>(simd.size()));
+}
+
 TEST(Renderer, RejectsBadInput) {
   const auto cloud = CloudOf({{0.0f, 0.0f, 5.0f}}, {0.5f});
   RenderOptions o;
@@ -190,6 +274,11 @@ TEST(Renderer, RejectsBadInput) {
   Eigen::Isometry3d nan_pose = Eigen::Isometry3d::Identity();
   nan_pose(0, 3) = std::nan("");
   EXPECT_THROW(Render(RenderOptions{}, SmallCamera(), nan_pose, {cloud}), std::invalid_argument);
+  RenderOptions bad_kernel;
+  bad_kernel.kernel = static_cast<RenderKernel>(99);
+  EXPECT_THROW(Render(bad_kernel, SmallCamera(), Eigen::Isometry3d::Identity(), {cloud}),
+               std::invalid_argument);
+  EXPECT_TRUE(RenderKernelSupported(RenderKernel::kScalar));
 }
 
 TEST(Renderer, ColorizeAndOverlayKeepImageSize) {
