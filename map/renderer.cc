@@ -1,6 +1,7 @@
 #include "map/renderer.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <opencv2/imgproc.hpp>
@@ -22,6 +23,54 @@ struct ProjectedPoint {
   int32_t u, v, r;
   float z, intensity;
   int32_t index;
+};
+
+// The in-view points of a render, in cloud order, as a structure of arrays: the SIMD projections
+// append up to 16 at a time with full-width stores, hence the slack.
+class ProjectedPoints {
+ public:
+  static constexpr std::size_t kSlack = 16;
+  // Empties the list and makes room for n points (no allocation once it has been that large).
+  void Reset(std::size_t n) {
+    size_ = 0;
+    if (u.size() >= n + kSlack) return;
+    for (auto* a : {&u, &v, &r, &index}) a->resize(n + kSlack);
+    for (auto* a : {&z, &intensity}) a->resize(n + kSlack);
+  }
+  std::size_t size() const { return size_; }
+  ProjectedPoint operator[](std::size_t k) const {
+    return {u[k], v[k], r[k], z[k], intensity[k], index[k]};
+  }
+  void Push(const ProjectedPoint& p) {
+    u[size_] = p.u;
+    v[size_] = p.v;
+    r[size_] = p.r;
+    z[size_] = p.z;
+    intensity[size_] = p.intensity;
+    index[size_] = p.index;
+    ++size_;
+  }
+  // Raw read-only arrays: what the drawing loops use, so that the compiler need not reload the
+  // vectors' data pointers after every (may-alias) SIMD store into the images.
+  struct Arrays {
+    const int32_t *u, *v, *r, *index;
+    const float *z, *intensity;
+    std::size_t size;
+    ProjectedPoint operator[](std::size_t k) const {
+      return {u[k], v[k], r[k], z[k], intensity[k], index[k]};
+    }
+  };
+  Arrays arrays() const {
+    return {u.data(), v.data(), r.data(), index.data(), z.data(), intensity.data(), size_};
+  }
+  // The SIMD projections store at data() + size() onwards, then commit n of them.
+  void Commit(std::size_t n) { size_ += n; }
+
+  std::vector<int32_t> u, v, r, index;
+  std::vector<float> z, intensity;
+
+ private:
+  std::size_t size_ = 0;
 };
 
 // What every projection kernel needs of the view, in float.
@@ -76,7 +125,7 @@ inline Eigen::Vector3f Transform(const ProjectionParams& q, const Eigen::Vector3
 
 // Scalar projection of points [begin, end) of `cloud`, any camera model; writes like ProjectCloud.
 void ProjectScalar(const ProjectionParams& q, const Camera& camera, const PointCloud& cloud,
-                   std::size_t begin, std::size_t end, std::size_t offset, ProjectedPoint** out) {
+                   std::size_t begin, std::size_t end, std::size_t offset, ProjectedPoints* out) {
   const bool pinhole = camera.model == CameraModel::kPinhole;
   for (std::size_t j = begin; j < end; ++j) {
     const Eigen::Vector3f p = Transform(q, cloud.points[j]);
@@ -94,17 +143,32 @@ void ProjectScalar(const ProjectionParams& q, const Camera& camera, const PointC
       if (!std::isfinite(u) || !std::isfinite(v)) continue;
     }
     if (!InView(q, u, v)) continue;
-    *(*out)++ = Rounded(q, u, v, p.z(), cloud.intensity[j], static_cast<int32_t>(offset + j));
+    out->Push(Rounded(q, u, v, p.z(), cloud.intensity[j], static_cast<int32_t>(offset + j)));
   }
 }
 
 #if CAMRELOC_X86_KERNELS
+// GCC 12's AVX-512 headers start some intrinsics from _mm512_undefined_*() and then warn about it.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+// Stores the lanes that `pack` (AVX2) or `mask` (AVX-512) selects, in order, at dst (and whatever
+// follows them in the rest of the vector: the arrays have the slack for it).
+template <typename T>
+__attribute__((target("avx2"))) inline void StorePackedAvx2(T* dst, __m256i x, __m256i pack) {
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst), _mm256_permutevar8x32_epi32(x, pack));
+}
+template <typename T>
+__attribute__((target("avx512f"))) inline void StorePackedAvx512(T* dst, __mmask16 mask,
+                                                                 __m512i x) {
+  _mm512_storeu_si512(dst, _mm512_maskz_compress_epi32(mask, x));
+}
+
 // Pinhole projection, 8 points per step. Points are stored x y z x y z ...: three loads, blends
 // and one permute per coordinate give x0..x7, y0..y7, z0..z7. Returns the first point not done.
 __attribute__((target("avx2"))) std::size_t ProjectPinholeAvx2(const ProjectionParams& q,
                                                                const PointCloud& cloud,
                                                                std::size_t offset,
-                                                               ProjectedPoint** out) {
+                                                               ProjectedPoints* out) {
   const std::size_t n = cloud.size() / 8 * 8;
   const float* xyz = cloud.points.empty() ? nullptr : cloud.points[0].data();
   const __m256i perm_x = _mm256_setr_epi32(0, 3, 6, 1, 4, 7, 2, 5);
@@ -117,8 +181,20 @@ __attribute__((target("avx2"))) std::size_t ProjectPinholeAvx2(const ProjectionP
   const __m256 cx = _mm256_set1_ps(q.cx), cy = _mm256_set1_ps(q.cy);
   const __m256 min_z = _mm256_set1_ps(q.min_z), max_z = _mm256_set1_ps(q.max_z);
   const __m256 max_u = _mm256_set1_ps(q.max_u), max_v = _mm256_set1_ps(q.max_v);
-  const __m256 lo = _mm256_set1_ps(-0.5f), one = _mm256_set1_ps(1.0f);
-  alignas(32) float us[8], vs[8], zs[8];
+  const __m256 lo = _mm256_set1_ps(-0.5f), one = _mm256_set1_ps(1.0f), half = _mm256_set1_ps(0.5f);
+  const __m256 splat_num = _mm256_set1_ps(q.splat_num), max_r = _mm256_set1_ps(q.max_r);
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  // compress[m]: the lanes set in m, in order (then zeros).
+  static const std::array<std::array<uint8_t, 8>, 256> compress = [] {
+    std::array<std::array<uint8_t, 8>, 256> table{};
+    for (unsigned m = 0; m < 256; ++m) {
+      int n = 0;
+      for (uint8_t k = 0; k < 8; ++k) {
+        if (m & (1u << k)) table[m][n++] = k;
+      }
+    }
+    return table;
+  }();
   for (std::size_t j = 0; j < n; j += 8) {
     const __m256 a = _mm256_loadu_ps(xyz + 3 * j);
     const __m256 b = _mm256_loadu_ps(xyz + 3 * j + 8);
@@ -145,16 +221,26 @@ __attribute__((target("avx2"))) std::size_t ProjectPinholeAvx2(const ProjectionP
     const __m256 in_image = _mm256_and_ps(
         _mm256_and_ps(_mm256_cmp_ps(u, lo, _CMP_GE_OQ), _mm256_cmp_ps(v, lo, _CMP_GE_OQ)),
         _mm256_and_ps(_mm256_cmp_ps(u, max_u, _CMP_LT_OQ), _mm256_cmp_ps(v, max_v, _CMP_LT_OQ)));
-    unsigned mask = static_cast<unsigned>(_mm256_movemask_ps(_mm256_and_ps(in_depth, in_image)));
+    const unsigned mask =
+        static_cast<unsigned>(_mm256_movemask_ps(_mm256_and_ps(in_depth, in_image)));
     if (mask == 0) continue;
-    _mm256_store_ps(us, u);
-    _mm256_store_ps(vs, v);
-    _mm256_store_ps(zs, p[2]);
-    for (; mask != 0; mask &= mask - 1) {
-      const int k = __builtin_ctz(mask);
-      *(*out)++ = Rounded(q, us[k], vs[k], zs[k], cloud.intensity[j + k],
-                          static_cast<int32_t>(offset + j + k));
-    }
+    // Compress the in-view lanes to the front (one permute per array) and store all 8.
+    const __m256i pack = _mm256_cvtepu8_epi32(
+        _mm_loadl_epi64(reinterpret_cast<const __m128i*>(compress[mask].data())));
+    const std::size_t at = out->size();
+    StorePackedAvx2(out->u.data() + at, _mm256_cvttps_epi32(_mm256_add_ps(u, half)), pack);
+    StorePackedAvx2(out->v.data() + at, _mm256_cvttps_epi32(_mm256_add_ps(v, half)), pack);
+    StorePackedAvx2(out->r.data() + at,
+                    _mm256_cvttps_epi32(
+                        _mm256_min_ps(_mm256_add_ps(_mm256_div_ps(splat_num, p[2]), half), max_r)),
+                    pack);
+    StorePackedAvx2(out->z.data() + at, _mm256_castps_si256(p[2]), pack);
+    StorePackedAvx2(out->intensity.data() + at,
+                    _mm256_castps_si256(_mm256_loadu_ps(cloud.intensity.data() + j)), pack);
+    StorePackedAvx2(out->index.data() + at,
+                    _mm256_add_epi32(_mm256_set1_epi32(static_cast<int32_t>(offset + j)), lane),
+                    pack);
+    out->Commit(static_cast<std::size_t>(__builtin_popcount(mask)));
   }
   return n;
 }
@@ -163,7 +249,7 @@ __attribute__((target("avx2"))) std::size_t ProjectPinholeAvx2(const ProjectionP
 __attribute__((target("avx512f"))) std::size_t ProjectPinholeAvx512(const ProjectionParams& q,
                                                                     const PointCloud& cloud,
                                                                     std::size_t offset,
-                                                                    ProjectedPoint** out) {
+                                                                    ProjectedPoints* out) {
   const std::size_t n = cloud.size() / 16 * 16;
   const float* xyz = cloud.points.empty() ? nullptr : cloud.points[0].data();
   // Coordinate c of point k is element 3k + c of a|b|c (48 floats). The first permute takes the
@@ -186,8 +272,9 @@ __attribute__((target("avx512f"))) std::size_t ProjectPinholeAvx512(const Projec
   const __m512 cx = _mm512_set1_ps(q.cx), cy = _mm512_set1_ps(q.cy);
   const __m512 min_z = _mm512_set1_ps(q.min_z), max_z = _mm512_set1_ps(q.max_z);
   const __m512 max_u = _mm512_set1_ps(q.max_u), max_v = _mm512_set1_ps(q.max_v);
-  const __m512 lo = _mm512_set1_ps(-0.5f), one = _mm512_set1_ps(1.0f);
-  alignas(64) float us[16], vs[16], zs[16];
+  const __m512 lo = _mm512_set1_ps(-0.5f), one = _mm512_set1_ps(1.0f), half = _mm512_set1_ps(0.5f);
+  const __m512 splat_num = _mm512_set1_ps(q.splat_num), max_r = _mm512_set1_ps(q.max_r);
+  const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
   for (std::size_t j = 0; j < n; j += 16) {
     const __m512 a = _mm512_loadu_ps(xyz + 3 * j);
     const __m512 b = _mm512_loadu_ps(xyz + 3 * j + 16);
@@ -210,28 +297,34 @@ __attribute__((target("avx512f"))) std::size_t ProjectPinholeAvx512(const Projec
     const __m512 inv_z = _mm512_div_ps(one, p[2]);
     const __m512 u = _mm512_add_ps(_mm512_mul_ps(_mm512_mul_ps(fx, p[0]), inv_z), cx);
     const __m512 v = _mm512_add_ps(_mm512_mul_ps(_mm512_mul_ps(fy, p[1]), inv_z), cy);
-    unsigned mask =
+    const __mmask16 mask =
         in_depth & _mm512_cmp_ps_mask(u, lo, _CMP_GE_OQ) & _mm512_cmp_ps_mask(v, lo, _CMP_GE_OQ) &
         _mm512_cmp_ps_mask(u, max_u, _CMP_LT_OQ) & _mm512_cmp_ps_mask(v, max_v, _CMP_LT_OQ);
     if (mask == 0) continue;
-    _mm512_store_ps(us, u);
-    _mm512_store_ps(vs, v);
-    _mm512_store_ps(zs, p[2]);
-    for (; mask != 0; mask &= mask - 1) {
-      const int k = __builtin_ctz(mask);
-      *(*out)++ = Rounded(q, us[k], vs[k], zs[k], cloud.intensity[j + k],
-                          static_cast<int32_t>(offset + j + k));
-    }
+    // Compress the in-view lanes to the front and store all 16.
+    const std::size_t at = out->size();
+    StorePackedAvx512(out->u.data() + at, mask, _mm512_cvttps_epi32(_mm512_add_ps(u, half)));
+    StorePackedAvx512(out->v.data() + at, mask, _mm512_cvttps_epi32(_mm512_add_ps(v, half)));
+    StorePackedAvx512(out->r.data() + at, mask,
+                      _mm512_cvttps_epi32(_mm512_min_ps(
+                          _mm512_add_ps(_mm512_div_ps(splat_num, p[2]), half), max_r)));
+    StorePackedAvx512(out->z.data() + at, mask, _mm512_castps_si512(p[2]));
+    StorePackedAvx512(out->intensity.data() + at, mask,
+                      _mm512_castps_si512(_mm512_loadu_ps(cloud.intensity.data() + j)));
+    StorePackedAvx512(out->index.data() + at, mask,
+                      _mm512_add_epi32(_mm512_set1_epi32(static_cast<int32_t>(offset + j)), lane));
+    out->Commit(static_cast<std::size_t>(__builtin_popcount(mask)));
   }
   return n;
 }
+#pragma GCC diagnostic pop
 #endif  // CAMRELOC_X86_KERNELS
 
 RenderKernel Resolve(RenderKernel kernel);
 
-// Projects the in-view points of `cloud` (in order) to *out onwards and advances *out past them.
+// Appends the in-view points of `cloud`, in order, to `out`.
 void ProjectCloud(RenderKernel kernel, const ProjectionParams& q, const Camera& camera,
-                  const PointCloud& cloud, std::size_t offset, ProjectedPoint** out) {
+                  const PointCloud& cloud, std::size_t offset, ProjectedPoints* out) {
   std::size_t done = 0;
 #if CAMRELOC_X86_KERNELS
   if (camera.model == CameraModel::kPinhole) {
@@ -290,9 +383,12 @@ struct Target {
   }
 };
 
-void DrawScalar(const ProjectedPoint* begin, const ProjectedPoint* end, Target* t) {
-  for (const ProjectedPoint* it = begin; it != end; ++it) {
-    const ProjectedPoint& p = *it;
+void DrawScalar(const ProjectedPoints& list, Target* target) {
+  const ProjectedPoints::Arrays points = list.arrays();
+  Target local = *target;
+  Target* t = &local;
+  for (std::size_t k = 0; k < points.size; ++k) {
+    const ProjectedPoint p = points[k];
     int u0, u1, v0, v1;
     if (p.r == 0) {
       t->Write(p);
@@ -314,17 +410,21 @@ void DrawScalar(const ProjectedPoint* begin, const ProjectedPoint* end, Target* 
 }
 
 #if CAMRELOC_X86_KERNELS
+#pragma GCC diagnostic push  // as above
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 // 8 pixels of a splat row per step. Lanes past the splat's right edge are loaded and stored back
 // unchanged (so they must lie inside the buffer: the last 7 pixels of the image take the scalar
 // path). Unsigned `a >= b` is the signed `!(b > a)` after flipping the sign bits.
-__attribute__((target("avx2"))) void DrawAvx2(const ProjectedPoint* begin,
-                                              const ProjectedPoint* end, Target* t) {
+__attribute__((target("avx2"))) void DrawAvx2(const ProjectedPoints& list, Target* target) {
+  const ProjectedPoints::Arrays points = list.arrays();
+  Target local = *target;
+  Target* t = &local;
   const std::size_t pixels = static_cast<std::size_t>(t->width) * t->height;
   const __m256i sign = _mm256_set1_epi32(INT32_MIN);
   const __m256i one = _mm256_set1_epi32(1);
   const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-  for (const ProjectedPoint* it = begin; it != end; ++it) {
-    const ProjectedPoint& p = *it;
+  for (std::size_t k = 0; k < points.size; ++k) {
+    const ProjectedPoint p = points[k];
     int u0, u1, v0, v1;
     if (p.r == 0) {
       t->Write(p);
@@ -409,77 +509,95 @@ inline uint32_t BitRange(int lo, int hi) {
 // - Every row of the run sees the same splats over the same columns. Applied in order to a pixel
 //   of depth D, they leave min(D, C) (ties to the splat), where C is what they leave on an empty
 //   pixel: one z-test against that composite row C per pixel gives the same images.
-__attribute__((target("avx512f"))) void DrawAvx512(const ProjectedPoint* begin,
-                                                   const ProjectedPoint* end, Target* t) {
+__attribute__((target("avx512f"))) void DrawAvx512(const ProjectedPoints& list, Target* target) {
+  const ProjectedPoints::Arrays points = list.arrays();
+  Target local = *target;
+  Target* t = &local;
   constexpr int kWindow = 32, kMaxRun = 32;
   const __m512i one = _mm512_set1_epi32(1);
   const int w = t->width, h = t->height;
-  const ProjectedPoint* it = begin;
-  while (it != end) {
-    const ProjectedPoint& p = *it;
+  const std::size_t n_points = points.size;
+  std::size_t it = 0;
+  while (it < n_points) {
+    const ProjectedPoint p = points[it];
     if (p.r == 0) {
       t->Write(p);
       ++it;
       continue;
     }
-    const int v0 = std::max(p.v - p.r, 0), v1 = std::min(p.v + p.r, h - 1);
-    int x0 = std::max(p.u - p.r, 0), x1 = std::min(p.u + p.r, w - 1);
-    if (x1 - x0 + 1 > kWindow) {  // wider than the window (r > 15): one by one
-      int u0, u1, sv0, sv1;
-      if (t->SplatBox(p, &u0, &u1, &sv0, &sv1)) DrawOneAvx512(p, u0, u1, sv0, sv1, t);
+    if (2 * p.r + 1 > kWindow) {  // wider than the window (r > 15): one by one
+      int u0, u1, v0, v1;
+      if (t->SplatBox(p, &u0, &u1, &v0, &v1)) DrawOneAvx512(p, u0, u1, v0, v1, t);
       ++it;
       continue;
     }
-    const ProjectedPoint* run_end = it + 1;
-    while (run_end != end && run_end - it < kMaxRun && run_end->r == p.r && run_end->v == p.v) {
-      const int nx0 = std::min(x0, std::max(run_end->u - p.r, 0));
-      const int nx1 = std::max(x1, std::min(run_end->u + p.r, w - 1));
-      if (nx1 - nx0 + 1 > kWindow) break;
+    // The run: the next points with the same v and r while their squares (before clipping to
+    // the image) span at most kWindow columns.
+    int x0 = p.u - p.r, x1 = p.u + p.r;
+    std::size_t run_end = it + 1;
+    while (run_end < n_points && run_end - it < kMaxRun && points.r[run_end] == p.r &&
+           points.v[run_end] == p.v) {
+      const int nx0 = std::min(x0, points.u[run_end] - p.r);
+      const int nx1 = std::max(x1, points.u[run_end] + p.r);
+      if (nx1 - nx0 >= kWindow) break;
       x0 = nx0;
       x1 = nx1;
       ++run_end;
     }
+    x0 = std::max(x0, 0);
+    x1 = std::min(x1, w - 1);
     const uint32_t window = BitRange(0, x1 - x0);
-    // Centre row (from the image) and composite row (from empty), low and high 16 columns.
-    const float* centre = t->depth + static_cast<std::size_t>(p.v) * w + x0;
-    __m512i c_lo = _mm512_maskz_loadu_epi32(static_cast<__mmask16>(window), centre);
-    __m512i c_hi = _mm512_maskz_loadu_epi32(static_cast<__mmask16>(window >> 16), centre + 16);
-    __m512i d_lo = _mm512_setzero_si512(), d_hi = d_lo, i_lo = d_lo, i_hi = d_lo;
-    __m512i x_lo = d_lo, x_hi = d_lo;
+    const uint64_t square = (uint64_t{1} << (2 * p.r + 1)) - 1u;
+    // Composite row: per column, the depth and the member (run position) that the run's drawn
+    // splats leave on an empty pixel; low and high 16 columns.
+    __m512i d_lo = _mm512_setzero_si512(), d_hi = d_lo, win_lo = d_lo, win_hi = d_lo;
     uint32_t covered = 0;
-    for (const ProjectedPoint* q = it; q != run_end; ++q) {
-      const int c = q->u - x0;
-      const int32_t centre_bits = _mm512_cvtsi512_si32(
-          _mm512_permutexvar_epi32(_mm512_set1_epi32(c & 15), c < 16 ? c_lo : c_hi));
-      float d;
-      std::memcpy(&d, &centre_bits, sizeof(d));
-      if (d != 0.0f && d <= q->z * Target::kSameSurface) continue;
-      const uint32_t m = BitRange(std::max(q->u - q->r, 0) - x0, std::min(q->u + q->r, w - 1) - x0);
+    const uint32_t* centre_row =
+        reinterpret_cast<const uint32_t*>(t->depth) + static_cast<std::size_t>(p.v) * w;
+    for (std::size_t k = it; k < run_end; ++k) {
+      const int u = points.u[k];
+      const float z = points.z[k];
+      // SplatBox's test on the centre row as the earlier splats of the run leave it, min(initial
+      // depth, composite depth), in bits: d != 0 && d <= bound is bits(d) - 1 < bits(bound).
+      const int c = u - x0;
+      const uint32_t composite = static_cast<uint32_t>(_mm512_cvtsi512_si32(
+          _mm512_permutexvar_epi32(_mm512_set1_epi32(c & 15), c < 16 ? d_lo : d_hi)));
+      const uint32_t bound = Target::Bits(z * Target::kSameSurface);
+      if (centre_row[u] - 1u < bound || composite - 1u < bound) continue;
+      const uint32_t m = static_cast<uint32_t>((square << (u - p.r - x0 + 32)) >> 32) & window;
       covered |= m;
-      const __mmask16 m_lo = static_cast<__mmask16>(m), m_hi = static_cast<__mmask16>(m >> 16);
-      const __m512i z = _mm512_set1_epi32(static_cast<int32_t>(Target::Bits(q->z)));
-      const __m512i i = _mm512_set1_epi32(static_cast<int32_t>(Target::Bits(q->intensity)));
-      const __m512i x = _mm512_set1_epi32(q->index);
-      c_lo = _mm512_mask_mov_epi32(
-          c_lo, _mm512_mask_cmp_epu32_mask(m_lo, _mm512_sub_epi32(c_lo, one), z, _MM_CMPINT_NLT),
-          z);
-      c_hi = _mm512_mask_mov_epi32(
-          c_hi, _mm512_mask_cmp_epu32_mask(m_hi, _mm512_sub_epi32(c_hi, one), z, _MM_CMPINT_NLT),
-          z);
-      const __mmask16 n_lo =
-          _mm512_mask_cmp_epu32_mask(m_lo, _mm512_sub_epi32(d_lo, one), z, _MM_CMPINT_NLT);
-      const __mmask16 n_hi =
-          _mm512_mask_cmp_epu32_mask(m_hi, _mm512_sub_epi32(d_hi, one), z, _MM_CMPINT_NLT);
-      d_lo = _mm512_mask_mov_epi32(d_lo, n_lo, z);
-      i_lo = _mm512_mask_mov_epi32(i_lo, n_lo, i);
-      x_lo = _mm512_mask_mov_epi32(x_lo, n_lo, x);
-      d_hi = _mm512_mask_mov_epi32(d_hi, n_hi, z);
-      i_hi = _mm512_mask_mov_epi32(i_hi, n_hi, i);
-      x_hi = _mm512_mask_mov_epi32(x_hi, n_hi, x);
+      const __m512i zb = _mm512_set1_epi32(static_cast<int32_t>(Target::Bits(z)));
+      const __m512i id = _mm512_set1_epi32(static_cast<int32_t>(k - it));
+      const __mmask16 n_lo = _mm512_mask_cmp_epu32_mask(
+          static_cast<__mmask16>(m), _mm512_sub_epi32(d_lo, one), zb, _MM_CMPINT_NLT);
+      const __mmask16 n_hi = _mm512_mask_cmp_epu32_mask(
+          static_cast<__mmask16>(m >> 16), _mm512_sub_epi32(d_hi, one), zb, _MM_CMPINT_NLT);
+      d_lo = _mm512_mask_mov_epi32(d_lo, n_lo, zb);
+      d_hi = _mm512_mask_mov_epi32(d_hi, n_hi, zb);
+      win_lo = _mm512_mask_mov_epi32(win_lo, n_lo, id);
+      win_hi = _mm512_mask_mov_epi32(win_hi, n_hi, id);
     }
+    const std::size_t members = run_end - it;
+    if (covered == 0) {
+      it = run_end;
+      continue;
+    }
+    // Intensity and index of each column's member, looked up in the run's own arrays.
+    const __mmask16 first = static_cast<__mmask16>(BitRange(0, std::min<int>(members, 16) - 1));
+    const __mmask16 second =
+        members > 16 ? static_cast<__mmask16>(BitRange(0, static_cast<int>(members) - 17)) : 0;
+    const __m512i t0 = _mm512_maskz_loadu_epi32(first, points.intensity + it);
+    const __m512i t1 = _mm512_maskz_loadu_epi32(second, points.intensity + it + 16);
+    const __m512i u0 = _mm512_maskz_loadu_epi32(first, points.index + it);
+    const __m512i u1 = _mm512_maskz_loadu_epi32(second, points.index + it + 16);
+    const __m512i i_lo = _mm512_permutex2var_epi32(t0, win_lo, t1);
+    const __m512i i_hi = _mm512_permutex2var_epi32(t0, win_hi, t1);
+    const __m512i x_lo = _mm512_permutex2var_epi32(u0, win_lo, u1);
+    const __m512i x_hi = _mm512_permutex2var_epi32(u0, win_hi, u1);
+    const int v0 = std::max(p.v - p.r, 0), v1 = std::min(p.v + p.r, h - 1);
     const __mmask16 cov_lo = static_cast<__mmask16>(covered);
     const __mmask16 cov_hi = static_cast<__mmask16>(covered >> 16);
-    for (int y = v0; covered != 0 && y <= v1; ++y) {
+    for (int y = v0; y <= v1; ++y) {
       const std::size_t row = static_cast<std::size_t>(y) * w + x0;
       int32_t* d = reinterpret_cast<int32_t*>(t->depth + row);
       int32_t* in = reinterpret_cast<int32_t*>(t->intensity + row);
@@ -500,6 +618,7 @@ __attribute__((target("avx512f"))) void DrawAvx512(const ProjectedPoint* begin,
     it = run_end;
   }
 }
+#pragma GCC diagnostic pop
 #endif  // CAMRELOC_X86_KERNELS
 
 RenderKernel Resolve(RenderKernel kernel) {
@@ -509,19 +628,18 @@ RenderKernel Resolve(RenderKernel kernel) {
   return RenderKernel::kScalar;
 }
 
-void Draw(RenderKernel kernel, const ProjectedPoint* begin, const ProjectedPoint* end,
-          Target* target) {
+void Draw(RenderKernel kernel, const ProjectedPoints& points, Target* target) {
   switch (Resolve(kernel)) {
 #if CAMRELOC_X86_KERNELS
     case RenderKernel::kAvx512:
-      DrawAvx512(begin, end, target);
+      DrawAvx512(points, target);
       return;
     case RenderKernel::kAvx2:
-      DrawAvx2(begin, end, target);
+      DrawAvx2(points, target);
       return;
 #endif
     default:
-      DrawScalar(begin, end, target);
+      DrawScalar(points, target);
   }
 }
 
@@ -624,11 +742,10 @@ void Render(const RenderOptions& options, const Camera& camera,
   const ProjectionParams params = MakeParams(options, camera, cam_from_map.cast<float>());
   // Project everything first, then draw: the drawing loop is then free of projection branches and
   // runs on the widest kernel. The scratch list is kept per thread across renders.
-  thread_local std::vector<ProjectedPoint> projected;
+  thread_local ProjectedPoints projected;
   std::size_t total = 0;
   for (const auto& cloud : clouds) total += cloud ? cloud->size() : 0;
-  if (projected.size() < total) projected.resize(total);
-  ProjectedPoint* end = projected.data();
+  projected.Reset(total);
   std::size_t offset = 0;
   for (const auto& cloud : clouds) {
     if (!cloud) throw std::invalid_argument("Render: null cloud");
@@ -636,13 +753,13 @@ void Render(const RenderOptions& options, const Camera& camera,
       throw std::invalid_argument("Render: more than 2^31 points in one view");
     }
     view->cloud_offsets.push_back(offset);
-    ProjectCloud(options.kernel, params, camera, *cloud, offset, &end);
+    ProjectCloud(options.kernel, params, camera, *cloud, offset, &projected);
     offset += cloud->size();
   }
-  view->num_points_in_view = static_cast<std::size_t>(end - projected.data());
+  view->num_points_in_view = projected.size();
   Target target{view->depth.ptr<float>(), view->intensity.ptr<float>(), view->index.ptr<int32_t>(),
                 camera.width, camera.height};
-  Draw(options.kernel, projected.data(), end, &target);
+  Draw(options.kernel, projected, &target);
   if (options.fill_holes) {
     FillHoles(options, view);
   } else {
