@@ -26,10 +26,11 @@ struct ProjectedPoint {
 };
 
 // The in-view points of a render, in cloud order, as a structure of arrays: the SIMD projections
-// append up to 16 at a time with full-width stores, hence the slack.
+// append up to 16 at a time with full-width stores and the AVX-512 drawing loads 32 from any
+// point, hence the slack.
 class ProjectedPoints {
  public:
-  static constexpr std::size_t kSlack = 16;
+  static constexpr std::size_t kSlack = 32;
   // Empties the list and makes room for n points (no allocation once it has been that large).
   void Reset(std::size_t n) {
     size_ = 0;
@@ -501,6 +502,46 @@ inline uint32_t BitRange(int lo, int hi) {
   return (n >= 32 ? ~0u : (1u << n) - 1u) << lo;
 }
 
+// A run's composite row (32 columns as two halves) and the columns it covers.
+struct CompositeRow {
+  __m512i d_lo, d_hi, i_lo, i_hi, x_lo, x_hi;
+  __mmask16 cov_lo, cov_hi;
+};
+
+// 16 pixels of a row: masked (nothing outside `m` is read) or full width (faster).
+template <bool kMasked>
+__attribute__((target("avx512f"), always_inline)) inline __m512i LoadRow(__mmask16 m,
+                                                                         const int32_t* p) {
+  return kMasked ? _mm512_maskz_loadu_epi32(m, p) : _mm512_loadu_si512(p);
+}
+
+// One z-test per pixel of rows v0..v1 against the composite row starting at column x0.
+template <bool kMaskedLoads>
+__attribute__((target("avx512f"), always_inline)) inline void DrawRows(const CompositeRow& c,
+                                                                       int x0, int v0, int v1,
+                                                                       Target* t) {
+  const __m512i one = _mm512_set1_epi32(1);
+  for (int y = v0; y <= v1; ++y) {
+    const std::size_t row = static_cast<std::size_t>(y) * t->width + x0;
+    int32_t* d = reinterpret_cast<int32_t*>(t->depth + row);
+    int32_t* in = reinterpret_cast<int32_t*>(t->intensity + row);
+    int32_t* ix = t->index + row;
+    const __mmask16 n_lo = _mm512_mask_cmp_epu32_mask(
+        c.cov_lo, _mm512_sub_epi32(LoadRow<kMaskedLoads>(c.cov_lo, d), one), c.d_lo,
+        _MM_CMPINT_NLT);
+    _mm512_mask_storeu_epi32(d, n_lo, c.d_lo);
+    _mm512_mask_storeu_epi32(in, n_lo, c.i_lo);
+    _mm512_mask_storeu_epi32(ix, n_lo, c.x_lo);
+    if (c.cov_hi == 0) continue;
+    const __mmask16 n_hi = _mm512_mask_cmp_epu32_mask(
+        c.cov_hi, _mm512_sub_epi32(LoadRow<kMaskedLoads>(c.cov_hi, d + 16), one), c.d_hi,
+        _MM_CMPINT_NLT);
+    _mm512_mask_storeu_epi32(d + 16, n_hi, c.d_hi);
+    _mm512_mask_storeu_epi32(in + 16, n_hi, c.i_hi);
+    _mm512_mask_storeu_epi32(ix + 16, n_hi, c.x_hi);
+  }
+}
+
 // Consecutive splats of a scan ring usually share their rows (same v and r) and overlap. A run of
 // up to kMaxRun such splats whose union spans at most 32 columns is drawn at once, exactly as
 // drawing its splats one by one would:
@@ -577,19 +618,17 @@ __attribute__((target("avx512f"))) void DrawAvx512(const ProjectedPoints& list, 
       win_lo = _mm512_mask_mov_epi32(win_lo, n_lo, id);
       win_hi = _mm512_mask_mov_epi32(win_hi, n_hi, id);
     }
-    const std::size_t members = run_end - it;
     if (covered == 0) {
       it = run_end;
       continue;
     }
     // Intensity and index of each column's member, looked up in the run's own arrays.
-    const __mmask16 first = static_cast<__mmask16>(BitRange(0, std::min<int>(members, 16) - 1));
-    const __mmask16 second =
-        members > 16 ? static_cast<__mmask16>(BitRange(0, static_cast<int>(members) - 17)) : 0;
-    const __m512i t0 = _mm512_maskz_loadu_epi32(first, points.intensity + it);
-    const __m512i t1 = _mm512_maskz_loadu_epi32(second, points.intensity + it + 16);
-    const __m512i u0 = _mm512_maskz_loadu_epi32(first, points.index + it);
-    const __m512i u1 = _mm512_maskz_loadu_epi32(second, points.index + it + 16);
+    // (The lists have 32 entries of slack, so 32 can be loaded from any point; the entries past
+    // the run are never looked up.)
+    const __m512i t0 = _mm512_loadu_si512(points.intensity + it);
+    const __m512i t1 = _mm512_loadu_si512(points.intensity + it + 16);
+    const __m512i u0 = _mm512_loadu_si512(points.index + it);
+    const __m512i u1 = _mm512_loadu_si512(points.index + it + 16);
     const __m512i i_lo = _mm512_permutex2var_epi32(t0, win_lo, t1);
     const __m512i i_hi = _mm512_permutex2var_epi32(t0, win_hi, t1);
     const __m512i x_lo = _mm512_permutex2var_epi32(u0, win_lo, u1);
@@ -597,23 +636,13 @@ __attribute__((target("avx512f"))) void DrawAvx512(const ProjectedPoints& list, 
     const int v0 = std::max(p.v - p.r, 0), v1 = std::min(p.v + p.r, h - 1);
     const __mmask16 cov_lo = static_cast<__mmask16>(covered);
     const __mmask16 cov_hi = static_cast<__mmask16>(covered >> 16);
-    for (int y = v0; y <= v1; ++y) {
-      const std::size_t row = static_cast<std::size_t>(y) * w + x0;
-      int32_t* d = reinterpret_cast<int32_t*>(t->depth + row);
-      int32_t* in = reinterpret_cast<int32_t*>(t->intensity + row);
-      int32_t* ix = t->index + row;
-      const __mmask16 n_lo = _mm512_mask_cmp_epu32_mask(
-          cov_lo, _mm512_sub_epi32(_mm512_maskz_loadu_epi32(cov_lo, d), one), d_lo, _MM_CMPINT_NLT);
-      _mm512_mask_storeu_epi32(d, n_lo, d_lo);
-      _mm512_mask_storeu_epi32(in, n_lo, i_lo);
-      _mm512_mask_storeu_epi32(ix, n_lo, x_lo);
-      if (cov_hi == 0) continue;
-      const __mmask16 n_hi = _mm512_mask_cmp_epu32_mask(
-          cov_hi, _mm512_sub_epi32(_mm512_maskz_loadu_epi32(cov_hi, d + 16), one), d_hi,
-          _MM_CMPINT_NLT);
-      _mm512_mask_storeu_epi32(d + 16, n_hi, d_hi);
-      _mm512_mask_storeu_epi32(in + 16, n_hi, i_hi);
-      _mm512_mask_storeu_epi32(ix + 16, n_hi, x_hi);
+    const CompositeRow composite{d_lo, d_hi, i_lo, i_hi, x_lo, x_hi, cov_lo, cov_hi};
+    // Full-width loads (masked loads are slower) read up to 31 pixels past x0: fine but at the
+    // very end of the image.
+    if (static_cast<std::size_t>(v1) * w + x0 + 32 <= static_cast<std::size_t>(w) * h) {
+      DrawRows</*kMaskedLoads=*/false>(composite, x0, v0, v1, t);
+    } else {
+      DrawRows</*kMaskedLoads=*/true>(composite, x0, v0, v1, t);
     }
     it = run_end;
   }

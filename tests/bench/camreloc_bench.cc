@@ -4,10 +4,12 @@
 // pinhole projection and a one-pixel z-buffer, nothing else.
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <limits>
 #include <random>
 
 #include "map/renderer.h"
@@ -101,14 +103,22 @@ void RenderCase(benchmark::State& state, bool fill,
     Render(options, KittiCamera(), Eigen::Isometry3d::Identity(), {cloud}, &view);
     benchmark::DoNotOptimize(view.depth.data);
   }
-  // Ratio to the bare loop over the same points, timed back to back in this process.
+  // Ratio to the bare loop over the same points, timed in this process in alternating blocks
+  // (10 each, about 20 ms per block) so that a shared or throttled CPU slows both alike; each side
+  // counts its fastest block, as noise only ever adds time.
   const Camera cam = KittiCamera();
   std::vector<float> zbuf(static_cast<std::size_t>(cam.width) * cam.height);
-  const int reps = std::max(5, static_cast<int>(std::min<std::int64_t>(state.iterations(), 200)));
-  const double bare_ms = MeanMs([&] { BareLoop(*cloud, cam, &zbuf); }, reps);
-  const double full_ms =
-      MeanMs([&] { Render(options, cam, Eigen::Isometry3d::Identity(), {cloud}, &view); }, reps);
+  const double per_call_ms = MeanMs([&] { BareLoop(*cloud, cam, &zbuf); }, 3);
+  const int reps = std::clamp(static_cast<int>(20.0 / std::max(per_call_ms, 1e-3)), 5, 200);
+  double bare_ms = std::numeric_limits<double>::infinity(), full_ms = bare_ms;
+  for (int block = 0; block < 10; ++block) {
+    bare_ms = std::min(bare_ms, MeanMs([&] { BareLoop(*cloud, cam, &zbuf); }, reps));
+    full_ms = std::min(
+        full_ms,
+        MeanMs([&] { Render(options, cam, Eigen::Isometry3d::Identity(), {cloud}, &view); }, reps));
+  }
   state.counters["x_bare"] = full_ms / bare_ms;
+  state.counters["bare_ms"] = bare_ms;
   state.counters["points"] = static_cast<double>(cloud->size());
   state.counters["measured_px"] = cv::countNonZero(view.index >= 0);
 }
