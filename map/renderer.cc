@@ -413,60 +413,205 @@ void DrawScalar(const ProjectedPoints& list, Target* target) {
 #if CAMRELOC_X86_KERNELS
 #pragma GCC diagnostic push  // as above
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-// 8 pixels of a splat row per step. Lanes past the splat's right edge are loaded and stored back
-// unchanged (so they must lie inside the buffer: the last 7 pixels of the image take the scalar
-// path). Unsigned `a >= b` is the signed `!(b > a)` after flipping the sign bits.
-__attribute__((target("avx2"))) void DrawAvx2(const ProjectedPoints& list, Target* target) {
-  const ProjectedPoints::Arrays points = list.arrays();
-  Target local = *target;
-  Target* t = &local;
+// One splat, 8 pixels of a row per step. Lanes past the splat's right edge are loaded and stored
+// back unchanged (so they must lie inside the buffer: the last 7 pixels of the image take the
+// scalar path). Unsigned `a >= b` is the signed `!(b > a)` after flipping the sign bits.
+__attribute__((target("avx2"))) inline void DrawOneAvx2(const ProjectedPoint& p, int u0, int u1,
+                                                        int v0, int v1, Target* t) {
   const std::size_t pixels = static_cast<std::size_t>(t->width) * t->height;
   const __m256i sign = _mm256_set1_epi32(INT32_MIN);
   const __m256i one = _mm256_set1_epi32(1);
   const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-  for (std::size_t k = 0; k < points.size; ++k) {
-    const ProjectedPoint p = points[k];
-    int u0, u1, v0, v1;
+  const __m256i z_flipped =
+      _mm256_xor_si256(_mm256_set1_epi32(static_cast<int32_t>(Target::Bits(p.z))), sign);
+  const __m256 vz = _mm256_set1_ps(p.z), vi = _mm256_set1_ps(p.intensity);
+  const __m256i vidx = _mm256_set1_epi32(p.index);
+  for (int y = v0; y <= v1; ++y) {
+    const std::size_t row = static_cast<std::size_t>(y) * t->width;
+    for (int x = u0; x <= u1; x += 8) {
+      if (row + x + 8 > pixels) {  // scalar tail at the very end of the buffer
+        for (int k = x; k <= u1; ++k) {
+          const std::size_t i = row + k;
+          if (Target::Bits(t->depth[i]) - 1u >= Target::Bits(p.z)) {
+            t->depth[i] = p.z;
+            t->intensity[i] = p.intensity;
+            t->index[i] = p.index;
+          }
+        }
+        break;
+      }
+      float* d = t->depth + row + x;
+      float* in = t->intensity + row + x;
+      int32_t* ix = t->index + row + x;
+      const __m256i old = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(d));
+      const __m256i old_flipped = _mm256_xor_si256(_mm256_sub_epi32(old, one), sign);
+      const __m256i inside = _mm256_cmpgt_epi32(_mm256_set1_epi32(u1 - x + 1), lane);
+      const __m256i nearer =
+          _mm256_andnot_si256(_mm256_cmpgt_epi32(z_flipped, old_flipped), inside);
+      const __m256 m = _mm256_castsi256_ps(nearer);
+      _mm256_storeu_ps(d, _mm256_blendv_ps(_mm256_castsi256_ps(old), vz, m));
+      _mm256_storeu_ps(in, _mm256_blendv_ps(_mm256_loadu_ps(in), vi, m));
+      _mm256_storeu_si256(
+          reinterpret_cast<__m256i*>(ix),
+          _mm256_castps_si256(_mm256_blendv_ps(
+              _mm256_castsi256_ps(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(ix))),
+              _mm256_castsi256_ps(vidx), m)));
+    }
+  }
+}
+
+// Blends `value` into 8 pixels at p where `mask` is set (the others are stored back unchanged).
+__attribute__((target("avx2"), always_inline)) inline void BlendStore(int32_t* p, __m256i value,
+                                                                      __m256i mask) {
+  const __m256i old = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p));
+  _mm256_storeu_si256(
+      reinterpret_cast<__m256i*>(p),
+      _mm256_castps_si256(_mm256_blendv_ps(_mm256_castsi256_ps(old), _mm256_castsi256_ps(value),
+                                           _mm256_castsi256_ps(mask))));
+}
+
+// Entry `id` (0..15) of the 16-entry table a|b, per lane.
+__attribute__((target("avx2"), always_inline)) inline __m256i Lookup16(__m256i a, __m256i b,
+                                                                       __m256i id) {
+  return _mm256_castps_si256(
+      _mm256_blendv_ps(_mm256_castsi256_ps(_mm256_permutevar8x32_epi32(a, id)),
+                       _mm256_castsi256_ps(_mm256_permutevar8x32_epi32(b, id)),
+                       _mm256_castsi256_ps(_mm256_cmpgt_epi32(id, _mm256_set1_epi32(7)))));
+}
+
+// Runs of splats as in DrawAvx512 (see there; the same composite-row argument makes the images
+// identical), with a window of 16 columns as two vectors of 8 and vector masks.
+__attribute__((target("avx2"))) void DrawAvx2(const ProjectedPoints& list, Target* target) {
+  const ProjectedPoints::Arrays points = list.arrays();
+  Target local = *target;
+  Target* t = &local;
+  constexpr int kWindow = 16, kMaxRun = 16;
+  const int w = t->width, h = t->height;
+  const std::size_t pixels = static_cast<std::size_t>(w) * h;
+  const __m256i sign = _mm256_set1_epi32(INT32_MIN), one = _mm256_set1_epi32(1);
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  const std::size_t n_points = points.size;
+  std::size_t it = 0;
+  while (it < n_points) {
+    const ProjectedPoint p = points[it];
     if (p.r == 0) {
       t->Write(p);
+      ++it;
       continue;
     }
-    if (!t->SplatBox(p, &u0, &u1, &v0, &v1)) continue;
-    const __m256i z_flipped =
-        _mm256_xor_si256(_mm256_set1_epi32(static_cast<int32_t>(Target::Bits(p.z))), sign);
-    const __m256 vz = _mm256_set1_ps(p.z), vi = _mm256_set1_ps(p.intensity);
-    const __m256i vidx = _mm256_set1_epi32(p.index);
-    for (int y = v0; y <= v1; ++y) {
-      const std::size_t row = static_cast<std::size_t>(y) * t->width;
-      for (int x = u0; x <= u1; x += 8) {
-        if (row + x + 8 > pixels) {  // scalar tail at the very end of the buffer
-          for (int k = x; k <= u1; ++k) {
-            const std::size_t i = row + k;
-            if (Target::Bits(t->depth[i]) - 1u >= Target::Bits(p.z)) {
-              t->depth[i] = p.z;
-              t->intensity[i] = p.intensity;
-              t->index[i] = p.index;
-            }
+    if (2 * p.r + 1 > kWindow) {  // wider than the window (r > 7): one by one
+      int u0, u1, v0, v1;
+      if (t->SplatBox(p, &u0, &u1, &v0, &v1)) DrawOneAvx2(p, u0, u1, v0, v1, t);
+      ++it;
+      continue;
+    }
+    int x0 = p.u - p.r, x1 = p.u + p.r;
+    std::size_t run_end = it + 1;
+    while (run_end < n_points && run_end - it < kMaxRun && points.r[run_end] == p.r &&
+           points.v[run_end] == p.v) {
+      const int nx0 = std::min(x0, points.u[run_end] - p.r);
+      const int nx1 = std::max(x1, points.u[run_end] + p.r);
+      if (nx1 - nx0 >= kWindow) break;
+      x0 = nx0;
+      x1 = nx1;
+      ++run_end;
+    }
+    x0 = std::max(x0, 0);
+    x1 = std::min(x1, w - 1);
+    const __m256i col_lo = _mm256_add_epi32(lane, _mm256_set1_epi32(x0));
+    const __m256i col_hi = _mm256_add_epi32(col_lo, _mm256_set1_epi32(8));
+    const __m256i last = _mm256_set1_epi32(x1 + 1);
+    const __m256i in_lo = _mm256_cmpgt_epi32(last, col_lo),
+                  in_hi = _mm256_cmpgt_epi32(last, col_hi);
+    const __m256i reach = _mm256_set1_epi32(p.r + 1);
+    __m256i d_lo = _mm256_setzero_si256(), d_hi = d_lo, win_lo = d_lo, win_hi = d_lo;
+    __m256i cov_lo = d_lo, cov_hi = d_lo;
+    const uint32_t* centre_row =
+        reinterpret_cast<const uint32_t*>(t->depth) + static_cast<std::size_t>(p.v) * w;
+    for (std::size_t k = it; k < run_end; ++k) {
+      const int u = points.u[k];
+      const float z = points.z[k];
+      const int c = u - x0;
+      const uint32_t composite = static_cast<uint32_t>(_mm256_cvtsi256_si32(
+          _mm256_permutevar8x32_epi32(c < 8 ? d_lo : d_hi, _mm256_set1_epi32(c & 7))));
+      const uint32_t bound = Target::Bits(z * Target::kSameSurface);
+      if (centre_row[u] - 1u < bound || composite - 1u < bound) continue;
+      const __m256i vu = _mm256_set1_epi32(u);
+      const __m256i c_lo = _mm256_and_si256(
+          in_lo, _mm256_cmpgt_epi32(reach, _mm256_abs_epi32(_mm256_sub_epi32(col_lo, vu))));
+      const __m256i c_hi = _mm256_and_si256(
+          in_hi, _mm256_cmpgt_epi32(reach, _mm256_abs_epi32(_mm256_sub_epi32(col_hi, vu))));
+      cov_lo = _mm256_or_si256(cov_lo, c_lo);
+      cov_hi = _mm256_or_si256(cov_hi, c_hi);
+      const __m256i zb = _mm256_set1_epi32(static_cast<int32_t>(Target::Bits(z)));
+      const __m256i zf = _mm256_xor_si256(zb, sign);
+      const __m256i id = _mm256_set1_epi32(static_cast<int32_t>(k - it));
+      const __m256i n_lo = _mm256_andnot_si256(
+          _mm256_cmpgt_epi32(zf, _mm256_xor_si256(_mm256_sub_epi32(d_lo, one), sign)), c_lo);
+      const __m256i n_hi = _mm256_andnot_si256(
+          _mm256_cmpgt_epi32(zf, _mm256_xor_si256(_mm256_sub_epi32(d_hi, one), sign)), c_hi);
+      d_lo = _mm256_blendv_epi8(d_lo, zb, n_lo);
+      d_hi = _mm256_blendv_epi8(d_hi, zb, n_hi);
+      win_lo = _mm256_blendv_epi8(win_lo, id, n_lo);
+      win_hi = _mm256_blendv_epi8(win_hi, id, n_hi);
+    }
+    const std::size_t first = it;
+    it = run_end;
+    if (_mm256_testz_si256(_mm256_or_si256(cov_lo, cov_hi), _mm256_or_si256(cov_lo, cov_hi))) {
+      continue;
+    }
+    // Intensity and index of each column's member (16-entry tables; 32 entries of slack).
+    const auto* intensity = reinterpret_cast<const __m256i*>(points.intensity + first);
+    const auto* index = reinterpret_cast<const __m256i*>(points.index + first);
+    const __m256i ta = _mm256_loadu_si256(intensity), tb = _mm256_loadu_si256(intensity + 1);
+    const __m256i xa = _mm256_loadu_si256(index), xb = _mm256_loadu_si256(index + 1);
+    const __m256i i_lo = Lookup16(ta, tb, win_lo), i_hi = Lookup16(ta, tb, win_hi);
+    const __m256i x_lo = Lookup16(xa, xb, win_lo), x_hi = Lookup16(xa, xb, win_hi);
+    const __m256i dz_lo = _mm256_xor_si256(d_lo, sign), dz_hi = _mm256_xor_si256(d_hi, sign);
+    const int v0 = std::max(p.v - p.r, 0), v1 = std::min(p.v + p.r, h - 1);
+    const bool hi = !_mm256_testz_si256(cov_hi, cov_hi);
+    if (static_cast<std::size_t>(v1) * w + x0 + 16 > pixels) {  // the image's last pixels
+      alignas(32) int32_t cd[16], ci[16], cx[16], cc[16];
+      _mm256_store_si256(reinterpret_cast<__m256i*>(cd), d_lo);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(cd + 8), d_hi);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(ci), i_lo);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(ci + 8), i_hi);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(cx), x_lo);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(cx + 8), x_hi);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(cc), cov_lo);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(cc + 8), cov_hi);
+      for (int y = v0; y <= v1; ++y) {
+        for (int k = 0; k < 16 && x0 + k <= x1; ++k) {
+          const std::size_t i = static_cast<std::size_t>(y) * w + x0 + k;
+          if (cc[k] == 0 || Target::Bits(t->depth[i]) - 1u < static_cast<uint32_t>(cd[k])) {
+            continue;
           }
-          break;
+          std::memcpy(&t->depth[i], &cd[k], sizeof(float));
+          std::memcpy(&t->intensity[i], &ci[k], sizeof(float));
+          t->index[i] = cx[k];
         }
-        float* d = t->depth + row + x;
-        float* in = t->intensity + row + x;
-        int32_t* ix = t->index + row + x;
-        const __m256i old = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(d));
-        const __m256i old_flipped = _mm256_xor_si256(_mm256_sub_epi32(old, one), sign);
-        const __m256i inside = _mm256_cmpgt_epi32(_mm256_set1_epi32(u1 - x + 1), lane);
-        const __m256i nearer =
-            _mm256_andnot_si256(_mm256_cmpgt_epi32(z_flipped, old_flipped), inside);
-        const __m256 m = _mm256_castsi256_ps(nearer);
-        _mm256_storeu_ps(d, _mm256_blendv_ps(_mm256_castsi256_ps(old), vz, m));
-        _mm256_storeu_ps(in, _mm256_blendv_ps(_mm256_loadu_ps(in), vi, m));
-        _mm256_storeu_si256(
-            reinterpret_cast<__m256i*>(ix),
-            _mm256_castps_si256(_mm256_blendv_ps(
-                _mm256_castsi256_ps(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(ix))),
-                _mm256_castsi256_ps(vidx), m)));
       }
+      continue;
+    }
+    for (int y = v0; y <= v1; ++y) {
+      const std::size_t row = static_cast<std::size_t>(y) * w + x0;
+      int32_t* d = reinterpret_cast<int32_t*>(t->depth + row);
+      int32_t* in = reinterpret_cast<int32_t*>(t->intensity + row);
+      int32_t* ix = t->index + row;
+      const __m256i old_lo = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(d));
+      const __m256i n_lo = _mm256_andnot_si256(
+          _mm256_cmpgt_epi32(dz_lo, _mm256_xor_si256(_mm256_sub_epi32(old_lo, one), sign)), cov_lo);
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(d), _mm256_blendv_epi8(old_lo, d_lo, n_lo));
+      BlendStore(in, i_lo, n_lo);
+      BlendStore(ix, x_lo, n_lo);
+      if (!hi) continue;
+      const __m256i old_hi = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(d + 8));
+      const __m256i n_hi = _mm256_andnot_si256(
+          _mm256_cmpgt_epi32(dz_hi, _mm256_xor_si256(_mm256_sub_epi32(old_hi, one), sign)), cov_hi);
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(d + 8),
+                          _mm256_blendv_epi8(old_hi, d_hi, n_hi));
+      BlendStore(in + 8, i_hi, n_hi);
+      BlendStore(ix + 8, x_hi, n_hi);
     }
   }
 }

@@ -211,7 +211,7 @@ TEST(Renderer, EveryKernelGivesTheScalarImages) {
   distorted.model = CameraModel::kRadTan;
   distorted.dist = {-0.3, 0.1, 0.001, -0.001};
   // Ring-ordered scans (runs of splats sharing rows), a shuffled copy (no runs), a cloud whose size
-  // is no multiple of 16 with a NaN point, and an empty cloud.
+  // is no multiple of 16 with a NaN point, an empty cloud, and a patch at the image's corner.
   const auto rings = RingScan(32, 700, 1);
   auto shuffled = std::make_shared<PointCloud>(*rings);
   std::mt19937_64 rng(2);
@@ -223,10 +223,18 @@ TEST(Renderer, EveryKernelGivesTheScalarImages) {
   auto odd = RingScan(5, 99, 3);
   odd->points[17] = Eigen::Vector3f(std::nanf(""), 0.0f, 5.0f);
   const auto empty = std::make_shared<PointCloud>();
+  // A patch in the image's bottom-right corner, row by row (the kernels' end-of-buffer paths),
+  // given in the camera frame and mapped into the map frame for each pose below.
+  PointCloud corner_in_cam;
+  for (int row = 0; row < 12; ++row) {
+    for (int col = 0; col < 24; ++col) {
+      corner_in_cam.Add({2.40f + 0.01f * col, 0.70f + 0.012f * row, 3.0f + 0.001f * col}, 0.5f);
+    }
+  }
   const std::vector<std::vector<std::shared_ptr<const PointCloud>>> scenes = {
-      {rings}, {shuffled}, {odd, empty, rings}};
+      {rings}, {shuffled}, {odd, empty, rings}, {nullptr}};
   int compared = 0;
-  for (const auto& clouds : scenes) {
+  for (const auto& scene : scenes) {
     for (const Camera& camera : {kitti, distorted}) {
       for (const double yaw : {0.0, 0.3}) {
         Eigen::Isometry3d cam_from_map = Eigen::Isometry3d::Identity();
@@ -234,6 +242,11 @@ TEST(Renderer, EveryKernelGivesTheScalarImages) {
             Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY()).toRotationMatrix() *
             Eigen::AngleAxisd(0.05, Eigen::Vector3d::UnitX()).toRotationMatrix();
         cam_from_map.translation() << 0.2, 0.1, -0.5;
+        std::vector<std::shared_ptr<const PointCloud>> clouds = scene;
+        if (!scene[0]) {
+          clouds[0] =
+              std::make_shared<PointCloud>(Transformed(corner_in_cam, cam_from_map.inverse()));
+        }
         // Default splats, and wide ones (r up to 20: wider than the SIMD run window).
         for (const int max_r : {4, 20}) {
           RenderOptions options;
@@ -241,7 +254,7 @@ TEST(Renderer, EveryKernelGivesTheScalarImages) {
           options.surface_spacing_m = max_r > 4 ? 0.4 : 0.1;
           options.kernel = RenderKernel::kScalar;
           const RenderedView want = Render(options, camera, cam_from_map, clouds);
-          ASSERT_GT(cv::countNonZero(want.index >= 0), 1000);
+          ASSERT_GT(cv::countNonZero(want.index >= 0), 200);
           for (RenderKernel k : simd) {
             options.kernel = k;
             const RenderedView got = Render(options, camera, cam_from_map, clouds);
@@ -258,7 +271,7 @@ TEST(Renderer, EveryKernelGivesTheScalarImages) {
       }
     }
   }
-  EXPECT_EQ(compared, 24 * static_cast<int>(simd.size()));
+  EXPECT_EQ(compared, 32 * static_cast<int>(simd.size()));
 }
 
 TEST(Renderer, RejectsBadInput) {
