@@ -410,6 +410,26 @@ void DrawScalar(const ProjectedPoints& list, Target* target) {
   }
 }
 
+// The run of splats that starts at point `it` (r > 0): the next points with the same v and r,
+// at most max_run, while their squares (before clipping to the image) span at most `window`
+// columns. Returns its end; [*x0, *x1] is its span clipped to the image.
+inline std::size_t RunEnd(const ProjectedPoints::Arrays& points, std::size_t it, int window,
+                          std::size_t max_run, int width, int* x0, int* x1) {
+  const int r = points.r[it], v = points.v[it];
+  int lo = points.u[it] - r, hi = points.u[it] + r;
+  std::size_t end = it + 1;
+  while (end < points.size && end - it < max_run && points.r[end] == r && points.v[end] == v) {
+    const int new_lo = std::min(lo, points.u[end] - r), new_hi = std::max(hi, points.u[end] + r);
+    if (new_hi - new_lo >= window) break;
+    lo = new_lo;
+    hi = new_hi;
+    ++end;
+  }
+  *x0 = std::max(lo, 0);
+  *x1 = std::min(hi, width - 1);
+  return end;
+}
+
 #if CAMRELOC_X86_KERNELS
 #pragma GCC diagnostic push  // as above
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
@@ -505,19 +525,8 @@ __attribute__((target("avx2"))) void DrawAvx2(const ProjectedPoints& list, Targe
       ++it;
       continue;
     }
-    int x0 = p.u - p.r, x1 = p.u + p.r;
-    std::size_t run_end = it + 1;
-    while (run_end < n_points && run_end - it < kMaxRun && points.r[run_end] == p.r &&
-           points.v[run_end] == p.v) {
-      const int nx0 = std::min(x0, points.u[run_end] - p.r);
-      const int nx1 = std::max(x1, points.u[run_end] + p.r);
-      if (nx1 - nx0 >= kWindow) break;
-      x0 = nx0;
-      x1 = nx1;
-      ++run_end;
-    }
-    x0 = std::max(x0, 0);
-    x1 = std::min(x1, w - 1);
+    int x0, x1;
+    const std::size_t run_end = RunEnd(points, it, kWindow, kMaxRun, w, &x0, &x1);
     const __m256i col_lo = _mm256_add_epi32(lane, _mm256_set1_epi32(x0));
     const __m256i col_hi = _mm256_add_epi32(col_lo, _mm256_set1_epi32(8));
     const __m256i last = _mm256_set1_epi32(x1 + 1);
@@ -717,21 +726,8 @@ __attribute__((target("avx512f"))) void DrawAvx512(const ProjectedPoints& list, 
       ++it;
       continue;
     }
-    // The run: the next points with the same v and r while their squares (before clipping to
-    // the image) span at most kWindow columns.
-    int x0 = p.u - p.r, x1 = p.u + p.r;
-    std::size_t run_end = it + 1;
-    while (run_end < n_points && run_end - it < kMaxRun && points.r[run_end] == p.r &&
-           points.v[run_end] == p.v) {
-      const int nx0 = std::min(x0, points.u[run_end] - p.r);
-      const int nx1 = std::max(x1, points.u[run_end] + p.r);
-      if (nx1 - nx0 >= kWindow) break;
-      x0 = nx0;
-      x1 = nx1;
-      ++run_end;
-    }
-    x0 = std::max(x0, 0);
-    x1 = std::min(x1, w - 1);
+    int x0, x1;
+    const std::size_t run_end = RunEnd(points, it, kWindow, kMaxRun, w, &x0, &x1);
     const uint32_t window = BitRange(0, x1 - x0);
     const uint64_t square = (uint64_t{1} << (2 * p.r + 1)) - 1u;
     // Composite row: per column, the depth and the member (run position) that the run's drawn
