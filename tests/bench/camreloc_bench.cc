@@ -93,11 +93,17 @@ void BM_ProjectBare(benchmark::State& state) {
 }
 
 void RenderCase(benchmark::State& state, bool fill,
-                double surface_spacing_m = RenderOptions{}.surface_spacing_m) {
+                double surface_spacing_m = RenderOptions{}.surface_spacing_m,
+                RenderKernel kernel = RenderKernel::kAuto) {
   const auto cloud = StreetCloud(static_cast<std::size_t>(state.range(0)));
   RenderOptions options;
   options.fill_holes = fill;
   options.surface_spacing_m = surface_spacing_m;
+  options.kernel = kernel;
+  if (!RenderKernelSupported(kernel)) {
+    state.SkipWithError("this CPU lacks the kernel's instructions");
+    return;
+  }
   RenderedView view;
   for (auto _ : state) {
     Render(options, KittiCamera(), Eigen::Isometry3d::Identity(), {cloud}, &view);
@@ -131,9 +137,21 @@ void BM_RenderWithFill(benchmark::State& state) { RenderCase(state, true); }
 // Without splats (one pixel per point): the fixed cost of clearing and resolving the buffers.
 void BM_RenderNoSplat(benchmark::State& state) { RenderCase(state, false, 0.0); }
 
+// The full render on each kernel (range(1): 1 scalar, 2 AVX2, 3 AVX-512), for CPUs without AVX-512.
+void BM_RenderKernel(benchmark::State& state) {
+  RenderCase(state, false, RenderOptions{}.surface_spacing_m,
+             static_cast<RenderKernel>(state.range(1)));
+  state.SetLabel(RenderKernelName(static_cast<RenderKernel>(state.range(1))));
+}
+
 BENCHMARK(BM_ProjectBare)->Arg(40000)->Arg(200000)->Arg(500000)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RenderFull)->Arg(40000)->Arg(200000)->Arg(500000)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RenderNoSplat)->Arg(40000)->Arg(200000)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RenderKernel)
+    ->Args({40000, static_cast<int>(RenderKernel::kScalar)})
+    ->Args({40000, static_cast<int>(RenderKernel::kAvx2)})
+    ->Args({40000, static_cast<int>(RenderKernel::kAvx512)})
+    ->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RenderWithFill)->Arg(40000)->Arg(200000)->Unit(benchmark::kMillisecond);
 
 // A 50M-point map on disk: a 2 km x 200 m corridor of 20 m tiles (1000 tiles x 50k points),
