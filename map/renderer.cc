@@ -39,9 +39,6 @@ class ProjectedPoints {
     for (auto* a : {&z, &intensity}) a->resize(n + kSlack);
   }
   std::size_t size() const { return size_; }
-  ProjectedPoint operator[](std::size_t k) const {
-    return {u[k], v[k], r[k], z[k], intensity[k], index[k]};
-  }
   void Push(const ProjectedPoint& p) {
     u[size_] = p.u;
     v[size_] = p.v;
@@ -165,12 +162,14 @@ __attribute__((target("avx512f"))) inline void StorePackedAvx512(T* dst, __mmask
 }
 
 // Pinhole projection, 8 points per step. Points are stored x y z x y z ...: three loads, blends
-// and one permute per coordinate give x0..x7, y0..y7, z0..z7. Returns the first point not done.
+// and one permute per coordinate give x0..x7, y0..y7, z0..z7. Projects points [begin, end) but
+// the last (end - begin) % 8 and returns the first point not done.
 __attribute__((target("avx2"))) std::size_t ProjectPinholeAvx2(const ProjectionParams& q,
                                                                const PointCloud& cloud,
+                                                               std::size_t begin, std::size_t end,
                                                                std::size_t offset,
                                                                ProjectedPoints* out) {
-  const std::size_t n = cloud.size() / 8 * 8;
+  const std::size_t n = begin + (end - begin) / 8 * 8;
   const float* xyz = cloud.points.empty() ? nullptr : cloud.points[0].data();
   const __m256i perm_x = _mm256_setr_epi32(0, 3, 6, 1, 4, 7, 2, 5);
   const __m256i perm_y = _mm256_setr_epi32(1, 4, 7, 2, 5, 0, 3, 6);
@@ -196,7 +195,7 @@ __attribute__((target("avx2"))) std::size_t ProjectPinholeAvx2(const ProjectionP
     }
     return table;
   }();
-  for (std::size_t j = 0; j < n; j += 8) {
+  for (std::size_t j = begin; j < n; j += 8) {
     const __m256 a = _mm256_loadu_ps(xyz + 3 * j);
     const __m256 b = _mm256_loadu_ps(xyz + 3 * j + 8);
     const __m256 c = _mm256_loadu_ps(xyz + 3 * j + 16);
@@ -247,11 +246,10 @@ __attribute__((target("avx2"))) std::size_t ProjectPinholeAvx2(const ProjectionP
 }
 
 // The same, 16 points per step: two-source permutes gather each coordinate from the three loads.
-__attribute__((target("avx512f"))) std::size_t ProjectPinholeAvx512(const ProjectionParams& q,
-                                                                    const PointCloud& cloud,
-                                                                    std::size_t offset,
-                                                                    ProjectedPoints* out) {
-  const std::size_t n = cloud.size() / 16 * 16;
+__attribute__((target("avx512f"))) std::size_t ProjectPinholeAvx512(
+    const ProjectionParams& q, const PointCloud& cloud, std::size_t begin, std::size_t end,
+    std::size_t offset, ProjectedPoints* out) {
+  const std::size_t n = begin + (end - begin) / 16 * 16;
   const float* xyz = cloud.points.empty() ? nullptr : cloud.points[0].data();
   // Coordinate c of point k is element 3k + c of a|b|c (48 floats). The first permute takes the
   // elements below 32 from a|b, the second the rest from c (indices >= 16 pick the second source).
@@ -276,7 +274,7 @@ __attribute__((target("avx512f"))) std::size_t ProjectPinholeAvx512(const Projec
   const __m512 lo = _mm512_set1_ps(-0.5f), one = _mm512_set1_ps(1.0f), half = _mm512_set1_ps(0.5f);
   const __m512 splat_num = _mm512_set1_ps(q.splat_num), max_r = _mm512_set1_ps(q.max_r);
   const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-  for (std::size_t j = 0; j < n; j += 16) {
+  for (std::size_t j = begin; j < n; j += 16) {
     const __m512 a = _mm512_loadu_ps(xyz + 3 * j);
     const __m512 b = _mm512_loadu_ps(xyz + 3 * j + 16);
     const __m512 c = _mm512_loadu_ps(xyz + 3 * j + 32);
@@ -323,25 +321,26 @@ __attribute__((target("avx512f"))) std::size_t ProjectPinholeAvx512(const Projec
 
 RenderKernel Resolve(RenderKernel kernel);
 
-// Appends the in-view points of `cloud`, in order, to `out`.
+// Appends the in-view points among points [begin, end) of `cloud`, in order, to `out`.
 void ProjectCloud(RenderKernel kernel, const ProjectionParams& q, const Camera& camera,
-                  const PointCloud& cloud, std::size_t offset, ProjectedPoints* out) {
-  std::size_t done = 0;
+                  const PointCloud& cloud, std::size_t begin, std::size_t end, std::size_t offset,
+                  ProjectedPoints* out) {
+  std::size_t done = begin;
 #if CAMRELOC_X86_KERNELS
   if (camera.model == CameraModel::kPinhole) {
     switch (Resolve(kernel)) {
       case RenderKernel::kAvx512:
-        done = ProjectPinholeAvx512(q, cloud, offset, out);
+        done = ProjectPinholeAvx512(q, cloud, begin, end, offset, out);
         break;
       case RenderKernel::kAvx2:
-        done = ProjectPinholeAvx2(q, cloud, offset, out);
+        done = ProjectPinholeAvx2(q, cloud, begin, end, offset, out);
         break;
       default:
         break;
     }
   }
 #endif
-  ProjectScalar(q, camera, cloud, done, cloud.size(), offset, out);
+  ProjectScalar(q, camera, cloud, done, end, offset, out);
 }
 
 // Frame buffers of one view, written in place. depth == 0 marks an empty pixel.
@@ -897,10 +896,21 @@ void Render(const RenderOptions& options, const Camera& camera,
   if (!cam_from_map.matrix().allFinite()) {
     throw std::invalid_argument("Render: cam_from_map has non-finite entries");
   }
+  std::size_t total = 0;
+  for (const auto& cloud : clouds) {
+    if (!cloud) throw std::invalid_argument("Render: null cloud");
+    total += cloud->size();
+  }
+  if (total > static_cast<std::size_t>(INT32_MAX)) {
+    throw std::invalid_argument("Render: more than 2^31 points in one view");
+  }
   view->camera = camera;
   view->cam_from_map = cam_from_map;
   view->clouds = clouds;
   view->cloud_offsets.clear();
+  for (std::size_t k = 0, offset = 0; k < clouds.size(); offset += clouds[k++]->size()) {
+    view->cloud_offsets.push_back(offset);
+  }
   view->depth.create(camera.height, camera.width, CV_32F);
   view->intensity.create(camera.height, camera.width, CV_32F);
   view->index.create(camera.height, camera.width, CV_32S);
@@ -910,26 +920,24 @@ void Render(const RenderOptions& options, const Camera& camera,
   std::memset(view->intensity.data, 0, pixels * sizeof(float));
   std::memset(view->index.data, 0xFF, pixels * sizeof(int32_t));
   const ProjectionParams params = MakeParams(options, camera, cam_from_map.cast<float>());
-  // Project everything first, then draw: the drawing loop is then free of projection branches and
-  // runs on the widest kernel. The scratch list is kept per thread across renders.
+  // Project, then draw, a chunk of points at a time: the drawing loop is then free of projection
+  // branches and runs on the widest kernel, and the scratch list (kept per thread) stays small.
+  // Drawing chunk by chunk in order gives the same images as drawing all at once.
+  constexpr std::size_t kChunk = std::size_t{1} << 15;
   thread_local ProjectedPoints projected;
-  std::size_t total = 0;
-  for (const auto& cloud : clouds) total += cloud ? cloud->size() : 0;
-  projected.Reset(total);
-  std::size_t offset = 0;
-  for (const auto& cloud : clouds) {
-    if (!cloud) throw std::invalid_argument("Render: null cloud");
-    if (offset + cloud->size() > static_cast<std::size_t>(INT32_MAX)) {
-      throw std::invalid_argument("Render: more than 2^31 points in one view");
-    }
-    view->cloud_offsets.push_back(offset);
-    ProjectCloud(options.kernel, params, camera, *cloud, offset, &projected);
-    offset += cloud->size();
-  }
-  view->num_points_in_view = projected.size();
   Target target{view->depth.ptr<float>(), view->intensity.ptr<float>(), view->index.ptr<int32_t>(),
                 camera.width, camera.height};
-  Draw(options.kernel, projected, &target);
+  view->num_points_in_view = 0;
+  for (std::size_t k = 0; k < clouds.size(); ++k) {
+    const PointCloud& cloud = *clouds[k];
+    for (std::size_t begin = 0; begin < cloud.size(); begin += kChunk) {
+      projected.Reset(kChunk);
+      ProjectCloud(options.kernel, params, camera, cloud, begin,
+                   std::min(cloud.size(), begin + kChunk), view->cloud_offsets[k], &projected);
+      view->num_points_in_view += projected.size();
+      Draw(options.kernel, projected, &target);
+    }
+  }
   if (options.fill_holes) {
     FillHoles(options, view);
   } else {

@@ -274,6 +274,29 @@ TEST(Renderer, EveryKernelGivesTheScalarImages) {
   EXPECT_EQ(compared, 32 * static_cast<int>(simd.size()));
 }
 
+TEST(Renderer, SplittingTheCloudsDoesNotChangeTheImages) {
+  // 44,800 ring-ordered points (more than one drawing chunk), as one cloud and as three whose
+  // boundaries fall elsewhere: the same points in the same order, so the same images and indices.
+  const auto whole = RingScan(64, 700, 4);
+  std::vector<std::shared_ptr<const PointCloud>> parts;
+  for (const auto& [begin, end] : std::vector<std::pair<std::size_t, std::size_t>>{
+           {0, 12345}, {12345, 40001}, {40001, whole->size()}}) {
+    auto part = std::make_shared<PointCloud>();
+    for (std::size_t i = begin; i < end; ++i) part->Add(whole->points[i], whole->intensity[i]);
+    parts.push_back(part);
+  }
+  RenderOptions options;
+  options.fill_holes = false;
+  const Camera camera = test::KittiCamera().Scaled(0.5);
+  const RenderedView one = Render(options, camera, Eigen::Isometry3d::Identity(), {whole});
+  const RenderedView three = Render(options, camera, Eigen::Isometry3d::Identity(), parts);
+  ASSERT_GT(cv::countNonZero(one.index >= 0), 10000);
+  EXPECT_EQ(cv::countNonZero(one.depth != three.depth), 0);
+  EXPECT_EQ(cv::countNonZero(one.intensity != three.intensity), 0);
+  EXPECT_EQ(cv::countNonZero(one.index != three.index), 0);
+  EXPECT_EQ(one.num_points_in_view, three.num_points_in_view);
+}
+
 TEST(Renderer, RejectsBadInput) {
   const auto cloud = CloudOf({{0.0f, 0.0f, 5.0f}}, {0.5f});
   RenderOptions o;
