@@ -12,8 +12,9 @@
 
 namespace camreloc {
 
-// Instruction set of the splat loop. All kernels give bit-identical images; kAuto picks the widest
-// this CPU supports (the others exist for tests and benchmarks).
+// Instruction set of the projection and splat loops. All kernels give bit-identical images; kAuto
+// picks the widest this CPU supports (the others exist for tests and benchmarks). kAvx512 needs
+// AVX-512F; both SIMD kernels exist only in x86-64 builds.
 enum class RenderKernel { kAuto, kScalar, kAvx2, kAvx512 };
 bool RenderKernelSupported(RenderKernel kernel);  // kAuto and kScalar always are
 const char* RenderKernelName(RenderKernel kernel);
@@ -31,7 +32,7 @@ struct RenderOptions {
   // than max_fill_distance_px from any measured pixel stay empty.
   bool fill_holes = true;
   double max_fill_distance_px = 50.0;
-  RenderKernel kernel = RenderKernel::kAuto;
+  RenderKernel kernel = RenderKernel::kAuto;  // Check() rejects one this CPU lacks
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
 
