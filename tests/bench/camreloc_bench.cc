@@ -109,22 +109,33 @@ void RenderCase(benchmark::State& state, bool fill,
     Render(options, KittiCamera(), Eigen::Isometry3d::Identity(), {cloud}, &view);
     benchmark::DoNotOptimize(view.depth.data);
   }
-  // Ratio to the bare loop over the same points, timed in this process in alternating blocks
-  // (10 each, about 20 ms per block) so that a shared or throttled CPU slows both alike; each side
-  // counts its fastest block, as noise only ever adds time.
+  // Ratio to the bare loop over the same points: 40 pairs of back-to-back blocks (about 5 ms of
+  // each, after one untimed call), so that both sides of a pair run under the same conditions on
+  // a shared or throttled CPU; x_bare is the median of the pairs' ratios, bare_ms the median bare
+  // block.
   const Camera cam = KittiCamera();
   std::vector<float> zbuf(static_cast<std::size_t>(cam.width) * cam.height);
   const double per_call_ms = MeanMs([&] { BareLoop(*cloud, cam, &zbuf); }, 3);
-  const int reps = std::clamp(static_cast<int>(20.0 / std::max(per_call_ms, 1e-3)), 5, 200);
-  double bare_ms = std::numeric_limits<double>::infinity(), full_ms = bare_ms;
-  for (int block = 0; block < 10; ++block) {
-    bare_ms = std::min(bare_ms, MeanMs([&] { BareLoop(*cloud, cam, &zbuf); }, reps));
-    full_ms = std::min(
-        full_ms,
-        MeanMs([&] { Render(options, cam, Eigen::Isometry3d::Identity(), {cloud}, &view); }, reps));
+  const int reps = std::clamp(static_cast<int>(5.0 / std::max(per_call_ms, 1e-3)), 2, 100);
+  const auto bare_call = [&] { BareLoop(*cloud, cam, &zbuf); };
+  const auto full_call = [&] {
+    Render(options, cam, Eigen::Isometry3d::Identity(), {cloud}, &view);
+  };
+  std::vector<double> ratios, bare_blocks;
+  for (int pair = 0; pair < 40; ++pair) {
+    bare_call();  // each block starts warm: one untimed call
+    const double bare = MeanMs(bare_call, reps);
+    full_call();
+    const double full = MeanMs(full_call, reps);
+    ratios.push_back(full / bare);
+    bare_blocks.push_back(bare);
   }
-  state.counters["x_bare"] = full_ms / bare_ms;
-  state.counters["bare_ms"] = bare_ms;
+  const auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  state.counters["x_bare"] = median(ratios);
+  state.counters["bare_ms"] = median(bare_blocks);
   state.counters["points"] = static_cast<double>(cloud->size());
   state.counters["measured_px"] = cv::countNonZero(view.index >= 0);
 }
