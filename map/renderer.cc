@@ -48,8 +48,7 @@ class ProjectedPoints {
     index[size_] = p.index;
     ++size_;
   }
-  // Raw read-only arrays: what the drawing loops use, so that the compiler need not reload the
-  // vectors' data pointers after every (may-alias) SIMD store into the images.
+  // Raw read-only arrays: what the drawing loops use (by value, see DrawScalar).
   struct Arrays {
     const int32_t *u, *v, *r, *index;
     const float *z, *intensity;
@@ -319,16 +318,23 @@ __attribute__((target("avx512f"))) std::size_t ProjectPinholeAvx512(
 #pragma GCC diagnostic pop
 #endif  // CAMRELOC_X86_KERNELS
 
-RenderKernel Resolve(RenderKernel kernel);
+// The kernel kAuto stands for: the widest this CPU supports.
+RenderKernel Resolve(RenderKernel kernel) {
+  if (kernel != RenderKernel::kAuto) return kernel;
+  if (RenderKernelSupported(RenderKernel::kAvx512)) return RenderKernel::kAvx512;
+  if (RenderKernelSupported(RenderKernel::kAvx2)) return RenderKernel::kAvx2;
+  return RenderKernel::kScalar;
+}
 
-// Appends the in-view points among points [begin, end) of `cloud`, in order, to `out`.
+// Appends the in-view points among points [begin, end) of `cloud`, in order, to `out`, with
+// `kernel` (resolved: not kAuto).
 void ProjectCloud(RenderKernel kernel, const ProjectionParams& q, const Camera& camera,
                   const PointCloud& cloud, std::size_t begin, std::size_t end, std::size_t offset,
                   ProjectedPoints* out) {
   std::size_t done = begin;
 #if CAMRELOC_X86_KERNELS
   if (camera.model == CameraModel::kPinhole) {
-    switch (Resolve(kernel)) {
+    switch (kernel) {
       case RenderKernel::kAvx512:
         done = ProjectPinholeAvx512(q, cloud, begin, end, offset, out);
         break;
@@ -372,9 +378,13 @@ struct Target {
   // surface was splatted already or hides this point. This keeps dense clouds from re-painting the
   // same pixels many times; every pixel still shows the nearest of the splats drawn over it.
   static constexpr float kSameSurface = 1.02f;
+  // Whether depth d (as bits; 0 = empty) shows the surface of a point at z or a nearer one:
+  // d != 0 && d <= z * kSameSurface, which for positive floats is bits(d) - 1 < bits(bound).
+  static inline bool SameSurface(uint32_t depth_bits, float z) {
+    return depth_bits - 1u < Bits(z * kSameSurface);
+  }
   inline bool SplatBox(const ProjectedPoint& p, int* u0, int* u1, int* v0, int* v1) const {
-    const float d = depth[p.v * width + p.u];
-    if (d != 0.0f && d <= p.z * kSameSurface) return false;
+    if (SameSurface(Bits(depth[p.v * width + p.u]), p.z)) return false;
     *v0 = std::max(p.v - p.r, 0);
     *v1 = std::min(p.v + p.r, height - 1);
     *u0 = std::max(p.u - p.r, 0);
@@ -383,10 +393,10 @@ struct Target {
   }
 };
 
-void DrawScalar(const ProjectedPoints& list, Target* target) {
-  const ProjectedPoints::Arrays points = list.arrays();
-  Target local = *target;
-  Target* t = &local;
+// The drawing functions take the point arrays and the target by value: locals, which the
+// compiler need not reload after every (may-alias) SIMD store into the images.
+void DrawScalar(ProjectedPoints::Arrays points, Target target) {
+  Target* t = &target;
   for (std::size_t k = 0; k < points.size; ++k) {
     const ProjectedPoint p = points[k];
     int u0, u1, v0, v1;
@@ -498,129 +508,106 @@ __attribute__((target("avx2"), always_inline)) inline __m256i Lookup16(__m256i a
                        _mm256_castsi256_ps(_mm256_cmpgt_epi32(id, _mm256_set1_epi32(7)))));
 }
 
-// Runs of splats as in DrawAvx512 (see there; the same composite-row argument makes the images
-// identical), with a window of 16 columns as two vectors of 8 and vector masks.
-__attribute__((target("avx2"))) void DrawAvx2(const ProjectedPoints& list, Target* target) {
-  const ProjectedPoints::Arrays points = list.arrays();
-  Target local = *target;
-  Target* t = &local;
-  constexpr int kWindow = 16, kMaxRun = 16;
+// A run of splats: points [it, run_end), the first being p, spanning columns x0..x1 (see
+// DrawInRuns). Drawn as in DrawRunAvx512 (see there; the same composite-row argument makes the
+// images identical), with a window of 16 columns as two vectors of 8 and vector masks.
+constexpr int kAvx2Window = 16;
+__attribute__((target("avx2"), always_inline)) inline void DrawRunAvx2(
+    const ProjectedPoints::Arrays& points, const ProjectedPoint& p, std::size_t it,
+    std::size_t run_end, int x0, int x1, Target* t) {
   const int w = t->width, h = t->height;
   const std::size_t pixels = static_cast<std::size_t>(w) * h;
   const __m256i sign = _mm256_set1_epi32(INT32_MIN), one = _mm256_set1_epi32(1);
   const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-  const std::size_t n_points = points.size;
-  std::size_t it = 0;
-  while (it < n_points) {
-    const ProjectedPoint p = points[it];
-    if (p.r == 0) {
-      t->Write(p);
-      ++it;
-      continue;
-    }
-    if (2 * p.r + 1 > kWindow) {  // wider than the window (r > 7): one by one
-      int u0, u1, v0, v1;
-      if (t->SplatBox(p, &u0, &u1, &v0, &v1)) DrawOneAvx2(p, u0, u1, v0, v1, t);
-      ++it;
-      continue;
-    }
-    int x0, x1;
-    const std::size_t run_end = RunEnd(points, it, kWindow, kMaxRun, w, &x0, &x1);
-    const __m256i col_lo = _mm256_add_epi32(lane, _mm256_set1_epi32(x0));
-    const __m256i col_hi = _mm256_add_epi32(col_lo, _mm256_set1_epi32(8));
-    const __m256i last = _mm256_set1_epi32(x1 + 1);
-    const __m256i in_lo = _mm256_cmpgt_epi32(last, col_lo),
-                  in_hi = _mm256_cmpgt_epi32(last, col_hi);
-    const __m256i reach = _mm256_set1_epi32(p.r + 1);
-    __m256i d_lo = _mm256_setzero_si256(), d_hi = d_lo, win_lo = d_lo, win_hi = d_lo;
-    __m256i cov_lo = d_lo, cov_hi = d_lo;
-    const uint32_t* centre_row =
-        reinterpret_cast<const uint32_t*>(t->depth) + static_cast<std::size_t>(p.v) * w;
-    for (std::size_t k = it; k < run_end; ++k) {
-      const int u = points.u[k];
-      const float z = points.z[k];
-      const int c = u - x0;
-      const uint32_t composite = static_cast<uint32_t>(_mm256_cvtsi256_si32(
-          _mm256_permutevar8x32_epi32(c < 8 ? d_lo : d_hi, _mm256_set1_epi32(c & 7))));
-      const uint32_t bound = Target::Bits(z * Target::kSameSurface);
-      if (centre_row[u] - 1u < bound || composite - 1u < bound) continue;
-      const __m256i vu = _mm256_set1_epi32(u);
-      const __m256i c_lo = _mm256_and_si256(
-          in_lo, _mm256_cmpgt_epi32(reach, _mm256_abs_epi32(_mm256_sub_epi32(col_lo, vu))));
-      const __m256i c_hi = _mm256_and_si256(
-          in_hi, _mm256_cmpgt_epi32(reach, _mm256_abs_epi32(_mm256_sub_epi32(col_hi, vu))));
-      cov_lo = _mm256_or_si256(cov_lo, c_lo);
-      cov_hi = _mm256_or_si256(cov_hi, c_hi);
-      const __m256i zb = _mm256_set1_epi32(static_cast<int32_t>(Target::Bits(z)));
-      const __m256i zf = _mm256_xor_si256(zb, sign);
-      const __m256i id = _mm256_set1_epi32(static_cast<int32_t>(k - it));
-      const __m256i n_lo = _mm256_andnot_si256(
-          _mm256_cmpgt_epi32(zf, _mm256_xor_si256(_mm256_sub_epi32(d_lo, one), sign)), c_lo);
-      const __m256i n_hi = _mm256_andnot_si256(
-          _mm256_cmpgt_epi32(zf, _mm256_xor_si256(_mm256_sub_epi32(d_hi, one), sign)), c_hi);
-      d_lo = _mm256_blendv_epi8(d_lo, zb, n_lo);
-      d_hi = _mm256_blendv_epi8(d_hi, zb, n_hi);
-      win_lo = _mm256_blendv_epi8(win_lo, id, n_lo);
-      win_hi = _mm256_blendv_epi8(win_hi, id, n_hi);
-    }
-    const std::size_t first = it;
-    it = run_end;
-    if (_mm256_testz_si256(_mm256_or_si256(cov_lo, cov_hi), _mm256_or_si256(cov_lo, cov_hi))) {
-      continue;
-    }
-    // Intensity and index of each column's member (16-entry tables; 32 entries of slack).
-    const auto* intensity = reinterpret_cast<const __m256i*>(points.intensity + first);
-    const auto* index = reinterpret_cast<const __m256i*>(points.index + first);
-    const __m256i ta = _mm256_loadu_si256(intensity), tb = _mm256_loadu_si256(intensity + 1);
-    const __m256i xa = _mm256_loadu_si256(index), xb = _mm256_loadu_si256(index + 1);
-    const __m256i i_lo = Lookup16(ta, tb, win_lo), i_hi = Lookup16(ta, tb, win_hi);
-    const __m256i x_lo = Lookup16(xa, xb, win_lo), x_hi = Lookup16(xa, xb, win_hi);
-    const __m256i dz_lo = _mm256_xor_si256(d_lo, sign), dz_hi = _mm256_xor_si256(d_hi, sign);
-    const int v0 = std::max(p.v - p.r, 0), v1 = std::min(p.v + p.r, h - 1);
-    const bool hi = !_mm256_testz_si256(cov_hi, cov_hi);
-    if (static_cast<std::size_t>(v1) * w + x0 + 16 > pixels) {  // the image's last pixels
-      alignas(32) int32_t cd[16], ci[16], cx[16], cc[16];
-      _mm256_store_si256(reinterpret_cast<__m256i*>(cd), d_lo);
-      _mm256_store_si256(reinterpret_cast<__m256i*>(cd + 8), d_hi);
-      _mm256_store_si256(reinterpret_cast<__m256i*>(ci), i_lo);
-      _mm256_store_si256(reinterpret_cast<__m256i*>(ci + 8), i_hi);
-      _mm256_store_si256(reinterpret_cast<__m256i*>(cx), x_lo);
-      _mm256_store_si256(reinterpret_cast<__m256i*>(cx + 8), x_hi);
-      _mm256_store_si256(reinterpret_cast<__m256i*>(cc), cov_lo);
-      _mm256_store_si256(reinterpret_cast<__m256i*>(cc + 8), cov_hi);
-      for (int y = v0; y <= v1; ++y) {
-        for (int k = 0; k < 16 && x0 + k <= x1; ++k) {
-          const std::size_t i = static_cast<std::size_t>(y) * w + x0 + k;
-          if (cc[k] == 0 || Target::Bits(t->depth[i]) - 1u < static_cast<uint32_t>(cd[k])) {
-            continue;
-          }
-          std::memcpy(&t->depth[i], &cd[k], sizeof(float));
-          std::memcpy(&t->intensity[i], &ci[k], sizeof(float));
-          t->index[i] = cx[k];
-        }
-      }
-      continue;
-    }
+  const __m256i col_lo = _mm256_add_epi32(lane, _mm256_set1_epi32(x0));
+  const __m256i col_hi = _mm256_add_epi32(col_lo, _mm256_set1_epi32(8));
+  const __m256i last = _mm256_set1_epi32(x1 + 1);
+  const __m256i in_lo = _mm256_cmpgt_epi32(last, col_lo), in_hi = _mm256_cmpgt_epi32(last, col_hi);
+  const __m256i reach = _mm256_set1_epi32(p.r + 1);
+  __m256i d_lo = _mm256_setzero_si256(), d_hi = d_lo, win_lo = d_lo, win_hi = d_lo;
+  __m256i cov_lo = d_lo, cov_hi = d_lo;
+  const uint32_t* centre_row =
+      reinterpret_cast<const uint32_t*>(t->depth) + static_cast<std::size_t>(p.v) * w;
+  for (std::size_t k = it; k < run_end; ++k) {
+    const int u = points.u[k];
+    const float z = points.z[k];
+    const int c = u - x0;
+    const uint32_t composite = static_cast<uint32_t>(_mm256_cvtsi256_si32(
+        _mm256_permutevar8x32_epi32(c < 8 ? d_lo : d_hi, _mm256_set1_epi32(c & 7))));
+    if (Target::SameSurface(centre_row[u], z) || Target::SameSurface(composite, z)) continue;
+    const __m256i vu = _mm256_set1_epi32(u);
+    const __m256i c_lo = _mm256_and_si256(
+        in_lo, _mm256_cmpgt_epi32(reach, _mm256_abs_epi32(_mm256_sub_epi32(col_lo, vu))));
+    const __m256i c_hi = _mm256_and_si256(
+        in_hi, _mm256_cmpgt_epi32(reach, _mm256_abs_epi32(_mm256_sub_epi32(col_hi, vu))));
+    cov_lo = _mm256_or_si256(cov_lo, c_lo);
+    cov_hi = _mm256_or_si256(cov_hi, c_hi);
+    const __m256i zb = _mm256_set1_epi32(static_cast<int32_t>(Target::Bits(z)));
+    const __m256i zf = _mm256_xor_si256(zb, sign);
+    const __m256i id = _mm256_set1_epi32(static_cast<int32_t>(k - it));
+    const __m256i n_lo = _mm256_andnot_si256(
+        _mm256_cmpgt_epi32(zf, _mm256_xor_si256(_mm256_sub_epi32(d_lo, one), sign)), c_lo);
+    const __m256i n_hi = _mm256_andnot_si256(
+        _mm256_cmpgt_epi32(zf, _mm256_xor_si256(_mm256_sub_epi32(d_hi, one), sign)), c_hi);
+    d_lo = _mm256_blendv_epi8(d_lo, zb, n_lo);
+    d_hi = _mm256_blendv_epi8(d_hi, zb, n_hi);
+    win_lo = _mm256_blendv_epi8(win_lo, id, n_lo);
+    win_hi = _mm256_blendv_epi8(win_hi, id, n_hi);
+  }
+  if (_mm256_testz_si256(_mm256_or_si256(cov_lo, cov_hi), _mm256_or_si256(cov_lo, cov_hi))) {
+    return;
+  }
+  // Intensity and index of each column's member (16-entry tables; 32 entries of slack).
+  const auto* intensity = reinterpret_cast<const __m256i*>(points.intensity + it);
+  const auto* index = reinterpret_cast<const __m256i*>(points.index + it);
+  const __m256i ta = _mm256_loadu_si256(intensity), tb = _mm256_loadu_si256(intensity + 1);
+  const __m256i xa = _mm256_loadu_si256(index), xb = _mm256_loadu_si256(index + 1);
+  const __m256i i_lo = Lookup16(ta, tb, win_lo), i_hi = Lookup16(ta, tb, win_hi);
+  const __m256i x_lo = Lookup16(xa, xb, win_lo), x_hi = Lookup16(xa, xb, win_hi);
+  const __m256i dz_lo = _mm256_xor_si256(d_lo, sign), dz_hi = _mm256_xor_si256(d_hi, sign);
+  const int v0 = std::max(p.v - p.r, 0), v1 = std::min(p.v + p.r, h - 1);
+  const bool hi = !_mm256_testz_si256(cov_hi, cov_hi);
+  if (static_cast<std::size_t>(v1) * w + x0 + 16 > pixels) {  // the image's last pixels
+    alignas(32) int32_t cd[16], ci[16], cx[16], cc[16];
+    _mm256_store_si256(reinterpret_cast<__m256i*>(cd), d_lo);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(cd + 8), d_hi);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(ci), i_lo);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(ci + 8), i_hi);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(cx), x_lo);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(cx + 8), x_hi);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(cc), cov_lo);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(cc + 8), cov_hi);
     for (int y = v0; y <= v1; ++y) {
-      const std::size_t row = static_cast<std::size_t>(y) * w + x0;
-      int32_t* d = reinterpret_cast<int32_t*>(t->depth + row);
-      int32_t* in = reinterpret_cast<int32_t*>(t->intensity + row);
-      int32_t* ix = t->index + row;
-      const __m256i old_lo = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(d));
-      const __m256i n_lo = _mm256_andnot_si256(
-          _mm256_cmpgt_epi32(dz_lo, _mm256_xor_si256(_mm256_sub_epi32(old_lo, one), sign)), cov_lo);
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(d), _mm256_blendv_epi8(old_lo, d_lo, n_lo));
-      BlendStore(in, i_lo, n_lo);
-      BlendStore(ix, x_lo, n_lo);
-      if (!hi) continue;
-      const __m256i old_hi = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(d + 8));
-      const __m256i n_hi = _mm256_andnot_si256(
-          _mm256_cmpgt_epi32(dz_hi, _mm256_xor_si256(_mm256_sub_epi32(old_hi, one), sign)), cov_hi);
-      _mm256_storeu_si256(reinterpret_cast<__m256i*>(d + 8),
-                          _mm256_blendv_epi8(old_hi, d_hi, n_hi));
-      BlendStore(in + 8, i_hi, n_hi);
-      BlendStore(ix + 8, x_hi, n_hi);
+      for (int k = 0; k < 16 && x0 + k <= x1; ++k) {
+        const std::size_t i = static_cast<std::size_t>(y) * w + x0 + k;
+        if (cc[k] == 0 || Target::Bits(t->depth[i]) - 1u < static_cast<uint32_t>(cd[k])) {
+          continue;
+        }
+        std::memcpy(&t->depth[i], &cd[k], sizeof(float));
+        std::memcpy(&t->intensity[i], &ci[k], sizeof(float));
+        t->index[i] = cx[k];
+      }
     }
+    return;
+  }
+  for (int y = v0; y <= v1; ++y) {
+    const std::size_t row = static_cast<std::size_t>(y) * w + x0;
+    int32_t* d = reinterpret_cast<int32_t*>(t->depth + row);
+    int32_t* in = reinterpret_cast<int32_t*>(t->intensity + row);
+    int32_t* ix = t->index + row;
+    const __m256i old_lo = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(d));
+    const __m256i n_lo = _mm256_andnot_si256(
+        _mm256_cmpgt_epi32(dz_lo, _mm256_xor_si256(_mm256_sub_epi32(old_lo, one), sign)), cov_lo);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(d), _mm256_blendv_epi8(old_lo, d_lo, n_lo));
+    BlendStore(in, i_lo, n_lo);
+    BlendStore(ix, x_lo, n_lo);
+    if (!hi) continue;
+    const __m256i old_hi = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(d + 8));
+    const __m256i n_hi = _mm256_andnot_si256(
+        _mm256_cmpgt_epi32(dz_hi, _mm256_xor_si256(_mm256_sub_epi32(old_hi, one), sign)), cov_hi);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(d + 8), _mm256_blendv_epi8(old_hi, d_hi, n_hi));
+    BlendStore(in + 8, i_hi, n_hi);
+    BlendStore(ix + 8, x_hi, n_hi);
   }
 }
 
@@ -696,109 +683,110 @@ __attribute__((target("avx512f"), always_inline)) inline void DrawRows(const Com
 }
 
 // Consecutive splats of a scan ring usually share their rows (same v and r) and overlap. A run of
-// up to kMaxRun such splats whose union spans at most 32 columns is drawn at once, exactly as
-// drawing its splats one by one would:
+// up to 32 such splats whose union spans at most 32 columns (see DrawInRuns) is drawn at once,
+// exactly as drawing its splats one by one would:
 // - SplatBox's centre test is decided first, splat by splat, on the centre row as the earlier
 //   splats of the run leave it (in registers).
 // - Every row of the run sees the same splats over the same columns. Applied in order to a pixel
 //   of depth D, they leave min(D, C) (ties to the splat), where C is what they leave on an empty
 //   pixel: one z-test against that composite row C per pixel gives the same images.
-__attribute__((target("avx512f"))) void DrawAvx512(const ProjectedPoints& list, Target* target) {
-  const ProjectedPoints::Arrays points = list.arrays();
-  Target local = *target;
-  Target* t = &local;
-  constexpr int kWindow = 32, kMaxRun = 32;
+constexpr int kAvx512Window = 32;
+__attribute__((target("avx512f"), always_inline)) inline void DrawRunAvx512(
+    const ProjectedPoints::Arrays& points, const ProjectedPoint& p, std::size_t it,
+    std::size_t run_end, int x0, int x1, Target* t) {
   const __m512i one = _mm512_set1_epi32(1);
   const int w = t->width, h = t->height;
-  const std::size_t n_points = points.size;
+  const uint32_t window = BitRange(0, x1 - x0);
+  const uint64_t square = (uint64_t{1} << (2 * p.r + 1)) - 1u;
+  // Composite row: per column, the depth and the member (run position) that the run's drawn
+  // splats leave on an empty pixel; low and high 16 columns.
+  __m512i d_lo = _mm512_setzero_si512(), d_hi = d_lo, win_lo = d_lo, win_hi = d_lo;
+  uint32_t covered = 0;
+  const uint32_t* centre_row =
+      reinterpret_cast<const uint32_t*>(t->depth) + static_cast<std::size_t>(p.v) * w;
+  for (std::size_t k = it; k < run_end; ++k) {
+    const int u = points.u[k];
+    const float z = points.z[k];
+    // SplatBox's test on the centre row as the earlier splats of the run leave it: min(initial
+    // depth, composite depth), i.e. either one.
+    const int c = u - x0;
+    const uint32_t composite = static_cast<uint32_t>(_mm512_cvtsi512_si32(
+        _mm512_permutexvar_epi32(_mm512_set1_epi32(c & 15), c < 16 ? d_lo : d_hi)));
+    if (Target::SameSurface(centre_row[u], z) || Target::SameSurface(composite, z)) continue;
+    const uint32_t m = static_cast<uint32_t>((square << (u - p.r - x0 + 32)) >> 32) & window;
+    covered |= m;
+    const __m512i zb = _mm512_set1_epi32(static_cast<int32_t>(Target::Bits(z)));
+    const __m512i id = _mm512_set1_epi32(static_cast<int32_t>(k - it));
+    const __mmask16 n_lo = _mm512_mask_cmp_epu32_mask(
+        static_cast<__mmask16>(m), _mm512_sub_epi32(d_lo, one), zb, _MM_CMPINT_NLT);
+    const __mmask16 n_hi = _mm512_mask_cmp_epu32_mask(
+        static_cast<__mmask16>(m >> 16), _mm512_sub_epi32(d_hi, one), zb, _MM_CMPINT_NLT);
+    d_lo = _mm512_mask_mov_epi32(d_lo, n_lo, zb);
+    d_hi = _mm512_mask_mov_epi32(d_hi, n_hi, zb);
+    win_lo = _mm512_mask_mov_epi32(win_lo, n_lo, id);
+    win_hi = _mm512_mask_mov_epi32(win_hi, n_hi, id);
+  }
+  if (covered == 0) return;
+  // Intensity and index of each column's member, looked up in the run's own arrays.
+  // (The lists have 32 entries of slack, so 32 can be loaded from any point; the entries past
+  // the run are never looked up.)
+  const __m512i t0 = _mm512_loadu_si512(points.intensity + it);
+  const __m512i t1 = _mm512_loadu_si512(points.intensity + it + 16);
+  const __m512i u0 = _mm512_loadu_si512(points.index + it);
+  const __m512i u1 = _mm512_loadu_si512(points.index + it + 16);
+  const __m512i i_lo = _mm512_permutex2var_epi32(t0, win_lo, t1);
+  const __m512i i_hi = _mm512_permutex2var_epi32(t0, win_hi, t1);
+  const __m512i x_lo = _mm512_permutex2var_epi32(u0, win_lo, u1);
+  const __m512i x_hi = _mm512_permutex2var_epi32(u0, win_hi, u1);
+  const int v0 = std::max(p.v - p.r, 0), v1 = std::min(p.v + p.r, h - 1);
+  const __mmask16 cov_lo = static_cast<__mmask16>(covered);
+  const __mmask16 cov_hi = static_cast<__mmask16>(covered >> 16);
+  const CompositeRow composite{d_lo, d_hi, i_lo, i_hi, x_lo, x_hi, cov_lo, cov_hi};
+  // Full-width loads (masked loads are slower) read up to 31 pixels past x0: fine but at the
+  // very end of the image.
+  if (static_cast<std::size_t>(v1) * w + x0 + 32 <= static_cast<std::size_t>(w) * h) {
+    DrawRows</*kMaskedLoads=*/false>(composite, x0, v0, v1, t);
+  } else {
+    DrawRows</*kMaskedLoads=*/true>(composite, x0, v0, v1, t);
+  }
+}
+
+// The drawing loop of the SIMD kernels: single pixels (r == 0) are written directly, splats wider
+// than the kernel's run window one by one (draw_one), and the others in runs (draw_run; see
+// RunEnd). Inlined into each kernel's DrawAvx* below, compiled for its instruction set.
+template <int kWindow, typename DrawOne, typename DrawRun>
+__attribute__((always_inline)) inline void DrawInRuns(ProjectedPoints::Arrays points, Target target,
+                                                      DrawOne draw_one, DrawRun draw_run) {
+  Target* t = &target;
   std::size_t it = 0;
-  while (it < n_points) {
+  while (it < points.size) {
     const ProjectedPoint p = points[it];
+    int u0, u1, v0, v1;
     if (p.r == 0) {
       t->Write(p);
       ++it;
-      continue;
-    }
-    if (2 * p.r + 1 > kWindow) {  // wider than the window (r > 15): one by one
-      int u0, u1, v0, v1;
-      if (t->SplatBox(p, &u0, &u1, &v0, &v1)) DrawOneAvx512(p, u0, u1, v0, v1, t);
+    } else if (2 * p.r + 1 > kWindow) {
+      if (t->SplatBox(p, &u0, &u1, &v0, &v1)) draw_one(p, u0, u1, v0, v1, t);
       ++it;
-      continue;
-    }
-    int x0, x1;
-    const std::size_t run_end = RunEnd(points, it, kWindow, kMaxRun, w, &x0, &x1);
-    const uint32_t window = BitRange(0, x1 - x0);
-    const uint64_t square = (uint64_t{1} << (2 * p.r + 1)) - 1u;
-    // Composite row: per column, the depth and the member (run position) that the run's drawn
-    // splats leave on an empty pixel; low and high 16 columns.
-    __m512i d_lo = _mm512_setzero_si512(), d_hi = d_lo, win_lo = d_lo, win_hi = d_lo;
-    uint32_t covered = 0;
-    const uint32_t* centre_row =
-        reinterpret_cast<const uint32_t*>(t->depth) + static_cast<std::size_t>(p.v) * w;
-    for (std::size_t k = it; k < run_end; ++k) {
-      const int u = points.u[k];
-      const float z = points.z[k];
-      // SplatBox's test on the centre row as the earlier splats of the run leave it, min(initial
-      // depth, composite depth), in bits: d != 0 && d <= bound is bits(d) - 1 < bits(bound).
-      const int c = u - x0;
-      const uint32_t composite = static_cast<uint32_t>(_mm512_cvtsi512_si32(
-          _mm512_permutexvar_epi32(_mm512_set1_epi32(c & 15), c < 16 ? d_lo : d_hi)));
-      const uint32_t bound = Target::Bits(z * Target::kSameSurface);
-      if (centre_row[u] - 1u < bound || composite - 1u < bound) continue;
-      const uint32_t m = static_cast<uint32_t>((square << (u - p.r - x0 + 32)) >> 32) & window;
-      covered |= m;
-      const __m512i zb = _mm512_set1_epi32(static_cast<int32_t>(Target::Bits(z)));
-      const __m512i id = _mm512_set1_epi32(static_cast<int32_t>(k - it));
-      const __mmask16 n_lo = _mm512_mask_cmp_epu32_mask(
-          static_cast<__mmask16>(m), _mm512_sub_epi32(d_lo, one), zb, _MM_CMPINT_NLT);
-      const __mmask16 n_hi = _mm512_mask_cmp_epu32_mask(
-          static_cast<__mmask16>(m >> 16), _mm512_sub_epi32(d_hi, one), zb, _MM_CMPINT_NLT);
-      d_lo = _mm512_mask_mov_epi32(d_lo, n_lo, zb);
-      d_hi = _mm512_mask_mov_epi32(d_hi, n_hi, zb);
-      win_lo = _mm512_mask_mov_epi32(win_lo, n_lo, id);
-      win_hi = _mm512_mask_mov_epi32(win_hi, n_hi, id);
-    }
-    if (covered == 0) {
-      it = run_end;
-      continue;
-    }
-    // Intensity and index of each column's member, looked up in the run's own arrays.
-    // (The lists have 32 entries of slack, so 32 can be loaded from any point; the entries past
-    // the run are never looked up.)
-    const __m512i t0 = _mm512_loadu_si512(points.intensity + it);
-    const __m512i t1 = _mm512_loadu_si512(points.intensity + it + 16);
-    const __m512i u0 = _mm512_loadu_si512(points.index + it);
-    const __m512i u1 = _mm512_loadu_si512(points.index + it + 16);
-    const __m512i i_lo = _mm512_permutex2var_epi32(t0, win_lo, t1);
-    const __m512i i_hi = _mm512_permutex2var_epi32(t0, win_hi, t1);
-    const __m512i x_lo = _mm512_permutex2var_epi32(u0, win_lo, u1);
-    const __m512i x_hi = _mm512_permutex2var_epi32(u0, win_hi, u1);
-    const int v0 = std::max(p.v - p.r, 0), v1 = std::min(p.v + p.r, h - 1);
-    const __mmask16 cov_lo = static_cast<__mmask16>(covered);
-    const __mmask16 cov_hi = static_cast<__mmask16>(covered >> 16);
-    const CompositeRow composite{d_lo, d_hi, i_lo, i_hi, x_lo, x_hi, cov_lo, cov_hi};
-    // Full-width loads (masked loads are slower) read up to 31 pixels past x0: fine but at the
-    // very end of the image.
-    if (static_cast<std::size_t>(v1) * w + x0 + 32 <= static_cast<std::size_t>(w) * h) {
-      DrawRows</*kMaskedLoads=*/false>(composite, x0, v0, v1, t);
     } else {
-      DrawRows</*kMaskedLoads=*/true>(composite, x0, v0, v1, t);
+      const std::size_t end = RunEnd(points, it, kWindow, kWindow, t->width, &u0, &u1);
+      draw_run(points, p, it, end, u0, u1, t);
+      it = end;
     }
-    it = run_end;
   }
+}
+__attribute__((target("avx512f"))) void DrawAvx512(ProjectedPoints::Arrays points, Target target) {
+  DrawInRuns<kAvx512Window>(points, target, DrawOneAvx512, DrawRunAvx512);
+}
+__attribute__((target("avx2"))) void DrawAvx2(ProjectedPoints::Arrays points, Target target) {
+  DrawInRuns<kAvx2Window>(points, target, DrawOneAvx2, DrawRunAvx2);
 }
 #pragma GCC diagnostic pop
 #endif  // CAMRELOC_X86_KERNELS
 
-RenderKernel Resolve(RenderKernel kernel) {
-  if (kernel != RenderKernel::kAuto) return kernel;
-  if (RenderKernelSupported(RenderKernel::kAvx512)) return RenderKernel::kAvx512;
-  if (RenderKernelSupported(RenderKernel::kAvx2)) return RenderKernel::kAvx2;
-  return RenderKernel::kScalar;
-}
-
-void Draw(RenderKernel kernel, const ProjectedPoints& points, Target* target) {
-  switch (Resolve(kernel)) {
+// Draws `points` with `kernel` (resolved: not kAuto).
+void Draw(RenderKernel kernel, const ProjectedPoints::Arrays& points, const Target& target) {
+  switch (kernel) {
 #if CAMRELOC_X86_KERNELS
     case RenderKernel::kAvx512:
       DrawAvx512(points, target);
@@ -925,6 +913,7 @@ void Render(const RenderOptions& options, const Camera& camera,
   // Drawing chunk by chunk in order gives the same images as drawing all at once.
   constexpr std::size_t kChunk = std::size_t{1} << 15;
   thread_local ProjectedPoints projected;
+  const RenderKernel kernel = Resolve(options.kernel);
   Target target{view->depth.ptr<float>(), view->intensity.ptr<float>(), view->index.ptr<int32_t>(),
                 camera.width, camera.height};
   view->num_points_in_view = 0;
@@ -932,10 +921,10 @@ void Render(const RenderOptions& options, const Camera& camera,
     const PointCloud& cloud = *clouds[k];
     for (std::size_t begin = 0; begin < cloud.size(); begin += kChunk) {
       projected.Reset(kChunk);
-      ProjectCloud(options.kernel, params, camera, cloud, begin,
-                   std::min(cloud.size(), begin + kChunk), view->cloud_offsets[k], &projected);
+      ProjectCloud(kernel, params, camera, cloud, begin, std::min(cloud.size(), begin + kChunk),
+                   view->cloud_offsets[k], &projected);
       view->num_points_in_view += projected.size();
-      Draw(options.kernel, projected, &target);
+      Draw(kernel, projected.arrays(), target);
     }
   }
   if (options.fill_holes) {
