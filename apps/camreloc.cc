@@ -7,7 +7,7 @@
 
 #include "apps/cli_common.h"
 #ifdef CAMRELOC_HAVE_LEARNED
-#include "localize/learned_matcher.h"
+#include "localize/learned/learned_matcher.h"
 #endif
 
 namespace {

@@ -9,25 +9,27 @@
 #include <opencv2/imgcodecs.hpp>
 #include <stdexcept>
 
+#include "localize/learned/learned_matcher.h"
 #include "localize/matcher.h"
-#include "map/atomic_file.h"
+#include "map/io/atomic_file.h"
 
 namespace camreloc::cli {
 
 void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options) {
+  LearnedMatcherOptions& learned = options->Of<LearnedMatcherOptions>();
 #ifdef CAMRELOC_DEFAULT_MODEL
-  if (options->learned.model_path.empty()) options->learned.model_path = CAMRELOC_DEFAULT_MODEL;
+  if (learned.model_path.empty()) learned.model_path = CAMRELOC_DEFAULT_MODEL;
 #endif
   cmd->add_option("--matcher", options->type, "dense, sift or learned")
       ->check(CLI::IsMember({"dense", "sift", "learned"}))
       ->capture_default_str();
-  cmd->add_option("--model", options->learned.model_path,
+  cmd->add_option("--model", learned.model_path,
                   "Weights of the learned matcher (default: the shipped ones)")
       ->capture_default_str();
-  cmd->add_option("--coarse-threshold", options->learned.coarse_threshold,
+  cmd->add_option("--coarse-threshold", learned.coarse_threshold,
                   "Learned matcher: minimum coarse confidence (negative: the weights' own)")
       ->capture_default_str();
-  cmd->add_option("--fine", options->learned.use_fine,
+  cmd->add_option("--fine", learned.use_fine,
                   "Learned matcher: fine stage 1 on, 0 off, -1 as the weights recommend")
       ->check(CLI::Range(-1, 1))
       ->capture_default_str();

@@ -2,7 +2,7 @@
 #include <iostream>
 
 #include "apps/cli_common.h"
-#include "localize/evaluation.h"
+#include "localize/eval/evaluation.h"
 
 namespace camreloc::cli {
 namespace {

@@ -8,7 +8,8 @@
 #include "apps/cli_common.h"
 #include "localize/localizer.h"
 #include "localize/result_pictures.h"
-#include "map/frame_view.h"
+#include "map/render/frame_view.h"
+#include "map/rigid_transform.h"
 
 namespace camreloc::cli {
 namespace {
@@ -21,22 +22,7 @@ struct LocalizeArgs {
   double heading_deg = 0.0;
 };
 
-nlohmann::json PoseJson(const Eigen::Isometry3d& T) {
-  nlohmann::json j = nlohmann::json::array();
-  for (int i = 0; i < 16; ++i) j.push_back(T(i / 4, i % 4));
-  return j;
-}
-
-Eigen::Isometry3d PriorFromMatrix(const std::vector<double>& m) {
-  Eigen::Isometry3d T;
-  for (int i = 0; i < 16; ++i) T.matrix()(i / 4, i % 4) = m[i];
-  const Eigen::Matrix3d R = T.linear();
-  if (!T.matrix().allFinite() || !(R * R.transpose()).isIdentity(1e-3) ||
-      !T.matrix().row(3).isApprox(Eigen::RowVector4d(0, 0, 0, 1))) {
-    throw std::invalid_argument("--prior: not a rigid 4x4 transform (row-major)");
-  }
-  return T;
-}
+nlohmann::json PoseJson(const Eigen::Isometry3d& T) { return RowMajor(T); }
 
 Eigen::Isometry3d PriorFromWgs84(const TiledMap& map, const std::vector<double>& lla,
                                  double heading_deg) {
@@ -77,7 +63,7 @@ int Run(const LocalizeArgs& args) {
   if (!args.prior_wgs84.empty() && !map) throw std::invalid_argument("--prior-wgs84 needs --map");
   const Eigen::Isometry3d prior = args.prior.empty()
                                       ? PriorFromWgs84(*map, args.prior_wgs84, args.heading_deg)
-                                      : PriorFromMatrix(args.prior);
+                                      : RigidFromRowMajor(args.prior, "--prior");
   LocalizerOptions options = args.localizer;
   if (!map) options.up_in_map = Eigen::Vector3d::UnitZ();  // single scan: the lidar frame, z up
   const Localizer localizer(options);

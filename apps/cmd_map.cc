@@ -2,9 +2,9 @@
 #include <nlohmann/json.hpp>
 
 #include "apps/cli_common.h"
-#include "map/frames_io.h"
-#include "map/posed_scans.h"
-#include "map/tiled_map.h"
+#include "map/io/frames_io.h"
+#include "map/store/posed_scans.h"
+#include "map/store/tiled_map.h"
 
 namespace camreloc::cli {
 namespace {

@@ -1,12 +1,13 @@
-// camreloc pairs: training pairs of the learned matcher into shard files (localize/pair_shard.h).
+// camreloc pairs: training pairs of the learned matcher into shard files
+// (localize/learned/pair_shard.h).
 #include <fstream>
 #include <iostream>
 #include <sstream>
 
 #include "apps/cli_common.h"
-#include "localize/pair_generator.h"
-#include "map/frames_io.h"
-#include "map/synthetic_dataset.h"
+#include "localize/learned/pair_generator.h"
+#include "map/io/frames_io.h"
+#include "map/synthetic/synthetic_dataset.h"
 
 namespace camreloc::cli {
 namespace {
@@ -15,6 +16,7 @@ struct PairsArgs {
   std::string dataset, synthetic, out;
   std::vector<std::string> include, exclude;  // frame id substrings
   int count = 100, per_shard = 32;
+  int map_neighbours = 0;  // > 0: map-mode pairs (the neighbours' scans as the map)
   std::uint64_t seed = 1;
   PairGeneratorOptions options;
 };
@@ -34,7 +36,8 @@ std::vector<PairSource> LoadSources(const PairsArgs& args, const GlobalOptions& 
     std::vector<Frame> frames;
     for (const Frame& f : LoadFrames(args.dataset))
       if (Selected(f.id, args)) frames.push_back(f);
-    sources = PairSourcesFromFrames(frames);
+    sources = args.map_neighbours > 0 ? MapModePairSourcesFromFrames(frames, args.map_neighbours)
+                                      : PairSourcesFromFrames(frames);
   }
   if (!args.synthetic.empty()) {
     std::ifstream in(args.synthetic);
@@ -42,8 +45,7 @@ std::vector<PairSource> LoadSources(const PairsArgs& args, const GlobalOptions& 
     std::stringstream text;
     text << in.rdbuf();
     const SyntheticWorld world(ParseSyntheticDatasetOptions(text.str(), args.synthetic));
-    for (auto& s : PairSourcesFromSynthetic(world))
-      sources.push_back(std::move(s));
+    for (auto& s : PairSourcesFromSynthetic(world)) sources.push_back(std::move(s));
   }
   if (sources.empty())
     throw std::runtime_error("pairs: no frames selected (--dataset / --synthetic / --include)");
@@ -85,6 +87,11 @@ void AddPairsCommand(CLI::App& app, const GlobalOptions& global) {
       ->delimiter(',');
   cmd->add_option("--exclude", args->exclude, "Skip frames whose id contains one of these")
       ->delimiter(',');
+  cmd->add_option("--map-neighbours", args->map_neighbours,
+                  "Map mode: the map is the scans of up to K frames before and after each frame "
+                  "(not its own); 0: each frame's own scan")
+      ->check(CLI::Range(0, 50))
+      ->capture_default_str();
   cmd->add_option("--scale", args->options.scale, "Image scale")->capture_default_str();
   cmd->add_option("--max-yaw", args->options.max_yaw_deg, "Largest prior yaw (deg)")
       ->capture_default_str();

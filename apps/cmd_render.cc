@@ -4,7 +4,8 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "apps/cli_common.h"
-#include "map/frame_view.h"
+#include "map/render/frame_view.h"
+#include "map/rigid_transform.h"
 
 namespace camreloc::cli {
 namespace {
@@ -27,15 +28,7 @@ const Frame& SelectFrame(const std::vector<Frame>& frames, const std::string& id
 
 std::optional<Eigen::Isometry3d> PoseFromArgs(const std::vector<double>& m) {
   if (m.empty()) return std::nullopt;
-  Eigen::Matrix4d T;
-  for (int i = 0; i < 16; ++i) T(i / 4, i % 4) = m[i];
-  if (!T.allFinite() || !T.row(3).isApprox(Eigen::RowVector4d(0, 0, 0, 1)) ||
-      !(T.topLeftCorner<3, 3>() * T.topLeftCorner<3, 3>().transpose()).isIdentity(1e-3)) {
-    throw std::invalid_argument("--cam-from-map: not a rigid 4x4 transform (row-major)");
-  }
-  Eigen::Isometry3d pose;
-  pose.matrix() = T;
-  return pose;
+  return RigidFromRowMajor(m, "--cam-from-map");
 }
 
 void Run(const RenderArgs& args) {

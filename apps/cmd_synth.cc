@@ -6,7 +6,7 @@
 #include <stdexcept>
 
 #include "apps/cli_common.h"
-#include "map/synthetic_dataset.h"
+#include "map/synthetic/synthetic_dataset.h"
 
 namespace camreloc::cli {
 

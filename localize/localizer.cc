@@ -8,7 +8,7 @@
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
-#include "localize/pose_perturbation.h"
+#include "localize/pose_metrics.h"
 
 namespace camreloc {
 namespace {

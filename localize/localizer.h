@@ -13,8 +13,8 @@
 #include "localize/matcher.h"
 #include "localize/pnp.h"
 #include "map/camera.h"
-#include "map/renderer.h"
-#include "map/tiled_map.h"
+#include "map/render/renderer.h"
+#include "map/store/tiled_map.h"
 
 namespace camreloc {
 

@@ -1,19 +1,21 @@
 #include "localize/matcher.h"
 
-#include <cmath>
-#include <map>
 #include <mutex>
 #include <stdexcept>
+#include <utility>
 
-#include "localize/dense_matcher.h"
-#include "localize/sift_matcher.h"
+#include "localize/matchers/builtin_matchers.h"
 
 namespace camreloc {
 namespace {
 
+// Seeded with the built-in matchers on first use (no static-initialization order to depend on).
 struct Registry {
+  Registry() {
+    for (auto& [type, entry] : BuiltinMatcherTypes()) types[type] = std::move(entry);
+  }
   std::mutex mutex;
-  std::map<std::string, MatcherFactory> factories;
+  std::map<std::string, RegisteredMatcherType> types;
 };
 
 Registry& GetRegistry() {
@@ -21,60 +23,51 @@ Registry& GetRegistry() {
   return registry;
 }
 
-MatcherFactory FindFactory(const std::string& type) {
+std::optional<RegisteredMatcherType> FindType(const std::string& type) {
   Registry& r = GetRegistry();
   std::lock_guard<std::mutex> lock(r.mutex);
-  const auto it = r.factories.find(type);
-  return it == r.factories.end() ? MatcherFactory{} : it->second;
+  const auto it = r.types.find(type);
+  if (it == r.types.end()) return std::nullopt;
+  return it->second;
+}
+
+std::string Joined(const std::vector<std::string>& names) {
+  std::string out;
+  for (const auto& name : names) out += (out.empty() ? "" : ", ") + name;
+  return out;
 }
 
 }  // namespace
 
-void RegisterMatcherType(const std::string& type, MatcherFactory factory) {
+void RegisterMatcherType(const std::string& type, MatcherFactory factory,
+                         MatcherOptionsCheck check) {
   if (type.empty() || !factory)
     throw std::invalid_argument("RegisterMatcherType: empty type or factory");
   Registry& r = GetRegistry();
   std::lock_guard<std::mutex> lock(r.mutex);
-  r.factories[type] = std::move(factory);
+  r.types[type] = RegisteredMatcherType{std::move(factory), std::move(check)};
 }
 
-bool IsMatcherTypeAvailable(const std::string& type) {
-  return type == "dense" || type == "sift" || static_cast<bool>(FindFactory(type));
-}
+bool IsMatcherTypeAvailable(const std::string& type) { return FindType(type).has_value(); }
 
-void LearnedMatcherOptions::Check() const {
-  if (model_path.empty())
-    throw std::invalid_argument("LearnedMatcherOptions.model_path: empty (give the weights file)");
-  if (!std::isfinite(coarse_threshold) || coarse_threshold > 1.0) {
-    throw std::invalid_argument(
-        "LearnedMatcherOptions.coarse_threshold: must be <= 1 (negative: the weights' own)");
-  }
-  if (input_width < 64 || input_width > 4096)
-    throw std::invalid_argument("LearnedMatcherOptions.input_width: must be in [64, 4096]");
-}
-
-void SiftMatcherOptions::Check() const {
-  if (max_features < 10)
-    throw std::invalid_argument("SiftMatcherOptions.max_features must be >= 10");
-  if (!(ratio > 0.0 && ratio <= 1.0))
-    throw std::invalid_argument("SiftMatcherOptions.ratio must be in (0, 1]");
+std::vector<std::string> RegisteredMatcherTypes() {
+  Registry& r = GetRegistry();
+  std::lock_guard<std::mutex> lock(r.mutex);
+  std::vector<std::string> names;
+  for (const auto& entry : r.types) names.push_back(entry.first);
+  return names;
 }
 
 void MatcherOptions::Check() const {
-  if (type == "dense") {
-    dense.Check();
-  } else if (type == "sift") {
-    sift.Check();
-  } else if (type == "learned") {
-    if (!IsMatcherTypeAvailable(type))
-      throw std::invalid_argument(
-          "MatcherOptions.type: 'learned' is not available in this build (camreloc::learned needs "
-          "LibTorch: configure with CAMRELOC_WITH_TORCH=ON and call RegisterLearnedMatcher())");
-    learned.Check();
-  } else if (!IsMatcherTypeAvailable(type)) {
-    throw std::invalid_argument("MatcherOptions.type: unknown matcher '" + type +
-                                "' (expected dense, sift or learned)");
+  const auto entry = FindType(type);
+  if (!entry) {
+    throw std::invalid_argument(
+        "MatcherOptions.type: no matcher '" + type +
+        "' is registered in this program (registered: " + Joined(RegisteredMatcherTypes()) +
+        "; a matcher of another library registers itself, e.g. "
+        "RegisterLearnedMatcher() of camreloc::learned, built with LibTorch)");
   }
+  if (entry->check) entry->check(*this);
 }
 
 std::shared_ptr<const PreparedQuery> Matcher::Prepare(const cv::Mat& query_gray) const {
@@ -91,9 +84,7 @@ std::vector<Match> Matcher::FindMatchesPrepared(const RenderedView& view,
 
 std::unique_ptr<Matcher> CreateMatcher(const MatcherOptions& options) {
   options.Check();
-  if (options.type == "sift") return std::make_unique<SiftMatcher>(options.sift);
-  if (options.type == "dense") return std::make_unique<DenseMatcher>(options.dense);
-  return FindFactory(options.type)(options);
+  return FindType(options.type)->create(options);
 }
 
 }  // namespace camreloc

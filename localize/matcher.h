@@ -1,15 +1,18 @@
-// 2D-2D matching between a rendered LiDAR view and the query camera image. Implementations live
-// behind this interface (the learned matcher's LibTorch stays out of this header).
+// 2D-2D matching between a rendered LiDAR view and the query camera image: the interface and the
+// factory. It includes no implementation; matchers live in localize/matchers (dense, sift) and
+// localize/learned (learned), each with its own options struct.
 #pragma once
 
 #include <Eigen/Core>
+#include <any>
 #include <functional>
+#include <map>
 #include <memory>
 #include <opencv2/core.hpp>
+#include <optional>
+#include <stdexcept>
 #include <string>
 #include <vector>
-
-#include "localize/learned_matcher.h"
 
 namespace camreloc {
 
@@ -30,52 +33,46 @@ struct MatchRequest {
   double scale = 1.0;
 };
 
-struct DenseMatcherOptions {
-  // Pixel sizes below refer to the full-resolution camera (scale 1); at MatchRequest::scale they
-  // shrink with the image (patches rounded to odd sizes).
-  int cell_px = 20;               // one keypoint per cell of the rendered view
-  int coarse_level = 2;           // deepest pyramid level of the first search (1/4 resolution)
-  double coarse_radius_px = 8.0;  // the search uses the shallowest level where the radius fits this
-  int coarse_patch_px = 21;       // template size at the coarse level (odd, at scale 1)
-  int fine_patch_px = 41;         // template size at the view's resolution (odd, at scale 1)
-  int fine_search_px = 3;         // refinement window at the view's resolution (view pixels)
-  double min_score = 0.35;        // normalized correlation of the descriptors
-  double min_peak_ratio = 1.05;   // best / second-best score outside the peak
-  double mutual_tolerance_px = 1.5;  // reverse coarse match must return within this distance
-  double min_render_coverage =
-      0.5;  // fraction of the template with rendered (or gap-filled) points
-  // Render clean-up against scan-line artefacts: vertical gaps between laser rings up to this size
-  // are interpolated along the column (same surface) before any gradient is taken, and the
-  // intensity is smoothed vertically by ring_blur_sigma_px so per-laser intensity offsets do not
-  // read as horizontal edges.
-  int max_ring_gap_px = 14;
-  double ring_blur_sigma_px = 2.0;
-  double render_fill_sigma_px = 1.5;  // normalized convolution for the remaining (small) holes
-  double render_blur_sigma_px = 2.0;  // smoothing before gradients: LiDAR intensity is speckled
-  double query_blur_sigma_px = 1.0;
-  double gradient_floor = 3.0;  // see OrientationField: noise suppression, fraction of the mean
-  // Depth discontinuities (exact in the render, image edges in the query): |d log(depth)/dpx|
-  // above depth_edge_threshold starts to count, fully at twice that; weight vs intensity edges.
-  double depth_edge_threshold = 0.05;
-  double depth_edge_weight = 1.0;
-  // Keypoints need 2D structure: smallest / largest eigenvalue of the render field's structure
-  // tensor over the patch (rejects straight lines, where the match slides along the line).
-  double min_cornerness = 0.12;
-  void Check() const;
-};
+// The options of a matcher: its type, and for each type the matcher's own options struct. A
+// matcher's struct is any copyable struct with `static constexpr const char* kType` (its type
+// name) and `void Check() const`; it lives with the matcher (DenseMatcherOptions in
+// localize/matchers/dense_matcher.h), so this interface knows no implementation.
+class MatcherOptions {
+ public:
+  // A registered type (RegisterMatcherType): "dense" and "sift" are built in, others (the learned
+  // matcher of camreloc::learned) register themselves.
+  std::string type = "dense";
 
-struct SiftMatcherOptions {
-  int max_features = 4000;
-  double ratio = 0.8;  // Lowe's ratio test
+  // The options of matcher type T, created with T's defaults on first use; the reference stays
+  // valid as long as this object lives. Throws std::invalid_argument when T::kType holds another
+  // struct.
+  template <typename T>
+  T& Of() {
+    std::any& slot = by_type_[T::kType];
+    if (!slot.has_value()) slot = T{};
+    return *Cast<T>(&slot);
+  }
+  // T's options as set, or T's defaults.
+  template <typename T>
+  T Get() const {
+    const auto it = by_type_.find(T::kType);
+    if (it == by_type_.end()) return T{};
+    return *Cast<T>(const_cast<std::any*>(&it->second));
+  }
+  // The type is registered and its own options pass its check (std::invalid_argument naming the
+  // bad field otherwise).
   void Check() const;
-};
 
-struct MatcherOptions {
-  std::string type = "dense";  // dense | sift | learned (registered, see RegisterMatcherType)
-  DenseMatcherOptions dense;
-  SiftMatcherOptions sift;
-  LearnedMatcherOptions learned;
-  void Check() const;  // throws std::invalid_argument naming the bad field
+ private:
+  template <typename T>
+  static T* Cast(std::any* slot) {
+    T* value = std::any_cast<T>(slot);
+    if (value == nullptr)
+      throw std::invalid_argument(std::string("MatcherOptions: the options of '") + T::kType +
+                                  "' hold another type");
+    return value;
+  }
+  std::map<std::string, std::any> by_type_;
 };
 
 // What a matcher computes from the query alone (descriptor fields, pyramids), once per query and
@@ -112,12 +109,20 @@ class Matcher {
 // factory throws (e.g. std::runtime_error for an unreadable weights file).
 std::unique_ptr<Matcher> CreateMatcher(const MatcherOptions& options);
 
-// Matchers from other libraries join the factory by type name: "dense" and "sift" are built in;
-// camreloc::learned registers "learned" with RegisterLearnedMatcher() (localize/learned_matcher.h),
-// so camreloc::localize itself needs no LibTorch. Registering a type again replaces its factory.
+// Matchers join the factory by type name: "dense" and "sift" (localize/matchers) are built in;
+// matchers of other libraries register themselves (camreloc::learned: RegisterLearnedMatcher()),
+// so camreloc::localize itself needs no LibTorch. `check` validates the type's own options
+// (MatcherOptions::Check calls it; may be empty). Registering a type again replaces it.
 // Thread-safe.
 using MatcherFactory = std::function<std::unique_ptr<Matcher>(const MatcherOptions&)>;
-void RegisterMatcherType(const std::string& type, MatcherFactory factory);
+using MatcherOptionsCheck = std::function<void(const MatcherOptions&)>;
+struct RegisteredMatcherType {
+  MatcherFactory create;
+  MatcherOptionsCheck check;
+};
+void RegisterMatcherType(const std::string& type, MatcherFactory factory,
+                         MatcherOptionsCheck check = {});
 bool IsMatcherTypeAvailable(const std::string& type);
+std::vector<std::string> RegisteredMatcherTypes();  // sorted
 
 }  // namespace camreloc

@@ -26,6 +26,18 @@ std::string ToString(CameraModel model) {
   return "unknown";
 }
 
+Camera Camera::Pinhole(int width, int height, double fx, double fy, double cx, double cy) {
+  Camera c;
+  c.model = CameraModel::kPinhole;
+  c.width = width;
+  c.height = height;
+  c.fx = fx;
+  c.fy = fy;
+  c.cx = cx;
+  c.cy = cy;
+  return c;
+}
+
 void Camera::Check() const {
   if (width <= 0 || height <= 0) {
     throw std::invalid_argument("camera: width/height must be positive (got " +

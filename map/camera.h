@@ -26,6 +26,9 @@ struct Camera {
   double fx = 0.0, fy = 0.0, cx = 0.0, cy = 0.0;  // px
   std::vector<double> dist;                       // model-specific coefficients, see CameraModel
 
+  // A pinhole camera (no distortion) of the given size and intrinsics (pixels).
+  static Camera Pinhole(int width, int height, double fx, double fy, double cx, double cy);
+
   // Throws std::invalid_argument naming the bad field (size, focal length, coefficient count).
   void Check() const;
 

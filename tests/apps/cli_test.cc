@@ -9,8 +9,9 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "map/frames_io.h"
-#include "map/scan_io.h"
+#include "map/io/frames_io.h"
+#include "map/io/scan_io.h"
+#include "test_support.h"
 
 namespace camreloc {
 namespace {
@@ -34,21 +35,11 @@ RunResult RunCli(const std::string& args) {
   return r;
 }
 
-std::string TempDir(const std::string& name) {
-  const fs::path dir = fs::path(::testing::TempDir()) / ("camreloc_cli_" + name);
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir.string();
-}
+std::string TempDir(const std::string& name) { return test::TempDir("cli", name, /*fresh=*/true); }
 
 // A tiny posed dataset: two scans of a textured wall 10 m ahead, one camera per scan.
 std::string WriteTinyDataset(const std::string& dir, int image_width) {
-  Camera cam;
-  cam.width = 160;
-  cam.height = 120;
-  cam.fx = cam.fy = 100.0;
-  cam.cx = 79.5;
-  cam.cy = 59.5;
+  const Camera cam = Camera::Pinhole(160, 120, 100.0, 100.0, 79.5, 59.5);
   PointCloud wall;
   for (int i = 0; i < 200; ++i) {
     for (int j = 0; j < 120; ++j) {

@@ -12,22 +12,14 @@
 #include <limits>
 #include <random>
 
-#include "map/renderer.h"
-#include "map/scan_io.h"
-#include "map/tiled_map.h"
+#include "map/io/scan_io.h"
+#include "map/render/renderer.h"
+#include "map/store/tiled_map.h"
 
 namespace camreloc {
 namespace {
 
-Camera KittiCamera() {
-  Camera c;
-  c.width = 1242;
-  c.height = 375;
-  c.fx = c.fy = 721.5377;
-  c.cx = 609.5593;
-  c.cy = 172.854;
-  return c;
-}
+Camera KittiCamera() { return Camera::Pinhole(1242, 375, 721.5377, 721.5377, 609.5593, 172.854); }
 
 // A 64-beam spinning LiDAR (KITTI geometry: +2 to -24.8 deg, 1.73 m above the road) in a street
 // with facades 8 m to either side and a wall 80 m ahead, sampled only inside the camera's +-45 deg

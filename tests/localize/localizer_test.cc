@@ -9,25 +9,16 @@
 #include <memory>
 #include <opencv2/imgproc.hpp>
 
-#include "localize/pose_perturbation.h"
-#include "map/synthetic_dataset.h"
+#include "localize/eval/pose_perturbation.h"
+#include "map/synthetic/synthetic_dataset.h"
+#include "test_support.h"
 
 namespace camreloc {
 namespace {
 
 constexpr double kDegToRad = M_PI / 180.0;
 
-SyntheticDatasetOptions SmallWorldOptions() {
-  SyntheticDatasetOptions o;
-  o.seed = 3;
-  o.trajectory.num_scans = 60;
-  o.trajectory.scan_spacing_m = 2.0;
-  o.trajectory.turns = "S";
-  o.lidar.num_beams = 64;
-  o.lidar.horizontal_resolution_deg = 0.25;
-  o.camera = SyntheticDatasetOptions::DefaultCamera();
-  return o;
-}
+SyntheticDatasetOptions SmallWorldOptions() { return test::StraightStreet(3, 60); }
 
 // Shared world and map (scans 0, 2, 4 in the map frame): built once for the whole binary.
 class LocalizerTest : public ::testing::Test {
@@ -172,12 +163,12 @@ TEST_F(LocalizerTest, MalformedInputsThrow) {
   // This binary does not link camreloc::learned, so nothing registered "learned".
   bad = Options();
   bad.matcher.type = "learned";
-  bad.matcher.learned.model_path = "/nonexistent.weights";
   try {
     Localizer{bad};
     ADD_FAILURE() << "learned matcher without registration did not throw";
   } catch (const std::invalid_argument& e) {
-    EXPECT_NE(std::string(e.what()).find("not available"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("no matcher 'learned' is registered"), std::string::npos)
+        << e.what();
   }
 }
 

@@ -4,7 +4,7 @@
 
 #include <random>
 
-#include "localize/pose_perturbation.h"
+#include "localize/eval/pose_perturbation.h"
 #include "test_support.h"
 
 namespace camreloc {

@@ -8,14 +8,8 @@ namespace camreloc {
 namespace {
 
 Camera MakeCamera(CameraModel model, std::vector<double> dist) {
-  Camera c;
+  Camera c = Camera::Pinhole(1242, 375, 721.5, 721.5, 609.6, 172.9);
   c.model = model;
-  c.width = 1242;
-  c.height = 375;
-  c.fx = 721.5;
-  c.fy = 721.5;
-  c.cx = 609.6;
-  c.cy = 172.9;
   c.dist = std::move(dist);
   return c;
 }

@@ -1,0 +1,327 @@
+#include "localize/eval/evaluation.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <sstream>
+#include <stdexcept>
+
+#include "map/io/atomic_file.h"
+#include "map/render/frame_view.h"
+#include "map/rigid_transform.h"
+
+namespace camreloc {
+namespace {
+
+using nlohmann::json;
+
+json PoseToJson(const Eigen::Isometry3d& T) { return RowMajor(T); }
+
+Eigen::Isometry3d PoseFromJson(const json& j, const std::string& where) {
+  if (!j.is_array()) throw std::runtime_error(where + ": expected 16 numbers (4x4 row-major)");
+  std::vector<double> m;
+  for (std::size_t i = 0; i < j.size(); ++i) {
+    if (!j[i].is_number())
+      throw std::runtime_error(where + ": entry " + std::to_string(i) + " is not a number");
+    m.push_back(j[i].get<double>());
+  }
+  Eigen::Isometry3d T;
+  std::string why;
+  if (!ParseRigidRowMajor(m, &T, &why)) throw std::runtime_error(where + ": " + why);
+  return T;
+}
+
+}  // namespace
+
+std::map<std::pair<std::string, int>, Eigen::Isometry3d> ReadEvalPriors(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error(path + ": cannot open priors file");
+  json j;
+  try {
+    in >> j;
+  } catch (const std::exception& e) {
+    throw std::runtime_error(path + ": not valid JSON (" + e.what() + ")");
+  }
+  if (!j.contains("samples") || !j["samples"].is_array())
+    throw std::runtime_error(path + ": missing array 'samples'");
+  std::map<std::pair<std::string, int>, Eigen::Isometry3d> priors;
+  for (std::size_t i = 0; i < j["samples"].size(); ++i) {
+    const json& s = j["samples"][i];
+    const std::string where = path + ": samples[" + std::to_string(i) + "]";
+    if (!s.contains("frame") || !s.contains("trial") || !s.contains("prior_cam_from_map")) {
+      throw std::runtime_error(where + ": needs frame, trial and prior_cam_from_map");
+    }
+    priors[{s["frame"].get<std::string>(), s["trial"].get<int>()}] =
+        PoseFromJson(s["prior_cam_from_map"], where + ".prior_cam_from_map");
+  }
+  return priors;
+}
+
+namespace {
+
+constexpr double kUndefined = std::numeric_limits<double>::quiet_NaN();
+
+// Median; NaN for none (statistics over successes when nothing succeeded); 0 for no samples at
+// all is the caller's choice.
+double Median(std::vector<double> v) {
+  if (v.empty()) return kUndefined;
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+void MeanStd(const std::vector<double>& v, double* mean, double* std_dev) {
+  *mean = *std_dev = v.empty() ? kUndefined : 0.0;
+  if (v.empty()) return;
+  for (double x : v) *mean += x / v.size();
+  for (double x : v) *std_dev += (x - *mean) * (x - *mean) / v.size();
+  *std_dev = std::sqrt(*std_dev);
+}
+
+bool Within(const PoseError& e, double deg, double m) {
+  return e.rotation_deg < deg && e.center_m < m;
+}
+
+struct Query {
+  std::vector<TilePtr> own_scan;  // single-frame mode
+  Eigen::Isometry3d cam_from_map_gt;
+  Eigen::Vector3d up_in_map;
+};
+
+Query PrepareQuery(const Frame& frame, bool map_mode) {
+  Query q;
+  if (map_mode) {
+    if (!frame.map_from_lidar)
+      throw std::runtime_error("frame '" + frame.id +
+                               "': map mode needs map_from_lidar ground truth");
+    q.cam_from_map_gt = FrameCamFromMap(frame);
+    q.up_in_map = frame.map_from_lidar->linear() * Eigen::Vector3d::UnitZ();
+  } else {
+    q.own_scan.push_back(
+        std::make_shared<PointCloud>(ReadScan(frame.scan_path, frame.scan_options)));
+    q.cam_from_map_gt = frame.cam_from_lidar;
+    q.up_in_map = Eigen::Vector3d::UnitZ();  // the lidar's z axis
+  }
+  return q;
+}
+
+}  // namespace
+
+void EvalOptions::Check() const {
+  perturbation.Check();
+  localizer.Check();
+  if (trials < 1) throw std::invalid_argument("EvalOptions.trials must be >= 1");
+}
+
+EvalSummary Summarize(const std::vector<EvalSample>& samples) {
+  EvalSummary s;
+  s.n = static_cast<int>(samples.size());
+  std::vector<double> et, er, et_paper, total, render, match, pnp;
+  int ok_precise = 0, a5 = 0, a2 = 0, a1 = 0, p5 = 0, p2 = 0;
+  for (const EvalSample& x : samples) {
+    total.push_back(x.result.timings.total_ms);
+    render.push_back(x.result.timings.render_ms);
+    match.push_back(x.result.timings.match_ms);
+    pnp.push_back(x.result.timings.pnp_ms);
+    p5 += Within(x.prior_error, 5.0, 2.0);
+    p2 += Within(x.prior_error, 2.0, 0.5);
+    if (!x.result.success) {
+      ++s.failures;
+      continue;
+    }
+    et.push_back(x.error.center_m);
+    er.push_back(x.error.rotation_deg);
+    et_paper.push_back(x.error.translation_m);
+    a5 += Within(x.error, 5.0, 2.0);
+    a2 += Within(x.error, 2.0, 0.5);
+    a1 += Within(x.error, 1.0, 0.25);
+    ok_precise += Within(x.error, 2.0, 0.5);
+  }
+  const double n = std::max(1, s.n);
+  const int successes = s.n - s.failures;
+  s.success_rate = successes / n;
+  s.success_precision_2deg_0p5m =
+      successes > 0 ? static_cast<double>(ok_precise) / successes : kUndefined;
+  MeanStd(et, &s.e_t_mean_m, &s.e_t_std_m);
+  MeanStd(er, &s.e_r_mean_deg, &s.e_r_std_deg);
+  double unused;
+  MeanStd(et_paper, &s.e_t_paper_mean_m, &unused);
+  s.e_t_median_m = Median(et);
+  s.e_r_median_deg = Median(er);
+  s.acc_5deg_2m = a5 / n;
+  s.acc_2deg_0p5m = a2 / n;
+  s.acc_1deg_0p25m = a1 / n;
+  s.prior_acc_5deg_2m = p5 / n;
+  s.prior_acc_2deg_0p5m = p2 / n;
+  const auto median_or_zero = [](const std::vector<double>& v) {
+    return v.empty() ? 0.0 : Median(v);
+  };
+  s.time_ms_median = median_or_zero(total);
+  s.render_ms_median = median_or_zero(render);
+  s.match_ms_median = median_or_zero(match);
+  s.pnp_ms_median = median_or_zero(pnp);
+  return s;
+}
+
+EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& frames,
+                         const EvalProgress& progress) {
+  options.Check();
+  const bool map_mode = !options.map_dir.empty();
+  std::vector<const Frame*> selected;
+  for (const std::string& id : options.frame_ids) {
+    const auto it =
+        std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return f.id == id; });
+    if (it == frames.end()) throw std::runtime_error("--frames: no frame with id '" + id + "'");
+    selected.push_back(&*it);
+  }
+  if (options.frame_ids.empty()) {
+    for (const Frame& f : frames) selected.push_back(&f);
+  }
+  const auto priors = options.priors_file.empty() ? decltype(ReadEvalPriors("")){}
+                                                  : ReadEvalPriors(options.priors_file);
+  std::unique_ptr<TiledMap> map;
+  if (map_mode) map = std::make_unique<TiledMap>(options.map_dir);
+  EvalReport report;
+  report.matcher = options.localizer.matcher.type;
+  report.protocol =
+      options.perturbation.protocol == PerturbationProtocol::kPaper ? "paper" : "cmrnet";
+  report.mode = map_mode ? "map" : "single-frame";
+  const std::size_t total = selected.size() * options.trials;
+  for (std::size_t k = 0; k < selected.size(); ++k) {
+    const Frame& frame = *selected[k];
+    const Query q = PrepareQuery(frame, map_mode);
+    const cv::Mat image = cv::imread(frame.image_path, cv::IMREAD_GRAYSCALE);
+    if (image.empty()) throw std::runtime_error(frame.image_path + ": cannot read image");
+    LocalizerOptions lo = options.localizer;
+    lo.up_in_map = q.up_in_map;
+    const Localizer localizer(lo);
+    const MapSource source =
+        map_mode ? MapSourceFromTiledMap(map.get()) : MapSourceFromClouds(q.own_scan);
+    PerturbationOptions po = options.perturbation;
+    po.up_in_map = q.up_in_map;
+    for (int trial = 0; trial < options.trials; ++trial) {
+      EvalSample s;
+      s.frame_id = frame.id;
+      s.trial = trial;
+      s.cam_from_map_gt = q.cam_from_map_gt;
+      if (!options.priors_file.empty()) {
+        const auto it = priors.find({frame.id, trial});
+        if (it == priors.end()) {
+          throw std::runtime_error(options.priors_file + ": no prior for frame '" + frame.id +
+                                   "' trial " + std::to_string(trial));
+        }
+        s.prior = it->second;
+      } else {
+        std::seed_seq seq{static_cast<std::uint64_t>(options.seed), static_cast<std::uint64_t>(k),
+                          static_cast<std::uint64_t>(trial)};
+        std::mt19937_64 rng(seq);
+        s.prior = SamplePrior(po, q.cam_from_map_gt, &rng);
+      }
+      s.result = localizer.Localize(source, frame.camera, image, s.prior);
+      s.error = ComputePoseError(s.result.cam_from_map, s.cam_from_map_gt);
+      s.prior_error = ComputePoseError(s.prior, s.cam_from_map_gt);
+      report.samples.push_back(std::move(s));
+      if (progress) progress(report.samples.size(), total);
+    }
+  }
+  report.summary = Summarize(report.samples);
+  return report;
+}
+
+std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
+  namespace fs = std::filesystem;
+  fs::create_directories(dir);
+  const EvalSummary& s = report.summary;
+  json j;
+  j["dataset"] = report.dataset;
+  j["matcher"] = report.matcher;
+  j["protocol"] = report.protocol;
+  j["mode"] = report.mode;
+  j["n"] = s.n;
+  j["failures"] = s.failures;
+  j["success_rate"] = s.success_rate;
+  j["success_precision_2deg_0p5m"] = s.success_precision_2deg_0p5m;
+  j["e_t_mean_m"] = s.e_t_mean_m;
+  j["e_t_std_m"] = s.e_t_std_m;
+  j["e_t_median_m"] = s.e_t_median_m;
+  j["e_t_paper_mean_m"] = s.e_t_paper_mean_m;
+  j["e_r_mean_deg"] = s.e_r_mean_deg;
+  j["e_r_std_deg"] = s.e_r_std_deg;
+  j["e_r_median_deg"] = s.e_r_median_deg;
+  j["acc_5deg_2m"] = s.acc_5deg_2m;
+  j["acc_2deg_0p5m"] = s.acc_2deg_0p5m;
+  j["acc_1deg_0p25m"] = s.acc_1deg_0p25m;
+  j["prior_acc_5deg_2m"] = s.prior_acc_5deg_2m;
+  j["prior_acc_2deg_0p5m"] = s.prior_acc_2deg_0p5m;
+  j["time_ms_median"] = s.time_ms_median;
+  j["render_ms_median"] = s.render_ms_median;
+  j["match_ms_median"] = s.match_ms_median;
+  j["pnp_ms_median"] = s.pnp_ms_median;
+  j["samples"] = json::array();
+  for (const EvalSample& x : report.samples) {
+    j["samples"].push_back({{"frame", x.frame_id},
+                            {"trial", x.trial},
+                            {"success", x.result.success},
+                            {"failure_reason", x.result.failure_reason},
+                            {"e_r_deg", x.error.rotation_deg},
+                            {"e_t_m", x.error.center_m},
+                            {"prior_e_r_deg", x.prior_error.rotation_deg},
+                            {"prior_e_t_m", x.prior_error.center_m},
+                            {"matches", x.result.num_matches},
+                            {"inliers", x.result.num_inliers},
+                            {"iterations", x.result.iterations},
+                            {"spread", x.result.spread},
+                            {"rms_reproj_error_px", x.result.rms_reproj_error_px},
+                            {"final_update_deg", x.result.final_update_deg},
+                            {"final_update_m", x.result.final_update_m},
+                            {"sigma_rotation_deg", x.result.sigma_rotation_deg},
+                            {"sigma_translation_m", x.result.sigma_translation_m},
+                            {"time_ms", x.result.timings.total_ms},
+                            {"prior_cam_from_map", PoseToJson(x.prior)},
+                            {"cam_from_map", PoseToJson(x.result.cam_from_map)},
+                            {"cam_from_map_gt", PoseToJson(x.cam_from_map_gt)}});
+  }
+  auto write = [&](const std::string& name, const std::string& text) {
+    WriteFileAtomic(dir + "/" + name, text);
+  };
+  write("summary.json", j.dump(2) + "\n");
+  // Undefined statistics (nothing succeeded) read "-" in the table and the summary line.
+  const auto num = [](double x) {
+    if (std::isnan(x)) return std::string("-");
+    char buf[32];
+    std::snprintf(buf, sizeof(buf), "%.3f", x);
+    return std::string(buf);
+  };
+  std::ostringstream md;
+  md.precision(3);
+  md << std::fixed;
+  md << "| dataset | mode | protocol | matcher | n | success | precision(2deg/0.5m) | e_r median "
+        "(deg) | e_t median (m) "
+        "| e_r mean (deg) | e_t mean (m) | Acc 5deg/2m | Acc 2deg/0.5m | Acc 1deg/0.25m | prior "
+        "Acc 5/2 | time median (ms) |\n"
+     << "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+     << "| " << report.dataset << " | " << report.mode << " | " << report.protocol << " | "
+     << report.matcher << " | " << s.n << " | " << s.success_rate << " | "
+     << num(s.success_precision_2deg_0p5m) << " | " << num(s.e_r_median_deg) << " | "
+     << num(s.e_t_median_m) << " | " << num(s.e_r_mean_deg) << " | " << num(s.e_t_mean_m) << " | "
+     << s.acc_5deg_2m << " | " << s.acc_2deg_0p5m << " | " << s.acc_1deg_0p25m << " | "
+     << s.prior_acc_5deg_2m << " | " << s.time_ms_median << " |\n";
+  write("summary.md", md.str());
+  std::ostringstream line;
+  line.precision(3);
+  line << std::fixed << "eval " << report.matcher << " " << report.protocol << " " << report.mode
+       << ": n=" << s.n << " success=" << s.success_rate
+       << " precision=" << num(s.success_precision_2deg_0p5m) << " Acc(5/2)=" << s.acc_5deg_2m
+       << " Acc(2/0.5)=" << s.acc_2deg_0p5m << " Acc(1/0.25)=" << s.acc_1deg_0p25m
+       << " e_r_med=" << num(s.e_r_median_deg) << "deg e_t_med=" << num(s.e_t_median_m)
+       << "m time_med=" << s.time_ms_median << "ms";
+  return line.str();
+}
+
+}  // namespace camreloc

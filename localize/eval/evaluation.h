@@ -1,0 +1,78 @@
+// The benchmark harness behind `camreloc eval`: perturbed priors by protocol, localization, the
+// paper's metrics (e_r, e_t, Acc) plus tighter tiers and an honesty check of the success flag.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "localize/eval/pose_perturbation.h"
+#include "localize/localizer.h"
+#include "map/io/frames_io.h"
+
+namespace camreloc {
+
+struct EvalOptions {
+  PerturbationOptions perturbation;
+  int trials = 10;         // priors per frame
+  std::uint64_t seed = 0;  // priors of frame k, trial j come from seed, k, j only
+  // Map mode: localize in this tiled map, ground truth from the frames' map_from_lidar. Empty:
+  // single-frame mode (the paper's): each frame's own scan is the map, in its lidar frame.
+  std::string map_dir;
+  std::vector<std::string> frame_ids;  // only these frames (empty: all)
+  std::string priors_file;             // rerun the samples of an earlier summary.json
+  LocalizerOptions localizer;
+  void Check() const;
+};
+
+struct EvalSample {
+  std::string frame_id;
+  int trial = 0;
+  Eigen::Isometry3d cam_from_map_gt = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d prior = Eigen::Isometry3d::Identity();
+  LocalizationResult result;
+  PoseError error;        // of result.cam_from_map (the last estimate when !success)
+  PoseError prior_error;  // of the prior: the do-nothing baseline
+};
+
+struct EvalSummary {
+  int n = 0, failures = 0;
+  double success_rate = 0.0;
+  // Of the successes, the fraction within 2 deg / 0.5 m; NaN when nothing succeeded.
+  double success_precision_2deg_0p5m = 0.0;
+  // Over successful samples (the paper's "means over non-failed samples"); NaN when there are none
+  // (summary.json writes null, summary.md "-").
+  double e_t_mean_m = 0.0, e_t_std_m = 0.0, e_t_median_m = 0.0;
+  double e_t_paper_mean_m = 0.0;  // ||t_est - t_gt||
+  double e_r_mean_deg = 0.0, e_r_std_deg = 0.0, e_r_median_deg = 0.0;
+  // Over all samples; failures count as failures.
+  double acc_5deg_2m = 0.0, acc_2deg_0p5m = 0.0, acc_1deg_0p25m = 0.0;
+  double prior_acc_5deg_2m = 0.0, prior_acc_2deg_0p5m = 0.0;  // doing nothing
+  double time_ms_median = 0.0, render_ms_median = 0.0, match_ms_median = 0.0, pnp_ms_median = 0.0;
+};
+
+struct EvalReport {
+  std::string dataset, matcher, protocol, mode;
+  std::vector<EvalSample> samples;
+  EvalSummary summary;
+};
+
+using EvalProgress = std::function<void(std::size_t done, std::size_t total)>;
+
+// Runs the evaluation over `frames`. Throws on malformed input (a frame without ground truth in
+// map mode, a priors file that does not match the frames).
+EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& frames,
+                         const EvalProgress& progress = {});
+EvalSummary Summarize(const std::vector<EvalSample>& samples);
+
+// Priors keyed by (frame id, trial) from an earlier summary.json (its "samples" rows). Throws
+// std::runtime_error naming the file and the row on malformed input.
+std::map<std::pair<std::string, int>, Eigen::Isometry3d> ReadEvalPriors(const std::string& path);
+
+// DIR/summary.json (summary + per-sample rows with priors), DIR/summary.md (markdown table).
+// Returns the one-line summary.
+std::string WriteEvalReport(const EvalReport& report, const std::string& dir);
+
+}  // namespace camreloc

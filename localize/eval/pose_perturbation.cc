@@ -1,0 +1,81 @@
+#include "localize/eval/pose_perturbation.h"
+
+#include <cmath>
+#include <stdexcept>
+
+namespace camreloc {
+namespace {
+
+constexpr double kDegToRad = M_PI / 180.0;
+
+double Uniform(double lo, double hi, std::mt19937_64* rng) {
+  return std::uniform_real_distribution<double>(lo, hi)(*rng);
+}
+
+// Two unit vectors spanning the ground plane orthogonal to `up`.
+void GroundBasis(const Eigen::Vector3d& up, Eigen::Vector3d* e1, Eigen::Vector3d* e2) {
+  const Eigen::Vector3d helper =
+      std::abs(up.x()) < 0.9 ? Eigen::Vector3d::UnitX() : Eigen::Vector3d::UnitY();
+  *e1 = up.cross(helper).normalized();
+  *e2 = up.cross(*e1);
+}
+
+}  // namespace
+
+PerturbationProtocol PerturbationProtocolFromString(const std::string& name) {
+  if (name == "paper") return PerturbationProtocol::kPaper;
+  if (name == "cmrnet") return PerturbationProtocol::kCmrNet;
+  throw std::invalid_argument("unknown protocol '" + name + "' (expected paper or cmrnet)");
+}
+
+void PerturbationOptions::Check() const {
+  auto non_negative = [](double v, const char* field) {
+    if (!(v >= 0.0) || !std::isfinite(v)) {
+      throw std::invalid_argument(std::string("PerturbationOptions.") + field +
+                                  " must be finite and >= 0");
+    }
+  };
+  non_negative(max_yaw_deg, "max_yaw_deg");
+  non_negative(translation_m, "translation_m");
+  non_negative(max_xy_m, "max_xy_m");
+  non_negative(max_z_m, "max_z_m");
+  non_negative(max_roll_pitch_deg, "max_roll_pitch_deg");
+  if (!(up_in_map.norm() > 0.5))
+    throw std::invalid_argument("PerturbationOptions.up_in_map must be a unit vector");
+}
+
+Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
+                              const Eigen::Isometry3d& cam_from_map, std::mt19937_64* rng) {
+  options.Check();
+  const Eigen::Vector3d up = options.up_in_map.normalized();
+  Eigen::Vector3d e1, e2;
+  GroundBasis(up, &e1, &e2);
+  // Perturbation of the camera pose in the map frame: map_from_cam' = delta * map_from_cam with
+  // delta rotating about the camera centre (axes of the map frame) and then shifting it.
+  Eigen::Matrix3d rotation;
+  Eigen::Vector3d shift;
+  if (options.protocol == PerturbationProtocol::kPaper) {
+    rotation =
+        Eigen::AngleAxisd(Uniform(-options.max_yaw_deg, options.max_yaw_deg, rng) * kDegToRad, up)
+            .toRotationMatrix();
+    const double heading = Uniform(-M_PI, M_PI, rng);
+    shift = options.translation_m * (std::cos(heading) * e1 + std::sin(heading) * e2);
+  } else {
+    const double rp = options.max_roll_pitch_deg * kDegToRad;
+    const double yaw = options.max_yaw_deg * kDegToRad;
+    rotation = (Eigen::AngleAxisd(Uniform(-yaw, yaw, rng), up) *
+                Eigen::AngleAxisd(Uniform(-rp, rp, rng), e2) *
+                Eigen::AngleAxisd(Uniform(-rp, rp, rng), e1))
+                   .toRotationMatrix();
+    shift = Uniform(-options.max_xy_m, options.max_xy_m, rng) * e1 +
+            Uniform(-options.max_xy_m, options.max_xy_m, rng) * e2 +
+            Uniform(-options.max_z_m, options.max_z_m, rng) * up;
+  }
+  const Eigen::Isometry3d map_from_cam = cam_from_map.inverse();
+  Eigen::Isometry3d prior_map_from_cam = Eigen::Isometry3d::Identity();
+  prior_map_from_cam.linear() = rotation * map_from_cam.linear();
+  prior_map_from_cam.translation() = map_from_cam.translation() + shift;
+  return prior_map_from_cam.inverse();
+}
+
+}  // namespace camreloc

@@ -1,0 +1,34 @@
+// Pose priors for the evaluation protocols (the error metrics: localize/pose_metrics.h).
+#pragma once
+
+#include <Eigen/Geometry>
+#include <random>
+#include <string>
+
+#include "localize/pose_metrics.h"
+
+namespace camreloc {
+
+enum class PerturbationProtocol {
+  kPaper,   // yaw ~ U(-10, 10) deg about the map up axis + 1 m in a random ground-plane direction
+  kCmrNet,  // x, y ~ U(-2, 2) m, z ~ U(-1, 1) m, roll, pitch, yaw ~ U(-10, 10) deg
+};
+PerturbationProtocol PerturbationProtocolFromString(const std::string& name);
+
+struct PerturbationOptions {
+  PerturbationProtocol protocol = PerturbationProtocol::kPaper;
+  double max_yaw_deg = 10.0;         // paper and cmrnet
+  double translation_m = 1.0;        // paper: fixed length on the ground plane
+  double max_xy_m = 2.0;             // cmrnet
+  double max_z_m = 1.0;              // cmrnet
+  double max_roll_pitch_deg = 10.0;  // cmrnet
+  Eigen::Vector3d up_in_map = Eigen::Vector3d::UnitZ();
+  void Check() const;  // throws std::invalid_argument naming the bad field
+};
+
+// A prior for a camera whose true pose is cam_from_map: the camera centre moves and the camera
+// turns about axes of the map frame (so "yaw" is about the map's up axis through the camera).
+Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
+                              const Eigen::Isometry3d& cam_from_map, std::mt19937_64* rng);
+
+}  // namespace camreloc

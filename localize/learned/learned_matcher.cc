@@ -1,0 +1,224 @@
+#include "localize/learned/learned_matcher.h"
+
+#include <cmath>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+#include <stdexcept>
+
+#include "localize/learned/learned_model.h"
+#include "localize/matcher.h"
+#include "map/render/renderer.h"
+
+namespace camreloc {
+namespace {
+
+int RoundTo8(double v) { return std::max(8, static_cast<int>(std::lround(v / 8.0)) * 8); }
+
+// [1, 1, H, W] float tensor of a CV_32F image (copied).
+torch::Tensor ToTensor(const cv::Mat& image32f) {
+  cv::Mat c = image32f.isContinuous() ? image32f : image32f.clone();
+  return torch::from_blob(c.data, {1, 1, c.rows, c.cols}, torch::kFloat32).clone();
+}
+
+class LearnedMatcher : public Matcher {
+ public:
+  explicit LearnedMatcher(const LearnedMatcherOptions& options) : options_(options) {
+    std::string metadata;
+    model_ = LoadLearnedModel(options.model_path, &metadata);
+    model_->eval();
+    threshold_ = options.coarse_threshold >= 0.0 ? options.coarse_threshold
+                                                 : RecommendedThreshold(metadata, 0.2);
+    use_fine_ = options.use_fine >= 0 ? options.use_fine > 0 : RecommendedUseFine(metadata);
+  }
+  std::string name() const override { return "learned"; }
+  // Half a coarse cell of the network input, in view pixels: a cell anchor on an empty pixel
+  // lifts through the cell's nearest point.
+  double LiftRadiusPx(const RenderedView& view) const override {
+    return 4.0 * view.camera.width / RoundTo8(options_.input_width);
+  }
+  // In network input pixels: the fine stage ~1; the 3 x 3 expectation ~2; a bare cell anchor is
+  // uniform over the 8 px cell (8 / sqrt(12)).
+  double MatchNoisePx(const RenderedView& view) const override {
+    const double input_px = use_fine_ ? 1.0 : options_.coarse_subcell ? 2.0 : 2.3;
+    return input_px * view.camera.width / RoundTo8(options_.input_width);
+  }
+
+  std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat& query_gray,
+                                 const MatchRequest& request) const override {
+    return MatchEncoded(view, *Encode(query_gray), request);
+  }
+  std::shared_ptr<const PreparedQuery> Prepare(const cv::Mat& query_gray) const override {
+    return Encode(query_gray);
+  }
+  std::vector<Match> FindMatchesPrepared(const RenderedView& view, const PreparedQuery& query,
+                                         const MatchRequest& request) const override {
+    const auto* prepared = dynamic_cast<const EncodedQuery*>(&query);
+    if (!prepared) return FindMatches(view, query.gray, request);
+    return MatchEncoded(view, *prepared, request);
+  }
+
+ private:
+  // The query's camera-branch features at the network input size.
+  struct EncodedQuery : PreparedQuery {
+    int width = 0, height = 0;  // the query image's size
+    std::pair<torch::Tensor, torch::Tensor> features;
+  };
+  std::pair<int, int> InputSize(int width, int height) const {
+    const int w = RoundTo8(options_.input_width);
+    return {w, RoundTo8(static_cast<double>(height) * w / width)};
+  }
+  std::shared_ptr<const EncodedQuery> Encode(const cv::Mat& query_gray) const {
+    auto q = std::make_shared<EncodedQuery>();
+    q->gray = query_gray;
+    q->width = query_gray.cols;
+    q->height = query_gray.rows;
+    const auto [w, h] = InputSize(query_gray.cols, query_gray.rows);
+    torch::NoGradGuard no_grad;
+    q->features = model_->EncodeCamera(QueryInput(query_gray, w, h));
+    return q;
+  }
+  std::vector<Match> MatchEncoded(const RenderedView& view, const EncodedQuery& query,
+                                  const MatchRequest& request) const {
+    if (query.width != view.camera.width || query.height != view.camera.height)
+      throw std::invalid_argument("LearnedMatcher: query and view differ in size");
+    const auto [w, h] = InputSize(view.camera.width, view.camera.height);
+    const double sx = static_cast<double>(w) / view.camera.width,
+                 sy = static_cast<double>(h) / view.camera.height;
+    torch::NoGradGuard no_grad;
+    const CoarseOutput coarse = model_->ForwardCoarse(LidarInput(view, w, h), query.features);
+    const CoarseMatches m = MutualNearestNeighbours(coarse.confidence, threshold_);
+    torch::Tensor offset = torch::zeros({m.b.size(0), 2});
+    if (use_fine_ && m.b.size(0) > 0)
+      offset = model_->ForwardFine(coarse, m.b, m.i, m.j).offset;
+    else if (options_.coarse_subcell && m.b.size(0) > 0)
+      offset = CoarseExpectation(coarse, m) / model_->FineOffsetScalePx();
+    return ToMatches(m, offset, coarse.grid_w, sx, sy, request);
+  }
+  static torch::Tensor LidarInput(const RenderedView& view, int w, int h) {
+    cv::Mat resized;
+    cv::resize(view.intensity, resized, cv::Size(w, h), 0, 0, cv::INTER_NEAREST);
+    return ToTensor(resized);
+  }
+  static torch::Tensor QueryInput(const cv::Mat& gray, int w, int h) {
+    if (gray.channels() != 1)
+      throw std::invalid_argument("LearnedMatcher: query must be single channel");
+    cv::Mat f, resized;
+    gray.convertTo(f, CV_32F, gray.depth() == CV_8U ? 1.0 / 255.0 : 1.0);
+    cv::resize(f, resized, cv::Size(w, h), 0, 0, cv::INTER_AREA);
+    return ToTensor(resized);
+  }
+  // Sub-cell position of each coarse match without the fine stage: the mean camera-cell position
+  // over the 3 x 3 cells around j, weighted by S(i, .), as an offset from j's anchor (input px).
+  static torch::Tensor CoarseExpectation(const CoarseOutput& coarse, const CoarseMatches& m) {
+    const auto conf = coarse.confidence.accessor<float, 3>();
+    const auto b = m.b.accessor<int64_t, 1>();
+    const auto i = m.i.accessor<int64_t, 1>();
+    const auto j = m.j.accessor<int64_t, 1>();
+    const int gw = coarse.grid_w, gh = coarse.grid_h;
+    torch::Tensor out = torch::zeros({m.i.size(0), 2});
+    auto o = out.accessor<float, 2>();
+    for (int64_t k = 0; k < m.i.size(0); ++k) {
+      const int jx = static_cast<int>(j[k] % gw), jy = static_cast<int>(j[k] / gw);
+      double sw = 0.0, sx = 0.0, sy = 0.0;
+      for (int dy = -1; dy <= 1; ++dy) {
+        for (int dx = -1; dx <= 1; ++dx) {
+          const int x = jx + dx, y = jy + dy;
+          if (x < 0 || y < 0 || x >= gw || y >= gh) continue;
+          const double w = conf[b[k]][i[k]][y * gw + x];
+          sw += w;
+          sx += w * dx;
+          sy += w * dy;
+        }
+      }
+      if (sw > 0.0) {
+        o[k][0] = static_cast<float>(8.0 * sx / sw);
+        o[k][1] = static_cast<float>(8.0 * sy / sw);
+      }
+    }
+    return out;
+  }
+
+  std::vector<Match> ToMatches(const CoarseMatches& m, const torch::Tensor& offset, int grid_w,
+                               double sx, double sy, const MatchRequest& request) const {
+    const auto i = m.i.accessor<int64_t, 1>();
+    const auto j = m.j.accessor<int64_t, 1>();
+    const auto c = m.confidence.accessor<float, 1>();
+    const auto o = offset.accessor<float, 2>();
+    const double fine_px = model_->FineOffsetScalePx();
+    std::vector<Match> matches;
+    for (int64_t k = 0; k < m.i.size(0); ++k) {
+      Match match;
+      match.render_px = {8.0 * (i[k] % grid_w) / sx, 8.0 * (i[k] / grid_w) / sy};
+      match.query_px = {(8.0 * (j[k] % grid_w) + fine_px * o[k][0]) / sx,
+                        (8.0 * (j[k] / grid_w) + fine_px * o[k][1]) / sy};
+      match.confidence = std::clamp(static_cast<double>(c[k]), 0.0, 1.0);
+      if (request.search_radius_px > 0.0 &&
+          (match.query_px - match.render_px).norm() > request.search_radius_px)
+        continue;
+      matches.push_back(match);
+    }
+    return matches;
+  }
+
+  // metadata.inference of the weights file (an empty object when absent or malformed).
+  static nlohmann::json Inference(const std::string& metadata) {
+    const nlohmann::json j = nlohmann::json::parse(metadata, nullptr, false);
+    if (j.is_discarded() || !j.is_object() || !j.contains("inference") ||
+        !j["inference"].is_object())
+      return nlohmann::json::object();
+    return j["inference"];
+  }
+  // inference.coarse_threshold, if it is a number in [0, 1].
+  static double RecommendedThreshold(const std::string& metadata, double fallback) {
+    const nlohmann::json inference = Inference(metadata);
+    if (!inference.contains("coarse_threshold") || !inference["coarse_threshold"].is_number())
+      return fallback;
+    const double t = inference["coarse_threshold"].get<double>();
+    return t >= 0.0 && t <= 1.0 ? t : fallback;
+  }
+  // inference.use_fine, if it is a boolean; else true.
+  static bool RecommendedUseFine(const std::string& metadata) {
+    const nlohmann::json inference = Inference(metadata);
+    return !inference.contains("use_fine") || !inference["use_fine"].is_boolean() ||
+           inference["use_fine"].get<bool>();
+  }
+
+  LearnedMatcherOptions options_;
+  mutable LearnedModel model_{nullptr};
+  double threshold_ = 0.2;
+  bool use_fine_ = true;
+};
+
+}  // namespace
+
+std::unique_ptr<Matcher> CreateLearnedMatcher(const LearnedMatcherOptions& options) {
+  options.Check();
+  return std::make_unique<LearnedMatcher>(options);
+}
+
+void LearnedMatcherOptions::Check() const {
+  if (model_path.empty())
+    throw std::invalid_argument("LearnedMatcherOptions.model_path: empty (give the weights file)");
+  if (!std::isfinite(coarse_threshold) || coarse_threshold > 1.0) {
+    throw std::invalid_argument(
+        "LearnedMatcherOptions.coarse_threshold: must be <= 1 (negative: the weights' own)");
+  }
+  if (input_width < 64 || input_width > 4096)
+    throw std::invalid_argument("LearnedMatcherOptions.input_width: must be in [64, 4096]");
+}
+
+void RegisterLearnedMatcher() {
+  RegisterMatcherType(
+      LearnedMatcherOptions::kType,
+      [](const MatcherOptions& options) {
+        return CreateLearnedMatcher(options.Get<LearnedMatcherOptions>());
+      },
+      [](const MatcherOptions& options) { options.Get<LearnedMatcherOptions>().Check(); });
+}
+
+void SetLearnedMatcherThreads(int num_threads) {
+  if (num_threads < 1) throw std::invalid_argument("SetLearnedMatcherThreads: must be >= 1");
+  at::set_num_threads(num_threads);
+}
+
+}  // namespace camreloc

@@ -1,0 +1,46 @@
+// The learned cross-modal matcher (paper: dual backbones, LoFTR attention, repeatability scoring,
+// coarse-to-fine matching) behind the Matcher interface. Its LibTorch stays private to
+// camreloc_learned: this header includes no torch (pimpl). LearnedMatcherOptions travel in
+// MatcherOptions (MatcherOptions::Of<LearnedMatcherOptions>()) once RegisterLearnedMatcher() has
+// added the type.
+#pragma once
+
+#include <memory>
+#include <string>
+
+namespace camreloc {
+
+class Matcher;  // localize/matcher.h
+
+struct LearnedMatcherOptions {
+  static constexpr const char* kType = "learned";
+  std::string model_path;  // weights file (format in localize/learned_model.h)
+  // theta_c: minimum S(i, j) of a coarse match (Eq. 4). Negative: the value the weights file
+  // recommends (metadata "inference.coarse_threshold", chosen on validation pairs), else 0.2.
+  double coarse_threshold = -1.0;
+  // The view and the query are resized to input_width (and the height in proportion), both
+  // rounded to multiples of 8, before the network sees them; matches come back in view pixels.
+  int input_width = 640;
+  // Sub-pixel refinement by the fine stage: 1 on, 0 off, -1 as the weights' metadata says
+  // ("inference.use_fine", default on). Without it, coarse_subcell places each match at the
+  // confidence-weighted mean of the 3 x 3 camera cells around the coarse match (else: the cell
+  // anchor itself).
+  int use_fine = -1;
+  bool coarse_subcell = true;
+  void Check() const;  // throws std::invalid_argument naming the bad field
+};
+
+// Loads the weights (throws std::runtime_error naming the file and the tensor on a missing,
+// corrupt or mismatched file; std::invalid_argument on bad options).
+// Network inputs: the view's intensity in [0, 1] (0 where no point) and the query gray / 255.
+// Threads: LibTorch's intra-op pool, set once by the application (at::set_num_threads).
+std::unique_ptr<Matcher> CreateLearnedMatcher(const LearnedMatcherOptions& options);
+
+// Adds "learned" to CreateMatcher (localize/matcher.h), configured by
+// MatcherOptions::Of<LearnedMatcherOptions>().
+void RegisterLearnedMatcher();
+
+// LibTorch's intra-op threads for the learned matcher (call once, before matching).
+void SetLearnedMatcherThreads(int num_threads);
+
+}  // namespace camreloc

@@ -1,0 +1,77 @@
+// LoadFrames: which data set layout a path holds (layouts.h), searched through a folder tree.
+#include "map/io/frames_io.h"
+
+#include <filesystem>
+
+#include "map/io/io_common.h"
+#include "map/io/layouts.h"
+
+namespace camreloc {
+namespace io_internal {
+namespace {
+
+namespace fs = std::filesystem;
+
+// The layouts in the order they are tried: a folder is the first one that holds it. A KITTI
+// object split is tried last: it is found by searching sub-folders, the others by the folder's
+// own entries.
+const DatasetLayout* const kLayouts[] = {&kDgpScene,        &kKittiOdometry,   &kOpenCalib,
+                                         &kSustech,         &kRellis,          &kNoobCalibration,
+                                         &kKittiObjectFlat, &kKittiObjectSplit};
+
+// Loads `dir` when it is one data set's folder; returns false when no layout holds it.
+bool LoadKnownLayout(const fs::path& dir, std::vector<Frame>* frames) {
+  for (const DatasetLayout* layout : kLayouts) {
+    if (layout->holds(dir)) {
+      *frames = layout->load(dir);
+      return true;
+    }
+  }
+  return false;
+}
+
+// Depth-first: a folder that is a data set loads; otherwise its sub-folders are searched and
+// their frame ids prefixed with the sub-folder name.
+void LoadTree(const fs::path& dir, const std::string& id_prefix, int depth,
+              std::vector<Frame>* frames) {
+  std::vector<Frame> here;
+  if (LoadKnownLayout(dir, &here)) {
+    for (auto& f : here) f.id = id_prefix + f.id;
+    frames->insert(frames->end(), here.begin(), here.end());
+    return;
+  }
+  if (depth >= 8) return;
+  for (const auto& child : SortedEntries(dir)) {
+    const std::string name = child.filename().string();
+    if (!fs::is_directory(child) || name.empty() || name[0] == '.' || name[0] == '_') continue;
+    LoadTree(child, id_prefix + name + "/", depth + 1, frames);
+  }
+}
+
+// A file: a DGP scene JSON (scene_*.json that is not a frames file) or a frames JSON.
+std::vector<Frame> LoadFile(const std::string& path) {
+  const std::string name = fs::path(path).filename().string();
+  if (EndsWith(name, ".json") && StartsWith(name, "scene_") && !IsFramesJson(path)) {
+    return LoadDgpScene(path);
+  }
+  return ReadFramesJson(path);
+}
+
+}  // namespace
+}  // namespace io_internal
+
+std::vector<Frame> LoadFrames(const std::string& path) {
+  namespace fs = std::filesystem;
+  std::vector<Frame> frames;
+  if (fs::is_regular_file(path)) {
+    frames = io_internal::LoadFile(path);
+  } else if (fs::is_directory(path)) {
+    io_internal::LoadTree(path, "", 0, &frames);
+  } else {
+    io_internal::Fail(path, "no such file or directory");
+  }
+  if (frames.empty()) io_internal::Fail(path, "no frames found (no known data set layout)");
+  return frames;
+}
+
+}  // namespace camreloc

@@ -1,0 +1,336 @@
+// KITTI: the calibration and pose text files, the object layouts (split folders and flat folders)
+// and odometry sequences.
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <initializer_list>
+#include <map>
+#include <optional>
+#include <sstream>
+#include <stdexcept>
+
+#include "map/io/frames_io.h"
+#include "map/io/io_common.h"
+#include "map/io/layouts.h"
+
+namespace camreloc {
+namespace {
+
+namespace fs = std::filesystem;
+using io_internal::Fail;
+using io_internal::FilesEndingWith;
+using io_internal::FirstExisting;
+using io_internal::IsometryFrom34;
+using io_internal::MakeFrame;
+using io_internal::Matrix34d;
+using io_internal::SortedEntries;
+using io_internal::StartsWith;
+using io_internal::StemNumber;
+
+// ---------------------------------------------------------------- text files
+
+// "key: v0 v1 ..." lines; lines without ':' or with non-numeric values are skipped.
+std::map<std::string, std::vector<double>> ReadKeyedNumbers(const std::string& path) {
+  std::istringstream in(io_internal::ReadText(path));
+  std::map<std::string, std::vector<double>> out;
+  for (std::string line; std::getline(in, line);) {
+    const auto colon = line.find(':');
+    if (colon == std::string::npos) continue;
+    std::string key = line.substr(0, colon);
+    key.erase(
+        std::remove_if(key.begin(), key.end(), [](unsigned char c) { return std::isspace(c); }),
+        key.end());
+    std::istringstream values(line.substr(colon + 1));
+    std::vector<double> v;
+    for (std::string tok; values >> tok;) {
+      char* end = nullptr;
+      v.push_back(std::strtod(tok.c_str(), &end));
+      if (*end != '\0') Fail(path, key + ": bad number '" + tok + "'");
+    }
+    out[key] = v;
+  }
+  return out;
+}
+
+template <int Rows, int Cols>
+Eigen::Matrix<double, Rows, Cols> RowMajor(const std::vector<double>& v, const std::string& path,
+                                           const std::string& key) {
+  if (v.size() != static_cast<std::size_t>(Rows * Cols)) {
+    Fail(path, key + ": expected " + std::to_string(Rows * Cols) + " numbers, found " +
+                   std::to_string(v.size()));
+  }
+  Eigen::Matrix<double, Rows, Cols> M;
+  for (int r = 0; r < Rows; ++r) {
+    for (int c = 0; c < Cols; ++c) M(r, c) = v[r * Cols + c];
+  }
+  if (!M.allFinite()) Fail(path, key + ": non-finite value");
+  return M;
+}
+
+// The first of `keys` present in `values`, or nullptr.
+const std::vector<double>* FindKey(const std::map<std::string, std::vector<double>>& values,
+                                   std::initializer_list<const char*> keys) {
+  for (const char* k : keys) {
+    const auto it = values.find(k);
+    if (it != values.end()) return &it->second;
+  }
+  return nullptr;
+}
+
+// P0..P3: P2 is required, a missing other one stays zero (checked where it is used).
+void ReadProjections(const std::map<std::string, std::vector<double>>& values,
+                     const std::string& path, Matrix34d P[4]) {
+  for (int i = 0; i < 4; ++i) {
+    const std::string key = "P" + std::to_string(i);
+    const auto* v = FindKey(values, {key.c_str()});
+    if (!v && i == 2) Fail(path, "P2: missing");
+    P[i] = v ? RowMajor<3, 4>(*v, path, key) : Matrix34d::Zero();
+  }
+}
+
+// ---------------------------------------------------------------- frames
+
+// Camera and cam_from_rect0 of KITTI projection P_index, which must be present.
+Camera KittiCamera(const Matrix34d P[4], int index, const std::string& calib_path,
+                   Eigen::Isometry3d* cam_from_rect0) {
+  const std::string key = "P" + std::to_string(index);
+  if (P[index].isZero()) Fail(calib_path, key + ": missing");
+  try {
+    return CameraFromProjection(P[index], cam_from_rect0);
+  } catch (const std::invalid_argument& e) {
+    Fail(calib_path, key + ": " + e.what());
+  }
+}
+
+// Image files of camera `index` (image_2 / image_3 directories) keyed by stem number.
+std::map<long, std::string> NumberedFiles(const fs::path& dir, const std::string& ext) {
+  std::map<long, std::string> out;
+  if (!fs::is_directory(dir)) return out;
+  for (const auto& p : SortedEntries(dir)) {
+    if (p.extension() == ext && StemNumber(p) >= 0) out[StemNumber(p)] = p.string();
+  }
+  return out;
+}
+
+std::string KittiFrameId(const fs::path& scan, int camera_index) {
+  const std::string stem = scan.stem().string();
+  return camera_index == 2 ? stem : "image_" + std::to_string(camera_index) + "/" + stem;
+}
+
+constexpr float kKittiIntensityScale = 1.0f;  // reflectance in [0, 1]
+
+// Directory named `name` at depth <= max_depth below `dir` holding a file ending with `ext`.
+std::vector<fs::path> FindDirs(const fs::path& dir, const std::string& name, const std::string& ext,
+                               int max_depth) {
+  std::vector<fs::path> out;
+  if (max_depth < 1) return out;
+  for (const auto& p : SortedEntries(dir)) {
+    if (!fs::is_directory(p)) continue;
+    if (p.filename() == name && !FilesEndingWith(p, ext).empty()) out.push_back(p);
+    const auto deeper = FindDirs(p, name, ext, max_depth - 1);
+    out.insert(out.end(), deeper.begin(), deeper.end());
+  }
+  return out;
+}
+
+// The image and calibration file of flat-folder frame `stem`, or "" each.
+std::string FlatImage(const fs::path& dir, const std::string& stem) {
+  return FirstExisting({dir / (stem + ".png"), dir / (stem + "_image.png")});
+}
+std::string FlatCalib(const fs::path& dir, const std::string& stem) {
+  return FirstExisting(
+      {dir / (stem + "_calib.txt"), dir / (stem + "_calib_from_pkl.txt"), dir / (stem + ".txt")});
+}
+
+std::string OdometryCalibPath(const fs::path& dir) {
+  return FirstExisting({dir / "calib_with_Tr.txt", dir / "calib.txt"});
+}
+
+// ---------------------------------------------------------------- layouts
+
+// calib, velodyne and image_N directories of one KITTI object split.
+struct KittiObjectDirs {
+  fs::path calib, velodyne;
+  std::map<int, fs::path> images;  // camera index -> directory
+};
+
+// A KITTI object split at `dir`: calib/ (depth <= 2), velodyne/ and image_2|3/ (depth <= 3),
+// each found exactly once (the testing000007 layout scatters them over sibling trees).
+std::optional<KittiObjectDirs> FindKittiObjectDirs(const fs::path& dir) {
+  const auto calib = FindDirs(dir, "calib", ".txt", 2);
+  const auto velodyne = FindDirs(dir, "velodyne", ".bin", 3);
+  if (calib.size() != 1 || velodyne.size() != 1) return std::nullopt;
+  KittiObjectDirs dirs{calib[0], velodyne[0], {}};
+  for (int cam : {2, 3}) {
+    const auto images = FindDirs(dir, "image_" + std::to_string(cam), ".png", 3);
+    if (images.size() == 1) dirs.images[cam] = images[0];
+  }
+  if (dirs.images.empty()) return std::nullopt;
+  return dirs;
+}
+
+std::vector<Frame> LoadKittiObjectDirs(const KittiObjectDirs& dirs) {
+  const auto calibs = NumberedFiles(dirs.calib, ".txt");
+  const auto scans = NumberedFiles(dirs.velodyne, ".bin");
+  std::vector<Frame> frames;
+  for (const auto& [cam_index, image_dir] : dirs.images) {
+    const auto images = NumberedFiles(image_dir, ".png");
+    for (const auto& [number, scan] : scans) {
+      if (!calibs.count(number) || !images.count(number)) continue;
+      const std::string& calib_path = calibs.at(number);
+      const KittiObjectCalib calib = ReadKittiObjectCalib(calib_path);
+      Eigen::Isometry3d cam_from_rect0;
+      const Camera camera = KittiCamera(calib.P, cam_index, calib_path, &cam_from_rect0);
+      frames.push_back(MakeFrame(KittiFrameId(scan, cam_index), images.at(number), scan, camera,
+                                 cam_from_rect0 * calib.rect0_from_velo, kKittiIntensityScale));
+    }
+  }
+  return frames;
+}
+
+// A split folder holds no sub-folder that is a split by itself.
+bool IsKittiObjectSplit(const fs::path& dir) {
+  if (!FindKittiObjectDirs(dir)) return false;
+  for (const auto& child : SortedEntries(dir)) {
+    if (fs::is_directory(child) && FindKittiObjectDirs(child)) return false;
+  }
+  return true;
+}
+
+std::vector<Frame> LoadKittiObjectSplit(const fs::path& dir) {
+  return LoadKittiObjectDirs(*FindKittiObjectDirs(dir));
+}
+
+bool IsKittiObjectFlat(const fs::path& dir) {
+  for (const auto& scan : FilesEndingWith(dir, ".bin")) {
+    const std::string stem = scan.stem().string();
+    if (StemNumber(scan) < 0) continue;
+    if (!FlatImage(dir, stem).empty() && !FlatCalib(dir, stem).empty()) return true;
+  }
+  return false;
+}
+
+std::vector<Frame> LoadKittiObjectFlat(const fs::path& dir) {
+  std::vector<Frame> frames;
+  for (const auto& scan : FilesEndingWith(dir, ".bin")) {
+    const std::string stem = scan.stem().string();
+    if (StemNumber(scan) < 0) continue;
+    const std::string image = FlatImage(dir, stem);
+    const std::string calib_path = FlatCalib(dir, stem);
+    if (image.empty() || calib_path.empty()) continue;
+    const KittiObjectCalib calib = ReadKittiObjectCalib(calib_path);
+    Eigen::Isometry3d cam_from_rect0;
+    const Camera camera = KittiCamera(calib.P, 2, calib_path, &cam_from_rect0);
+    frames.push_back(MakeFrame(stem, image, scan.string(), camera,
+                               cam_from_rect0 * calib.rect0_from_velo, kKittiIntensityScale));
+  }
+  return frames;
+}
+
+bool IsKittiOdometry(const fs::path& dir) {
+  return !OdometryCalibPath(dir).empty() && fs::is_directory(dir / "velodyne") &&
+         (fs::is_directory(dir / "image_2") || fs::is_directory(dir / "image_3"));
+}
+
+std::vector<Frame> LoadKittiOdometry(const fs::path& dir) {
+  const std::string calib_path = OdometryCalibPath(dir);
+  const KittiOdometryCalib calib = ReadKittiOdometryCalib(calib_path);
+  if (!calib.cam0_from_velo) Fail(calib_path, "Tr: missing (velodyne -> cam0 is needed)");
+  std::string poses_path = FirstExisting({dir / "poses.txt"});
+  for (const auto& p : FilesEndingWith(dir, ".txt")) {
+    if (poses_path.empty() && StartsWith(p.filename().string(), "poses")) poses_path = p.string();
+  }
+  const std::vector<Eigen::Isometry3d> poses =
+      poses_path.empty() ? std::vector<Eigen::Isometry3d>{} : ReadKittiPoses(poses_path);
+  const auto scans = NumberedFiles(dir / "velodyne", ".bin");
+  std::vector<Frame> frames;
+  for (int cam : {2, 3}) {
+    const auto images = NumberedFiles(dir / ("image_" + std::to_string(cam)), ".png");
+    for (const auto& [number, scan] : scans) {
+      if (!images.count(number)) continue;
+      Eigen::Isometry3d cam_from_rect0;
+      const Camera camera = KittiCamera(calib.P, cam, calib_path, &cam_from_rect0);
+      Frame f = MakeFrame(KittiFrameId(scan, cam), images.at(number), scan, camera,
+                          cam_from_rect0 * *calib.cam0_from_velo, kKittiIntensityScale);
+      // pose_k = cam0(0)_from_cam0(k) (KITTI). The map frame is the LiDAR frame of frame 0, so
+      // that map z is up and map tiles lie on the ground: map_from_lidar = Tr^-1 * pose_k * Tr.
+      if (number < static_cast<long>(poses.size()))
+        f.map_from_lidar = calib.cam0_from_velo->inverse() * poses[number] * *calib.cam0_from_velo;
+      frames.push_back(f);
+    }
+  }
+  return frames;
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------- public readers
+
+KittiObjectCalib ReadKittiObjectCalib(const std::string& path) {
+  const auto values = ReadKeyedNumbers(path);
+  KittiObjectCalib calib;
+  ReadProjections(values, path, calib.P);
+  const auto* r0 = FindKey(values, {"R0_rect", "R_rect"});
+  if (!r0) Fail(path, "R0_rect: missing");
+  calib.R0_rect = RowMajor<3, 3>(*r0, path, "R0_rect");
+  const auto* tr = FindKey(values, {"Tr_velo_to_cam", "Tr_velo_cam"});
+  if (!tr) Fail(path, "Tr_velo_to_cam: missing");
+  const Eigen::Isometry3d cam0_from_velo =
+      IsometryFrom34(RowMajor<3, 4>(*tr, path, "Tr_velo_to_cam"), path, "Tr_velo_to_cam");
+  Eigen::Isometry3d rect0_from_cam0 = Eigen::Isometry3d::Identity();
+  rect0_from_cam0.linear() = io_internal::Orthonormalized(calib.R0_rect, path, "R0_rect");
+  calib.rect0_from_velo = rect0_from_cam0 * cam0_from_velo;
+  return calib;
+}
+
+KittiOdometryCalib ReadKittiOdometryCalib(const std::string& path) {
+  const auto values = ReadKeyedNumbers(path);
+  KittiOdometryCalib calib;
+  ReadProjections(values, path, calib.P);
+  if (const auto* tr = FindKey(values, {"Tr"})) {
+    calib.cam0_from_velo = IsometryFrom34(RowMajor<3, 4>(*tr, path, "Tr"), path, "Tr");
+  }
+  return calib;
+}
+
+std::vector<Eigen::Isometry3d> ReadKittiPoses(const std::string& path) {
+  std::istringstream in(io_internal::ReadText(path));
+  std::vector<Eigen::Isometry3d> poses;
+  int line_number = 0;
+  for (std::string line; std::getline(in, line);) {
+    ++line_number;
+    std::istringstream values(line);
+    std::vector<double> v;
+    for (double x; values >> x;) v.push_back(x);
+    if (v.empty() && values.eof()) continue;  // blank line
+    const std::string field = "line " + std::to_string(line_number);
+    if (!values.eof()) Fail(path, field + ": bad number");
+    poses.push_back(IsometryFrom34(RowMajor<3, 4>(v, path, field), path, field));
+  }
+  return poses;
+}
+
+Camera CameraFromProjection(const Eigen::Matrix<double, 3, 4>& P,
+                            Eigen::Isometry3d* cam_from_rect0) {
+  const Eigen::Matrix3d K = P.leftCols<3>();
+  if (!P.allFinite() || !(K(0, 0) > 0.0) || !(K(1, 1) > 0.0) ||
+      (K.row(2) - Eigen::RowVector3d(0, 0, 1)).cwiseAbs().maxCoeff() > 1e-9 ||
+      std::abs(K(1, 0)) > 1e-9) {
+    throw std::invalid_argument(
+        "projection matrix: expected P = K [I | t] with K upper triangular");
+  }
+  if (cam_from_rect0) {
+    *cam_from_rect0 = Eigen::Isometry3d::Identity();
+    cam_from_rect0->translation() = K.inverse() * P.col(3);
+  }
+  return io_internal::PinholeFromK(K);
+}
+
+namespace io_internal {
+
+const DatasetLayout kKittiOdometry = {IsKittiOdometry, LoadKittiOdometry};
+const DatasetLayout kKittiObjectSplit = {IsKittiObjectSplit, LoadKittiObjectSplit};
+const DatasetLayout kKittiObjectFlat = {IsKittiObjectFlat, LoadKittiObjectFlat};
+
+}  // namespace io_internal
+}  // namespace camreloc

@@ -1,0 +1,12 @@
+# The tiled, georeferenced map store: tiles, georeference, dynamic-object carving, posed scans.
+camreloc_add_library(camreloc_map_store map_store
+  georeference.cc
+  tiled_map.cc
+  free_space_carver.cc
+  posed_scans.cc
+)
+target_link_libraries(camreloc_map_store PUBLIC camreloc_map_io
+  PRIVATE ${OCTOMAP_LIBRARIES} ${GeographicLib_LIBRARIES} yaml-cpp OpenMP::OpenMP_CXX)
+target_include_directories(camreloc_map_store SYSTEM PRIVATE ${OCTOMAP_INCLUDE_DIRS}
+  ${GeographicLib_INCLUDE_DIRS})
+camreloc_install_headers(georeference.h tiled_map.h free_space_carver.h posed_scans.h)

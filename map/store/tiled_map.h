@@ -1,0 +1,126 @@
+// Tiled, georeferenced intensity map on disk, in Autoware's divided point-cloud-map layout:
+//   DIR/pointcloud_map_metadata.yaml   x_resolution, y_resolution, "<file>.pcd: [x_min, y_min]"
+//   DIR/map_projector_info.yaml        see georeference.h
+//   DIR/<ix>_<iy>.pcd                  binary PCD, x y z intensity in the map frame (m, [0,1])
+// Building writes the whole map into a fresh sibling staging directory DIR.tmp-* and swaps it in
+// with renames (atomic RENAME_EXCHANGE where the filesystem supports it), so DIR always holds the
+// complete old or the complete new map; an interrupted build leaves the previous map intact and
+// its leftovers are removed by the next build (sequence in tiled_map.cc).
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cstddef>
+#include <functional>
+#include <list>
+#include <memory>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include "map/camera.h"
+#include "map/point_cloud.h"
+#include "map/store/georeference.h"
+
+namespace camreloc {
+
+using TilePtr = std::shared_ptr<const PointCloud>;
+
+struct MapBuildOptions {
+  double tile_size_m = 20.0;  // square tiles in the map x/y plane
+  double voxel_size_m = 0.1;  // voxel merge: one point per voxel, position and intensity averaged
+  double min_range_m = 1.0;  // scan points closer than this to the sensor are dropped (ego vehicle)
+  double max_range_m = 120.0;  // and farther than this
+  bool carve_dynamic = false;  // OctoMap free-space carving of points later rays pass through
+  double carve_resolution_m = 0.2;
+  int carve_min_free_hits = 2;  // a voxel is carved once this many later rays passed through it
+  ProjectorInfo projector;
+  void Check() const;  // throws std::invalid_argument naming the bad field
+};
+
+struct MapBuildStats {
+  std::size_t num_scans = 0;
+  std::size_t num_points_in = 0;      // scan points read
+  std::size_t num_points_out = 0;     // points written after voxel merge and carving
+  std::size_t num_points_carved = 0;  // voxels removed by --carve-dynamic
+  std::size_t num_tiles = 0;
+};
+
+// Source of posed scans: count, and the i-th scan with its pose (lidar frame -> map frame).
+struct ScanSource {
+  std::size_t size = 0;
+  std::function<PointCloud(std::size_t i, Eigen::Isometry3d* map_from_lidar)> load;
+};
+
+// Builds a map in `dir` (created if missing; an existing map there is replaced only when the build
+// completes). `progress(done, total)` is called after each scan when set. Throws on IO errors and
+// when `dir` is a non-empty directory without map metadata (never replaces foreign data).
+MapBuildStats BuildTiledMap(const MapBuildOptions& options, const ScanSource& source,
+                            const std::string& dir,
+                            const std::function<void(std::size_t, std::size_t)>& progress = {});
+
+struct TileInfo {
+  std::string file;    // file name inside the map directory
+  int ix = 0, iy = 0;  // tile indices: x_min = ix * tile_size_m
+  double x_min = 0.0, y_min = 0.0;
+};
+
+struct MapInfo {
+  std::size_t num_tiles = 0;
+  std::size_t num_points = 0;
+  Eigen::Vector3d min_in_map = Eigen::Vector3d::Zero(), max_in_map = Eigen::Vector3d::Zero();
+};
+
+struct TiledMapOptions {
+  std::size_t cache_bytes = std::size_t(2) << 30;  // LRU bound on loaded tiles (2 GiB)
+};
+
+// Ground footprint of a camera's view cut at max_range_m: convex hull (counter-clockwise, x/y in
+// the map frame) of the camera centre and the far ends of rays through a 9 x 9 pixel grid
+// spanning the whole image (corners and edges included), pushed out just enough (by
+// 1 / cos(angle across a grid cell)) that every point the camera sees within max_range_m
+// projects inside: a slightly conservative superset (guaranteed for pinhole cameras; with
+// distortion the grid cells' curved edges are approximated).
+std::vector<Eigen::Vector2d> FrustumFootprint(const Camera& camera,
+                                              const Eigen::Isometry3d& cam_from_map,
+                                              double max_range_m);
+
+// Read access with an LRU tile cache. Not thread-safe.
+class TiledMap {
+ public:
+  // Reads metadata and projector info; tiles load lazily. Throws naming the file and field.
+  explicit TiledMap(const std::string& dir, const TiledMapOptions& options = {});
+
+  const std::string& dir() const { return dir_; }
+  double tile_size_m() const { return tile_size_m_; }
+  const std::vector<TileInfo>& tiles() const { return tiles_; }
+  const Georeference& georeference() const { return georef_; }
+
+  // Indices into tiles() of the tiles whose square intersects the disc / the camera's view
+  // frustum cut at max_range_m (projected onto the ground plane).
+  std::vector<int> TilesInRadius(const Eigen::Vector3d& center_in_map, double radius_m) const;
+  std::vector<int> TilesInFrustum(const Camera& camera, const Eigen::Isometry3d& cam_from_map,
+                                  double max_range_m) const;
+
+  // Loads (or takes from the cache) tile i. Throws naming the file on corrupt data.
+  TilePtr Tile(int i);
+  std::vector<TilePtr> Tiles(const std::vector<int>& indices);
+  // Loads every tile once (not cached beyond the LRU bound) to count points and bounds.
+  MapInfo Info();
+  // True when the point lies inside a tile of this map (x/y only).
+  bool Contains(const Eigen::Vector3d& p_in_map) const;
+
+  std::size_t cached_bytes() const { return cached_bytes_; }
+
+ private:
+  std::string dir_;
+  TiledMapOptions options_;
+  double tile_size_m_ = 0.0;
+  std::vector<TileInfo> tiles_;
+  std::unordered_map<long long, int> tile_by_key_;
+  Georeference georef_{ProjectorInfo{}};
+  std::list<int> lru_;  // front = most recent
+  std::unordered_map<int, std::pair<TilePtr, std::list<int>::iterator>> cache_;
+  std::size_t cached_bytes_ = 0;
+};
+
+}  // namespace camreloc

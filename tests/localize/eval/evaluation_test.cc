@@ -1,0 +1,107 @@
+// Summarize() on hand-made samples (literal metric values) and the priors-file round trip.
+#include "localize/eval/evaluation.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+namespace camreloc {
+namespace {
+
+EvalSample Sample(const std::string& frame, int trial, bool success, double e_r_deg, double e_t_m,
+                  double total_ms) {
+  EvalSample s;
+  s.frame_id = frame;
+  s.trial = trial;
+  s.result.success = success;
+  if (!success) s.result.failure_reason = "too few inliers (3)";
+  s.error.rotation_deg = e_r_deg;
+  s.error.center_m = e_t_m;
+  s.error.translation_m = 2.0 * e_t_m;
+  s.prior_error.rotation_deg = 4.0;
+  s.prior_error.center_m = 1.0;
+  s.result.timings.total_ms = total_ms;
+  s.result.timings.render_ms = total_ms / 10.0;
+  return s;
+}
+
+TEST(Summarize, LiteralMetrics) {
+  const std::vector<EvalSample> samples = {
+      Sample("a", 0, true, 0.5, 0.1, 100.0),    // within every tier
+      Sample("a", 1, true, 1.5, 0.4, 200.0),    // within 2 deg / 0.5 m only
+      Sample("b", 0, true, 3.0, 1.0, 300.0),    // within 5 deg / 2 m only: a dishonest success
+      Sample("b", 1, false, 0.2, 0.05, 400.0),  // failure: counts as failure even though close
+  };
+  const EvalSummary s = Summarize(samples);
+  EXPECT_EQ(s.n, 4);
+  EXPECT_EQ(s.failures, 1);
+  EXPECT_DOUBLE_EQ(s.success_rate, 0.75);
+  EXPECT_DOUBLE_EQ(s.success_precision_2deg_0p5m, 2.0 / 3.0);
+  EXPECT_DOUBLE_EQ(s.acc_5deg_2m, 0.75);
+  EXPECT_DOUBLE_EQ(s.acc_2deg_0p5m, 0.5);
+  EXPECT_DOUBLE_EQ(s.acc_1deg_0p25m, 0.25);
+  EXPECT_DOUBLE_EQ(s.e_r_median_deg, 1.5);
+  EXPECT_DOUBLE_EQ(s.e_t_median_m, 0.4);
+  EXPECT_NEAR(s.e_r_mean_deg, 5.0 / 3.0, 1e-12);
+  EXPECT_NEAR(s.e_t_mean_m, 0.5, 1e-12);
+  EXPECT_NEAR(s.e_t_paper_mean_m, 1.0, 1e-12);
+  EXPECT_DOUBLE_EQ(s.prior_acc_5deg_2m, 1.0);
+  EXPECT_DOUBLE_EQ(s.prior_acc_2deg_0p5m, 0.0);
+  EXPECT_DOUBLE_EQ(s.time_ms_median, 250.0);
+  EXPECT_DOUBLE_EQ(s.render_ms_median, 25.0);
+}
+
+TEST(Summarize, EmptyAndAllFailed) {
+  const EvalSummary empty = Summarize({});
+  EXPECT_EQ(empty.n, 0);
+  EXPECT_DOUBLE_EQ(empty.success_rate, 0.0);
+  const EvalSummary failed =
+      Summarize({Sample("a", 0, false, 0.1, 0.1, 10.0), Sample("a", 1, false, 0.1, 0.1, 30.0)});
+  EXPECT_EQ(failed.failures, 2);
+  EXPECT_DOUBLE_EQ(failed.acc_1deg_0p25m, 0.0);
+  // Statistics over successes are undefined, not zero (a zero error would read as perfect).
+  EXPECT_TRUE(std::isnan(failed.success_precision_2deg_0p5m));
+  EXPECT_TRUE(std::isnan(failed.e_r_median_deg));
+  EXPECT_TRUE(std::isnan(failed.e_t_mean_m));
+  EXPECT_DOUBLE_EQ(failed.time_ms_median, 20.0);
+}
+
+TEST(EvalReport, PriorsRoundTrip) {
+  const std::string dir =
+      (std::filesystem::temp_directory_path() / "camreloc_evaluation_test").string();
+  std::filesystem::remove_all(dir);
+  EvalReport report;
+  report.dataset = "hand-made";
+  report.matcher = "dense";
+  report.protocol = "paper";
+  report.mode = "single-frame";
+  for (int k = 0; k < 3; ++k) {
+    EvalSample s = Sample(k == 2 ? "seq/000009" : "frame", k, k != 1, 0.1 * k, 0.05 * k, 10.0);
+    Eigen::Isometry3d prior = Eigen::Isometry3d::Identity();
+    prior.linear() = Eigen::AngleAxisd(0.1 + 0.2 * k, Eigen::Vector3d(0.2, 1.0, 0.1).normalized())
+                         .toRotationMatrix();
+    prior.translation() = Eigen::Vector3d(1.0 / 3.0 + k, -2.0, 0.123456789);
+    s.prior = prior;
+    report.samples.push_back(s);
+  }
+  report.summary = Summarize(report.samples);
+  const std::string line = WriteEvalReport(report, dir);
+  EXPECT_NE(line.find("n=3"), std::string::npos);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/summary.md"));
+  const auto priors = ReadEvalPriors(dir + "/summary.json");
+  ASSERT_EQ(priors.size(), 3u);
+  for (const EvalSample& s : report.samples) {
+    const auto it = priors.find({s.frame_id, s.trial});
+    ASSERT_NE(it, priors.end()) << s.frame_id << " " << s.trial;
+    EXPECT_TRUE(it->second.matrix().isApprox(s.prior.matrix(), 1e-12));
+  }
+  std::ofstream(dir + "/bad.json") << "{\"samples\": [{\"frame\": \"a\", \"trial\": 0}]}";
+  EXPECT_THROW(ReadEvalPriors(dir + "/bad.json"), std::runtime_error);
+  EXPECT_THROW(ReadEvalPriors(dir + "/missing.json"), std::runtime_error);
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace camreloc

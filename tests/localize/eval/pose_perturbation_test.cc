@@ -1,0 +1,75 @@
+#include "localize/eval/pose_perturbation.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+namespace camreloc {
+namespace {
+
+Eigen::Isometry3d SomePose() {
+  Eigen::Isometry3d cam_from_map = Eigen::Isometry3d::Identity();
+  // A forward-looking camera (z forward = map +x, y down = map -z) at (10, 5, 1.7).
+  cam_from_map.linear() << 0, -1, 0, 0, 0, -1, 1, 0, 0;
+  cam_from_map.translation() = -cam_from_map.linear() * Eigen::Vector3d(10, 5, 1.7);
+  return cam_from_map;
+}
+
+TEST(PoseError, LiteralValues) {
+  const Eigen::Isometry3d gt = SomePose();
+  Eigen::Isometry3d map_from_cam = gt.inverse();
+  map_from_cam.translation() += Eigen::Vector3d(3, 4, 0);
+  map_from_cam.linear() = Eigen::AngleAxisd(0.1, Eigen::Vector3d::UnitZ()) * map_from_cam.linear();
+  const PoseError e = ComputePoseError(map_from_cam.inverse(), gt);
+  EXPECT_NEAR(e.center_m, 5.0, 1e-9);
+  EXPECT_NEAR(e.rotation_deg, 0.1 * 180.0 / M_PI, 1e-9);
+  EXPECT_NEAR(ComputePoseError(gt, gt).rotation_deg, 0.0, 1e-6);
+}
+
+TEST(SamplePrior, PaperProtocolIsYawAboutUpAndOneMetreOnTheGround) {
+  const Eigen::Isometry3d gt = SomePose();
+  std::mt19937_64 rng(42);
+  PerturbationOptions options;
+  double max_yaw = 0.0;
+  for (int i = 0; i < 500; ++i) {
+    const Eigen::Isometry3d prior = SamplePrior(options, gt, &rng);
+    const Eigen::Vector3d shift = prior.inverse().translation() - gt.inverse().translation();
+    EXPECT_NEAR(shift.head<2>().norm(), 1.0, 1e-9);
+    EXPECT_NEAR(shift.z(), 0.0, 1e-9);
+    // The rotation difference is about the map up axis only.
+    const Eigen::Matrix3d delta =
+        prior.inverse().linear() * gt.linear();  // map_from_cam' * cam_from_map
+    const Eigen::AngleAxisd aa(delta);
+    const double angle_deg = aa.angle() * 180.0 / M_PI;
+    EXPECT_LE(angle_deg, 10.0 + 1e-9);
+    if (angle_deg > 1e-3) {
+      EXPECT_NEAR(std::abs(aa.axis().z()), 1.0, 1e-6);
+    }
+    max_yaw = std::max(max_yaw, angle_deg);
+    EXPECT_NEAR(ComputePoseError(prior, gt).rotation_deg, angle_deg, 1e-6);
+  }
+  EXPECT_GT(max_yaw, 9.0);  // the range is used
+}
+
+TEST(SamplePrior, CmrNetBoundsAndDeterminism) {
+  const Eigen::Isometry3d gt = SomePose();
+  PerturbationOptions options;
+  options.protocol = PerturbationProtocolFromString("cmrnet");
+  std::mt19937_64 a(9), b(9);
+  for (int i = 0; i < 200; ++i) {
+    const Eigen::Isometry3d pa = SamplePrior(options, gt, &a);
+    const Eigen::Isometry3d pb = SamplePrior(options, gt, &b);
+    EXPECT_TRUE(pa.isApprox(pb));
+    const Eigen::Vector3d shift = pa.inverse().translation() - gt.inverse().translation();
+    EXPECT_LE(std::abs(shift.x()), 2.0);
+    EXPECT_LE(std::abs(shift.y()), 2.0);
+    EXPECT_LE(std::abs(shift.z()), 1.0);
+    EXPECT_LE(ComputePoseError(pa, gt).rotation_deg, 30.0 + 1e-9);  // three axes, 10 deg each
+  }
+  EXPECT_THROW(PerturbationProtocolFromString("kitti"), std::invalid_argument);
+  options.max_yaw_deg = -1.0;
+  EXPECT_THROW(SamplePrior(options, gt, &a), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace camreloc
