@@ -72,6 +72,10 @@ QueryLevel PrepareLevel(const Matcher& matcher, const Camera& camera, const cv::
 struct Round {
   PnpResult pnp;
   std::vector<Match> matches;
+  std::vector<Eigen::Vector3d> points;  // of `matches`, map frame
+  int num_raw_matches = 0;              // before lifting
+  double scale = 1.0;
+  double inlier_threshold_px = 0.0;
   int num_matches = 0;
   double spread = 0.0;  // inlier coverage of the image, in [0, 1]
   int hypothesis = -1;
@@ -147,12 +151,16 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
     points.push_back(p.cast<double>());
   }
   round.num_matches = static_cast<int>(round.matches.size());
+  round.num_raw_matches = static_cast<int>(raw.size());
+  round.scale = level.scale;
   // Matchers on a coarse grid localize a correct match less precisely than RANSAC's threshold.
   PnpOptions round_pnp = pnp;
   const double noise_px = matcher.MatchNoisePx(view);
   round_pnp.ransac_reproj_error_px = std::max(round_pnp.ransac_reproj_error_px, 2.5 * noise_px);
   round_pnp.huber_px = std::max(round_pnp.huber_px, noise_px);
+  round.inlier_threshold_px = round_pnp.ransac_reproj_error_px;
   round.pnp = EstimatePose(round_pnp, camera, uv, points);
+  round.points = std::move(points);
   if (round.pnp.success) round.spread = InlierSpread(round.matches, round.pnp.inlier_mask, camera);
   timings->pnp_ms += MsSince(t0);
   return round;
@@ -298,6 +306,10 @@ void Conclude(const LocalizerOptions& options, const Matcher& matcher, const Map
   result->matches = last.matches;
   result->inlier_mask = last.pnp.inlier_mask;
   result->num_matches = last.num_matches;
+  result->num_raw_matches = last.num_raw_matches;
+  result->match_points_in_map = last.points;
+  result->match_scale = last.scale;
+  result->inlier_threshold_px = last.inlier_threshold_px;
   result->num_inliers = last.pnp.num_inliers;
   result->rms_reproj_error_px = last.pnp.rms_reproj_error_px;
   result->spread = last.spread;

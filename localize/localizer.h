@@ -109,6 +109,13 @@ struct LocalizationResult {
   double final_update_m = 0.0;
   double sigma_rotation_deg = 0.0;  // 1-sigma bounds from the covariance (largest eigenvalue)
   double sigma_translation_m = 0.0;
+  // Diagnostics of the final round (where the signal is lost): the matcher's own match count
+  // before lifting to 3D, each kept match's map point (same order as `matches`), the image scale
+  // of the round's pixels and its RANSAC inlier threshold (in those pixels).
+  int num_raw_matches = 0;
+  std::vector<Eigen::Vector3d> match_points_in_map;
+  double match_scale = 1.0;
+  double inlier_threshold_px = 0.0;
   StageTimings timings;
 };
 

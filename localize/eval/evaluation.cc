@@ -122,13 +122,17 @@ void EvalOptions::Check() const {
 EvalSummary Summarize(const std::vector<EvalSample>& samples) {
   EvalSummary s;
   s.n = static_cast<int>(samples.size());
-  std::vector<double> et, er, et_paper, total, render, match, pnp;
+  std::vector<double> et, er, et_paper, total, render, match, pnp, at_gt, inliers;
   int ok_precise = 0, a5 = 0, a2 = 0, a1 = 0, p5 = 0, p2 = 0;
   for (const EvalSample& x : samples) {
     total.push_back(x.result.timings.total_ms);
     render.push_back(x.result.timings.render_ms);
     match.push_back(x.result.timings.match_ms);
     pnp.push_back(x.result.timings.pnp_ms);
+    if (x.inliers_at_gt >= 0) {
+      at_gt.push_back(x.inliers_at_gt);
+      inliers.push_back(x.result.num_inliers);
+    }
     p5 += Within(x.prior_error, 5.0, 2.0);
     p2 += Within(x.prior_error, 2.0, 0.5);
     if (!x.result.success) {
@@ -166,7 +170,25 @@ EvalSummary Summarize(const std::vector<EvalSample>& samples) {
   s.render_ms_median = median_or_zero(render);
   s.match_ms_median = median_or_zero(match);
   s.pnp_ms_median = median_or_zero(pnp);
+  s.inliers_at_gt_median = Median(at_gt);
+  s.inliers_median = Median(inliers);
   return s;
+}
+
+int InliersAtPose(const LocalizationResult& result, const Camera& camera,
+                  const Eigen::Isometry3d& cam_from_map_gt) {
+  if (result.match_points_in_map.empty() ||
+      result.match_points_in_map.size() != result.matches.size())
+    return -1;
+  const Camera at_scale = result.match_scale == 1.0 ? camera : camera.Scaled(result.match_scale);
+  int consistent = 0;
+  for (std::size_t k = 0; k < result.matches.size(); ++k) {
+    Eigen::Vector2d uv;
+    if (at_scale.Project(cam_from_map_gt * result.match_points_in_map[k], &uv) &&
+        (uv - result.matches[k].query_px).norm() <= result.inlier_threshold_px)
+      ++consistent;
+  }
+  return consistent;
 }
 
 EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& frames,
@@ -225,6 +247,7 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
       }
       s.result = localizer.Localize(source, frame.camera, image, s.prior);
       s.error = ComputePoseError(s.result.cam_from_map, s.cam_from_map_gt);
+      s.inliers_at_gt = InliersAtPose(s.result, frame.camera, s.cam_from_map_gt);
       s.prior_error = ComputePoseError(s.prior, s.cam_from_map_gt);
       report.samples.push_back(std::move(s));
       if (progress) progress(report.samples.size(), total);
@@ -263,6 +286,8 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["render_ms_median"] = s.render_ms_median;
   j["match_ms_median"] = s.match_ms_median;
   j["pnp_ms_median"] = s.pnp_ms_median;
+  j["inliers_at_gt_median"] = s.inliers_at_gt_median;
+  j["inliers_median"] = s.inliers_median;
   j["samples"] = json::array();
   for (const EvalSample& x : report.samples) {
     j["samples"].push_back({{"frame", x.frame_id},
@@ -275,6 +300,8 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"prior_e_t_m", x.prior_error.center_m},
                             {"matches", x.result.num_matches},
                             {"inliers", x.result.num_inliers},
+                            {"raw_matches", x.result.num_raw_matches},
+                            {"inliers_at_gt", x.inliers_at_gt},
                             {"iterations", x.result.iterations},
                             {"spread", x.result.spread},
                             {"rms_reproj_error_px", x.result.rms_reproj_error_px},

@@ -35,7 +35,16 @@ struct EvalSample {
   LocalizationResult result;
   PoseError error;        // of result.cam_from_map (the last estimate when !success)
   PoseError prior_error;  // of the prior: the do-nothing baseline
+  // Of the final round's matches, those the ground-truth pose explains within the round's inlier
+  // threshold (-1: no final round): whether the correct matches were there to be found.
+  int inliers_at_gt = -1;
 };
+
+// Matches of `result`'s final round whose map point projects, at cam_from_map_gt through `camera`
+// at the round's scale, within the round's inlier threshold of the match's query pixel; -1 when
+// the result has no final round.
+int InliersAtPose(const LocalizationResult& result, const Camera& camera,
+                  const Eigen::Isometry3d& cam_from_map_gt);
 
 struct EvalSummary {
   int n = 0, failures = 0;
@@ -51,6 +60,9 @@ struct EvalSummary {
   double acc_5deg_2m = 0.0, acc_2deg_0p5m = 0.0, acc_1deg_0p25m = 0.0;
   double prior_acc_5deg_2m = 0.0, prior_acc_2deg_0p5m = 0.0;  // doing nothing
   double time_ms_median = 0.0, render_ms_median = 0.0, match_ms_median = 0.0, pnp_ms_median = 0.0;
+  // Over samples with a final round (NaN when none): final inliers and matches the ground truth
+  // explains, against the estimate's RANSAC inliers.
+  double inliers_at_gt_median = 0.0, inliers_median = 0.0;
 };
 
 struct EvalReport {

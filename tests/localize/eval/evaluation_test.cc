@@ -105,3 +105,34 @@ TEST(EvalReport, PriorsRoundTrip) {
 
 }  // namespace
 }  // namespace camreloc
+
+namespace camreloc {
+namespace {
+
+TEST(EvalDiagnostics, InliersAtPoseCountsTheMatchesTheTruthExplains) {
+  const Camera camera = Camera::Pinhole(200, 100, 100.0, 100.0, 99.5, 49.5);
+  LocalizationResult r;
+  EXPECT_EQ(InliersAtPose(r, camera, Eigen::Isometry3d::Identity()), -1);  // no final round
+  r.match_scale = 0.5;
+  r.inlier_threshold_px = 1.0;
+  const Camera half = camera.Scaled(0.5);
+  // Three points in front of the identity camera: two matched where they project, one 3 px off.
+  for (const auto& [p, offset] : std::vector<std::pair<Eigen::Vector3d, double>>{
+           {{1.0, 0.5, 10.0}, 0.0}, {{-2.0, 0.0, 20.0}, 0.5}, {{0.5, -0.5, 5.0}, 3.0}}) {
+    Eigen::Vector2d uv;
+    ASSERT_TRUE(half.Project(p, &uv));
+    Match m;
+    m.render_px = uv;
+    m.query_px = uv + Eigen::Vector2d(offset, 0.0);
+    r.matches.push_back(m);
+    r.match_points_in_map.push_back(p);
+  }
+  EXPECT_EQ(InliersAtPose(r, camera, Eigen::Isometry3d::Identity()), 2);
+  // Moved 1 m sideways, the truth explains none of them.
+  Eigen::Isometry3d moved = Eigen::Isometry3d::Identity();
+  moved.translation().x() = 1.0;
+  EXPECT_EQ(InliersAtPose(r, camera, moved), 0);
+}
+
+}  // namespace
+}  // namespace camreloc
