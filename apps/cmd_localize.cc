@@ -22,8 +22,6 @@ struct LocalizeArgs {
   double heading_deg = 0.0;
 };
 
-nlohmann::json PoseJson(const Eigen::Isometry3d& T) { return RowMajor(T); }
-
 Eigen::Isometry3d PriorFromWgs84(const TiledMap& map, const std::vector<double>& lla,
                                  double heading_deg) {
   if (!map.georeference().georeferenced())
@@ -85,8 +83,8 @@ int Run(const LocalizeArgs& args) {
   WritePng(args.out + "/displacements.png", DrawMatchDisplacements(gray, r));
   nlohmann::json j = {{"success", r.success},
                       {"failure_reason", r.failure_reason},
-                      {"cam_from_map", PoseJson(r.cam_from_map)},
-                      {"prior_cam_from_map", PoseJson(prior)},
+                      {"cam_from_map", RowMajor(r.cam_from_map)},
+                      {"prior_cam_from_map", RowMajor(prior)},
                       {"num_matches", r.num_matches},
                       {"num_inliers", r.num_inliers},
                       {"rms_reproj_error_px", r.rms_reproj_error_px},

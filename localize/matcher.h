@@ -12,6 +12,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 namespace camreloc {
@@ -57,16 +58,17 @@ class MatcherOptions {
   T Get() const {
     const auto it = by_type_.find(T::kType);
     if (it == by_type_.end()) return T{};
-    return *Cast<T>(const_cast<std::any*>(&it->second));
+    return *Cast<const T>(&it->second);
   }
   // The type is registered and its own options pass its check (std::invalid_argument naming the
   // bad field otherwise).
   void Check() const;
 
  private:
-  template <typename T>
-  static T* Cast(std::any* slot) {
-    T* value = std::any_cast<T>(slot);
+  // T or const T; Slot is std::any or const std::any to match.
+  template <typename T, typename Slot>
+  static T* Cast(Slot* slot) {
+    T* value = std::any_cast<std::remove_const_t<T>>(slot);
     if (value == nullptr)
       throw std::invalid_argument(std::string("MatcherOptions: the options of '") + T::kType +
                                   "' hold another type");

@@ -21,8 +21,6 @@ namespace {
 
 using nlohmann::json;
 
-json PoseToJson(const Eigen::Isometry3d& T) { return RowMajor(T); }
-
 Eigen::Isometry3d PoseFromJson(const json& j, const std::string& where) {
   if (!j.is_array()) throw std::runtime_error(where + ": expected 16 numbers (4x4 row-major)");
   std::vector<double> m;
@@ -310,9 +308,9 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"sigma_rotation_deg", x.result.sigma_rotation_deg},
                             {"sigma_translation_m", x.result.sigma_translation_m},
                             {"time_ms", x.result.timings.total_ms},
-                            {"prior_cam_from_map", PoseToJson(x.prior)},
-                            {"cam_from_map", PoseToJson(x.result.cam_from_map)},
-                            {"cam_from_map_gt", PoseToJson(x.cam_from_map_gt)}});
+                            {"prior_cam_from_map", RowMajor(x.prior)},
+                            {"cam_from_map", RowMajor(x.result.cam_from_map)},
+                            {"cam_from_map_gt", RowMajor(x.cam_from_map_gt)}});
   }
   auto write = [&](const std::string& name, const std::string& text) {
     WriteFileAtomic(dir + "/" + name, text);
