@@ -45,6 +45,12 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
                   "Sideways offsets (m) tried around the prior, with each yaw offset")
       ->delimiter(',')
       ->capture_default_str();
+  cmd->add_option("--finish", options->finish_matcher,
+                  "Cascade: refine the matcher's estimate again with this matcher (dense, sift or "
+                  "learned) at --finish-scale; the verdict judges its estimate (default: none)");
+  cmd->add_option("--finish-scale", options->finish_scale,
+                  "Image scale of the finishing rounds (1 = full resolution)")
+      ->capture_default_str();
   cmd->add_option("--fallback-hypotheses", options->fallback_hypotheses,
                   "Hypotheses refined when the winner's pose has support but is rejected")
       ->capture_default_str();

@@ -369,6 +369,21 @@ void LocalizerOptions::Check() const {
   }
   if (max_iterations < 1)
     throw std::invalid_argument("LocalizerOptions.max_iterations must be >= 1");
+  if (!finish_matcher.empty()) {
+    MatcherOptions finish = matcher;
+    finish.type = finish_matcher;
+    try {
+      finish.Check();
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(std::string("LocalizerOptions.finish_matcher: ") + e.what());
+    }
+    if (!(finish_scale > 0.1 && finish_scale <= 1.0))
+      throw std::invalid_argument("LocalizerOptions.finish_scale must be in (0.1, 1]");
+    if (finish_iterations < 1)
+      throw std::invalid_argument("LocalizerOptions.finish_iterations must be >= 1");
+    if (!(finish_first_search_radius_px > 0))
+      throw std::invalid_argument("LocalizerOptions.finish_first_search_radius_px must be > 0");
+  }
   if (!(hypothesis_scale > 0.1 && hypothesis_scale <= 1.0))
     throw std::invalid_argument("LocalizerOptions.hypothesis_scale must be in (0.1, 1]");
   if (!(refine_scale > 0.1 && refine_scale <= 1.0))
@@ -407,6 +422,11 @@ void LocalizerOptions::Check() const {
 Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
   options_.Check();
   matcher_ = CreateMatcher(options_.matcher);
+  if (!options_.finish_matcher.empty()) {
+    MatcherOptions finish = options_.matcher;
+    finish.type = options_.finish_matcher;
+    finisher_ = CreateMatcher(finish);
+  }
 }
 
 LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camera,
@@ -438,6 +458,42 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   const QueryLevel fine = options_.refine_scale == options_.hypothesis_scale
                               ? coarse
                               : PrepareLevel(*matcher_, camera, gray, options_.refine_scale);
+  // The finishing stage's rounds: its own matcher, scale, round count and first window.
+  LocalizerOptions finish_options = options_;
+  finish_options.max_iterations = options_.finish_iterations;
+  finish_options.refine_first_search_radius_px = options_.finish_first_search_radius_px;
+  const QueryLevel finish =
+      finisher_ ? PrepareLevel(*finisher_, camera, gray, options_.finish_scale) : QueryLevel{};
+  // Judges a refinement of the first matcher: the finishing matcher's estimate from its pose when
+  // there is a finishing stage and it verifies a pose, else (or when that estimate is rejected)
+  // the first matcher's own.
+  const auto judge = [&](const Refinement& refined, LocalizationResult* out) {
+    if (finisher_ && refined.last.pnp.success) {
+      const Refinement finished = Refine(finish_options, *finisher_, map, finish,
+                                         refined.last.pnp.cam_from_map, &out->timings);
+      if (finished.last.pnp.success) {
+        Conclude(finish_options, *finisher_, map, finish, up, prior_cam_from_map, finished, out);
+        out->iterations += refined.iterations;
+        out->final_matcher = options_.finish_matcher;
+        if (out->success) return;
+        LocalizationResult own;
+        own.timings = out->timings;
+        own.hypothesis = out->hypothesis;
+        Conclude(options_, *matcher_, map, fine, up, prior_cam_from_map, refined, &own);
+        out->timings = own.timings;
+        if (own.success) {
+          own.final_matcher = options_.matcher.type;
+          *out = std::move(own);
+        } else {
+          out->failure_reason +=
+              " (" + options_.matcher.type + "'s own estimate: " + own.failure_reason + ")";
+        }
+        return;
+      }
+    }
+    Conclude(options_, *matcher_, map, fine, up, prior_cam_from_map, refined, out);
+    out->final_matcher = options_.matcher.type;
+  };
 
   // 1. Hypotheses: one cheap round each, ranked by geometric verification.
   std::string hypothesis_failure;
@@ -468,7 +524,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
       result.hypothesis = ranked[k].hypothesis;
     }
   }
-  Conclude(options_, *matcher_, map, fine, up, prior_cam_from_map, best, &result);
+  judge(best, &result);
   // 3. Fallback, when the winner's pose has support (enough inliers) but is rejected: the
   //    signature of a competing optimum near the right one (a poor inlier ratio, no reproduction).
   //    Candidates are the primary hypotheses not refined yet plus, ranked the same way, the prior
@@ -500,7 +556,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
       LocalizationResult candidate;
       candidate.timings = result.timings;
       candidate.hypothesis = candidates[k].hypothesis;
-      Conclude(options_, *matcher_, map, fine, up, prior_cam_from_map, r, &candidate);
+      judge(r, &candidate);
       result.timings = candidate.timings;
       if (candidate.success) result = std::move(candidate);
     }

@@ -62,6 +62,17 @@ struct LocalizerOptions {
   int fallback_hypotheses = 2;
   std::vector<double> fallback_lateral_offsets_m = {-0.75, 0.75};
   int max_iterations = 3;  // re-render + re-match rounds per refined hypothesis
+  // Cascade (a finishing stage): when set to a registered matcher type, the refined estimate of
+  // `matcher` is refined again by that matcher at finish_scale (its options are the ones
+  // `matcher` holds for that type, e.g. MatcherOptions::Of<DenseMatcherOptions>()), for up to
+  // finish_iterations rounds from a first window of finish_first_search_radius_px. The verdict
+  // and the reproduction check then judge the finishing matcher's estimate; when the finishing
+  // rounds verify no pose, the first matcher's estimate is judged instead. Empty: no finish. A
+  // grid matcher (learned, 1/8 cells) brings the pose into capture range, a precise one ends it.
+  std::string finish_matcher;
+  double finish_scale = 1.0;
+  int finish_iterations = 3;
+  double finish_first_search_radius_px = 32.0;
   double converged_rotation_deg = 0.05;
   double converged_translation_m = 0.02;
   double max_correction_deg = 30.0;  // farther from the prior: failure "diverged"
@@ -103,8 +114,11 @@ struct LocalizationResult {
   std::vector<Match> matches;     // of the final round (render pixel = exact point projection)
   std::vector<char> inlier_mask;  // per match
   int hypothesis = -1;  // winning hypothesis: yaw-major index; fallback lateral ones follow
-  int iterations = 0;   // refinement rounds on the winning hypothesis
-  double spread = 0.0;  // fraction of 4x4 image cells holding an inlier (final round)
+  int iterations = 0;   // refinement rounds on the winning hypothesis (finishing rounds included)
+  // The matcher whose final round gives the estimate: options.matcher.type, or
+  // options.finish_matcher when the finishing stage verified a pose.
+  std::string final_matcher;
+  double spread = 0.0;            // fraction of 4x4 image cells holding an inlier (final round)
   double final_update_deg = 0.0;  // pose update of the final round over the pose it was rendered at
   double final_update_m = 0.0;
   double sigma_rotation_deg = 0.0;  // 1-sigma bounds from the covariance (largest eigenvalue)
@@ -130,6 +144,7 @@ class Localizer {
  private:
   LocalizerOptions options_;
   std::unique_ptr<Matcher> matcher_;
+  std::unique_ptr<Matcher> finisher_;  // null: no finishing stage
 };
 
 }  // namespace camreloc

@@ -121,7 +121,7 @@ EvalSummary Summarize(const std::vector<EvalSample>& samples) {
   EvalSummary s;
   s.n = static_cast<int>(samples.size());
   std::vector<double> et, er, et_paper, total, render, match, pnp, at_gt, inliers;
-  int ok_precise = 0, a5 = 0, a2 = 0, a1 = 0, p5 = 0, p2 = 0;
+  int ok_precise = 0, a5 = 0, a2 = 0, a1 = 0, p5 = 0, p2 = 0, e2 = 0;
   for (const EvalSample& x : samples) {
     total.push_back(x.result.timings.total_ms);
     render.push_back(x.result.timings.render_ms);
@@ -133,6 +133,7 @@ EvalSummary Summarize(const std::vector<EvalSample>& samples) {
     }
     p5 += Within(x.prior_error, 5.0, 2.0);
     p2 += Within(x.prior_error, 2.0, 0.5);
+    e2 += Within(x.error, 2.0, 0.5);
     if (!x.result.success) {
       ++s.failures;
       continue;
@@ -161,6 +162,7 @@ EvalSummary Summarize(const std::vector<EvalSample>& samples) {
   s.acc_1deg_0p25m = a1 / n;
   s.prior_acc_5deg_2m = p5 / n;
   s.prior_acc_2deg_0p5m = p2 / n;
+  s.estimate_acc_2deg_0p5m = e2 / n;
   const auto median_or_zero = [](const std::vector<double>& v) {
     return v.empty() ? 0.0 : Median(v);
   };
@@ -209,6 +211,8 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   if (map_mode) map = std::make_unique<TiledMap>(options.map_dir);
   EvalReport report;
   report.matcher = options.localizer.matcher.type;
+  if (!options.localizer.finish_matcher.empty())
+    report.matcher += "+" + options.localizer.finish_matcher;
   report.protocol =
       options.perturbation.protocol == PerturbationProtocol::kPaper ? "paper" : "cmrnet";
   report.mode = map_mode ? "map" : "single-frame";
@@ -280,6 +284,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["acc_1deg_0p25m"] = s.acc_1deg_0p25m;
   j["prior_acc_5deg_2m"] = s.prior_acc_5deg_2m;
   j["prior_acc_2deg_0p5m"] = s.prior_acc_2deg_0p5m;
+  j["estimate_acc_2deg_0p5m"] = s.estimate_acc_2deg_0p5m;
   j["time_ms_median"] = s.time_ms_median;
   j["render_ms_median"] = s.render_ms_median;
   j["match_ms_median"] = s.match_ms_median;
@@ -301,6 +306,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"raw_matches", x.result.num_raw_matches},
                             {"inliers_at_gt", x.inliers_at_gt},
                             {"iterations", x.result.iterations},
+                            {"final_matcher", x.result.final_matcher},
                             {"spread", x.result.spread},
                             {"rms_reproj_error_px", x.result.rms_reproj_error_px},
                             {"final_update_deg", x.result.final_update_deg},
@@ -344,8 +350,8 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
        << ": n=" << s.n << " success=" << s.success_rate
        << " precision=" << num(s.success_precision_2deg_0p5m) << " Acc(5/2)=" << s.acc_5deg_2m
        << " Acc(2/0.5)=" << s.acc_2deg_0p5m << " Acc(1/0.25)=" << s.acc_1deg_0p25m
-       << " e_r_med=" << num(s.e_r_median_deg) << "deg e_t_med=" << num(s.e_t_median_m)
-       << "m time_med=" << s.time_ms_median << "ms";
+       << " estimates(2/0.5)=" << s.estimate_acc_2deg_0p5m << " e_r_med=" << num(s.e_r_median_deg)
+       << "deg e_t_med=" << num(s.e_t_median_m) << "m time_med=" << s.time_ms_median << "ms";
   return line.str();
 }
 

@@ -59,6 +59,9 @@ struct EvalSummary {
   // Over all samples; failures count as failures.
   double acc_5deg_2m = 0.0, acc_2deg_0p5m = 0.0, acc_1deg_0p25m = 0.0;
   double prior_acc_5deg_2m = 0.0, prior_acc_2deg_0p5m = 0.0;  // doing nothing
+  // Of all final estimates, accepted or not, the fraction within 2 deg / 0.5 m: what a perfect
+  // verdict could accept (the gap to acc_2deg_0p5m is what the verdict rejects).
+  double estimate_acc_2deg_0p5m = 0.0;
   double time_ms_median = 0.0, render_ms_median = 0.0, match_ms_median = 0.0, pnp_ms_median = 0.0;
   // Over samples with a final round (NaN when none): final inliers and matches the ground truth
   // explains, against the estimate's RANSAC inliers.

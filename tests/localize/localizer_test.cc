@@ -10,6 +10,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "localize/eval/pose_perturbation.h"
+#include "localize/matchers/dense_matcher.h"
 #include "map/synthetic/synthetic_dataset.h"
 #include "test_support.h"
 
@@ -113,6 +114,80 @@ TEST_F(LocalizerTest, FallbackHypothesesRecoverALargeSidewaysError) {
     EXPECT_LT(e.rotation_deg, 0.5);
     EXPECT_LT(e.center_m, 0.2);
   }
+}
+
+// A matcher on a coarse grid, as the learned one is: dense's matches with the query pixel moved to
+// the centre of its 8 px cell (view pixels), and the matching noise that grid implies.
+class GridMatcher : public Matcher {
+ public:
+  static constexpr double kCellPx = 8.0;
+  std::string name() const override { return "test_grid"; }
+  std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat& query_gray,
+                                 const MatchRequest& request) const override {
+    return Snap(dense_.FindMatches(view, query_gray, request));
+  }
+  std::shared_ptr<const PreparedQuery> Prepare(const cv::Mat& query_gray) const override {
+    return dense_.Prepare(query_gray);
+  }
+  std::vector<Match> FindMatchesPrepared(const RenderedView& view, const PreparedQuery& query,
+                                         const MatchRequest& request) const override {
+    return Snap(dense_.FindMatchesPrepared(view, query, request));
+  }
+  double MatchNoisePx(const RenderedView&) const override { return kCellPx / std::sqrt(12.0); }
+
+ private:
+  static std::vector<Match> Snap(std::vector<Match> matches) {
+    for (Match& m : matches)
+      m.query_px = ((m.query_px / kCellPx).array().floor() + 0.5).matrix() * kCellPx;
+    return matches;
+  }
+  DenseMatcher dense_{DenseMatcherOptions{}};
+};
+
+// The cascade: a grid matcher brings the pose into range, the dense matcher finishes it at full
+// resolution; the verdict judges the finishing matcher's estimate, which is closer to the truth.
+TEST_F(LocalizerTest, FinishingMatcherRefinesACoarseGridEstimate) {
+  RegisterMatcherType("test_grid", [](const MatcherOptions&) -> std::unique_ptr<Matcher> {
+    return std::make_unique<GridMatcher>();
+  });
+  LocalizerOptions options = Options();
+  options.matcher.type = "test_grid";
+  options.verify = false;  // the grid estimates are judged by the same verdict, without the replay
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const int frame = 2;
+  const cv::Mat image = world_->Image(frame).image;
+  const Camera& camera = world_->options().camera;
+  double grid_error_deg = 0.0, finished_error_deg = 0.0;
+  for (const double yaw_deg : {4.0, -3.0}) {
+    SCOPED_TRACE("prior yaw " + std::to_string(yaw_deg) + " deg, 0.5 m sideways");
+    const Eigen::Isometry3d prior = Prior(frame, yaw_deg, 0.5, 0.0);
+    options.finish_matcher.clear();
+    const LocalizationResult grid = Localizer(options).Localize(map, camera, image, prior);
+    ASSERT_GE(grid.num_inliers, 4) << grid.failure_reason;
+    EXPECT_EQ(grid.final_matcher, "test_grid");
+    options.finish_matcher = "dense";
+    const LocalizationResult finished = Localizer(options).Localize(map, camera, image, prior);
+    ASSERT_TRUE(finished.success) << finished.failure_reason;
+    EXPECT_EQ(finished.final_matcher, "dense");
+    EXPECT_GT(finished.iterations, grid.iterations);
+    const PoseError e = ComputePoseError(finished.cam_from_map, CamFromMap(frame));
+    EXPECT_LT(e.rotation_deg, 0.3);
+    EXPECT_LT(e.center_m, 0.1);
+    grid_error_deg += ComputePoseError(grid.cam_from_map, CamFromMap(frame)).rotation_deg;
+    finished_error_deg += e.rotation_deg;
+  }
+  EXPECT_LT(finished_error_deg, 0.5 * grid_error_deg);
+  LocalizerOptions bad = options;
+  bad.finish_matcher = "nope";
+  try {
+    Localizer{bad};
+    ADD_FAILURE() << "an unknown finishing matcher did not throw";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("finish_matcher"), std::string::npos) << e.what();
+  }
+  bad = options;
+  bad.finish_scale = 0.0;
+  EXPECT_THROW(Localizer{bad}, std::invalid_argument);
 }
 
 TEST_F(LocalizerTest, PlaceOutsideTheMapFails) {
