@@ -10,6 +10,7 @@ add_executable(camreloc
   cmd_eval.cc
   cmd_pairs.cc
   cmd_train_plot.cc
+  cmd_verdict.cc
 )
 camreloc_configure_target(camreloc)
 # The binaries sit at the top of the build folder (build/camreloc, build/camreloc_train).

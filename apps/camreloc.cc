@@ -47,6 +47,7 @@ int main(int argc, char** argv) {
   AddEvalCommand(app, global);
   AddPairsCommand(app, global);
   AddTrainPlotCommand(app, global);
+  AddVerdictCommands(app, global);
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {

@@ -48,6 +48,18 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
   cmd->add_option("--finish", options->finish_matcher,
                   "Cascade: refine the matcher's estimate again with this matcher (dense, sift or "
                   "learned) at --finish-scale; the verdict judges its estimate (default: none)");
+  const auto verdict = [](const std::string& v) {
+    return v == "permissive" ? VerdictOptions::Permissive() : ReadVerdictFile(v);
+  };
+  cmd->add_option_function<std::string>(
+      "--verdict", [options, verdict](const std::string& v) { options->verdict = verdict(v); },
+      "Verdict file (camreloc verdict fit), or 'permissive' (every gate open, the reproduction "
+      "measured: to collect calibration samples); default: the matcher's own (the learned "
+      "weights' metadata.verdict) or the built-in thresholds");
+  cmd->add_option_function<std::string>(
+      "--finish-verdict",
+      [options, verdict](const std::string& v) { options->finish_verdict = verdict(v); },
+      "Same, for the finishing matcher's estimate");
   cmd->add_option("--finish-scale", options->finish_scale,
                   "Image scale of the finishing rounds (1 = full resolution)")
       ->capture_default_str();

@@ -55,5 +55,6 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global);
 void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global);
 void AddPairsCommand(CLI::App& app, const GlobalOptions& global);
 void AddTrainPlotCommand(CLI::App& app, const GlobalOptions& global);
+void AddVerdictCommands(CLI::App& app, const GlobalOptions& global);
 
 }  // namespace camreloc::cli

@@ -242,60 +242,62 @@ std::string Num(double x) {
   return buf;
 }
 
-// Empty when the final estimate is trustworthy, else the failure reason.
-std::string Verdict(const LocalizerOptions& o, const LocalizationResult& r,
-                    const PoseError& last_step, const Eigen::Isometry3d& prior) {
-  const PoseError correction = ComputePoseError(r.cam_from_map, prior);
-  const double sigma_rot_deg = r.sigma_rotation_deg, sigma_t_m = r.sigma_translation_m;
-  const double ratio = r.num_matches > 0 ? static_cast<double>(r.num_inliers) / r.num_matches : 0.0;
+// Empty when the estimate has not moved implausibly far from the prior, else the failure reason.
+std::string CorrectionFailure(const LocalizerOptions& o, const Eigen::Isometry3d& estimate,
+                              const Eigen::Isometry3d& prior) {
+  const PoseError correction = ComputePoseError(estimate, prior);
   if (correction.rotation_deg > o.max_correction_deg || correction.center_m > o.max_correction_m) {
     return "diverged (moved " + Num(correction.rotation_deg) + " deg / " +
            Num(correction.center_m) + " m from the prior)";
   }
-  if (r.num_inliers < o.min_final_inliers)
-    return "too few inliers (" + std::to_string(r.num_inliers) + ")";
-  if (ratio < o.min_final_inlier_ratio) return "inlier ratio too low (" + Num(ratio) + ")";
-  if (r.spread < o.min_final_spread)
-    return "inliers cover too little of the image (" + Num(r.spread) + ")";
-  if (sigma_rot_deg > o.max_sigma_rotation_deg || sigma_t_m > o.max_sigma_translation_m) {
-    return "pose too uncertain (sigma " + Num(sigma_rot_deg) + " deg / " + Num(sigma_t_m) + " m)";
-  }
-  if (last_step.rotation_deg > o.max_final_step_deg || last_step.center_m > o.max_final_step_m) {
-    return "did not converge (last update " + Num(last_step.rotation_deg) + " deg / " +
-           Num(last_step.center_m) + " m)";
-  }
   return "";
+}
+
+VerdictFeatures Features(const LocalizationResult& r) {
+  VerdictFeatures f;
+  f.inliers = r.num_inliers;
+  f.matches = r.num_matches;
+  f.spread = r.spread;
+  f.sigma_rotation_deg = r.sigma_rotation_deg;
+  f.sigma_translation_m = r.sigma_translation_m;
+  f.step_deg = r.final_update_deg;
+  f.step_m = r.final_update_m;
+  f.reproduction_deg = r.reproduction_deg;
+  f.reproduction_m = r.reproduction_m;
+  return f;
 }
 
 // The weak direction of a camera pose against mostly distant structure is yaw combined with a
-// sideways shift: refine again from the estimate turned and shifted sideways both ways, and require
-// the same pose from both starts (a flat valley or a competing optimum fails this). Empty when
-// reproduced, else the failure reason.
-std::string Reproduce(const LocalizerOptions& o, const Matcher& matcher, const MapSource& map,
-                      const QueryLevel& level, const Eigen::Vector3d& up,
-                      const Eigen::Isometry3d& estimate, StageTimings* timings) {
+// sideways shift: refine again from the estimate turned and shifted sideways both ways, and
+// measure how far from the estimate the two refinements land (a flat valley or a competing
+// optimum lands far). Sets result->reproduction_deg / _m (infinite when a start verified no pose).
+void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher& matcher,
+               const MapSource& map, const QueryLevel& level, const Eigen::Vector3d& up,
+               LocalizationResult* result) {
+  result->reproduction_deg = result->reproduction_m = 0.0;
   for (const double sign : {1.0, -1.0}) {
     const Eigen::Isometry3d start =
-        Hypothesis(estimate, up, sign * o.verify_yaw_deg, sign * o.verify_shift_m);
-    const Refinement again = Refine(o, matcher, map, level, start, timings);
-    if (!again.last.pnp.success)
-      return "not reproduced from a perturbed start (" + again.last.pnp.failure_reason + ")";
-    const PoseError apart = ComputePoseError(again.last.pnp.cam_from_map, estimate);
-    if (apart.rotation_deg > o.verify_tolerance_deg || apart.center_m > o.verify_tolerance_m) {
-      return "not reproduced from a perturbed start (" + Num(apart.rotation_deg) + " deg / " +
-             Num(apart.center_m) + " m apart): yaw and sideways shift are not separated";
+        Hypothesis(result->cam_from_map, up, sign * v.verify_yaw_deg, sign * v.verify_shift_m);
+    const Refinement again = Refine(o, matcher, map, level, start, &result->timings);
+    if (!again.last.pnp.success) {
+      result->reproduction_deg = result->reproduction_m = INFINITY;
+      return;
     }
+    const PoseError apart = ComputePoseError(again.last.pnp.cam_from_map, result->cam_from_map);
+    result->reproduction_deg = std::max(result->reproduction_deg, apart.rotation_deg);
+    result->reproduction_m = std::max(result->reproduction_m, apart.center_m);
   }
-  return "";
 }
 
 // The result of a refinement: its final round's pose, covariance and support, the verdict and
-// (when the verdict passes and options.verify) the reproduction check. Sets result->success.
-void Conclude(const LocalizerOptions& options, const Matcher& matcher, const MapSource& map,
-              const QueryLevel& level, const Eigen::Vector3d& up, const Eigen::Isometry3d& prior,
+// (when the verdict passes and verdict.verify) the reproduction check. Sets result->success.
+void Conclude(const LocalizerOptions& options, const VerdictOptions& verdict,
+              const Matcher& matcher, const MapSource& map, const QueryLevel& level,
+              const Eigen::Vector3d& up, const Eigen::Isometry3d& prior,
               const Refinement& refinement, LocalizationResult* result) {
   result->iterations = refinement.iterations;
   result->success = false;
+  result->verdict_source = verdict.source;
   if (!refinement.last.pnp.success) {
     result->failure_reason = "refinement failed: " + refinement.last.pnp.failure_reason;
     return;
@@ -321,10 +323,13 @@ void Conclude(const LocalizerOptions& options, const Matcher& matcher, const Map
   // so the centre covariance is the translation block rotated: same eigenvalues.
   result->sigma_translation_m =
       std::sqrt(LargestEigenvalue(result->covariance.topLeftCorner<3, 3>()));
-  result->failure_reason = Verdict(options, *result, refinement.last_step, prior);
-  if (result->failure_reason.empty() && options.verify) {
-    result->failure_reason =
-        Reproduce(options, matcher, map, level, up, result->cam_from_map, &result->timings);
+  result->reproduction_deg = result->reproduction_m = NAN;
+  result->failure_reason = CorrectionFailure(options, result->cam_from_map, prior);
+  if (result->failure_reason.empty())
+    result->failure_reason = SupportFailure(verdict, Features(*result));
+  if (result->failure_reason.empty() && verdict.verify) {
+    Reproduce(options, verdict, matcher, map, level, up, result);
+    result->failure_reason = ReproductionFailure(verdict, Features(*result));
   }
   result->success = result->failure_reason.empty();
 }
@@ -402,21 +407,8 @@ void LocalizerOptions::Check() const {
   }
   if (!(refine_score_ratio >= 0 && refine_score_ratio <= 1))
     throw std::invalid_argument("LocalizerOptions.refine_score_ratio must be in [0, 1]");
-  if (!(min_final_inlier_ratio >= 0 && min_final_inlier_ratio <= 1))
-    throw std::invalid_argument("LocalizerOptions.min_final_inlier_ratio must be in [0, 1]");
-  if (!(min_final_spread >= 0 && min_final_spread <= 1))
-    throw std::invalid_argument("LocalizerOptions.min_final_spread must be in [0, 1]");
-  if (!(verify_tolerance_deg > 0) || !(verify_tolerance_m > 0))
-    throw std::invalid_argument("LocalizerOptions.verify_tolerance_* must be > 0");
-  if (!std::isfinite(verify_yaw_deg) || !std::isfinite(verify_shift_m))
-    throw std::invalid_argument("LocalizerOptions.verify_yaw_deg / verify_shift_m must be finite");
-  if (!(max_final_step_deg > 0) || !(max_final_step_m > 0))
-    throw std::invalid_argument("LocalizerOptions.max_final_step_* must be > 0");
-  if (min_final_inliers < 4)
-    throw std::invalid_argument("LocalizerOptions.min_final_inliers must be >= 4");
-  if (!(max_sigma_rotation_deg > 0) || !(max_sigma_translation_m > 0)) {
-    throw std::invalid_argument("LocalizerOptions.max_sigma_* must be > 0");
-  }
+  if (verdict) verdict->Check();
+  if (finish_verdict) finish_verdict->Check();
 }
 
 Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
@@ -426,6 +418,11 @@ Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
     MatcherOptions finish = options_.matcher;
     finish.type = options_.finish_matcher;
     finisher_ = CreateMatcher(finish);
+  }
+  verdict_ = options_.verdict.value_or(matcher_->CalibratedVerdict().value_or(VerdictOptions{}));
+  if (finisher_) {
+    finish_verdict_ =
+        options_.finish_verdict.value_or(finisher_->CalibratedVerdict().value_or(VerdictOptions{}));
   }
 }
 
@@ -472,14 +469,15 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
       const Refinement finished = Refine(finish_options, *finisher_, map, finish,
                                          refined.last.pnp.cam_from_map, &out->timings);
       if (finished.last.pnp.success) {
-        Conclude(finish_options, *finisher_, map, finish, up, prior_cam_from_map, finished, out);
+        Conclude(finish_options, finish_verdict_, *finisher_, map, finish, up, prior_cam_from_map,
+                 finished, out);
         out->iterations += refined.iterations;
         out->final_matcher = options_.finish_matcher;
         if (out->success) return;
         LocalizationResult own;
         own.timings = out->timings;
         own.hypothesis = out->hypothesis;
-        Conclude(options_, *matcher_, map, fine, up, prior_cam_from_map, refined, &own);
+        Conclude(options_, verdict_, *matcher_, map, fine, up, prior_cam_from_map, refined, &own);
         out->timings = own.timings;
         if (own.success) {
           own.final_matcher = options_.matcher.type;
@@ -491,7 +489,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
         return;
       }
     }
-    Conclude(options_, *matcher_, map, fine, up, prior_cam_from_map, refined, out);
+    Conclude(options_, verdict_, *matcher_, map, fine, up, prior_cam_from_map, refined, out);
     out->final_matcher = options_.matcher.type;
   };
 
@@ -532,7 +530,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   //    fallback_hypotheses of them are refined and the first pose that passes the same verdict
   //    and reproduction check is reported. Poses without support skip this (more hypotheses
   //    rarely help a matcher that finds no structure, and it would only cost time).
-  if (!result.success && result.num_inliers >= options_.min_final_inliers &&
+  if (!result.success && result.num_inliers >= verdict_.min_inliers &&
       options_.fallback_hypotheses > 0) {
     std::vector<Round> candidates(ranked.begin() + next, ranked.end());
     LocalizerOptions lateral = options_;

@@ -5,13 +5,16 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <cmath>
 #include <functional>
 #include <opencv2/core.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "localize/matcher.h"
 #include "localize/pnp.h"
+#include "localize/verdict.h"
 #include "map/camera.h"
 #include "map/render/renderer.h"
 #include "map/store/tiled_map.h"
@@ -55,7 +58,7 @@ struct LocalizerOptions {
   // refine_score_ratio of the best (at most max_refined_hypotheses in all).
   int max_refined_hypotheses = 1;
   double refine_score_ratio = 0.7;
-  // Fallback when the refined winner has support (>= min_final_inliers) but fails the verdict:
+  // Fallback when the refined winner has support (>= the verdict's min_inliers) but fails it:
   // the primary hypotheses not refined yet and the prior shifted sideways by each of
   // fallback_lateral_offsets_m (with each yaw offset) are ranked, the best fallback_hypotheses
   // of them refined, and the first that passes is reported (0 = report the winner's failure).
@@ -77,24 +80,12 @@ struct LocalizerOptions {
   double converged_translation_m = 0.02;
   double max_correction_deg = 30.0;  // farther from the prior: failure "diverged"
   double max_correction_m = 6.0;
-  // Honest success: the final round (a re-render at the estimate) must be backed by this many
-  // inliers, this inlier ratio and image coverage (fraction of 4x4 cells with an inlier); its
-  // update must be small (the estimate re-renders onto itself), and its 1-sigma uncertainty
-  // (from the covariance) must stay below the bounds.
-  int min_final_inliers = 35;
-  double min_final_inlier_ratio = 0.4;
-  double min_final_spread = 0.3;
-  double max_final_step_deg = 1.0;
-  double max_final_step_m = 0.4;
-  // Reproduction check (when verify): refine again from the estimate turned by verify_yaw_deg and
-  // shifted sideways by verify_shift_m; the result must land within the tolerances.
-  bool verify = true;
-  double verify_yaw_deg = 1.0;
-  double verify_shift_m = 0.4;
-  double verify_tolerance_deg = 0.75;
-  double verify_tolerance_m = 0.2;
-  double max_sigma_rotation_deg = 0.15;
-  double max_sigma_translation_m = 0.1;
+  // Honest success: the thresholds of the verdict on the final estimate (localize/verdict.h).
+  // Unset: the matcher's own calibration (Matcher::CalibratedVerdict: the learned weights'
+  // metadata), else VerdictOptions' defaults. finish_verdict judges the finishing matcher's
+  // estimate the same way.
+  std::optional<VerdictOptions> verdict;
+  std::optional<VerdictOptions> finish_verdict;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
 
@@ -123,6 +114,10 @@ struct LocalizationResult {
   double final_update_m = 0.0;
   double sigma_rotation_deg = 0.0;  // 1-sigma bounds from the covariance (largest eigenvalue)
   double sigma_translation_m = 0.0;
+  // Reproduction check: the largest distance of the poses re-refined from the perturbed starts
+  // (NaN when it did not run, infinite when a start verified no pose).
+  double reproduction_deg = NAN, reproduction_m = NAN;
+  std::string verdict_source;  // VerdictOptions::source of the verdict that judged the estimate
   // Diagnostics of the final round (where the signal is lost): the matcher's own match count
   // before lifting to 3D, each kept match's map point (same order as `matches`), the image scale
   // of the round's pixels and its RANSAC inlier threshold (in those pixels).
@@ -144,7 +139,8 @@ class Localizer {
  private:
   LocalizerOptions options_;
   std::unique_ptr<Matcher> matcher_;
-  std::unique_ptr<Matcher> finisher_;  // null: no finishing stage
+  std::unique_ptr<Matcher> finisher_;        // null: no finishing stage
+  VerdictOptions verdict_, finish_verdict_;  // resolved (options, the matcher's, the defaults)
 };
 
 }  // namespace camreloc

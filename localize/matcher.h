@@ -15,6 +15,8 @@
 #include <type_traits>
 #include <vector>
 
+#include "localize/verdict.h"
+
 namespace camreloc {
 
 struct RenderedView;
@@ -105,6 +107,8 @@ class Matcher {
   // Typical position error of a correct match (1 sigma, view pixels); the pose solver's inlier
   // threshold is at least 2.5 times this. 0: as precise as the solver's options assume.
   virtual double MatchNoisePx(const RenderedView& view) const { return 0.0; }
+  // The verdict calibrated for this matcher (the learned weights carry theirs), if any.
+  virtual std::optional<VerdictOptions> CalibratedVerdict() const { return std::nullopt; }
 };
 
 // Throws std::invalid_argument for an unknown or unavailable type or bad options; whatever the

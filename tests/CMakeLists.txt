@@ -32,6 +32,7 @@ camreloc_add_test(map/synthetic/synthetic map/synthetic/synthetic_test.cc opencv
 camreloc_add_test(localize/eval/pose_perturbation localize/eval/pose_perturbation_test.cc)
 camreloc_add_test(localize/pnp localize/pnp_test.cc)
 camreloc_add_test(localize/localizer localize/localizer_test.cc opencv_imgcodecs opencv_imgproc)
+camreloc_add_test(localize/verdict localize/verdict_test.cc nlohmann_json::nlohmann_json)
 camreloc_add_test(localize/eval/evaluation localize/eval/evaluation_test.cc opencv_imgcodecs opencv_imgproc)
 camreloc_add_test(apps/cli apps/cli_test.cc opencv_imgcodecs opencv_core nlohmann_json::nlohmann_json)
 add_dependencies(test_apps_cli camreloc)

@@ -9,6 +9,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <set>
 #include <sstream>
 #include <stdexcept>
 
@@ -64,6 +65,13 @@ std::map<std::pair<std::string, int>, Eigen::Isometry3d> ReadEvalPriors(const st
 namespace {
 
 constexpr double kUndefined = std::numeric_limits<double>::quiet_NaN();
+
+// A number for summary.json: null when undefined (NaN), "inf" / "-inf" when infinite.
+json JsonNumber(double x) {
+  if (std::isnan(x)) return nullptr;
+  if (std::isinf(x)) return x > 0 ? "inf" : "-inf";
+  return x;
+}
 
 // Median; NaN for none (statistics over successes when nothing succeeded); 0 for no samples at
 // all is the caller's choice.
@@ -268,6 +276,11 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["matcher"] = report.matcher;
   j["protocol"] = report.protocol;
   j["mode"] = report.mode;
+  std::set<std::string> verdicts;
+  for (const EvalSample& x : report.samples) {
+    if (!x.result.verdict_source.empty()) verdicts.insert(x.result.verdict_source);
+  }
+  j["verdict"] = std::vector<std::string>(verdicts.begin(), verdicts.end());
   j["n"] = s.n;
   j["failures"] = s.failures;
   j["success_rate"] = s.success_rate;
@@ -313,6 +326,8 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"final_update_m", x.result.final_update_m},
                             {"sigma_rotation_deg", x.result.sigma_rotation_deg},
                             {"sigma_translation_m", x.result.sigma_translation_m},
+                            {"reproduction_deg", JsonNumber(x.result.reproduction_deg)},
+                            {"reproduction_m", JsonNumber(x.result.reproduction_m)},
                             {"time_ms", x.result.timings.total_ms},
                             {"prior_cam_from_map", RowMajor(x.prior)},
                             {"cam_from_map", RowMajor(x.result.cam_from_map)},

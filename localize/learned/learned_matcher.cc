@@ -29,7 +29,13 @@ class LearnedMatcher : public Matcher {
     threshold_ = options.coarse_threshold >= 0.0 ? options.coarse_threshold
                                                  : RecommendedThreshold(metadata, 0.2);
     use_fine_ = options.use_fine >= 0 ? options.use_fine > 0 : RecommendedUseFine(metadata);
+    const nlohmann::json j = nlohmann::json::parse(metadata, nullptr, false);
+    if (!j.is_discarded() && j.is_object() && j.contains("verdict")) {
+      verdict_ = VerdictFromJson(j["verdict"].dump(), options.model_path + ": metadata.verdict");
+    }
   }
+  // metadata.verdict of the weights file: the verdict calibrated for these weights.
+  std::optional<VerdictOptions> CalibratedVerdict() const override { return verdict_; }
   std::string name() const override { return "learned"; }
   // Half a coarse cell of the network input, in view pixels: a cell anchor on an empty pixel
   // lifts through the cell's nearest point.
@@ -187,6 +193,7 @@ class LearnedMatcher : public Matcher {
   mutable LearnedModel model_{nullptr};
   double threshold_ = 0.2;
   bool use_fine_ = true;
+  std::optional<VerdictOptions> verdict_;
 };
 
 }  // namespace
@@ -214,6 +221,18 @@ void RegisterLearnedMatcher() {
         return CreateLearnedMatcher(options.Get<LearnedMatcherOptions>());
       },
       [](const MatcherOptions& options) { options.Get<LearnedMatcherOptions>().Check(); });
+}
+
+void AttachVerdict(const std::string& weights_in, const std::string& verdict_json,
+                   const std::string& verdict_origin, const std::string& weights_out) {
+  VerdictFromJson(verdict_json, verdict_origin);  // throws naming the origin and the field
+  std::string metadata;
+  LearnedModel model = LoadLearnedModel(weights_in, &metadata);
+  nlohmann::json meta = nlohmann::json::parse(metadata, nullptr, false);
+  if (meta.is_discarded() || !meta.is_object()) meta = nlohmann::json::object();
+  meta["verdict"] = nlohmann::json::parse(verdict_json);
+  meta["verdict"]["attached_from"] = verdict_origin;
+  SaveLearnedWeights(weights_out, model, meta.dump());
 }
 
 void SetLearnedMatcherThreads(int num_threads) {

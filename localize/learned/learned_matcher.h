@@ -40,6 +40,13 @@ std::unique_ptr<Matcher> CreateLearnedMatcher(const LearnedMatcherOptions& optio
 // MatcherOptions::Of<LearnedMatcherOptions>().
 void RegisterLearnedMatcher();
 
+// Writes weights_out: the weights of weights_in with metadata "verdict" = `verdict_json` (a
+// verdict file of `camreloc verdict fit`: VerdictOptions' fields, checked, plus its "fit" record).
+// The learned matcher of weights_out then judges its estimates with that verdict
+// (Matcher::CalibratedVerdict). Throws std::runtime_error naming the file on bad input.
+void AttachVerdict(const std::string& weights_in, const std::string& verdict_json,
+                   const std::string& verdict_origin, const std::string& weights_out);
+
 // LibTorch's intra-op threads for the learned matcher (call once, before matching).
 void SetLearnedMatcherThreads(int num_threads);
 

@@ -80,7 +80,7 @@ TEST_F(LocalizerTest, RecoversPoseFromPaperPriors) {
     const PoseError e = ComputePoseError(r.cam_from_map, truth);
     EXPECT_LT(e.rotation_deg, 0.5);
     EXPECT_LT(e.center_m, 0.2);
-    EXPECT_GE(r.num_inliers, Options().min_final_inliers);
+    EXPECT_GE(r.num_inliers, VerdictOptions{}.min_inliers);
     EXPECT_EQ(r.inlier_mask.size(), r.matches.size());
     EXPECT_GT(r.timings.total_ms, 0.0);
   }
@@ -104,7 +104,7 @@ TEST_F(LocalizerTest, FallbackHypothesesRecoverALargeSidewaysError) {
     const LocalizationResult without =
         Localizer(options).Localize(map, world_->options().camera, image, prior);
     EXPECT_FALSE(without.success);
-    EXPECT_GE(without.num_inliers, options.min_final_inliers) << without.failure_reason;
+    EXPECT_GE(without.num_inliers, VerdictOptions{}.min_inliers) << without.failure_reason;
     options.fallback_hypotheses = 2;
     const LocalizationResult with =
         Localizer(options).Localize(map, world_->options().camera, image, prior);
@@ -152,7 +152,8 @@ TEST_F(LocalizerTest, FinishingMatcherRefinesACoarseGridEstimate) {
   });
   LocalizerOptions options = Options();
   options.matcher.type = "test_grid";
-  options.verify = false;  // the grid estimates are judged by the same verdict, without the replay
+  options.verdict = VerdictOptions{};
+  options.verdict->verify = false;  // the grid estimates: the same verdict, without the replay
   const MapSource map = MapSourceFromClouds(*clouds_);
   const int frame = 2;
   const cv::Mat image = world_->Image(frame).image;

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 #include <random>
 
 #include "localize/learned/learned_ground_truth.h"
@@ -493,6 +494,53 @@ TEST(LearnedMatcher, LoadsWeightsAndReturnsMatchesInsideTheImages) {
   options.model_path = path + ".absent";
   test::ExpectError([&] { CreateLearnedMatcher(options); }, {options.model_path});
   std::filesystem::remove(path);
+}
+
+// A verdict calibrated for the weights travels in their metadata: attached to a weights file, it
+// comes back as the matcher's calibrated verdict, field for field, the fit record kept.
+TEST(LearnedMatcher, VerdictCalibrationRoundTripsThroughTheWeightsFile) {
+  torch::manual_seed(6);
+  LearnedModel model(LearnedModelConfig::Tiny());
+  const std::string plain = TempPath("verdict_plain.weights");
+  const std::string calibrated = TempPath("verdict_calibrated.weights");
+  SaveLearnedWeights(plain, model, R"({"steps": 3})");
+  VerdictOptions verdict;
+  verdict.min_inliers = 17;
+  verdict.min_inlier_ratio = 0.25;
+  verdict.min_spread = 0.125;
+  verdict.max_sigma_rotation_deg = 0.5;
+  verdict.max_sigma_translation_m = std::numeric_limits<double>::infinity();  // an open gate
+  verdict.max_step_deg = 0.75;
+  verdict.max_step_m = 0.3;
+  verdict.verify_tolerance_deg = 0.4;
+  verdict.verify_tolerance_m = 0.15;
+  nlohmann::json file = nlohmann::json::parse(VerdictToJson(verdict));
+  file["fit"] = {{"n", 60}};
+  AttachVerdict(plain, file.dump(), "fit.json", calibrated);
+  RegisterLearnedMatcher();
+  MatcherOptions options;
+  options.type = "learned";
+  options.Of<LearnedMatcherOptions>().model_path = plain;
+  EXPECT_FALSE(CreateMatcher(options)->CalibratedVerdict().has_value());
+  options.Of<LearnedMatcherOptions>().model_path = calibrated;
+  const std::optional<VerdictOptions> back = CreateMatcher(options)->CalibratedVerdict();
+  ASSERT_TRUE(back.has_value());
+  EXPECT_EQ(VerdictToJson(*back), VerdictToJson(verdict));
+  EXPECT_TRUE(std::isinf(back->max_sigma_translation_m));
+  EXPECT_NE(back->source.find(calibrated), std::string::npos) << back->source;
+  std::string metadata;
+  LoadLearnedModel(calibrated, &metadata);
+  const nlohmann::json meta = nlohmann::json::parse(metadata);
+  EXPECT_EQ(meta["steps"], 3);
+  EXPECT_EQ(meta["verdict"]["fit"]["n"], 60);
+  // A malformed verdict is refused before anything is written.
+  const std::string refused = TempPath("verdict_refused.weights");
+  test::ExpectError(
+      [&] { AttachVerdict(plain, R"({"min_inliers": "many"})", "bad.json", refused); },
+      {"bad.json", "min_inliers"});
+  EXPECT_FALSE(std::filesystem::exists(refused));
+  std::filesystem::remove(plain);
+  std::filesystem::remove(calibrated);
 }
 
 TEST(LearnedMatcher, JoinsTheMatcherFactoryOnceRegistered) {

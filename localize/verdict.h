@@ -1,0 +1,62 @@
+// The localizer's verdict: when a final estimate is reported as a result. Its thresholds are
+// calibrated per matcher on validation samples with ground truth (localize/eval/verdict_fit.h)
+// and travel with the matcher (the learned weights' metadata, a verdict file for the others).
+#pragma once
+
+#include <string>
+
+namespace camreloc {
+
+struct VerdictOptions {
+  // The final round (a re-render at the estimate) must be backed by this many inliers, this inlier
+  // ratio and image coverage (fraction of 4x4 cells with an inlier); its 1-sigma uncertainty (from
+  // the covariance) must stay below the bounds, and its update over the pose it was rendered at
+  // must be small (the estimate re-renders onto itself).
+  int min_inliers = 35;
+  double min_inlier_ratio = 0.4;
+  double min_spread = 0.3;
+  double max_sigma_rotation_deg = 0.15;
+  double max_sigma_translation_m = 0.1;
+  double max_step_deg = 1.0;
+  double max_step_m = 0.4;
+  // Reproduction check (when verify): refine again from the estimate turned by verify_yaw_deg and
+  // shifted sideways by verify_shift_m, both ways; both must land within the tolerances.
+  bool verify = true;
+  double verify_yaw_deg = 1.0;
+  double verify_shift_m = 0.4;
+  double verify_tolerance_deg = 0.75;
+  double verify_tolerance_m = 0.2;
+  // Where these values come from ("built-in", a file path, "<weights>: metadata.verdict").
+  std::string source = "built-in";
+
+  // Every gate open and the reproduction still measured: for collecting calibration samples.
+  static VerdictOptions Permissive();
+  void Check() const;  // throws std::invalid_argument naming the bad field
+};
+
+// What the verdict looks at, of one final estimate.
+struct VerdictFeatures {
+  int inliers = 0;
+  int matches = 0;
+  double spread = 0.0;
+  double sigma_rotation_deg = 0.0, sigma_translation_m = 0.0;
+  double step_deg = 0.0, step_m = 0.0;  // the final round's update
+  // Largest distance of the re-refined poses from the estimate: NaN when not measured, infinite
+  // when a perturbed start verified no pose.
+  double reproduction_deg = 0.0, reproduction_m = 0.0;
+};
+
+// Empty when `f` passes every gate but the reproduction check, else the failure reason.
+std::string SupportFailure(const VerdictOptions& o, const VerdictFeatures& f);
+// Empty when the reproduction distances pass (or !o.verify), else the failure reason.
+std::string ReproductionFailure(const VerdictOptions& o, const VerdictFeatures& f);
+// Both: whether a reported estimate with these features would be accepted.
+bool Accepts(const VerdictOptions& o, const VerdictFeatures& f);
+
+// JSON object with the fields above (all optional: a missing one keeps its default). Throws
+// std::runtime_error naming `origin` and the field on malformed input. Sets source = origin.
+VerdictOptions VerdictFromJson(const std::string& text, const std::string& origin);
+std::string VerdictToJson(const VerdictOptions& o);  // without `source`
+VerdictOptions ReadVerdictFile(const std::string& path);
+
+}  // namespace camreloc
