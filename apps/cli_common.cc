@@ -47,7 +47,9 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
       ->capture_default_str();
   cmd->add_option("--finish", options->finish_matcher,
                   "Cascade: refine the matcher's estimate again with this matcher (dense, sift or "
-                  "learned) at --finish-scale; the verdict judges its estimate (default: none)");
+                  "learned) at --finish-scale, and judge that estimate; none; or auto: as the "
+                  "matcher recommends (the learned weights' metadata.inference.finish_matcher)")
+      ->capture_default_str();
   const auto verdict = [](const std::string& v) {
     return v == "permissive" ? VerdictOptions::Permissive() : ReadVerdictFile(v);
   };

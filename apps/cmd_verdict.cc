@@ -16,7 +16,7 @@ namespace {
 
 struct VerdictArgs {
   std::vector<std::string> evals;
-  std::string out, verdict, weights;
+  std::string out, verdict, weights, finished_by;
   VerdictFitOptions options;
 };
 
@@ -60,7 +60,7 @@ void Attach(const VerdictArgs& args) {
   if (!in) throw std::runtime_error(args.verdict + ": cannot read verdict file");
   std::stringstream text;
   text << in.rdbuf();
-  AttachVerdict(args.weights, text.str(), args.verdict, args.out);
+  AttachVerdict(args.weights, text.str(), args.verdict, args.out, args.finished_by);
   std::cout << args.out << ": " << args.weights << " with metadata.verdict from " << args.verdict
             << std::endl;
 }
@@ -104,6 +104,9 @@ void AddVerdictCommands(CLI::App& app, const GlobalOptions& global) {
   a->add_option("--weights", attach->weights, "Learned weights")->required();
   a->add_option("--verdict", attach->verdict, "Verdict file")->required();
   a->add_option("--out", attach->out, "Output weights")->required();
+  a->add_option("--finished-by", attach->finished_by,
+                "The verdict judges estimates this matcher finished (e.g. dense); the weights "
+                "then recommend it as the finishing matcher (--finish auto)");
   a->callback([attach] { Attach(*attach); });
 #endif
 }

@@ -374,7 +374,7 @@ void LocalizerOptions::Check() const {
   }
   if (max_iterations < 1)
     throw std::invalid_argument("LocalizerOptions.max_iterations must be >= 1");
-  if (!finish_matcher.empty()) {
+  if (!finish_matcher.empty() && finish_matcher != "auto" && finish_matcher != "none") {
     MatcherOptions finish = matcher;
     finish.type = finish_matcher;
     try {
@@ -382,6 +382,8 @@ void LocalizerOptions::Check() const {
     } catch (const std::invalid_argument& e) {
       throw std::invalid_argument(std::string("LocalizerOptions.finish_matcher: ") + e.what());
     }
+  }
+  {
     if (!(finish_scale > 0.1 && finish_scale <= 1.0))
       throw std::invalid_argument("LocalizerOptions.finish_scale must be in (0.1, 1]");
     if (finish_iterations < 1)
@@ -414,15 +416,20 @@ void LocalizerOptions::Check() const {
 Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
   options_.Check();
   matcher_ = CreateMatcher(options_.matcher);
-  if (!options_.finish_matcher.empty()) {
+  finish_type_ = options_.finish_matcher == "auto"   ? matcher_->RecommendedFinish()
+                 : options_.finish_matcher == "none" ? std::string()
+                                                     : options_.finish_matcher;
+  if (!finish_type_.empty()) {
     MatcherOptions finish = options_.matcher;
-    finish.type = options_.finish_matcher;
+    finish.type = finish_type_;
     finisher_ = CreateMatcher(finish);
   }
   verdict_ = options_.verdict.value_or(matcher_->CalibratedVerdict().value_or(VerdictOptions{}));
   if (finisher_) {
-    finish_verdict_ =
-        options_.finish_verdict.value_or(finisher_->CalibratedVerdict().value_or(VerdictOptions{}));
+    std::optional<VerdictOptions> v = options_.finish_verdict;
+    if (!v) v = matcher_->CalibratedVerdict(finish_type_);
+    if (!v) v = finisher_->CalibratedVerdict();
+    finish_verdict_ = v.value_or(VerdictOptions{});
   }
 }
 
@@ -472,7 +479,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
         Conclude(finish_options, finish_verdict_, *finisher_, map, finish, up, prior_cam_from_map,
                  finished, out);
         out->iterations += refined.iterations;
-        out->final_matcher = options_.finish_matcher;
+        out->final_matcher = finish_type_;
         if (out->success) return;
         LocalizationResult own;
         own.timings = out->timings;

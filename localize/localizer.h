@@ -70,9 +70,11 @@ struct LocalizerOptions {
   // `matcher` holds for that type, e.g. MatcherOptions::Of<DenseMatcherOptions>()), for up to
   // finish_iterations rounds from a first window of finish_first_search_radius_px. The verdict
   // and the reproduction check then judge the finishing matcher's estimate; when the finishing
-  // rounds verify no pose, the first matcher's estimate is judged instead. Empty: no finish. A
-  // grid matcher (learned, 1/8 cells) brings the pose into capture range, a precise one ends it.
-  std::string finish_matcher;
+  // rounds verify no pose, the first matcher's estimate is judged instead. Empty or "none": no
+  // finish; "auto": the matcher's recommendation (Matcher::RecommendedFinish; the learned weights'
+  // metadata can recommend dense). A grid matcher (learned, 1/8 cells) brings the pose into capture
+  // range, a precise one ends it.
+  std::string finish_matcher = "auto";
   double finish_scale = 1.0;
   int finish_iterations = 3;
   double finish_first_search_radius_px = 32.0;
@@ -83,7 +85,8 @@ struct LocalizerOptions {
   // Honest success: the thresholds of the verdict on the final estimate (localize/verdict.h).
   // Unset: the matcher's own calibration (Matcher::CalibratedVerdict: the learned weights'
   // metadata), else VerdictOptions' defaults. finish_verdict judges the finishing matcher's
-  // estimate the same way.
+  // estimate: unset, the first matcher's calibration for estimates finished by that matcher, else
+  // the finishing matcher's own, else the defaults.
   std::optional<VerdictOptions> verdict;
   std::optional<VerdictOptions> finish_verdict;
   void Check() const;  // throws std::invalid_argument naming the bad field
@@ -135,11 +138,14 @@ class Localizer {
   // Throws std::invalid_argument on malformed input (wrong image size, non-finite prior).
   LocalizationResult Localize(const MapSource& map, const Camera& camera, const cv::Mat& query,
                               const Eigen::Isometry3d& prior_cam_from_map) const;
+  // The finishing matcher in use (finish_matcher resolved; empty: none).
+  const std::string& finish_matcher() const { return finish_type_; }
 
  private:
   LocalizerOptions options_;
   std::unique_ptr<Matcher> matcher_;
   std::unique_ptr<Matcher> finisher_;        // null: no finishing stage
+  std::string finish_type_;                  // finish_matcher resolved
   VerdictOptions verdict_, finish_verdict_;  // resolved (options, the matcher's, the defaults)
 };
 

@@ -107,8 +107,15 @@ class Matcher {
   // Typical position error of a correct match (1 sigma, view pixels); the pose solver's inlier
   // threshold is at least 2.5 times this. 0: as precise as the solver's options assume.
   virtual double MatchNoisePx(const RenderedView& view) const { return 0.0; }
-  // The verdict calibrated for this matcher (the learned weights carry theirs), if any.
-  virtual std::optional<VerdictOptions> CalibratedVerdict() const { return std::nullopt; }
+  // The verdict calibrated for this matcher's estimates (the learned weights carry theirs), or,
+  // with finished_by, for its estimates refined again by that finishing matcher; if any.
+  virtual std::optional<VerdictOptions> CalibratedVerdict(
+      const std::string& finished_by = "") const {
+    return std::nullopt;
+  }
+  // The finishing matcher this matcher's estimates are best refined by (LocalizerOptions::
+  // finish_matcher "auto"); empty: none.
+  virtual std::string RecommendedFinish() const { return ""; }
 };
 
 // Throws std::invalid_argument for an unknown or unavailable type or bad options; whatever the

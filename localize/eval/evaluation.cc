@@ -219,8 +219,6 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   if (map_mode) map = std::make_unique<TiledMap>(options.map_dir);
   EvalReport report;
   report.matcher = options.localizer.matcher.type;
-  if (!options.localizer.finish_matcher.empty())
-    report.matcher += "+" + options.localizer.finish_matcher;
   report.protocol =
       options.perturbation.protocol == PerturbationProtocol::kPaper ? "paper" : "cmrnet";
   report.mode = map_mode ? "map" : "single-frame";
@@ -233,6 +231,8 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
     LocalizerOptions lo = options.localizer;
     lo.up_in_map = q.up_in_map;
     const Localizer localizer(lo);
+    if (k == 0 && !localizer.finish_matcher().empty())
+      report.matcher += "+" + localizer.finish_matcher();
     const MapSource source =
         map_mode ? MapSourceFromTiledMap(map.get()) : MapSourceFromClouds(q.own_scan);
     PerturbationOptions po = options.perturbation;

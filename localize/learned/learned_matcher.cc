@@ -1,6 +1,7 @@
 #include "localize/learned/learned_matcher.h"
 
 #include <cmath>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
@@ -30,12 +31,29 @@ class LearnedMatcher : public Matcher {
                                                  : RecommendedThreshold(metadata, 0.2);
     use_fine_ = options.use_fine >= 0 ? options.use_fine > 0 : RecommendedUseFine(metadata);
     const nlohmann::json j = nlohmann::json::parse(metadata, nullptr, false);
-    if (!j.is_discarded() && j.is_object() && j.contains("verdict")) {
+    if (j.is_discarded() || !j.is_object()) return;
+    if (j.contains("verdict"))
       verdict_ = VerdictFromJson(j["verdict"].dump(), options.model_path + ": metadata.verdict");
+    if (j.contains("finish_verdicts") && j["finish_verdicts"].is_object()) {
+      for (const auto& [type, v] : j["finish_verdicts"].items()) {
+        finish_verdicts_[type] =
+            VerdictFromJson(v.dump(), options.model_path + ": metadata.finish_verdicts." + type);
+      }
     }
+    const nlohmann::json inference = Inference(metadata);
+    if (inference.contains("finish_matcher") && inference["finish_matcher"].is_string())
+      finish_ = inference["finish_matcher"].get<std::string>();
   }
-  // metadata.verdict of the weights file: the verdict calibrated for these weights.
-  std::optional<VerdictOptions> CalibratedVerdict() const override { return verdict_; }
+  // metadata.verdict of the weights file (the verdict calibrated for these weights), or
+  // metadata.finish_verdicts.<type> for estimates finished by that matcher.
+  std::optional<VerdictOptions> CalibratedVerdict(const std::string& finished_by) const override {
+    if (finished_by.empty()) return verdict_;
+    const auto it = finish_verdicts_.find(finished_by);
+    if (it == finish_verdicts_.end()) return std::nullopt;
+    return it->second;
+  }
+  // metadata.inference.finish_matcher.
+  std::string RecommendedFinish() const override { return finish_; }
   std::string name() const override { return "learned"; }
   // Half a coarse cell of the network input, in view pixels: a cell anchor on an empty pixel
   // lifts through the cell's nearest point.
@@ -194,6 +212,8 @@ class LearnedMatcher : public Matcher {
   double threshold_ = 0.2;
   bool use_fine_ = true;
   std::optional<VerdictOptions> verdict_;
+  std::map<std::string, VerdictOptions> finish_verdicts_;
+  std::string finish_;
 };
 
 }  // namespace
@@ -224,14 +244,23 @@ void RegisterLearnedMatcher() {
 }
 
 void AttachVerdict(const std::string& weights_in, const std::string& verdict_json,
-                   const std::string& verdict_origin, const std::string& weights_out) {
+                   const std::string& verdict_origin, const std::string& weights_out,
+                   const std::string& finished_by) {
   VerdictFromJson(verdict_json, verdict_origin);  // throws naming the origin and the field
   std::string metadata;
   LearnedModel model = LoadLearnedModel(weights_in, &metadata);
   nlohmann::json meta = nlohmann::json::parse(metadata, nullptr, false);
   if (meta.is_discarded() || !meta.is_object()) meta = nlohmann::json::object();
-  meta["verdict"] = nlohmann::json::parse(verdict_json);
-  meta["verdict"]["attached_from"] = verdict_origin;
+  nlohmann::json verdict = nlohmann::json::parse(verdict_json);
+  verdict["attached_from"] = verdict_origin;
+  if (finished_by.empty()) {
+    meta["verdict"] = verdict;
+  } else {
+    meta["finish_verdicts"][finished_by] = verdict;
+    if (!meta.contains("inference") || !meta["inference"].is_object())
+      meta["inference"] = nlohmann::json::object();
+    meta["inference"]["finish_matcher"] = finished_by;
+  }
   SaveLearnedWeights(weights_out, model, meta.dump());
 }
 

@@ -43,9 +43,13 @@ void RegisterLearnedMatcher();
 // Writes weights_out: the weights of weights_in with metadata "verdict" = `verdict_json` (a
 // verdict file of `camreloc verdict fit`: VerdictOptions' fields, checked, plus its "fit" record).
 // The learned matcher of weights_out then judges its estimates with that verdict
-// (Matcher::CalibratedVerdict). Throws std::runtime_error naming the file on bad input.
+// (Matcher::CalibratedVerdict). With finished_by (a matcher type, e.g. "dense"), the verdict is
+// for the estimates that matcher finishes (metadata "finish_verdicts.<type>"), and the weights
+// recommend that finishing matcher ("inference.finish_matcher": LocalizerOptions::finish_matcher
+// "auto"). Throws std::runtime_error naming the file on bad input.
 void AttachVerdict(const std::string& weights_in, const std::string& verdict_json,
-                   const std::string& verdict_origin, const std::string& weights_out);
+                   const std::string& verdict_origin, const std::string& weights_out,
+                   const std::string& finished_by = "");
 
 // LibTorch's intra-op threads for the learned matcher (call once, before matching).
 void SetLearnedMatcherThreads(int num_threads);

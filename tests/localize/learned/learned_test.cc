@@ -18,6 +18,7 @@
 #include "localize/learned/learned_model.h"
 #include "localize/learned/pair_generator.h"
 #include "localize/learned/pair_shard.h"
+#include "localize/localizer.h"
 #include "localize/matcher.h"
 #include "map/io/frames_io.h"
 #include "map/io/scan_io.h"
@@ -533,6 +534,26 @@ TEST(LearnedMatcher, VerdictCalibrationRoundTripsThroughTheWeightsFile) {
   const nlohmann::json meta = nlohmann::json::parse(metadata);
   EXPECT_EQ(meta["steps"], 3);
   EXPECT_EQ(meta["verdict"]["fit"]["n"], 60);
+  // A verdict for the estimates the dense matcher finishes: kept apart, and it makes the weights
+  // recommend dense as the finishing matcher (LocalizerOptions::finish_matcher "auto").
+  const std::string cascade = TempPath("verdict_cascade.weights");
+  VerdictOptions finished = verdict;
+  finished.min_inliers = 41;
+  AttachVerdict(calibrated, VerdictToJson(finished), "fit_dense.json", cascade, "dense");
+  options.Of<LearnedMatcherOptions>().model_path = cascade;
+  const auto matcher = CreateMatcher(options);
+  EXPECT_EQ(matcher->RecommendedFinish(), "dense");
+  ASSERT_TRUE(matcher->CalibratedVerdict("dense").has_value());
+  EXPECT_EQ(matcher->CalibratedVerdict("dense")->min_inliers, 41);
+  EXPECT_EQ(matcher->CalibratedVerdict()->min_inliers, 17);
+  EXPECT_FALSE(matcher->CalibratedVerdict("sift").has_value());
+  LocalizerOptions localizer;
+  localizer.matcher = options;
+  EXPECT_EQ(Localizer(localizer).finish_matcher(), "dense");
+  localizer.finish_matcher = "none";
+  EXPECT_EQ(Localizer(localizer).finish_matcher(), "");
+  EXPECT_EQ(CreateMatcher(MatcherOptions{})->RecommendedFinish(), "");  // dense: no finish
+  std::filesystem::remove(cascade);
   // A malformed verdict is refused before anything is written.
   const std::string refused = TempPath("verdict_refused.weights");
   test::ExpectError(
