@@ -14,6 +14,46 @@ PACKAGES=(
   libcli11-dev nlohmann-json3-dev libyaml-cpp-dev libgtest-dev libbenchmark-dev
 )
 
+# Another apt or dpkg (an unattended upgrade at boot, a second install) may hold the package locks
+# for minutes: wait for them, saying so, up to CAMRELOC_APT_LOCK_TIMEOUT seconds (default 600).
+APT_LOCK_TIMEOUT=${CAMRELOC_APT_LOCK_TIMEOUT:-600}
+APT_LOCKS=(/var/lib/dpkg/lock-frontend /var/lib/dpkg/lock /var/lib/apt/lists/lock
+  /var/cache/apt/archives/lock)
+
+# Prints the PID holding one of APT_LOCKS (from /proc/locks, by inode); fails when none is held.
+package_lock_holder() {
+  local f inode pid
+  for f in "${APT_LOCKS[@]}"; do
+    [ -e "$f" ] || continue
+    inode=$(stat -c %i "$f")
+    pid=$(awk -v i=":${inode}\$" '$6 ~ i { print $5; exit }' /proc/locks 2>/dev/null)
+    [ -n "$pid" ] && echo "$pid" && return 0
+  done
+  return 1
+}
+
+wait_for_package_lock() {
+  local pid waited=0
+  pid=$(package_lock_holder) || return 0
+  echo "setup: waiting for the package lock, held by process $pid ($(ps -o comm= -p "$pid" \
+2>/dev/null || echo '?')), for up to ${APT_LOCK_TIMEOUT}s" >&2
+  while package_lock_holder >/dev/null; do
+    if [ "$waited" -ge "$APT_LOCK_TIMEOUT" ]; then
+      echo "setup: error: the package lock is still held after ${APT_LOCK_TIMEOUT}s" >&2
+      return 1
+    fi
+    sleep 5
+    waited=$((waited + 5))
+  done
+  echo "setup: package lock free after ${waited}s" >&2
+}
+
+# apt-get that waits for the locks (also for one taken between the check and apt's own try).
+apt_get() {
+  wait_for_package_lock
+  $sudo apt-get -o DPkg::Lock::Timeout="$APT_LOCK_TIMEOUT" "$@"
+}
+
 install_missing() {
   local missing=()
   for p in "${PACKAGES[@]}"; do
@@ -21,10 +61,10 @@ install_missing() {
   done
   [ ${#missing[@]} -eq 0 ] && return 0
   echo "setup: installing ${missing[*]}" >&2
-  local sudo=""
+  sudo=""
   [ "$(id -u)" -ne 0 ] && sudo="sudo"
-  $sudo apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  apt_get update -qq
+  DEBIAN_FRONTEND=noninteractive apt_get install -y -qq --no-install-recommends "${missing[@]}"
 }
 
 build() {
