@@ -23,6 +23,7 @@ function(camreloc_add_test name source)
 endfunction()
 
 camreloc_add_test(map/camera map/camera_test.cc)
+camreloc_add_test(map/camera_pose_ypr map/camera_pose_ypr_test.cc)
 camreloc_add_test(map/render/renderer map/render/renderer_test.cc opencv_imgcodecs)
 camreloc_add_test(map/io/scan_io map/io/scan_io_test.cc)
 camreloc_add_test(map/io/frames_io map/io/frames_io_test.cc opencv_imgcodecs opencv_imgproc)

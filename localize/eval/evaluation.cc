@@ -286,6 +286,8 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["pnp_ms_median"] = s.pnp_ms_median;
   j["inliers_at_gt_median"] = s.inliers_at_gt_median;
   j["inliers_median"] = s.inliers_median;
+  j["camreloc"] = json::object();
+  for (const auto& [key, value] : report.software) j["camreloc"][key] = value;
   j["samples"] = json::array();
   for (const EvalSample& x : report.samples) {
     j["samples"].push_back({{"frame", x.frame_id},

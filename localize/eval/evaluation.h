@@ -67,6 +67,8 @@ struct EvalSummary {
 
 struct EvalReport {
   std::string dataset, matcher, protocol, mode;
+  // Written as summary.json "camreloc": {key: value, ...} (the CLI's version and build).
+  std::vector<std::pair<std::string, std::string>> software;
   std::vector<EvalSample> samples;
   EvalSummary summary;
 };

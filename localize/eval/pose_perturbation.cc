@@ -20,6 +20,17 @@ void GroundBasis(const Eigen::Vector3d& up, Eigen::Vector3d* e1, Eigen::Vector3d
   *e2 = up.cross(*e1);
 }
 
+// map_from_cam' = delta * map_from_cam, delta rotating about the camera centre (axes of the map
+// frame) and then shifting it.
+Eigen::Isometry3d MovedPrior(const Eigen::Isometry3d& cam_from_map, const Eigen::Matrix3d& rotation,
+                             const Eigen::Vector3d& shift) {
+  const Eigen::Isometry3d map_from_cam = cam_from_map.inverse();
+  Eigen::Isometry3d prior_map_from_cam = Eigen::Isometry3d::Identity();
+  prior_map_from_cam.linear() = rotation * map_from_cam.linear();
+  prior_map_from_cam.translation() = map_from_cam.translation() + shift;
+  return prior_map_from_cam.inverse();
+}
+
 }  // namespace
 
 PerturbationProtocol PerturbationProtocolFromString(const std::string& name) {
@@ -50,8 +61,6 @@ Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
   const Eigen::Vector3d up = options.up_in_map.normalized();
   Eigen::Vector3d e1, e2;
   GroundBasis(up, &e1, &e2);
-  // Perturbation of the camera pose in the map frame: map_from_cam' = delta * map_from_cam with
-  // delta rotating about the camera centre (axes of the map frame) and then shifting it.
   Eigen::Matrix3d rotation;
   Eigen::Vector3d shift;
   if (options.protocol == PerturbationProtocol::kPaper) {
@@ -71,11 +80,21 @@ Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
             Uniform(-options.max_xy_m, options.max_xy_m, rng) * e2 +
             Uniform(-options.max_z_m, options.max_z_m, rng) * up;
   }
-  const Eigen::Isometry3d map_from_cam = cam_from_map.inverse();
-  Eigen::Isometry3d prior_map_from_cam = Eigen::Isometry3d::Identity();
-  prior_map_from_cam.linear() = rotation * map_from_cam.linear();
-  prior_map_from_cam.translation() = map_from_cam.translation() + shift;
-  return prior_map_from_cam.inverse();
+  return MovedPrior(cam_from_map, rotation, shift);
+}
+
+Eigen::Isometry3d OffsetPrior(const Eigen::Isometry3d& cam_from_map, double yaw_deg, double right_m,
+                              const Eigen::Vector3d& up_in_map) {
+  if (!std::isfinite(yaw_deg) || !std::isfinite(right_m))
+    throw std::invalid_argument("OffsetPrior: yaw_deg and right_m must be finite");
+  const Eigen::Vector3d up = up_in_map.normalized();
+  // The camera's right axis (its x) in the map, projected on the ground plane.
+  const Eigen::Vector3d right_in_map = cam_from_map.linear().transpose().col(0);
+  const Eigen::Vector3d ground_right = right_in_map - right_in_map.dot(up) * up;
+  if (ground_right.norm() < 1e-6)
+    throw std::invalid_argument("OffsetPrior: the camera's right axis is vertical");
+  const Eigen::Matrix3d rotation = Eigen::AngleAxisd(yaw_deg * kDegToRad, up).toRotationMatrix();
+  return MovedPrior(cam_from_map, rotation, right_m * ground_right.normalized());
 }
 
 }  // namespace camreloc

@@ -28,6 +28,13 @@ struct PerturbationOptions {
 
 // A prior for a camera whose true pose is cam_from_map: the camera centre moves and the camera
 // turns about axes of the map frame (so "yaw" is about the map's up axis through the camera).
+// A prior `yaw_deg` (counter-clockwise seen from above) and `right_m` (along the camera's right
+// axis projected on the ground plane, before the turn) off the camera pose cam_from_map; the turn
+// is about the up axis through the camera centre, as in SamplePrior. Throws
+// std::invalid_argument when a value is not finite or the camera's right axis is vertical.
+Eigen::Isometry3d OffsetPrior(const Eigen::Isometry3d& cam_from_map, double yaw_deg, double right_m,
+                              const Eigen::Vector3d& up_in_map);
+
 Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
                               const Eigen::Isometry3d& cam_from_map, std::mt19937_64* rng);
 

@@ -1,5 +1,7 @@
 #include "localize/learned/learned_matcher.h"
 
+#include <torch/version.h>
+
 #include <cmath>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
@@ -220,5 +222,7 @@ void SetLearnedMatcherThreads(int num_threads) {
   if (num_threads < 1) throw std::invalid_argument("SetLearnedMatcherThreads: must be >= 1");
   at::set_num_threads(num_threads);
 }
+
+const char* LibTorchVersion() { return TORCH_VERSION; }
 
 }  // namespace camreloc

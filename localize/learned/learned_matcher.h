@@ -43,4 +43,7 @@ void RegisterLearnedMatcher();
 // LibTorch's intra-op threads for the learned matcher (call once, before matching).
 void SetLearnedMatcherThreads(int num_threads);
 
+// The LibTorch version camreloc_learned was built with ("1.13.0").
+const char* LibTorchVersion();
+
 }  // namespace camreloc

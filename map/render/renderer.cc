@@ -318,14 +318,6 @@ __attribute__((target("avx512f"))) std::size_t ProjectPinholeAvx512(
 #pragma GCC diagnostic pop
 #endif  // CAMRELOC_X86_KERNELS
 
-// The kernel kAuto stands for: the widest this CPU supports.
-RenderKernel Resolve(RenderKernel kernel) {
-  if (kernel != RenderKernel::kAuto) return kernel;
-  if (RenderKernelSupported(RenderKernel::kAvx512)) return RenderKernel::kAvx512;
-  if (RenderKernelSupported(RenderKernel::kAvx2)) return RenderKernel::kAvx2;
-  return RenderKernel::kScalar;
-}
-
 // Appends the in-view points among points [begin, end) of `cloud`, in order, to `out`, with
 // `kernel` (resolved: not kAuto).
 void ProjectCloud(RenderKernel kernel, const ProjectionParams& q, const Camera& camera,
@@ -862,6 +854,13 @@ bool RenderKernelSupported(RenderKernel kernel) {
   }
 }
 
+RenderKernel ResolveRenderKernel(RenderKernel kernel) {
+  if (kernel != RenderKernel::kAuto) return kernel;
+  if (RenderKernelSupported(RenderKernel::kAvx512)) return RenderKernel::kAvx512;
+  if (RenderKernelSupported(RenderKernel::kAvx2)) return RenderKernel::kAvx2;
+  return RenderKernel::kScalar;
+}
+
 const char* RenderKernelName(RenderKernel kernel) {
   switch (kernel) {
     case RenderKernel::kAuto:
@@ -913,7 +912,7 @@ void Render(const RenderOptions& options, const Camera& camera,
   // Drawing chunk by chunk in order gives the same images as drawing all at once.
   constexpr std::size_t kChunk = std::size_t{1} << 15;
   thread_local ProjectedPoints projected;
-  const RenderKernel kernel = Resolve(options.kernel);
+  const RenderKernel kernel = ResolveRenderKernel(options.kernel);
   Target target{view->depth.ptr<float>(), view->intensity.ptr<float>(), view->index.ptr<int32_t>(),
                 camera.width, camera.height};
   view->num_points_in_view = 0;

@@ -18,6 +18,8 @@ namespace camreloc {
 enum class RenderKernel { kAuto, kScalar, kAvx2, kAvx512 };
 bool RenderKernelSupported(RenderKernel kernel);  // kAuto and kScalar always are
 const char* RenderKernelName(RenderKernel kernel);
+// The kernel `kernel` stands for: kAuto -> the widest this CPU supports, others themselves.
+RenderKernel ResolveRenderKernel(RenderKernel kernel);
 
 struct RenderOptions {
   double min_depth_m = 0.5;

@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include "map/camera_pose_ypr.h"
 #include "map/io/atomic_file.h"
 
 namespace camreloc {
@@ -209,25 +210,60 @@ double Georeference::MapYawFromHeading(double heading_deg, const Eigen::Vector3d
   const double heading_rad = heading_deg * kDegToRad;
   if (info_.type == ProjectorType::kLocalCartesian) {
     // Heading direction in the point's own ENU frame, rotated into the map (origin ENU) frame.
-    const GeographicLib::LocalCartesian enu(info_.origin_latitude_deg, info_.origin_longitude_deg,
-                                            info_.origin_altitude_m);
-    double x, y, z;
-    std::vector<double> m(9);
-    enu.Forward(lla.x(), lla.y(), lla.z(), x, y, z, m);
-    const Eigen::Matrix3d map_from_local =
-        Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(m.data());
     const Eigen::Vector3d dir =
-        map_from_local * Eigen::Vector3d(std::sin(heading_rad), std::cos(heading_rad), 0.0);
+        MapFromLocalEnu(lla) * Eigen::Vector3d(std::sin(heading_rad), std::cos(heading_rad), 0.0);
     return std::atan2(dir.y(), dir.x());
   }
-  // gamma: meridian convergence, the bearing of grid north clockwise from true north.
+  const double grid_azimuth_rad = (heading_deg - GridConvergenceDeg(lla)) * kDegToRad;
+  return WrapAngleRad(kPi / 2.0 - grid_azimuth_rad);
+}
+
+Wgs84Pose Georeference::CameraWgs84Pose(const Eigen::Isometry3d& cam_from_map) const {
+  const CameraPoseYpr ypr = CameraPoseYprFromCamFromMap(cam_from_map);
+  Wgs84Pose pose;
+  pose.lat_lon_alt = Wgs84FromMap(ypr.position_in_map);
+  pose.heading_deg = HeadingFromMapYaw(ypr.yaw_deg * kDegToRad, pose.lat_lon_alt);
+  return pose;
+}
+
+double Georeference::HeadingFromMapYaw(double yaw_rad, const Eigen::Vector3d& lla) const {
+  if (!georeferenced()) throw std::logic_error("Georeference: map projector is Local");
+  double heading_deg;
+  if (info_.type == ProjectorType::kLocalCartesian) {
+    // MapYawFromHeading projects the local horizontal heading direction d onto the map's ground
+    // plane; invert exactly: d is the local horizontal direction whose map image lies in the
+    // vertical map plane of `yaw`, i.e. is orthogonal to that plane's normal n.
+    const Eigen::Matrix3d map_from_local = MapFromLocalEnu(lla);
+    const Eigen::Vector3d dir(std::cos(yaw_rad), std::sin(yaw_rad), 0.0);
+    const Eigen::Vector3d n_in_local =
+        map_from_local.transpose() * Eigen::Vector3d::UnitZ().cross(dir);
+    Eigen::Vector3d d(n_in_local.y(), -n_in_local.x(), 0.0);
+    if ((map_from_local * d).dot(dir) < 0.0) d = -d;
+    heading_deg = std::atan2(d.x(), d.y()) / kDegToRad;
+  } else {
+    heading_deg = (kPi / 2.0 - yaw_rad) / kDegToRad + GridConvergenceDeg(lla);
+  }
+  heading_deg = std::fmod(heading_deg, 360.0);
+  return heading_deg < 0.0 ? heading_deg + 360.0 : heading_deg;
+}
+
+Eigen::Matrix3d Georeference::MapFromLocalEnu(const Eigen::Vector3d& lla) const {
+  const GeographicLib::LocalCartesian enu(info_.origin_latitude_deg, info_.origin_longitude_deg,
+                                          info_.origin_altitude_m);
+  double x, y, z;
+  std::vector<double> m(9);
+  enu.Forward(lla.x(), lla.y(), lla.z(), x, y, z, m);
+  return Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(m.data());
+}
+
+// gamma: meridian convergence, the bearing of grid north clockwise from true north.
+double Georeference::GridConvergenceDeg(const Eigen::Vector3d& lla) const {
   int zone = 0;
   bool north = true;
   double easting, northing, gamma = 0.0, k;
   GeographicLib::UTMUPS::Forward(lla.x(), lla.y(), zone, north, easting, northing, gamma, k,
                                  utm_zone_);
-  const double grid_azimuth_rad = (heading_deg - gamma) * kDegToRad;
-  return WrapAngleRad(kPi / 2.0 - grid_azimuth_rad);
+  return gamma;
 }
 
 }  // namespace camreloc

@@ -26,6 +26,21 @@ TEST(PoseError, LiteralValues) {
   EXPECT_NEAR(ComputePoseError(gt, gt).rotation_deg, 0.0, 1e-6);
 }
 
+TEST(OffsetPrior, TurnsAboutUpAndShiftsToTheRight) {
+  const Eigen::Isometry3d gt = SomePose();  // looking along map +x: its right is map -y
+  const Eigen::Isometry3d prior = OffsetPrior(gt, 5.0, 2.0, Eigen::Vector3d::UnitZ());
+  const Eigen::Isometry3d map_from_prior = prior.inverse();
+  EXPECT_LT((map_from_prior.translation() - Eigen::Vector3d(10, 3, 1.7)).norm(), 1e-12);
+  const Eigen::Vector3d forward = map_from_prior.linear().col(2);
+  EXPECT_LT(
+      (forward - Eigen::Vector3d(std::cos(5 * M_PI / 180), std::sin(5 * M_PI / 180), 0)).norm(),
+      1e-12);
+  EXPECT_NEAR(ComputePoseError(prior, gt).rotation_deg, 5.0, 1e-9);
+  EXPECT_NEAR(ComputePoseError(prior, gt).center_m, 2.0, 1e-12);
+  EXPECT_TRUE(OffsetPrior(gt, 0.0, 0.0, Eigen::Vector3d::UnitZ()).isApprox(gt, 1e-12));
+  EXPECT_THROW(OffsetPrior(gt, NAN, 0.0, Eigen::Vector3d::UnitZ()), std::invalid_argument);
+}
+
 TEST(SamplePrior, PaperProtocolIsYawAboutUpAndOneMetreOnTheGround) {
   const Eigen::Isometry3d gt = SomePose();
   std::mt19937_64 rng(42);

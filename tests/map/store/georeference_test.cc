@@ -146,6 +146,39 @@ TEST(Georeference, LevelCameraLooksAlongTheHeading) {
   EXPECT_LT((ahead - Eigen::Vector3d(0.0, 0.0, 5.0)).norm(), 1e-3);
 }
 
+// The WGS84 pose result.json gives (CameraWgs84Pose) is the --prior-wgs84 input (LevelCamFromMap)
+// again, below 1 mm, and turns back into the same camera pose.
+TEST_P(RoundTrip, CameraWgs84PoseInvertsLevelCamFromMap) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> d(-0.03, 0.03), heading(0.0, 360.0);
+  for (const Place& place : kPlaces) {
+    const Georeference geo(Origin(GetParam(), place.lat, place.lon, place.alt));
+    for (int i = 0; i < 50; ++i) {
+      const Eigen::Vector3d lla(place.lat + d(rng), place.lon + d(rng), place.alt + 100 * d(rng));
+      const double heading_deg = heading(rng);
+      const Eigen::Isometry3d cam_from_map = geo.LevelCamFromMap(lla, heading_deg);
+      const Wgs84Pose pose = geo.CameraWgs84Pose(cam_from_map);
+      const Eigen::Vector3d p = geo.MapFromWgs84(lla);
+      ASSERT_LT((geo.MapFromWgs84(pose.lat_lon_alt) - p).norm(), 1e-3) << place.name;
+      EXPECT_NEAR(pose.lat_lon_alt.z(), lla.z(), 1e-3) << place.name;
+      EXPECT_NEAR(std::remainder(pose.heading_deg - heading_deg, 360.0), 0.0, 1e-7) << place.name;
+      EXPECT_GE(pose.heading_deg, 0.0);
+      EXPECT_LT(pose.heading_deg, 360.0);
+      const Eigen::Isometry3d back = geo.LevelCamFromMap(pose.lat_lon_alt, pose.heading_deg);
+      EXPECT_LT((back.inverse().translation() - p).norm(), 1e-3) << place.name;
+      EXPECT_LT((back.linear() - cam_from_map.linear()).norm(), 1e-9) << place.name;
+    }
+  }
+}
+
+TEST(Georeference, HeadingFromMapYawLiterals) {
+  const Georeference enu(Origin(ProjectorType::kLocalCartesian, 35.0, 139.0, 0.0));
+  EXPECT_NEAR(enu.HeadingFromMapYaw(kPi / 2, {35.0, 139.0, 0.0}), 0.0, 1e-9);  // map +y: north
+  EXPECT_NEAR(enu.HeadingFromMapYaw(0.0, {35.0, 139.0, 0.0}), 90.0, 1e-9);     // map +x: east
+  EXPECT_NEAR(enu.HeadingFromMapYaw(-kPi / 2, {35.0, 139.0, 0.0}), 180.0, 1e-9);
+  EXPECT_NEAR(enu.HeadingFromMapYaw(kPi, {35.0, 139.0, 0.0}), 270.0, 1e-9);
+}
+
 TEST(Georeference, LocalThrows) {
   const Georeference local{ProjectorInfo{}};
   EXPECT_FALSE(local.georeferenced());
