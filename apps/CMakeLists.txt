@@ -2,6 +2,7 @@
 find_package(CLI11 REQUIRED)
 add_executable(camreloc
   camreloc.cc
+  build_info.cc
   cli_common.cc
   cmd_map.cc
   cmd_render.cc
@@ -19,6 +20,20 @@ target_link_libraries(camreloc PRIVATE camreloc_eval camreloc_learned_data camre
   camreloc_localize camreloc_map CLI11::CLI11 nlohmann_json::nlohmann_json opencv_imgcodecs
   opencv_imgproc OpenMP::OpenMP_CXX)
 target_compile_definitions(camreloc PRIVATE CAMRELOC_DEFAULT_MODEL="${CAMRELOC_DEFAULT_MODEL}")
+
+# Version, build type and git commit for --version and the "camreloc" object of result files. The
+# commit is taken at every build (write_git_commit.cmake; "unknown" outside a git checkout).
+set(git_commit_header "${CMAKE_CURRENT_BINARY_DIR}/generated/camreloc_git_commit.h")
+add_custom_target(camreloc_git_commit
+  COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DOUT=${git_commit_header}
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/write_git_commit.cmake
+  BYPRODUCTS ${git_commit_header}
+  COMMENT "camreloc: git commit of the source tree"
+  VERBATIM)
+add_dependencies(camreloc camreloc_git_commit)
+target_include_directories(camreloc PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
+target_compile_definitions(camreloc PRIVATE CAMRELOC_VERSION="${PROJECT_VERSION}"
+  CAMRELOC_BUILD_TYPE="$<CONFIG>")
 if(TARGET camreloc_learned)
   target_link_libraries(camreloc PRIVATE camreloc_learned)
   target_compile_definitions(camreloc PRIVATE CAMRELOC_HAVE_LEARNED)

@@ -5,6 +5,7 @@
 #include <exception>
 #include <iostream>
 
+#include "apps/build_info.h"
 #include "apps/cli_common.h"
 #ifdef CAMRELOC_HAVE_LEARNED
 #include "localize/learned/learned_matcher.h"
@@ -21,6 +22,14 @@ void KeepFreedMemory() {
 #endif
 }
 
+// Every subcommand's --help names the global options (they are the root app's).
+void FooterOnEverySubcommand(CLI::App& app, const std::string& footer) {
+  for (CLI::App* sub : app.get_subcommands({})) {
+    sub->footer(footer);
+    FooterOnEverySubcommand(*sub, footer);
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -28,9 +37,16 @@ int main(int argc, char** argv) {
   KeepFreedMemory();
   CLI::App app{"camreloc: camera localization in LiDAR intensity maps"};
   app.require_subcommand(1);
+  // Options a subcommand does not know fall through to the root app: the global options are
+  // accepted on either side of the subcommand (`camreloc -q eval ...`, `camreloc eval ... -q`).
+  app.fallthrough();
+  app.set_version_flag("--version", VersionText,
+                       "Version, git commit, build type, render kernel of this CPU, LibTorch");
   GlobalOptions global;
   app.add_flag("-q,--quiet", global.quiet, "No progress output on stderr");
-  app.add_option("-j,--threads", global.num_threads, "Worker threads")->check(CLI::Range(1, 256));
+  app.add_option("-j,--threads", global.num_threads, "Worker threads (OpenMP and LibTorch)")
+      ->check(CLI::Range(1, 256))
+      ->capture_default_str();
 #ifdef CAMRELOC_HAVE_LEARNED
   camreloc::RegisterLearnedMatcher();
 #endif
@@ -47,6 +63,10 @@ int main(int argc, char** argv) {
   AddEvalCommand(app, global);
   AddPairsCommand(app, global);
   AddTrainPlotCommand(app, global);
+  FooterOnEverySubcommand(
+      app,
+      "Global options, before or after the subcommand: -q,--quiet (no progress on stderr), "
+      "-j,--threads N (worker threads, default 2); camreloc --version.");
   try {
     app.parse(argc, argv);
   } catch (const CLI::RuntimeError& e) {

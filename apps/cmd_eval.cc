@@ -1,6 +1,7 @@
 // camreloc eval: the benchmark harness (see localize/evaluation.h).
 #include <iostream>
 
+#include "apps/build_info.h"
 #include "apps/cli_common.h"
 #include "localize/eval/evaluation.h"
 
@@ -22,6 +23,7 @@ void Run(EvalArgs& args, const GlobalOptions& global) {
       global);
   EvalReport report = RunEvaluation(args.options, frames, progress.Callback());
   report.dataset = args.dataset;
+  report.software = BuildInfo();
   std::cout << WriteEvalReport(report, args.out) << std::endl;
 }
 

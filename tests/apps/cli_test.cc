@@ -23,8 +23,10 @@ struct RunResult {
   std::string output;  // stdout and stderr
 };
 
-RunResult RunCli(const std::string& args) {
-  const std::string cmd = std::string(CAMRELOC_CLI) + " --quiet " + args + " 2>&1";
+// Runs `camreloc <args>` (with quiet_first: `camreloc --quiet <args>`).
+RunResult RunCli(const std::string& args, bool quiet_first = true) {
+  const std::string cmd =
+      std::string(CAMRELOC_CLI) + (quiet_first ? " --quiet " : " ") + args + " 2>&1";
   RunResult r;
   FILE* pipe = popen(cmd.c_str(), "r");
   if (!pipe) return r;
@@ -139,6 +141,46 @@ TEST(Cli, PriorOutsideTheMapIsAnError) {
              "/map --cam-from-map 0,-1,0,0,0,0,-1,0,1,0,0,-500,0,0,0,1 --out " + dir + "/view");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.output.find("outside the map"), std::string::npos) << r.output;
+}
+
+TEST(Cli, GlobalOptionsOnEitherSideOfTheSubcommand) {
+  const std::string dir = TempDir("global_options");
+  const std::string frames = WriteTinyDataset(dir, 160);
+  const std::string map = " --dataset " + frames + " --out " + dir + "/map";
+  // After a nested subcommand, after a subcommand, before it.
+  const RunResult build = RunCli("map build" + map + " --quiet -j 1", false);
+  EXPECT_EQ(build.exit_code, 0) << build.output;
+  const std::string view = "render --dataset " + frames + " --map " + dir + "/map --out " + dir;
+  const RunResult after = RunCli(view + "/view_after -j 1 --quiet", false);
+  EXPECT_EQ(after.exit_code, 0) << after.output;
+  EXPECT_EQ(RunCli("-q --threads 1 " + view + "/view_before", false).exit_code, 0);
+  const RunResult eval = RunCli(
+      "eval --dataset " + frames + " --trials 1 --out " + dir + "/eval --quiet -j 1 --matcher sift",
+      false);
+  EXPECT_EQ(eval.exit_code, 0) << eval.output;
+  // Still checked where it is given.
+  const RunResult bad = RunCli(view + "/view_bad -j 0", false);
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.output.find("--threads"), std::string::npos) << bad.output;
+  // summary.json carries the build.
+  std::ifstream in(dir + "/eval/summary.json");
+  const nlohmann::json summary = nlohmann::json::parse(in);
+  for (const char* key : {"version", "git_commit", "build_type", "render_kernel", "libtorch"})
+    EXPECT_TRUE(summary["camreloc"].contains(key)) << key;
+}
+
+TEST(Cli, VersionNamesTheBuild) {
+  const RunResult r = RunCli("--version", false);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(r.output.rfind("camreloc 0.", 0), 0u) << r.output;
+  for (const char* key :
+       {"\nversion: ", "\ngit_commit: ", "\nbuild_type: ", "\nrender_kernel: ", "\nlibtorch: "})
+    EXPECT_NE(r.output.find(key), std::string::npos) << key << " in " << r.output;
+  const bool known_kernel = r.output.find("render_kernel: avx512\n") != std::string::npos ||
+                            r.output.find("render_kernel: avx2\n") != std::string::npos ||
+                            r.output.find("render_kernel: scalar\n") != std::string::npos;
+  EXPECT_TRUE(known_kernel) << r.output;
+  EXPECT_EQ(r.output.find("git_commit: \n"), std::string::npos) << r.output;
 }
 
 TEST(Cli, TrainPlotDrawsCurvesAndNamesAMissingLog) {
