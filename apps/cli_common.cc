@@ -9,9 +9,12 @@
 #include <opencv2/imgcodecs.hpp>
 #include <stdexcept>
 
+#include "apps/build_info.h"
 #include "localize/learned/learned_matcher.h"
 #include "localize/matcher.h"
+#include "map/camera_pose_ypr.h"
 #include "map/io/atomic_file.h"
+#include "map/rigid_transform.h"
 
 namespace camreloc::cli {
 
@@ -72,6 +75,30 @@ void Progress::Update(std::size_t done) {
 
 std::function<void(std::size_t, std::size_t)> Progress::Callback() {
   return [this](std::size_t done, std::size_t) { Update(done); };
+}
+
+nlohmann::json BuildInfoJson() {
+  nlohmann::json j = nlohmann::json::object();
+  for (const auto& [key, value] : BuildInfo()) j[key] = value;
+  return j;
+}
+
+nlohmann::json PoseJson(const Eigen::Isometry3d& cam_from_map, const Georeference* georeference) {
+  const CameraPoseYpr ypr = CameraPoseYprFromCamFromMap(cam_from_map);
+  const Eigen::Vector3d& p = ypr.position_in_map;
+  nlohmann::json j = {{"map_from_cam", RowMajor(cam_from_map.inverse())},
+                      {"position_m", {p.x(), p.y(), p.z()}},
+                      {"yaw_deg", ypr.yaw_deg},
+                      {"pitch_deg", ypr.pitch_deg},
+                      {"roll_deg", ypr.roll_deg}};
+  if (georeference && georeference->georeferenced()) {
+    const Wgs84Pose geo = georeference->CameraWgs84Pose(cam_from_map);
+    j["wgs84"] = {{"latitude_deg", geo.lat_lon_alt.x()},
+                  {"longitude_deg", geo.lat_lon_alt.y()},
+                  {"altitude_m", geo.lat_lon_alt.z()},
+                  {"heading_deg", geo.heading_deg}};
+  }
+  return j;
 }
 
 void WriteJson(const nlohmann::json& j, const std::string& path) {

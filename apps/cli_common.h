@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "localize/localizer.h"
+#include "map/store/georeference.h"
 
 namespace camreloc::cli {
 
@@ -32,6 +33,15 @@ class Progress {
   bool enabled_;
   int last_percent_ = -1;
 };
+
+// {"version": ..., "git_commit": ..., ...} (apps/build_info.h): the "camreloc" object of every
+// result.json and summary.json.
+nlohmann::json BuildInfoJson();
+// A camera pose in the forms people use: {"map_from_cam": 16 numbers row-major, "position_m":
+// [x, y, z] (camera centre in the map), "yaw_deg", "pitch_deg", "roll_deg" (map/camera_pose_ypr.h)}
+// and, when `georeference` is georeferenced, "wgs84": {"latitude_deg", "longitude_deg",
+// "altitude_m", "heading_deg"} (Georeference::CameraWgs84Pose).
+nlohmann::json PoseJson(const Eigen::Isometry3d& cam_from_map, const Georeference* georeference);
 
 // Writes `j` (pretty) to `path` atomically, or to stdout when path is "-" or empty.
 void WriteJson(const nlohmann::json& j, const std::string& path);

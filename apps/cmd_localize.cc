@@ -6,8 +6,11 @@
 #include <opencv2/imgproc.hpp>
 
 #include "apps/cli_common.h"
+#include "localize/eval/pose_perturbation.h"
+#include "localize/learned/learned_matcher.h"
 #include "localize/localizer.h"
 #include "localize/result_pictures.h"
+#include "map/camera_pose_ypr.h"
 #include "map/render/frame_view.h"
 #include "map/rigid_transform.h"
 
@@ -17,74 +20,106 @@ namespace {
 struct LocalizeArgs {
   std::string dataset, frame_id, image, map_dir, out;
   LocalizerOptions localizer;
-  std::vector<double> prior;        // 16 numbers, row-major cam_from_map
-  std::vector<double> prior_wgs84;  // lat, lon, alt
+  // The prior, exactly one of:
+  std::vector<double> prior;          // 16 numbers, row-major cam_from_map
+  std::vector<double> prior_wgs84;    // lat, lon, alt (+ heading_deg)
+  std::vector<double> prior_xyz_ypr;  // x, y, z (m), yaw, pitch, roll (deg): map/camera_pose_ypr.h
+  bool prior_from_dataset = false;    // the frame's own pose
   double heading_deg = 0.0;
+  // ... then moved by OffsetPrior (localize/eval/pose_perturbation.h).
+  double perturb_yaw_deg = 0.0, perturb_shift_m = 0.0;
 };
 
-Eigen::Isometry3d PriorFromWgs84(const TiledMap& map, const std::vector<double>& lla,
+Eigen::Isometry3d PriorFromWgs84(const TiledMap* map, const std::vector<double>& lla,
                                  double heading_deg) {
-  if (!map.georeference().georeferenced())
-    throw std::invalid_argument("--prior-wgs84: the map " + map.dir() +
+  if (!map) throw std::invalid_argument("--prior-wgs84 needs --map");
+  if (!map->georeference().georeferenced())
+    throw std::invalid_argument("--prior-wgs84: the map " + map->dir() +
                                 " has no georeference (projector_type Local)");
-  return map.georeference().LevelCamFromMap({lla[0], lla[1], lla[2]}, heading_deg);
+  return map->georeference().LevelCamFromMap({lla[0], lla[1], lla[2]}, heading_deg);
 }
 
-int Run(const LocalizeArgs& args) {
-  const std::vector<Frame> frames = LoadFrames(args.dataset);
+// The frame's true camera pose: in the map (map mode: map_from_lidar + cam_from_lidar) or in its
+// own scan's lidar frame (single-frame mode: the calibration).
+Eigen::Isometry3d PriorFromDataset(const Frame& frame, const TiledMap* map) {
+  if (!map) return frame.cam_from_lidar;
+  if (!frame.map_from_lidar)
+    throw std::invalid_argument("--prior-from-dataset: frame '" + frame.id +
+                                "' has no map_from_lidar (a pose in the map)");
+  return FrameCamFromMap(frame);
+}
+
+Eigen::Isometry3d Prior(const LocalizeArgs& args, const Frame& frame, const TiledMap* map) {
+  const int given = !args.prior.empty() + !args.prior_wgs84.empty() + !args.prior_xyz_ypr.empty() +
+                    args.prior_from_dataset;
+  if (given != 1)
+    throw std::invalid_argument(
+        "give exactly one of --prior, --prior-wgs84, --prior-xyz-ypr and --prior-from-dataset");
+  Eigen::Isometry3d prior;
+  if (!args.prior.empty()) {
+    prior = RigidFromRowMajor(args.prior, "--prior");
+  } else if (!args.prior_wgs84.empty()) {
+    prior = PriorFromWgs84(map, args.prior_wgs84, args.heading_deg);
+  } else if (!args.prior_xyz_ypr.empty()) {
+    const std::vector<double>& v = args.prior_xyz_ypr;
+    try {
+      prior = CamFromMap(CameraPoseYpr{{v[0], v[1], v[2]}, v[3], v[4], v[5]});
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(std::string("--prior-xyz-ypr: ") + e.what());
+    }
+  } else {
+    prior = PriorFromDataset(frame, map);
+  }
+  if (args.perturb_yaw_deg == 0.0 && args.perturb_shift_m == 0.0) return prior;
+  return OffsetPrior(prior, args.perturb_yaw_deg, args.perturb_shift_m, Eigen::Vector3d::UnitZ());
+}
+
+const Frame& FindFrame(const std::vector<Frame>& frames, const LocalizeArgs& args) {
   const auto it = std::find_if(frames.begin(), frames.end(), [&](const Frame& f) {
     return args.frame_id.empty() || f.id == args.frame_id;
   });
   if (it == frames.end())
     throw std::runtime_error(args.dataset + ": no frame with id '" + args.frame_id + "'");
-  const Frame& frame = *it;
-  const std::string image_path = args.image.empty() ? frame.image_path : args.image;
-  const cv::Mat image = cv::imread(image_path, cv::IMREAD_COLOR);
-  if (image.empty()) throw std::runtime_error(image_path + ": cannot read image");
-  if (image.cols != frame.camera.width || image.rows != frame.camera.height) {
-    throw std::runtime_error(image_path + ": image is " + std::to_string(image.cols) + "x" +
-                             std::to_string(image.rows) + " but the camera is " +
-                             std::to_string(frame.camera.width) + "x" +
-                             std::to_string(frame.camera.height));
-  }
-  std::unique_ptr<TiledMap> map;
-  MapSource source;
-  if (!args.map_dir.empty()) {
-    map = std::make_unique<TiledMap>(args.map_dir);
-    source = MapSourceFromTiledMap(map.get());
-  } else {
-    source = MapSourceFromClouds(
-        {std::make_shared<PointCloud>(ReadScan(frame.scan_path, frame.scan_options))});
-  }
-  if (args.prior.empty() == args.prior_wgs84.empty())
-    throw std::invalid_argument("give exactly one of --prior and --prior-wgs84");
-  if (!args.prior_wgs84.empty() && !map) throw std::invalid_argument("--prior-wgs84 needs --map");
-  const Eigen::Isometry3d prior = args.prior.empty()
-                                      ? PriorFromWgs84(*map, args.prior_wgs84, args.heading_deg)
-                                      : RigidFromRowMajor(args.prior, "--prior");
-  LocalizerOptions options = args.localizer;
-  if (!map) options.up_in_map = Eigen::Vector3d::UnitZ();  // single scan: the lidar frame, z up
-  const Localizer localizer(options);
-  const LocalizationResult r = localizer.Localize(source, frame.camera, image, prior);
+  return *it;
+}
 
-  std::filesystem::create_directories(args.out);
-  RenderOptions pictures = options.render;
+cv::Mat ReadQueryImage(const std::string& path, const Camera& camera) {
+  const cv::Mat image = cv::imread(path, cv::IMREAD_COLOR);
+  if (image.empty()) throw std::runtime_error(path + ": cannot read image");
+  if (image.cols != camera.width || image.rows != camera.height) {
+    throw std::runtime_error(path + ": image is " + std::to_string(image.cols) + "x" +
+                             std::to_string(image.rows) + " but the camera is " +
+                             std::to_string(camera.width) + "x" + std::to_string(camera.height));
+  }
+  return image;
+}
+
+void WritePictures(const std::string& out, const RenderOptions& render, const MapSource& source,
+                   const Camera& camera, const cv::Mat& image, const Eigen::Isometry3d& prior,
+                   const LocalizationResult& r) {
+  std::filesystem::create_directories(out);
+  RenderOptions pictures = render;
   pictures.fill_holes = false;
-  const RenderedView before = Render(pictures, frame.camera, prior,
-                                     source.clouds(frame.camera, prior, pictures.max_depth_m));
-  const RenderedView after =
-      Render(pictures, frame.camera, r.cam_from_map,
-             source.clouds(frame.camera, r.cam_from_map, pictures.max_depth_m));
-  WritePng(args.out + "/overlay_prior.png", DrawOverlay(before, image, 60.0));
-  WritePng(args.out + "/overlay_result.png", DrawOverlay(after, image, 60.0));
+  const RenderedView before =
+      Render(pictures, camera, prior, source.clouds(camera, prior, pictures.max_depth_m));
+  const RenderedView after = Render(pictures, camera, r.cam_from_map,
+                                    source.clouds(camera, r.cam_from_map, pictures.max_depth_m));
+  WritePng(out + "/overlay_prior.png", DrawOverlay(before, image, 60.0));
+  WritePng(out + "/overlay_result.png", DrawOverlay(after, image, 60.0));
   cv::Mat gray;
   cv::cvtColor(image, gray, cv::COLOR_BGR2GRAY);
-  WritePng(args.out + "/matches.png", DrawMatchPairs(after.Intensity8U(), gray, r));
-  WritePng(args.out + "/displacements.png", DrawMatchDisplacements(gray, r));
+  WritePng(out + "/matches.png", DrawMatchPairs(after.Intensity8U(), gray, r));
+  WritePng(out + "/displacements.png", DrawMatchDisplacements(gray, r));
+}
+
+nlohmann::json ResultJson(const LocalizationResult& r, const Eigen::Isometry3d& prior,
+                          const MatcherOptions& matcher, const Georeference* georeference) {
   nlohmann::json j = {{"success", r.success},
                       {"failure_reason", r.failure_reason},
                       {"cam_from_map", RowMajor(r.cam_from_map)},
                       {"prior_cam_from_map", RowMajor(prior)},
+                      {"pose", PoseJson(r.cam_from_map, georeference)},
+                      {"prior_pose", PoseJson(prior, georeference)},
                       {"num_matches", r.num_matches},
                       {"num_inliers", r.num_inliers},
                       {"rms_reproj_error_px", r.rms_reproj_error_px},
@@ -94,10 +129,39 @@ int Run(const LocalizeArgs& args) {
                        {{"render", r.timings.render_ms},
                         {"match", r.timings.match_ms},
                         {"pnp", r.timings.pnp_ms},
-                        {"total", r.timings.total_ms}}}};
+                        {"total", r.timings.total_ms}}},
+                      {"matcher", matcher.type},
+                      {"camreloc", BuildInfoJson()}};
+  if (matcher.type == LearnedMatcherOptions::kType)
+    j["model"] = matcher.Get<LearnedMatcherOptions>().model_path;
   nlohmann::json cov = nlohmann::json::array();
   for (int i = 0; i < 36; ++i) cov.push_back(r.covariance(i / 6, i % 6));
   j["covariance_6x6"] = cov;
+  return j;
+}
+
+int Run(const LocalizeArgs& args) {
+  const std::vector<Frame> frames = LoadFrames(args.dataset);
+  const Frame& frame = FindFrame(frames, args);
+  const cv::Mat image =
+      ReadQueryImage(args.image.empty() ? frame.image_path : args.image, frame.camera);
+  std::unique_ptr<TiledMap> map;
+  MapSource source;
+  if (!args.map_dir.empty()) {
+    map = std::make_unique<TiledMap>(args.map_dir);
+    source = MapSourceFromTiledMap(map.get());
+  } else {
+    source = MapSourceFromClouds(
+        {std::make_shared<PointCloud>(ReadScan(frame.scan_path, frame.scan_options))});
+  }
+  const Eigen::Isometry3d prior = Prior(args, frame, map.get());
+  LocalizerOptions options = args.localizer;
+  if (!map) options.up_in_map = Eigen::Vector3d::UnitZ();  // single scan: the lidar frame, z up
+  const LocalizationResult r = Localizer(options).Localize(source, frame.camera, image, prior);
+
+  WritePictures(args.out, options.render, source, frame.camera, image, prior, r);
+  const nlohmann::json j =
+      ResultJson(r, prior, options.matcher, map ? &map->georeference() : nullptr);
   WriteJson(j, args.out + "/result.json");
   WriteJson(j, "");
   if (!r.success) {
@@ -120,15 +184,39 @@ void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->add_option("--frame", args->frame_id, "Frame id (default: the first)");
   cmd->add_option("--image", args->image, "Query image (default: the frame's image)");
   cmd->add_option("--map", args->map_dir, "Tiled map (default: the frame's own scan)");
-  cmd->add_option("--prior", args->prior, "Prior cam_from_map, 16 numbers row-major")
+  CLI::Option_group* priors = cmd->add_option_group("prior", "The prior pose: exactly one of");
+  priors->add_option("--prior", args->prior, "Prior cam_from_map, 16 numbers row-major")
       ->expected(16)
       ->delimiter(',');
-  cmd->add_option("--prior-wgs84", args->prior_wgs84,
-                  "Prior position LAT,LON,ALT (needs a georeferenced map)")
+  priors
+      ->add_option("--prior-wgs84", args->prior_wgs84,
+                   "Prior position LAT,LON,ALT (deg, deg, m ellipsoidal; needs a georeferenced "
+                   "map), a level camera looking along --heading")
       ->expected(3)
       ->delimiter(',');
+  priors
+      ->add_option(
+          "--prior-xyz-ypr", args->prior_xyz_ypr,
+          "Prior X,Y,Z,YAW,PITCH,ROLL: camera centre in the map (m) and angles (deg). Start "
+          "level, looking along map +x; then roll about the optical axis (+: camera clockwise "
+          "seen from behind), pitch about the camera's right axis (+: looking up), yaw about "
+          "map +z (+: counter-clockwise seen from above; yaw 0 looks along map +x, 90 along +y, "
+          "i.e. east and north in a georeferenced map)")
+      ->expected(6)
+      ->delimiter(',');
+  priors->add_flag("--prior-from-dataset", args->prior_from_dataset,
+                   "Prior = the frame's own pose: map_from_lidar + cam_from_lidar with --map, "
+                   "its calibration cam_from_lidar without");
   cmd->add_option("--heading", args->heading_deg,
                   "Prior heading with --prior-wgs84 (deg clockwise from north)");
+  cmd->add_option("--perturb-yaw", args->perturb_yaw_deg,
+                  "Turn the prior by DEG about map +z through the camera centre "
+                  "(+: counter-clockwise seen from above)")
+      ->capture_default_str();
+  cmd->add_option("--perturb-shift", args->perturb_shift_m,
+                  "Move the prior M metres along its camera's right axis (before the turn) on "
+                  "the ground plane (negative: to the left)")
+      ->capture_default_str();
   AddLocalizerOptions(cmd, &args->localizer);
   cmd->add_option("--out", args->out, "Output directory (result.json, overlays, matches.png)")
       ->required();

@@ -8,9 +8,14 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <sstream>
 
+#include "map/camera_pose_ypr.h"
 #include "map/io/frames_io.h"
 #include "map/io/scan_io.h"
+#include "map/render/frame_view.h"
+#include "map/rigid_transform.h"
+#include "map/store/georeference.h"
 #include "test_support.h"
 
 namespace camreloc {
@@ -181,6 +186,123 @@ TEST(Cli, VersionNamesTheBuild) {
                             r.output.find("render_kernel: scalar\n") != std::string::npos;
   EXPECT_TRUE(known_kernel) << r.output;
   EXPECT_EQ(r.output.find("git_commit: \n"), std::string::npos) << r.output;
+}
+
+// A georeferenced map of the tiny dataset (LocalCartesian at 49 N, 8.4 E, 110 m).
+struct GeoScene {
+  std::string dir, frames, map;
+  Georeference georeference{ProjectorInfo{}};
+};
+
+GeoScene MakeGeoScene(const std::string& name) {
+  GeoScene s;
+  s.dir = TempDir(name);
+  s.frames = WriteTinyDataset(s.dir, 160);
+  s.map = s.dir + "/map";
+  const RunResult build = RunCli("map build --dataset " + s.frames + " --out " + s.map +
+                                 " --projector LocalCartesian --origin 49.0,8.4,110.0");
+  EXPECT_EQ(build.exit_code, 0) << build.output;
+  s.georeference = Georeference(ReadProjectorInfo(s.map + "/map_projector_info.yaml"));
+  return s;
+}
+
+// `localize ... <prior_args> --out DIR/<out>`: result.json (the localization itself may fail on the
+// gray image: exit 3; the prior and the pose forms are written either way).
+nlohmann::json Localize(const GeoScene& s, const std::string& prior_args, const std::string& out,
+                        bool with_map = true) {
+  const RunResult r =
+      RunCli("localize --dataset " + s.frames + (with_map ? " --map " + s.map : "") + " " +
+             prior_args + " --matcher sift --out " + s.dir + "/" + out);
+  EXPECT_TRUE(r.exit_code == 0 || r.exit_code == 3) << r.output;
+  std::ifstream in(s.dir + "/" + out + "/result.json");
+  if (!in) {
+    ADD_FAILURE() << "no result.json: " << r.output;
+    return {};
+  }
+  return nlohmann::json::parse(in);
+}
+
+std::string Joined(const std::vector<double>& v) {
+  std::ostringstream s;
+  s.precision(17);
+  for (std::size_t i = 0; i < v.size(); ++i) s << (i ? "," : "") << v[i];
+  return s.str();
+}
+
+void ExpectPose(const nlohmann::json& pose, const Eigen::Vector3d& position, double yaw_deg,
+                double pitch_deg, double roll_deg, double tolerance = 1e-9) {
+  ASSERT_TRUE(pose.is_object()) << pose;
+  for (int i = 0; i < 3; ++i)
+    EXPECT_NEAR(pose["position_m"][i].get<double>(), position[i], tolerance);
+  EXPECT_NEAR(pose["yaw_deg"].get<double>(), yaw_deg, tolerance);
+  EXPECT_NEAR(pose["pitch_deg"].get<double>(), pitch_deg, tolerance);
+  EXPECT_NEAR(pose["roll_deg"].get<double>(), roll_deg, tolerance);
+}
+
+TEST(Cli, LocalizeWgs84OutputIsTheWgs84Prior) {
+  const GeoScene s = MakeGeoScene("wgs84");
+  const Eigen::Vector3d lla = s.georeference.Wgs84FromMap({1.0, 0.5, 0.2});
+  const double heading_deg = 80.0;
+  const nlohmann::json j =
+      Localize(s, "--prior-wgs84 " + Joined({lla.x(), lla.y(), lla.z()}) + " --heading 80", "out");
+  const nlohmann::json& geo = j["prior_pose"]["wgs84"];
+  ASSERT_TRUE(geo.is_object()) << j.dump(2);
+  const Eigen::Vector3d out(geo["latitude_deg"].get<double>(), geo["longitude_deg"].get<double>(),
+                            geo["altitude_m"].get<double>());
+  EXPECT_LT((s.georeference.MapFromWgs84(out) - s.georeference.MapFromWgs84(lla)).norm(), 1e-3);
+  EXPECT_NEAR(geo["heading_deg"].get<double>(), heading_deg, 1e-7);
+  // A level camera heading 80 deg (east of north) has yaw 10 deg from map +x (east) here (up to
+  // the turn of the local ENU frame 1 m from the origin, ~1e-5 deg).
+  ExpectPose(j["prior_pose"], {1.0, 0.5, 0.2}, 10.0, 0.0, 0.0, 1e-4);
+  EXPECT_TRUE(j["pose"]["wgs84"].is_object()) << j.dump(2);
+  EXPECT_EQ(j["pose"]["map_from_cam"].size(), 16u);
+  for (const char* key : {"version", "git_commit", "build_type", "render_kernel", "libtorch"})
+    EXPECT_TRUE(j["camreloc"].contains(key)) << key;
+}
+
+TEST(Cli, XyzYprPriorRoundTripsToSixteenNumbers) {
+  const GeoScene s = MakeGeoScene("xyz_ypr");
+  const nlohmann::json j = Localize(s, "--prior-xyz-ypr 0.3,0.2,0.1,5,-3,2", "ypr");
+  ExpectPose(j["prior_pose"], {0.3, 0.2, 0.1}, 5.0, -3.0, 2.0);
+  const std::vector<double> sixteen = j["prior_cam_from_map"].get<std::vector<double>>();
+  EXPECT_TRUE(RigidFromRowMajor(sixteen, "prior_cam_from_map")
+                  .isApprox(CamFromMap({{0.3, 0.2, 0.1}, 5.0, -3.0, 2.0}), 1e-12));
+  // The 16 numbers as --prior give the same prior back.
+  const nlohmann::json back = Localize(s, "--prior " + Joined(sixteen), "sixteen");
+  ExpectPose(back["prior_pose"], {0.3, 0.2, 0.1}, 5.0, -3.0, 2.0);
+  // map_from_cam is the inverse of cam_from_map.
+  const Eigen::Isometry3d map_from_cam = RigidFromRowMajor(
+      back["prior_pose"]["map_from_cam"].get<std::vector<double>>(), "map_from_cam");
+  EXPECT_TRUE((map_from_cam * RigidFromRowMajor(sixteen, "prior"))
+                  .isApprox(Eigen::Isometry3d::Identity(), 1e-12));
+}
+
+TEST(Cli, PriorFromDatasetWithPerturbation) {
+  const GeoScene s = MakeGeoScene("from_dataset");
+  // Map mode: frame f1's camera sits at its lidar, map (0.5, 0, 0), looking along map +x.
+  const nlohmann::json map_mode = Localize(s, "--frame f1 --prior-from-dataset", "map_mode");
+  ExpectPose(map_mode["prior_pose"], {0.5, 0.0, 0.0}, 0.0, 0.0, 0.0);
+  // Turned 10 deg counter-clockwise and moved 1 m to the camera's right (map -y).
+  const nlohmann::json moved =
+      Localize(s, "--frame f1 --prior-from-dataset --perturb-yaw 10 --perturb-shift 1", "moved");
+  ExpectPose(moved["prior_pose"], {0.5, -1.0, 0.0}, 10.0, 0.0, 0.0);
+  // Single-frame mode: the calibration (the camera at the scan's origin).
+  const nlohmann::json single =
+      Localize(s, "--frame f1 --prior-from-dataset", "single", /*with_map=*/false);
+  ExpectPose(single["prior_pose"], {0.0, 0.0, 0.0}, 0.0, 0.0, 0.0);
+  EXPECT_FALSE(single["prior_pose"].contains("wgs84"));
+}
+
+TEST(Cli, PriorErrorsNameTheOption) {
+  const GeoScene s = MakeGeoScene("prior_errors");
+  const std::string localize =
+      "localize --dataset " + s.frames + " --map " + s.map + " --out " + s.dir + "/x ";
+  const RunResult two = RunCli(localize + "--prior-from-dataset --prior-xyz-ypr 1,0,0,0,0,0");
+  EXPECT_EQ(two.exit_code, 1);
+  EXPECT_NE(two.output.find("exactly one of"), std::string::npos) << two.output;
+  const RunResult pitch = RunCli(localize + "--prior-xyz-ypr 1,0,0,0,95,0");
+  EXPECT_EQ(pitch.exit_code, 1);
+  EXPECT_NE(pitch.output.find("--prior-xyz-ypr: pitch_deg"), std::string::npos) << pitch.output;
 }
 
 TEST(Cli, TrainPlotDrawsCurvesAndNamesAMissingLog) {
