@@ -75,8 +75,10 @@ add_subdirectory(map)       # camreloc::map (types, io, store, render) and camre
 add_subdirectory(localize)  # camreloc::localize (+ matchers), camreloc::eval, camreloc::learned*
 
 # ---------------------------------------------------------------- CLI and trainer
-# The shipped weights of the learned matcher (data/models/README.md); --model overrides.
+# The shipped weights of the learned matcher (data/models/README.md); --model overrides. Installed
+# to <prefix>/share/camreloc/models/, where the installed CLI finds them (apps/cli_common.cc).
 set(CAMRELOC_DEFAULT_MODEL "${CMAKE_CURRENT_SOURCE_DIR}/data/models/camreloc_learned_cpu.weights")
+set(CAMRELOC_MODEL_INSTALL_DIR "${CMAKE_INSTALL_DATADIR}/camreloc/models")
 add_subdirectory(apps)
 
 # ---------------------------------------------------------------- install / export
@@ -85,6 +87,9 @@ install(TARGETS ${CAMRELOC_INSTALL_LIBS} EXPORT camrelocTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
 install(TARGETS camreloc RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+if(TARGET camreloc_learned)
+  install(FILES ${CAMRELOC_DEFAULT_MODEL} DESTINATION ${CAMRELOC_MODEL_INSTALL_DIR})
+endif()
 install(EXPORT camrelocTargets NAMESPACE camreloc:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/camreloc)
 file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/camrelocConfig.cmake.in [=[
 @PACKAGE_INIT@

@@ -19,7 +19,16 @@ set_target_properties(camreloc PROPERTIES INSTALL_RPATH "$ORIGIN/../${CMAKE_INST
 target_link_libraries(camreloc PRIVATE camreloc_eval camreloc_learned_data camreloc_synthetic
   camreloc_localize camreloc_map CLI11::CLI11 nlohmann_json::nlohmann_json opencv_imgcodecs
   opencv_imgproc OpenMP::OpenMP_CXX)
-target_compile_definitions(camreloc PRIVATE CAMRELOC_DEFAULT_MODEL="${CAMRELOC_DEFAULT_MODEL}")
+# The default --model: next to the binary, in <binary>/<bindir-to-datadir>/camreloc/models (an
+# install), else the source tree's copy (the build tree's binary).
+file(RELATIVE_PATH CAMRELOC_MODEL_DIR_FROM_BIN "${CMAKE_INSTALL_FULL_BINDIR}"
+  "${CMAKE_INSTALL_PREFIX}/${CAMRELOC_MODEL_INSTALL_DIR}")
+get_filename_component(CAMRELOC_MODEL_FILE_NAME "${CAMRELOC_DEFAULT_MODEL}" NAME)
+target_compile_definitions(camreloc PRIVATE
+  CAMRELOC_SOURCE_TREE_MODEL="${CAMRELOC_DEFAULT_MODEL}"
+  CAMRELOC_BUILD_TREE_BIN_DIR="${PROJECT_BINARY_DIR}"
+  CAMRELOC_MODEL_FILE_NAME="${CAMRELOC_MODEL_FILE_NAME}"
+  CAMRELOC_MODEL_DIR_FROM_BIN="${CAMRELOC_MODEL_DIR_FROM_BIN}")
 
 # Version, build type and git commit for --version and the "camreloc" object of result files. The
 # commit is taken at every build (write_git_commit.cmake; "unknown" outside a git checkout).

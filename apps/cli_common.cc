@@ -18,17 +18,37 @@
 
 namespace camreloc::cli {
 
+std::string DefaultModelPath() {
+  namespace fs = std::filesystem;
+  std::vector<fs::path> candidates;
+  std::error_code error;
+  const fs::path exe_dir = fs::read_symlink("/proc/self/exe", error).parent_path();
+  const bool located = !error;
+  if (located) {
+    candidates.push_back(exe_dir / CAMRELOC_MODEL_FILE_NAME);
+    candidates.push_back(
+        (exe_dir / CAMRELOC_MODEL_DIR_FROM_BIN / CAMRELOC_MODEL_FILE_NAME).lexically_normal());
+  }
+  // The build tree's binary (only that one: an install never reads the source tree).
+  if (!located || fs::equivalent(exe_dir, CAMRELOC_BUILD_TREE_BIN_DIR, error))
+    candidates.push_back(CAMRELOC_SOURCE_TREE_MODEL);
+  for (const fs::path& path : candidates) {
+    if (fs::is_regular_file(path, error)) return path.string();
+  }
+  // None there: where an install keeps them, so that the error names that place.
+  return candidates.size() > 1 ? candidates[1].string() : candidates[0].string();
+}
+
 void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options) {
   LearnedMatcherOptions& learned = options->Of<LearnedMatcherOptions>();
-#ifdef CAMRELOC_DEFAULT_MODEL
-  if (learned.model_path.empty()) learned.model_path = CAMRELOC_DEFAULT_MODEL;
-#endif
+  if (learned.model_path.empty()) learned.model_path = DefaultModelPath();
   cmd->add_option("--matcher", options->type, "dense, sift or learned")
       ->check(CLI::IsMember({"dense", "sift", "learned"}))
       ->capture_default_str();
   cmd->add_option("--model", learned.model_path,
-                  "Weights of the learned matcher (default: the shipped ones)")
-      ->capture_default_str();
+                  "Weights of the learned matcher (default: the shipped " CAMRELOC_MODEL_FILE_NAME
+                  ", found next to the camreloc binary, in <prefix>/share/camreloc/models/ of an "
+                  "install, or in the source tree's data/models/ for the build tree's binary)");
   cmd->add_option("--coarse-threshold", learned.coarse_threshold,
                   "Learned matcher: minimum coarse confidence (negative: the weights' own)")
       ->capture_default_str();

@@ -47,7 +47,11 @@ nlohmann::json PoseJson(const Eigen::Isometry3d& cam_from_map, const Georeferenc
 void WriteJson(const nlohmann::json& j, const std::string& path);
 // Encodes `image` as PNG and writes it atomically (WriteFileAtomic).
 void WritePng(const std::string& path, const cv::Mat& image);
-// --matcher dense|sift|learned, --model PATH (learned weights; default: the shipped ones),
+// The shipped learned weights: the first that exists of <binary dir>/<file>,
+// <binary dir>/../share/camreloc/models/<file> (an install) and, for the build tree's binary only,
+// the source tree's data/models/<file>; none: the install path (the error then names it).
+std::string DefaultModelPath();
+// --matcher dense|sift|learned, --model PATH (learned weights; default DefaultModelPath()),
 // --coarse-threshold X and --fine -1|0|1 on `cmd`, writing into *options.
 void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options);
 // The matcher options plus the localizer's hypothesis search: --yaw-hypotheses,

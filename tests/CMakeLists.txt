@@ -51,6 +51,7 @@ endif()
 add_test(NAME install/consumer COMMAND ${CMAKE_COMMAND}
   -DBUILD_DIR=${PROJECT_BINARY_DIR} -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
   -DWORK_DIR=${PROJECT_BINARY_DIR}/install_check "-DLIBS=${CAMRELOC_CONSUMER_LIBS}"
+  -DLEARNED=$<TARGET_EXISTS:camreloc_learned>
   -P ${CMAKE_CURRENT_SOURCE_DIR}/install/check_install.cmake)
 set_tests_properties(install/consumer PROPERTIES TIMEOUT 600)
 
