@@ -9,23 +9,46 @@
 #include <opencv2/imgcodecs.hpp>
 #include <stdexcept>
 
+#include "apps/build_info.h"
 #include "localize/learned/learned_matcher.h"
 #include "localize/matcher.h"
+#include "map/camera_pose_ypr.h"
 #include "map/io/atomic_file.h"
+#include "map/rigid_transform.h"
 
 namespace camreloc::cli {
 
+std::string DefaultModelPath() {
+  namespace fs = std::filesystem;
+  std::vector<fs::path> candidates;
+  std::error_code error;
+  const fs::path exe_dir = fs::read_symlink("/proc/self/exe", error).parent_path();
+  const bool located = !error;
+  if (located) {
+    candidates.push_back(exe_dir / CAMRELOC_MODEL_FILE_NAME);
+    candidates.push_back(
+        (exe_dir / CAMRELOC_MODEL_DIR_FROM_BIN / CAMRELOC_MODEL_FILE_NAME).lexically_normal());
+  }
+  // The build tree's binary (only that one: an install never reads the source tree).
+  if (!located || fs::equivalent(exe_dir, CAMRELOC_BUILD_TREE_BIN_DIR, error))
+    candidates.push_back(CAMRELOC_SOURCE_TREE_MODEL);
+  for (const fs::path& path : candidates) {
+    if (fs::is_regular_file(path, error)) return path.string();
+  }
+  // None there: where an install keeps them, so that the error names that place.
+  return candidates.size() > 1 ? candidates[1].string() : candidates[0].string();
+}
+
 void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options) {
   LearnedMatcherOptions& learned = options->Of<LearnedMatcherOptions>();
-#ifdef CAMRELOC_DEFAULT_MODEL
-  if (learned.model_path.empty()) learned.model_path = CAMRELOC_DEFAULT_MODEL;
-#endif
+  if (learned.model_path.empty()) learned.model_path = DefaultModelPath();
   cmd->add_option("--matcher", options->type, "dense, sift or learned")
       ->check(CLI::IsMember({"dense", "sift", "learned"}))
       ->capture_default_str();
   cmd->add_option("--model", learned.model_path,
-                  "Weights of the learned matcher (default: the shipped ones)")
-      ->capture_default_str();
+                  "Weights of the learned matcher (default: the shipped " CAMRELOC_MODEL_FILE_NAME
+                  ", found next to the camreloc binary, in <prefix>/share/camreloc/models/ of an "
+                  "install, or in the source tree's data/models/ for the build tree's binary)");
   cmd->add_option("--coarse-threshold", learned.coarse_threshold,
                   "Learned matcher: minimum coarse confidence (negative: the weights' own)")
       ->capture_default_str();
@@ -92,6 +115,30 @@ void Progress::Update(std::size_t done) {
 
 std::function<void(std::size_t, std::size_t)> Progress::Callback() {
   return [this](std::size_t done, std::size_t) { Update(done); };
+}
+
+nlohmann::json BuildInfoJson() {
+  nlohmann::json j = nlohmann::json::object();
+  for (const auto& [key, value] : BuildInfo()) j[key] = value;
+  return j;
+}
+
+nlohmann::json PoseJson(const Eigen::Isometry3d& cam_from_map, const Georeference* georeference) {
+  const CameraPoseYpr ypr = CameraPoseYprFromCamFromMap(cam_from_map);
+  const Eigen::Vector3d& p = ypr.position_in_map;
+  nlohmann::json j = {{"map_from_cam", RowMajor(cam_from_map.inverse())},
+                      {"position_m", {p.x(), p.y(), p.z()}},
+                      {"yaw_deg", ypr.yaw_deg},
+                      {"pitch_deg", ypr.pitch_deg},
+                      {"roll_deg", ypr.roll_deg}};
+  if (georeference && georeference->georeferenced()) {
+    const Wgs84Pose geo = georeference->CameraWgs84Pose(cam_from_map);
+    j["wgs84"] = {{"latitude_deg", geo.lat_lon_alt.x()},
+                  {"longitude_deg", geo.lat_lon_alt.y()},
+                  {"altitude_m", geo.lat_lon_alt.z()},
+                  {"heading_deg", geo.heading_deg}};
+  }
+  return j;
 }
 
 void WriteJson(const nlohmann::json& j, const std::string& path) {

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "localize/localizer.h"
+#include "map/store/georeference.h"
 
 namespace camreloc::cli {
 
@@ -33,11 +34,24 @@ class Progress {
   int last_percent_ = -1;
 };
 
+// {"version": ..., "git_commit": ..., ...} (apps/build_info.h): the "camreloc" object of every
+// result.json and summary.json.
+nlohmann::json BuildInfoJson();
+// A camera pose in the forms people use: {"map_from_cam": 16 numbers row-major, "position_m":
+// [x, y, z] (camera centre in the map), "yaw_deg", "pitch_deg", "roll_deg" (map/camera_pose_ypr.h)}
+// and, when `georeference` is georeferenced, "wgs84": {"latitude_deg", "longitude_deg",
+// "altitude_m", "heading_deg"} (Georeference::CameraWgs84Pose).
+nlohmann::json PoseJson(const Eigen::Isometry3d& cam_from_map, const Georeference* georeference);
+
 // Writes `j` (pretty) to `path` atomically, or to stdout when path is "-" or empty.
 void WriteJson(const nlohmann::json& j, const std::string& path);
 // Encodes `image` as PNG and writes it atomically (WriteFileAtomic).
 void WritePng(const std::string& path, const cv::Mat& image);
-// --matcher dense|sift|learned, --model PATH (learned weights; default: the shipped ones),
+// The shipped learned weights: the first that exists of <binary dir>/<file>,
+// <binary dir>/../share/camreloc/models/<file> (an install) and, for the build tree's binary only,
+// the source tree's data/models/<file>; none: the install path (the error then names it).
+std::string DefaultModelPath();
+// --matcher dense|sift|learned, --model PATH (learned weights; default DefaultModelPath()),
 // --coarse-threshold X and --fine -1|0|1 on `cmd`, writing into *options.
 void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options);
 // The matcher options plus the localizer's hypothesis search: --yaw-hypotheses,

@@ -23,6 +23,7 @@ function(camreloc_add_test name source)
 endfunction()
 
 camreloc_add_test(map/camera map/camera_test.cc)
+camreloc_add_test(map/camera_pose_ypr map/camera_pose_ypr_test.cc)
 camreloc_add_test(map/render/renderer map/render/renderer_test.cc opencv_imgcodecs)
 camreloc_add_test(map/io/scan_io map/io/scan_io_test.cc)
 camreloc_add_test(map/io/frames_io map/io/frames_io_test.cc opencv_imgcodecs opencv_imgproc)
@@ -51,6 +52,7 @@ endif()
 add_test(NAME install/consumer COMMAND ${CMAKE_COMMAND}
   -DBUILD_DIR=${PROJECT_BINARY_DIR} -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
   -DWORK_DIR=${PROJECT_BINARY_DIR}/install_check "-DLIBS=${CAMRELOC_CONSUMER_LIBS}"
+  -DLEARNED=$<TARGET_EXISTS:camreloc_learned>
   -P ${CMAKE_CURRENT_SOURCE_DIR}/install/check_install.cmake)
 set_tests_properties(install/consumer PROPERTIES TIMEOUT 600)
 

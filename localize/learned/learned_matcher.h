@@ -54,4 +54,7 @@ void AttachVerdict(const std::string& weights_in, const std::string& verdict_jso
 // LibTorch's intra-op threads for the learned matcher (call once, before matching).
 void SetLearnedMatcherThreads(int num_threads);
 
+// The LibTorch version camreloc_learned was built with ("1.13.0").
+const char* LibTorchVersion();
+
 }  // namespace camreloc
