@@ -61,7 +61,7 @@ void Attach(const VerdictArgs& args) {
   std::stringstream text;
   text << in.rdbuf();
   AttachVerdict(args.weights, text.str(), args.verdict, args.out, args.finished_by);
-  std::cout << args.out << ": " << args.weights << " with metadata.verdict from " << args.verdict
+  std::cout << args.out << ": " << args.weights << " with the verdict of " << args.verdict
             << std::endl;
 }
 #endif
@@ -74,6 +74,9 @@ void AddCommon(CLI::App* cmd, VerdictArgs* args) {
       ->capture_default_str();
   cmd->add_option("--correct-m", args->options.correct_m, "and translation below")
       ->capture_default_str();
+  cmd->add_option("--final-matcher", args->options.final_matcher,
+                  "Only the samples whose estimate this matcher gave (a cascade's finishing "
+                  "matcher, or the first one's own estimates); default: all");
 }
 
 }  // namespace

@@ -480,7 +480,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
                  finished, out);
         out->iterations += refined.iterations;
         out->final_matcher = finish_type_;
-        if (out->success) return;
+        if (out->success || !options_.judge_first_when_finish_fails) return;
         LocalizationResult own;
         own.timings = out->timings;
         own.hypothesis = out->hypothesis;
@@ -496,8 +496,18 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
         return;
       }
     }
-    Conclude(options_, verdict_, *matcher_, map, fine, up, prior_cam_from_map, refined, out);
+    // The finish verified no pose: the first matcher's estimate is reported as the last estimate,
+    // and judged only when the options say so.
+    const bool judged =
+        !finisher_ || !refined.last.pnp.success || options_.judge_first_when_finish_fails;
+    VerdictOptions verdict = verdict_;
+    if (!judged) verdict.verify = false;  // no reproduction rounds for a verdict not given
+    Conclude(options_, verdict, *matcher_, map, fine, up, prior_cam_from_map, refined, out);
     out->final_matcher = options_.matcher.type;
+    if (!judged) {
+      out->success = false;
+      out->failure_reason = "the finishing matcher (" + finish_type_ + ") verified no pose";
+    }
   };
 
   // 1. Hypotheses: one cheap round each, ranked by geometric verification.

@@ -75,6 +75,10 @@ struct LocalizerOptions {
   // metadata can recommend dense). A grid matcher (learned, 1/8 cells) brings the pose into capture
   // range, a precise one ends it.
   std::string finish_matcher = "auto";
+  // When the finishing rounds verify no pose or their estimate is rejected: judge the first
+  // matcher's own estimate (true), or fail (false: measured on held-out KITTI places, the learned
+  // matcher's own estimates did not reach the required precision, see README "Cascade").
+  bool judge_first_when_finish_fails = false;
   double finish_scale = 1.0;
   int finish_iterations = 3;
   double finish_first_search_radius_px = 32.0;

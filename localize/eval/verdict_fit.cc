@@ -206,6 +206,9 @@ std::vector<VerdictSample> ReadVerdictSamples(const std::string& summary_json,
     }
     s.correct = Number(row, "e_r_deg", where) < options.correct_deg &&
                 Number(row, "e_t_m", where) < options.correct_m;
+    if (row.contains("final_matcher") && row["final_matcher"].is_string())
+      s.final_matcher = row["final_matcher"].get<std::string>();
+    if (!options.final_matcher.empty() && s.final_matcher != options.final_matcher) continue;
     out.push_back(s);
   }
   return out;

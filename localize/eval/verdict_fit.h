@@ -14,8 +14,9 @@ namespace camreloc {
 
 struct VerdictSample {
   VerdictFeatures features;
-  bool correct = false;   // within the fit's tolerance of the ground truth
-  bool eligible = false;  // has a final estimate that did not diverge from the prior
+  bool correct = false;       // within the fit's tolerance of the ground truth
+  bool eligible = false;      // has a final estimate that did not diverge from the prior
+  std::string final_matcher;  // the matcher whose round gave the estimate (cascade: either one)
 };
 
 struct VerdictFitOptions {
@@ -24,6 +25,9 @@ struct VerdictFitOptions {
   double min_precision = 0.95;
   double correct_deg = 2.0, correct_m = 0.5;  // what counts as a correct estimate
   VerdictOptions base;  // fields the fit does not search (verify_yaw_deg, verify_shift_m) from here
+  // Only the samples whose estimate this matcher gave (a cascade has two verdicts: the finishing
+  // matcher's and the first matcher's own, when the finish verified no pose); empty: all.
+  std::string final_matcher;
   void Check() const;
 };
 

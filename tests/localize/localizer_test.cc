@@ -178,6 +178,33 @@ TEST_F(LocalizerTest, FinishingMatcherRefinesACoarseGridEstimate) {
     finished_error_deg += e.rotation_deg;
   }
   EXPECT_LT(finished_error_deg, 0.5 * grid_error_deg);
+  // A finishing matcher that finds nothing: the grid estimate is the last estimate, and it is
+  // judged (and accepted, as above without a finish) only with judge_first_when_finish_fails.
+  RegisterMatcherType("test_blind", [](const MatcherOptions&) -> std::unique_ptr<Matcher> {
+    class Blind : public Matcher {
+     public:
+      std::string name() const override { return "test_blind"; }
+      std::vector<Match> FindMatches(const RenderedView&, const cv::Mat&,
+                                     const MatchRequest&) const override {
+        return {};
+      }
+    };
+    return std::make_unique<Blind>();
+  });
+  options.finish_matcher = "test_blind";
+  const Eigen::Isometry3d prior = Prior(frame, 4.0, 0.5, 0.0);
+  const LocalizationResult blind = Localizer(options).Localize(map, camera, image, prior);
+  EXPECT_FALSE(blind.success);
+  EXPECT_NE(blind.failure_reason.find("finishing matcher (test_blind) verified no pose"),
+            std::string::npos)
+      << blind.failure_reason;
+  EXPECT_EQ(blind.final_matcher, "test_grid");
+  EXPECT_GT(blind.num_inliers, 0);
+  options.judge_first_when_finish_fails = true;
+  const LocalizationResult judged = Localizer(options).Localize(map, camera, image, prior);
+  EXPECT_EQ(judged.final_matcher, "test_grid");
+  EXPECT_EQ(judged.failure_reason.find("finishing matcher"), std::string::npos);
+  options.judge_first_when_finish_fails = false;
   LocalizerOptions bad = options;
   bad.finish_matcher = "nope";
   try {

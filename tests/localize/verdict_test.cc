@@ -198,6 +198,15 @@ TEST(VerdictFit, ReadsPermissiveEvalRowsAndRefusesOthers) {
   EXPECT_FALSE(samples[1].correct);
   EXPECT_TRUE(std::isinf(samples[1].features.reproduction_deg));
   EXPECT_FALSE(samples[2].eligible);
+  // Only the rows of one final matcher.
+  nlohmann::json finished = row;
+  finished["final_matcher"] = "dense";
+  test::WriteText(path, nlohmann::json{{"samples", {row, finished, diverged}}}.dump());
+  VerdictFitOptions dense_only;
+  dense_only.final_matcher = "dense";
+  const std::vector<VerdictSample> dense = ReadVerdictSamples(path, dense_only);
+  ASSERT_EQ(dense.size(), 1u);
+  EXPECT_EQ(dense[0].final_matcher, "dense");
   // An accepted row without a reproduction distance: the run was not permissive.
   row["reproduction_deg"] = nullptr;
   test::WriteText(path, nlohmann::json{{"samples", {row}}}.dump());
