@@ -383,14 +383,12 @@ void LocalizerOptions::Check() const {
       throw std::invalid_argument(std::string("LocalizerOptions.finish_matcher: ") + e.what());
     }
   }
-  {
-    if (!(finish_scale > 0.1 && finish_scale <= 1.0))
-      throw std::invalid_argument("LocalizerOptions.finish_scale must be in (0.1, 1]");
-    if (finish_iterations < 1)
-      throw std::invalid_argument("LocalizerOptions.finish_iterations must be >= 1");
-    if (!(finish_first_search_radius_px > 0))
-      throw std::invalid_argument("LocalizerOptions.finish_first_search_radius_px must be > 0");
-  }
+  if (!(finish_scale > 0.1 && finish_scale <= 1.0))
+    throw std::invalid_argument("LocalizerOptions.finish_scale must be in (0.1, 1]");
+  if (finish_iterations < 1)
+    throw std::invalid_argument("LocalizerOptions.finish_iterations must be >= 1");
+  if (!(finish_first_search_radius_px > 0))
+    throw std::invalid_argument("LocalizerOptions.finish_first_search_radius_px must be > 0");
   if (!(hypothesis_scale > 0.1 && hypothesis_scale <= 1.0))
     throw std::invalid_argument("LocalizerOptions.hypothesis_scale must be in (0.1, 1]");
   if (!(refine_scale > 0.1 && refine_scale <= 1.0))
