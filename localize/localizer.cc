@@ -470,9 +470,11 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   // there is a finishing stage and it verifies a pose, else (or when that estimate is rejected)
   // the first matcher's own.
   const auto judge = [&](const Refinement& refined, LocalizationResult* out) {
+    std::string finish_failure;
     if (finisher_ && refined.last.pnp.success) {
       const Refinement finished = Refine(finish_options, *finisher_, map, finish,
                                          refined.last.pnp.cam_from_map, &out->timings);
+      finish_failure = finished.last.pnp.failure_reason;
       if (finished.last.pnp.success) {
         Conclude(finish_options, finish_verdict_, *finisher_, map, finish, up, prior_cam_from_map,
                  finished, out);
@@ -504,7 +506,8 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
     out->final_matcher = options_.matcher.type;
     if (!judged) {
       out->success = false;
-      out->failure_reason = "the finishing matcher (" + finish_type_ + ") verified no pose";
+      out->failure_reason =
+          "the finishing matcher (" + finish_type_ + ") verified no pose: " + finish_failure;
     }
   };
 
