@@ -131,6 +131,16 @@ nlohmann::json ResultJson(const LocalizationResult& r, const Eigen::Isometry3d& 
                         {"pnp", r.timings.pnp_ms},
                         {"total", r.timings.total_ms}}},
                       {"matcher", matcher.type},
+                      {"final_matcher", r.final_matcher},
+                      {"verdict",
+                       {{"source", r.verdict_source},
+                        {"spread", r.spread},
+                        {"sigma_rotation_deg", r.sigma_rotation_deg},
+                        {"sigma_translation_m", r.sigma_translation_m},
+                        {"final_update_deg", r.final_update_deg},
+                        {"final_update_m", r.final_update_m},
+                        {"reproduction_deg", r.reproduction_deg},
+                        {"reproduction_m", r.reproduction_m}}},
                       {"camreloc", BuildInfoJson()}};
   if (matcher.type == LearnedMatcherOptions::kType)
     j["model"] = matcher.Get<LearnedMatcherOptions>().model_path;

@@ -258,6 +258,15 @@ TEST(Cli, LocalizeWgs84OutputIsTheWgs84Prior) {
   EXPECT_EQ(j["pose"]["map_from_cam"].size(), 16u);
   for (const char* key : {"version", "git_commit", "build_type", "render_kernel", "libtorch"})
     EXPECT_TRUE(j["camreloc"].contains(key)) << key;
+  // What judged the estimate: the matcher whose round gave it and the verdict's inputs (empty
+  // when, as on this gray image, no hypothesis verified a pose).
+  ASSERT_TRUE(j["final_matcher"].is_string()) << j.dump(2);
+  if (j["num_inliers"].get<int>() > 0) {
+    EXPECT_EQ(j["final_matcher"], "sift") << j.dump(2);
+    EXPECT_EQ(j["verdict"]["source"], "built-in") << j.dump(2);
+  }
+  for (const char* key : {"spread", "sigma_rotation_deg", "final_update_deg", "reproduction_m"})
+    EXPECT_TRUE(j["verdict"].contains(key)) << key;
 }
 
 TEST(Cli, XyzYprPriorRoundTripsToSixteenNumbers) {
