@@ -286,6 +286,11 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
     const PoseError apart = ComputePoseError(again.last.pnp.cam_from_map, result->cam_from_map);
     result->reproduction_deg = std::max(result->reproduction_deg, apart.rotation_deg);
     result->reproduction_m = std::max(result->reproduction_m, apart.center_m);
+    // Already out of tolerance: the second start cannot change the verdict (open tolerances,
+    // as in calibration runs, measure both).
+    if (result->reproduction_deg > v.verify_tolerance_deg ||
+        result->reproduction_m > v.verify_tolerance_m)
+      return;
   }
 }
 
