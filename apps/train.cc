@@ -55,6 +55,15 @@ void AddOptions(CLI::App& app, TrainArgs* a) {
       ->capture_default_str();
   app.add_option("--min-shift-px", crop.min_shift_px, "Smallest camera crop shift")
       ->capture_default_str();
+  app.add_option_function<std::string>(
+         "--augment",
+         [&t](const std::string& name) {
+           t.augment = AugmentOptions::Preset(name);
+           t.augment_name = name;
+         },
+         "Training augmentation: jitter (camera gain/bias/gamma) or strong (+ mirror, LiDAR "
+         "intensity remap, point and row dropout, camera noise and blur)")
+      ->default_str("jitter");
   app.add_option("--real-fraction", t.real_fraction, "Share of real pairs")->capture_default_str();
   app.add_option("--curriculum-steps", t.curriculum_steps, "Steps to the full prior range")
       ->capture_default_str();

@@ -99,6 +99,7 @@ json Metadata(const TrainingOptions& o, int step, const json& val) {
           {"val_dir", o.val_dir},
           {"lr", o.lr},
           {"real_fraction", o.real_fraction},
+          {"augment", o.augment_name},
           {"seed", o.seed},
           {"validation", val},
           {"config_name", o.config}};
@@ -247,7 +248,7 @@ class Trainer {
 
   void Step() {
     const TrainingPair& p = PickPair(o_, real_, synthetic_, step_, &rng_);
-    Sample s = RandomSample(o_.crop, p, model_->FineOffsetScalePx(), &rng_);
+    Sample s = RandomSample(o_.crop, p, model_->FineOffsetScalePx(), &rng_, &o_.augment);
     s.To(device_);
     const CoarseOutput out = model_->ForwardCoarse(s.lidar, s.camera);
     StepLosses l = ComputeLosses(model_, out, s, o_.max_fine, step_ >= o_.fine_after);
@@ -305,6 +306,34 @@ class Trainer {
 
 void CropOptions::Check() const { CheckCrop(*this, "CropOptions", ""); }
 
+AugmentOptions AugmentOptions::Preset(const std::string& name) {
+  AugmentOptions a;
+  if (name == "jitter") return a;
+  if (name != "strong")
+    throw std::invalid_argument("AugmentOptions: expected preset jitter or strong, got '" + name +
+                                "'");
+  a.flip_probability = 0.5;
+  a.lidar_remap = true;
+  a.lidar_dropout_max = 0.5;
+  a.row_dropout_probability = 0.3;
+  a.camera_noise_max = 0.03;
+  a.blur_probability = 0.3;
+  return a;
+}
+
+void AugmentOptions::Check() const {
+  const std::string me = "AugmentOptions";
+  auto probability = [&](double v, const char* field) {
+    Require(v >= 0.0 && v <= 1.0, me, field, "must be in [0, 1]");
+  };
+  probability(flip_probability, "flip_probability");
+  probability(lidar_dropout_max, "lidar_dropout_max");
+  probability(row_dropout_probability, "row_dropout_probability");
+  probability(blur_probability, "blur_probability");
+  Require(camera_noise_max >= 0.0 && camera_noise_max <= 0.5, me, "camera_noise_max",
+          "must be in [0, 0.5]");
+}
+
 void TrainingOptions::Check() const {
   const std::string me = "TrainingOptions";
   Require(!train_dirs.empty(), me, "train_dirs", "no training shard folder given");
@@ -315,6 +344,7 @@ void TrainingOptions::Check() const {
           "expected cpu or cuda, got '" + device + "'");
   Require(steps >= 1, me, "steps", "must be >= 1");
   CheckCrop(crop, me, "crop.");
+  augment.Check();
   Require(real_fraction >= 0.0 && real_fraction <= 1.0, me, "real_fraction", "must be in [0, 1]");
   Require(curriculum_steps >= 0, me, "curriculum_steps", "must be >= 0");
   Require(curriculum_start_deg >= 0.0, me, "curriculum_start_deg", "must be >= 0");
@@ -385,7 +415,7 @@ Sample& Sample::To(const torch::Device& device) {
 }
 
 Sample MakeSample(const TrainingPair& p, const CropWindow& window, double fine_scale_px,
-                  std::mt19937_64* jitter_rng) {
+                  std::mt19937_64* jitter_rng, const AugmentOptions* augment) {
   const int w = window.width, h = window.height, lx = window.lidar_x, ly = window.lidar_y;
   const int qx = window.camera_x, qy = window.camera_y;
   const int c = p.cell_px, gw = w / c, gh = h / c;
@@ -393,14 +423,59 @@ Sample MakeSample(const TrainingPair& p, const CropWindow& window, double fine_s
   s.window = window;
   std::vector<float> lidar(static_cast<std::size_t>(w) * h), camera(lidar.size());
   std::uniform_real_distribution<double> gain(0.7, 1.3), bias(-0.1, 0.1), gamma(0.8, 1.25);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
   const double g = jitter_rng ? gain(*jitter_rng) : 1.0, b = jitter_rng ? bias(*jitter_rng) : 0.0;
   const double gm = jitter_rng ? gamma(*jitter_rng) : 1.0;
+  const AugmentOptions none;
+  const AugmentOptions& a = (jitter_rng && augment) ? *augment : none;
+  auto chance = [&](double probability) {
+    return probability > 0.0 && unit(*jitter_rng) < probability;
+  };
+  const bool flip = chance(a.flip_probability);
+  const double lidar_gain = a.lidar_remap ? 0.6 + 0.8 * unit(*jitter_rng) : 1.0;
+  const double lidar_gamma = a.lidar_remap ? std::exp((unit(*jitter_rng) - 0.5) * 1.2) : 1.0;
+  const double dropout = a.lidar_dropout_max > 0.0 ? a.lidar_dropout_max * unit(*jitter_rng) : 0.0;
+  const int row_period = chance(a.row_dropout_probability) ? (unit(*jitter_rng) < 0.5 ? 2 : 4) : 0;
+  const int row_band = row_period ? 1 + static_cast<int>(unit(*jitter_rng) * 2.0) : 1;  // rows
+  const int row_phase = row_period ? static_cast<int>(unit(*jitter_rng) * row_period) : 0;
+  const double noise_sigma = a.camera_noise_max > 0.0 ? a.camera_noise_max * unit(*jitter_rng) : 0.0;
+  const bool blur = chance(a.blur_probability);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  // Source column of crop column x: the mirror maps anchors c * k onto anchors c * (gw - 1 - k).
+  auto source_x = [&](int origin, int x) {
+    return std::clamp(origin + (flip ? w - c - x : x), 0, p.width - 1);
+  };
   for (int y = 0; y < h; ++y) {
+    // Rows dropped in bands of row_band, one band kept of every row_period.
+    const bool row_dropped = row_period && ((y / row_band + row_phase) % row_period) != 0;
     for (int x = 0; x < w; ++x) {
-      lidar[y * w + x] = p.lidar_intensity[(y + ly) * p.width + x + lx] / 255.0f;
-      const double v = std::pow(p.camera_gray[(y + qy) * p.width + x + qx] / 255.0, gm) * g + b;
-      camera[y * w + x] = static_cast<float>(std::clamp(v, 0.0, 1.0));
+      double l = p.lidar_intensity[(y + ly) * p.width + source_x(lx, x)] / 255.0;
+      if (l > 0.0) {
+        if (row_dropped || (dropout > 0.0 && unit(*jitter_rng) < dropout))
+          l = 0.0;
+        else if (a.lidar_remap)
+          l = std::clamp(std::pow(l, lidar_gamma) * lidar_gain, 1.0 / 255.0, 1.0);
+      }
+      lidar[y * w + x] = static_cast<float>(l);
+      const double v = std::pow(p.camera_gray[(y + qy) * p.width + source_x(qx, x)] / 255.0, gm) * g + b;
+      camera[y * w + x] = static_cast<float>(v);
     }
+  }
+  if (blur) {
+    const std::vector<float> sharp = camera;
+    for (int y = 0; y < h; ++y) {
+      for (int x = 0; x < w; ++x) {
+        double sum = 0.0;
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx)
+            sum += sharp[std::clamp(y + dy, 0, h - 1) * w + std::clamp(x + dx, 0, w - 1)];
+        camera[y * w + x] = static_cast<float>(sum / 9.0);
+      }
+    }
+  }
+  for (float& v : camera) {
+    const double n = noise_sigma > 0.0 ? noise_sigma * noise(*jitter_rng) : 0.0;
+    v = static_cast<float>(std::clamp(v + n, 0.0, 1.0));
   }
   s.lidar = torch::from_blob(lidar.data(), {1, 1, h, w}, torch::kFloat32).clone();
   s.camera = torch::from_blob(camera.data(), {1, 1, h, w}, torch::kFloat32).clone();
@@ -413,11 +488,16 @@ Sample MakeSample(const TrainingPair& p, const CropWindow& window, double fine_s
   for (int cy = 0; cy < gh; ++cy) {
     for (int cx = 0; cx < gw; ++cx) {
       const int i = cy * gw + cx;
-      const int src = (cy + ly / c) * p.grid_w() + cx + lx / c;
-      const float u = p.query_px[2 * src] - qx, v = p.query_px[2 * src + 1] - qy;
+      const int scx = flip ? gw - 1 - cx : cx;  // the cell's column before the mirror
+      const int src = (cy + ly / c) * p.grid_w() + scx + lx / c;
+      const float mirror = static_cast<float>(w - c);
+      float u = p.query_px[2 * src] - qx;
+      const float v = p.query_px[2 * src + 1] - qy;
+      if (flip) u = mirror - u;
       s.gt_u[i] = u;
       s.gt_v[i] = v;
-      s.own_cell[i] = QueryCellOf(static_cast<float>(cx * c + lx - qx),
+      const float own_u = static_cast<float>(scx * c + lx - qx);
+      s.own_cell[i] = QueryCellOf(flip ? mirror - own_u : own_u,
                                   static_cast<float>(cy * c + ly - qy), c, gw, gh);
       const int j = QueryCellOf(u, v, c, gw, gh);
       if (!p.repeatable[src] || j < 0 || u < -0.5f || v < -0.5f || u > w - 0.5f || v > h - 0.5f)
@@ -441,7 +521,7 @@ Sample MakeSample(const TrainingPair& p, const CropWindow& window, double fine_s
 }
 
 Sample RandomSample(const CropOptions& crop, const TrainingPair& p, double fine_scale_px,
-                    std::mt19937_64* rng) {
+                    std::mt19937_64* rng, const AugmentOptions* augment) {
   const int c = p.cell_px;
   const int w = std::min(crop.width, p.width / c * c), h = std::min(crop.height, p.height / c * c);
   std::uniform_int_distribution<int> lxd(0, (p.width - w) / c), lyd(0, (p.height - h) / c);
@@ -453,7 +533,7 @@ Sample RandomSample(const CropOptions& crop, const TrainingPair& p, double fine_
         std::abs(qx - lx) >= crop.min_shift_px || std::abs(qy - ly) >= crop.min_shift_px;
     const bool inside = qx >= 0 && qy >= 0 && qx + w <= p.width && qy + h <= p.height;
     if ((shifted || attempt > 50) && inside)
-      return MakeSample(p, {w, h, lx, ly, qx, qy}, fine_scale_px, rng);
+      return MakeSample(p, {w, h, lx, ly, qx, qy}, fine_scale_px, rng, augment);
   }
 }
 

@@ -45,6 +45,30 @@ struct CropOptions {
   void Check() const;             // throws std::invalid_argument "CropOptions.<field>: ..."
 };
 
+// Training-time augmentation of a sample (lever 2 of issue 11). "jitter" (the default, what every
+// run before session 11 used): gain, bias and gamma on the camera crop. "strong" adds, each drawn
+// per sample:
+//   - a horizontal mirror of both crops together (with probability flip_probability); the mirror
+//     maps pixel x to (w - cell) - x, so that cell anchors (top-left pixels) map onto cell anchors
+//     and the ground truth stays exact;
+//   - LiDAR intensity remapping: gain and gamma on the rendered intensity (other sensors
+//     calibrate intensity differently);
+//   - LiDAR point dropout: a fraction in [0, lidar_dropout_max] of the lit pixels set to 0, and
+//     with probability row_dropout_probability every other (or every fourth) band of rows, as a
+//     32/16-beam sensor would leave them;
+//   - camera noise (Gaussian, sigma in [0, camera_noise_max]) and a 3x3 blur with probability
+//     blur_probability.
+struct AugmentOptions {
+  double flip_probability = 0.0;
+  bool lidar_remap = false;
+  double lidar_dropout_max = 0.0;
+  double row_dropout_probability = 0.0;
+  double camera_noise_max = 0.0;
+  double blur_probability = 0.0;
+  static AugmentOptions Preset(const std::string& name);  // jitter | strong; else invalid_argument
+  void Check() const;  // throws std::invalid_argument "AugmentOptions.<field>: ..."
+};
+
 struct TrainingOptions {
   std::vector<std::string> train_dirs;  // shard folders; pairs with source "real" form one pool
   std::string val_dir;                  // optional validation shards
@@ -57,6 +81,8 @@ struct TrainingOptions {
   std::string pretrained;
   int steps = 1000;  // optimizer steps of this run (a resumed run adds them)
   CropOptions crop;
+  AugmentOptions augment;      // on training crops only; validation crops are never augmented
+  std::string augment_name = "jitter";  // recorded in the weights' metadata
   double real_fraction = 0.5;  // probability of drawing from the real pool (when both exist)
   // Curriculum: pairs whose prior rotation is within a limit growing linearly from
   // curriculum_start_deg to 10 deg (the paper's range) over curriculum_steps, then any pair.
@@ -160,12 +186,13 @@ struct Sample {
 
 // Cuts `window` from the pair. GT camera pixels are the pair's query_px minus the camera offset; a
 // cell is a GT match when repeatable and its pixel lies inside the camera crop. jitter_rng (may be
-// null): random gain, bias and gamma on the camera crop.
+// null): random gain, bias and gamma on the camera crop, and the rest of `augment` (when given).
 Sample MakeSample(const TrainingPair& pair, const CropWindow& window, double fine_scale_px,
-                  std::mt19937_64* jitter_rng);
-// Training crop: independent LiDAR / camera offsets (shortcut breaking), with jitter.
+                  std::mt19937_64* jitter_rng, const AugmentOptions* augment = nullptr);
+// Training crop: independent LiDAR / camera offsets (shortcut breaking), with jitter (and
+// `augment` when given).
 Sample RandomSample(const CropOptions& crop, const TrainingPair& pair, double fine_scale_px,
-                    std::mt19937_64* rng);
+                    std::mt19937_64* rng, const AugmentOptions* augment = nullptr);
 // Validation crop: aligned, centred, no jitter (what inference sees).
 Sample CentreSample(const CropOptions& crop, const TrainingPair& pair, double fine_scale_px);
 

@@ -11,6 +11,7 @@
 #include <functional>
 #include <iterator>
 #include <limits>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <set>
@@ -192,6 +193,68 @@ TEST(TrainingSamples, GroundTruthMovesWithTheCropOffsets) {
   }
   // Own cell: the camera cell at the LiDAR cell's own pair position (16 - 21, 24 - 9) px away.
   EXPECT_EQ(s.own_cell[0], QueryCellOf(-5.0f, 15.0f, 8, 6, 4));
+}
+
+TEST(TrainingSamples, MirroredCropsKeepTheGroundTruthExact) {
+  const TrainingPair p = ShiftedPair(6, "real");
+  AugmentOptions mirror;
+  mirror.flip_probability = 1.0;
+  std::mt19937_64 rng(3);
+  const CropWindow window{48, 32, 16, 24, 21, 9};
+  const Sample s = MakeSample(p, window, 4.0, &rng, &mirror);
+  const Sample plain = MakeSample(p, window, 4.0, nullptr);
+  ASSERT_EQ(s.gt_i.size(0), plain.gt_i.size(0));  // the same cells, mirrored
+  const auto lidar = s.lidar.accessor<float, 4>(), camera = s.camera.accessor<float, 4>();
+  const auto gt_i = s.gt_i.accessor<int64_t, 1>(), gt_j = s.gt_j.accessor<int64_t, 1>();
+  const auto offset = s.gt_offset.accessor<float, 2>();
+  std::map<float, float> camera_of_lidar;  // the jitter is one monotone map of gray values
+  for (int64_t k = 0; k < s.gt_i.size(0); ++k) {
+    const int i = static_cast<int>(gt_i[k]), cx = i % 6, cy = i / 6;
+    const int unmirrored = cy * 6 + (5 - cx);
+    // Mirror about (48 - 8) / 2: cell anchors onto cell anchors.
+    EXPECT_EQ(s.gt_u[i], 40.0f - plain.gt_u[unmirrored]);
+    EXPECT_EQ(s.gt_v[i], plain.gt_v[unmirrored]);
+    EXPECT_EQ(gt_j[k], QueryCellOf(s.gt_u[i], s.gt_v[i], 8, 6, 4));
+    EXPECT_FLOAT_EQ(offset[k][0] * 4.0f, s.gt_u[i] - 8 * (gt_j[k] % 6));
+    EXPECT_FLOAT_EQ(lidar[0][0][8 * cy][8 * cx], plain.lidar[0][0][8 * cy][8 * (5 - cx)].item<float>());
+    const int u = static_cast<int>(s.gt_u[i]), v = static_cast<int>(s.gt_v[i]);
+    if (u < 0 || u >= 48 || v < 0 || v >= 32) continue;
+    const auto [it, fresh] = camera_of_lidar.emplace(lidar[0][0][8 * cy][8 * cx], camera[0][0][v][u]);
+    EXPECT_FLOAT_EQ(it->second, camera[0][0][v][u]);  // same LiDAR value, same camera value
+  }
+  ASSERT_GT(camera_of_lidar.size(), 5u);
+  float last = -1.0f;
+  for (const auto& [l, c] : camera_of_lidar) {
+    EXPECT_GE(c, last) << "the camera at the GT pixel is not a monotone map of the LiDAR value " << l;
+    last = c;
+  }
+  EXPECT_EQ(s.own_cell[5], QueryCellOf(40.0f - (-5.0f), 15.0f, 8, 6, 4));  // (0, 0) mirrored
+}
+
+TEST(TrainingSamples, StrongAugmentationDropsPointsAndStaysInRange) {
+  const TrainingPair p = ShiftedPair(7, "real");
+  const AugmentOptions strong = AugmentOptions::Preset("strong");
+  EXPECT_GT(strong.flip_probability, 0.0);
+  EXPECT_EQ(AugmentOptions::Preset("jitter").flip_probability, 0.0);
+  test::ExpectError([] { AugmentOptions::Preset("wild"); }, {"'wild'", "strong"});
+  AugmentOptions bad;
+  bad.lidar_dropout_max = 2.0;
+  test::ExpectError([&] { bad.Check(); }, {"AugmentOptions.lidar_dropout_max:"});
+  std::mt19937_64 rng(11);
+  const Sample plain = MakeSample(p, {48, 32, 16, 24, 21, 9}, 4.0, nullptr);
+  const double plain_lit = (plain.lidar > 0).sum().item<double>();
+  double fewest = plain_lit;
+  std::set<bool> mirrored;
+  for (int n = 0; n < 30; ++n) {
+    const Sample s = MakeSample(p, {48, 32, 16, 24, 21, 9}, 4.0, &rng, &strong);
+    EXPECT_TRUE((s.camera >= 0).all().item<bool>() && (s.camera <= 1).all().item<bool>());
+    EXPECT_TRUE((s.lidar >= 0).all().item<bool>() && (s.lidar <= 1).all().item<bool>());
+    EXPECT_LE((s.lidar > 0).sum().item<double>(), plain_lit);  // dropout never lights a pixel
+    fewest = std::min(fewest, (s.lidar > 0).sum().item<double>());
+    mirrored.insert(s.gt_u[0] != plain.gt_u[0] && !std::isnan(plain.gt_u[0]));
+  }
+  EXPECT_LT(fewest, 0.7 * plain_lit);
+  EXPECT_EQ(mirrored.size(), 2u);  // some mirrored, some not
 }
 
 TEST(TrainingSamples, RandomCropsBreakTheShortcut) {
