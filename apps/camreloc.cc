@@ -64,6 +64,7 @@ int main(int argc, char** argv) {
   AddPairsCommand(app, global);
   AddTrainPlotCommand(app, global);
   AddVerdictCommands(app, global);
+  AddCalibrateCommand(app, global);
   FooterOnEverySubcommand(
       app,
       "Global options, before or after the subcommand: -q,--quiet (no progress on stderr), "

@@ -149,6 +149,17 @@ void WriteJson(const nlohmann::json& j, const std::string& path) {
   WriteFileAtomic(path, j.dump(2) + "\n");
 }
 
+cv::Mat ReadCameraImage(const std::string& path, const Camera& camera) {
+  const cv::Mat image = cv::imread(path, cv::IMREAD_COLOR);
+  if (image.empty()) throw std::runtime_error(path + ": cannot read image");
+  if (image.cols != camera.width || image.rows != camera.height) {
+    throw std::runtime_error(path + ": image is " + std::to_string(image.cols) + "x" +
+                             std::to_string(image.rows) + " but the camera is " +
+                             std::to_string(camera.width) + "x" + std::to_string(camera.height));
+  }
+  return image;
+}
+
 void WritePng(const std::string& path, const cv::Mat& image) {
   std::vector<uchar> bytes;
   if (image.empty() || !cv::imencode(".png", image, bytes)) {

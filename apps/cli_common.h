@@ -45,6 +45,9 @@ nlohmann::json PoseJson(const Eigen::Isometry3d& cam_from_map, const Georeferenc
 
 // Writes `j` (pretty) to `path` atomically, or to stdout when path is "-" or empty.
 void WriteJson(const nlohmann::json& j, const std::string& path);
+// The image at `path` (colour), which must have the camera's size; throws std::runtime_error naming
+// the file otherwise.
+cv::Mat ReadCameraImage(const std::string& path, const Camera& camera);
 // Encodes `image` as PNG and writes it atomically (WriteFileAtomic).
 void WritePng(const std::string& path, const cv::Mat& image);
 // The shipped learned weights: the first that exists of <binary dir>/<file>,
@@ -70,5 +73,6 @@ void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global);
 void AddPairsCommand(CLI::App& app, const GlobalOptions& global);
 void AddTrainPlotCommand(CLI::App& app, const GlobalOptions& global);
 void AddVerdictCommands(CLI::App& app, const GlobalOptions& global);
+void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global);
 
 }  // namespace camreloc::cli

@@ -83,17 +83,6 @@ const Frame& FindFrame(const std::vector<Frame>& frames, const LocalizeArgs& arg
   return *it;
 }
 
-cv::Mat ReadQueryImage(const std::string& path, const Camera& camera) {
-  const cv::Mat image = cv::imread(path, cv::IMREAD_COLOR);
-  if (image.empty()) throw std::runtime_error(path + ": cannot read image");
-  if (image.cols != camera.width || image.rows != camera.height) {
-    throw std::runtime_error(path + ": image is " + std::to_string(image.cols) + "x" +
-                             std::to_string(image.rows) + " but the camera is " +
-                             std::to_string(camera.width) + "x" + std::to_string(camera.height));
-  }
-  return image;
-}
-
 void WritePictures(const std::string& out, const RenderOptions& render, const MapSource& source,
                    const Camera& camera, const cv::Mat& image, const Eigen::Isometry3d& prior,
                    const LocalizationResult& r) {
@@ -154,7 +143,7 @@ int Run(const LocalizeArgs& args) {
   const std::vector<Frame> frames = LoadFrames(args.dataset);
   const Frame& frame = FindFrame(frames, args);
   const cv::Mat image =
-      ReadQueryImage(args.image.empty() ? frame.image_path : args.image, frame.camera);
+      ReadCameraImage(args.image.empty() ? frame.image_path : args.image, frame.camera);
   std::unique_ptr<TiledMap> map;
   MapSource source;
   if (!args.map_dir.empty()) {

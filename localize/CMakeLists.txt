@@ -18,4 +18,5 @@ target_link_libraries(camreloc_localize PUBLIC camreloc_map
 camreloc_install_headers(pose_metrics.h pnp.h matcher.h verdict.h localizer.h result_pictures.h)
 
 add_subdirectory(eval)
+add_subdirectory(calib)
 add_subdirectory(learned)

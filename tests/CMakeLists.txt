@@ -35,7 +35,10 @@ camreloc_add_test(localize/pnp localize/pnp_test.cc)
 camreloc_add_test(localize/localizer localize/localizer_test.cc opencv_imgcodecs opencv_imgproc)
 camreloc_add_test(localize/verdict localize/verdict_test.cc nlohmann_json::nlohmann_json)
 camreloc_add_test(localize/eval/evaluation localize/eval/evaluation_test.cc opencv_imgcodecs opencv_imgproc)
-camreloc_add_test(apps/cli apps/cli_test.cc opencv_imgcodecs opencv_core nlohmann_json::nlohmann_json)
+camreloc_add_test(localize/calib/calibration localize/calib/calibration_test.cc camreloc_calib
+  nlohmann_json::nlohmann_json)
+camreloc_add_test(apps/cli apps/cli_test.cc camreloc_calib opencv_imgcodecs opencv_core
+  nlohmann_json::nlohmann_json)
 add_dependencies(test_apps_cli camreloc)
 camreloc_add_test(localize/matcher_contract localize/matcher_contract_test.cc opencv_imgproc)
 if(TARGET camreloc_learned)
@@ -45,6 +48,7 @@ endif()
 
 # Install + outside consumer (find_package, every installed header, no LibTorch headers).
 set(CAMRELOC_CONSUMER_LIBS camreloc::map camreloc::synthetic camreloc::localize camreloc::eval
+  camreloc::calib
   camreloc::learned_data)
 if(TARGET camreloc_learned)
   list(APPEND CAMRELOC_CONSUMER_LIBS camreloc::learned)

@@ -10,6 +10,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <sstream>
 
+#include "localize/calib/calibration_io.h"
+#include "localize/eval/pose_perturbation.h"
 #include "map/camera_pose_ypr.h"
 #include "map/io/frames_io.h"
 #include "map/io/scan_io.h"
@@ -338,6 +340,79 @@ TEST(Cli, TrainPlotDrawsCurvesAndNamesAMissingLog) {
   const RunResult missing = RunCli("train-plot --run " + dir + "/absent");
   EXPECT_NE(missing.exit_code, 0);
   EXPECT_NE(missing.output.find("absent/log.csv"), std::string::npos) << missing.output;
+}
+
+
+// calibrate on a two-scan synthetic sequence: a perturbed guess is improved and every output format
+// loads back to the estimate; --check flags the guess (exit 4); a gray image is unreliable (exit 3,
+// no extrinsic files); --evaluate writes one summary per beam count; conflicting options fail.
+TEST(Cli, CalibrateImprovesAPerturbedGuessAndWritesEveryFormat) {
+  const std::string dir = TempDir("calibrate");
+  test::WriteText(dir + "/scene.json",
+                  R"({"trajectory": {"num_scans": 2, "scan_spacing_m": 2.0, "turns": "S"},
+                      "lidar": {"num_beams": 64, "horizontal_resolution_deg": 0.25},
+                      "write_ground_truth": false})");
+  ASSERT_EQ(RunCli("synth --config " + dir + "/scene.json --out " + dir + "/seq").exit_code, 0);
+  const std::vector<Frame> frames = LoadFrames(dir + "/seq");
+  ASSERT_EQ(frames.size(), 2u);
+  const Eigen::Isometry3d truth = frames[1].cam_from_lidar;
+  WriteExtrinsicJson(dir + "/guess.json", OffsetPrior(truth, 3.0, 0.3, Eigen::Vector3d::UnitZ()));
+  const std::string calibrate = "calibrate --dataset " + dir + "/seq --frames " + frames[1].id +
+                                " --matcher dense --init " + dir + "/guess.json ";
+  const RunResult r = RunCli(calibrate + "--check --out " + dir + "/cal");
+  EXPECT_EQ(r.exit_code, 4) << r.output;  // decalibrated
+  EXPECT_NE(r.output.find("check: decalibrated"), std::string::npos) << r.output;
+  std::ifstream in(dir + "/cal/calibration.json");
+  ASSERT_TRUE(in) << r.output;
+  const nlohmann::json j = nlohmann::json::parse(in);
+  EXPECT_EQ(j["verdict"], "improved") << j["reason"];
+  EXPECT_EQ(j["check"]["status"], "decalibrated");
+  EXPECT_TRUE(j["camreloc"].is_object());
+  Eigen::Matrix4d estimate;
+  for (int a = 0; a < 4; ++a)
+    for (int b = 0; b < 4; ++b) estimate(a, b) = j["estimate"]["cam_from_lidar"][a][b];
+  EXPECT_LT(ComputePoseError(Eigen::Isometry3d(estimate), truth).rotation_deg, 0.5);
+  for (const std::string name :
+       {"extrinsic.json", "calib_kitti.txt", "lidar-to-camera-extrinsic.json", "calibration.json"}) {
+    const ExtrinsicGuess g = ReadExtrinsicGuess(dir + "/cal/" + name);
+    ASSERT_TRUE(g.common) << name;
+    EXPECT_LT((g.common->matrix() - estimate).cwiseAbs().maxCoeff(), 1e-6) << name;
+  }
+  const std::vector<Frame> updated = LoadFrames(dir + "/cal/frames.json");
+  ASSERT_EQ(updated.size(), 1u);
+  EXPECT_LT((updated[0].cam_from_lidar.matrix() - estimate).cwiseAbs().maxCoeff(), 1e-9);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/cal/overlays/" + frames[1].id + "_after.png"));
+
+  // A gray image: unreliable, and the earlier run's extrinsic files are gone from that folder.
+  const std::string gray = dir + "/seq/image_2/" + frames[1].id + ".png";
+  cv::imwrite(gray, cv::Mat(frames[1].camera.height, frames[1].camera.width, CV_8UC1,
+                            cv::Scalar(100)));
+  const RunResult u = RunCli(calibrate + "--out " + dir + "/cal");
+  EXPECT_EQ(u.exit_code, 3) << u.output;
+  EXPECT_NE(u.output.find("unreliable"), std::string::npos) << u.output;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/cal/extrinsic.json"));
+  EXPECT_FALSE(std::filesystem::exists(dir + "/cal/calib_kitti.txt"));
+
+  // Evaluation: frame 0 from one perturbation, 64 and 16 beams.
+  const RunResult e =
+      RunCli("calibrate --evaluate --dataset " + dir + "/seq --frames " + frames[0].id +
+             " --matcher dense --beams 64,16 --no-truth-check --out " + dir + "/eval");
+  ASSERT_EQ(e.exit_code, 0) << e.output;
+  std::ifstream ein(dir + "/eval/calibration_eval.json");
+  ASSERT_TRUE(ein);
+  const nlohmann::json ej = nlohmann::json::parse(ein);
+  ASSERT_EQ(ej["summaries"].size(), 2u);
+  EXPECT_EQ(ej["summaries"][1]["beams"], 16);
+  EXPECT_EQ(ej["trials"].size(), 2u);
+  EXPECT_NE(e.output.find("| 64 |"), std::string::npos) << e.output;
+
+  const RunResult both = RunCli(calibrate + "--init-from-dataset --out " + dir + "/x");
+  EXPECT_NE(both.exit_code, 0);
+  EXPECT_NE(both.output.find("--init-from-dataset"), std::string::npos) << both.output;
+  const RunResult missing = RunCli("calibrate --dataset " + dir + "/seq --init " + dir +
+                                   "/absent.json --out " + dir + "/x");
+  EXPECT_NE(missing.exit_code, 0);
+  EXPECT_NE(missing.output.find("absent.json"), std::string::npos) << missing.output;
 }
 
 }  // namespace

@@ -1,0 +1,310 @@
+// camreloc calibrate: LiDAR-camera extrinsics from one frame or many (localize/calib/), the
+// decalibration check (--check) and the evaluation mode (--evaluate).
+#include <algorithm>
+#include <filesystem>
+#include <iostream>
+
+#include "apps/build_info.h"
+#include "apps/cli_common.h"
+#include "localize/calib/calibration.h"
+#include "localize/calib/calibration_eval.h"
+#include "localize/calib/calibration_io.h"
+#include "map/io/scan_io.h"
+#include "map/render/renderer.h"
+#include "map/rigid_transform.h"
+
+namespace camreloc::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+struct CalibrateArgs {
+  std::string dataset, out, init_file;
+  std::vector<std::string> frame_ids;
+  bool init_from_dataset = false;
+  bool check = false;
+  bool evaluate = false;
+  std::string protocol = "paper";
+  double max_shift_m = 0.25;  // cmrnet protocol: the translation range on every axis
+  bool no_truth_check = false;
+  CalibrationEvalOptions eval;
+  CalibrationOptions& calibration = eval.calibration;
+};
+
+std::vector<const Frame*> SelectFrames(const std::vector<Frame>& frames, const CalibrateArgs& a) {
+  std::vector<const Frame*> out;
+  for (const std::string& id : a.frame_ids) {
+    const auto it =
+        std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return f.id == id; });
+    if (it == frames.end())
+      throw std::runtime_error(a.dataset + ": --frames: no frame with id '" + id + "'");
+    out.push_back(&*it);
+  }
+  if (a.frame_ids.empty())
+    for (const Frame& f : frames) out.push_back(&f);
+  return out;
+}
+
+std::vector<CalibrationFrame> LoadCalibrationFrames(const std::vector<const Frame*>& frames,
+                                                    const ExtrinsicGuess* guess,
+                                                    const std::string& guess_source) {
+  std::vector<CalibrationFrame> out;
+  for (const Frame* f : frames) {
+    CalibrationFrame c;
+    c.id = f->id;
+    c.camera = f->camera;
+    c.image = ReadCameraImage(f->image_path, f->camera);
+    c.scan = std::make_shared<PointCloud>(ReadScan(f->scan_path, f->scan_options));
+    if (c.scan->empty()) throw std::runtime_error(f->scan_path + ": the scan has no points");
+    c.cam_from_lidar_init = guess ? guess->For(f->id, guess_source) : f->cam_from_lidar;
+    out.push_back(std::move(c));
+  }
+  return out;
+}
+
+std::string FileStem(const std::string& id) {
+  std::string s = id;
+  for (char& c : s)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '-' && c != '_') c = '_';
+  return s;
+}
+
+json SigmaJson(const Eigen::Vector3d& t, const Eigen::Vector3d& r) {
+  return {{"translation_m", {t.x(), t.y(), t.z()}}, {"rotation_deg", {r.x(), r.y(), r.z()}}};
+}
+
+json Finite(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+json ResultJson(const CalibrationResult& r, const std::vector<CalibrationFrame>& frames,
+                const CalibrateArgs& args) {
+  json covariance = json::array();
+  for (int i = 0; i < 6; ++i) {
+    json row = json::array();
+    for (int k = 0; k < 6; ++k) row.push_back(r.covariance(i, k));
+    covariance.push_back(row);
+  }
+  json per_frame = json::array();
+  for (const FrameCalibration& f : r.frames) {
+    per_frame.push_back({{"id", f.id},
+                         {"verified", f.result.success},
+                         {"failure_reason", f.result.failure_reason},
+                         {"inliers", f.result.num_inliers},
+                         {"rms_reproj_error_px", f.result.rms_reproj_error_px},
+                         {"used", f.used},
+                         {"outlier", f.outlier},
+                         {"to_joint_deg", Finite(f.to_joint_deg)},
+                         {"to_joint_m", Finite(f.to_joint_m)},
+                         {"estimate", ExtrinsicJson(f.result.cam_from_map)},
+                         {"initial", ExtrinsicJson(f.cam_from_lidar_init)},
+                         {"time_ms", f.result.timings.total_ms}});
+  }
+  json j = {{"camreloc", BuildInfoJson()},
+            {"dataset", args.dataset},
+            {"matcher", args.calibration.localizer.matcher.type},
+            {"verdict", ToString(r.verdict)},
+            {"reason", r.reason},
+            {"initial", ExtrinsicJson(frames.front().cam_from_lidar_init)},
+            {"estimate", r.has_estimate ? ExtrinsicJson(r.cam_from_lidar) : json(nullptr)},
+            {"correction",
+             {{"rotation_deg", r.correction_deg},
+              {"translation_m", r.correction_m},
+              {"cam_from_cam_initial", ExtrinsicJson(r.correction)}}},
+            {"covariance", covariance},
+            {"covariance_convention",
+             "left perturbation [translation m, rotation rad] in the camera frame"},
+            {"sigma", SigmaJson(r.sigma_translation_m, r.sigma_rotation_deg)},
+            {"sigma_max", {{"rotation_deg", r.sigma_rotation_max_deg},
+                           {"translation_m", r.sigma_translation_max_m}}},
+            {"reprojection",
+             {{"correspondences", r.num_correspondences},
+              {"inliers", r.num_inliers},
+              {"rms_px", Finite(r.rms_px)},
+              {"median_px", Finite(r.median_px)},
+              {"rms_initial_px", Finite(r.rms_init_px)},
+              {"median_initial_px", Finite(r.median_init_px)}}},
+            {"frames_used", r.frames_used},
+            {"frames_rejected", r.frames_rejected},
+            {"frames", per_frame},
+            {"time_ms", r.total_ms}};
+  // The result in the extrinsic JSON's keys (ReadExtrinsicGuess reads this file as a guess),
+  // only when there is a result to load.
+  if (r.verdict != CalibrationVerdict::kUnreliable) j.update(ExtrinsicJson(r.cam_from_lidar));
+  return j;
+}
+
+// Overlays of the scan on the image at the guess and at the estimate.
+void WriteOverlays(const std::string& dir, const CalibrationResult& r,
+                   const std::vector<CalibrationFrame>& frames, const RenderOptions& render) {
+  fs::create_directories(dir);
+  RenderOptions o = render;
+  o.fill_holes = false;
+  for (std::size_t k = 0; k < frames.size(); ++k) {
+    const CalibrationFrame& f = frames[k];
+    const std::string stem = dir + "/" + FileStem(f.id);
+    WritePng(stem + "_before.png",
+             DrawOverlay(Render(o, f.camera, f.cam_from_lidar_init, {f.scan}), f.image, 60.0));
+    if (r.has_estimate)
+      WritePng(stem + "_after.png",
+               DrawOverlay(Render(o, f.camera, r.correction * f.cam_from_lidar_init, {f.scan}),
+                           f.image, 60.0));
+  }
+}
+
+// The extrinsic in every format; removed when there is no result to load.
+std::vector<std::string> WriteExtrinsics(const std::string& out, const CalibrationResult& r,
+                                         const std::vector<CalibrationFrame>& frames,
+                                         const std::vector<const Frame*>& dataset_frames) {
+  const std::vector<std::string> names = {"extrinsic.json", "calib_kitti.txt",
+                                          "lidar-to-camera-extrinsic.json", "frames.json"};
+  if (r.verdict == CalibrationVerdict::kUnreliable) {
+    for (const std::string& n : names) fs::remove(out + "/" + n);
+    return {};
+  }
+  std::vector<std::string> written;
+  WriteExtrinsicJson(out + "/extrinsic.json", r.cam_from_lidar);
+  written.push_back("extrinsic.json");
+  if (frames.front().camera.model == CameraModel::kPinhole) {
+    WriteKittiCalib(out + "/calib_kitti.txt", frames.front().camera, r.cam_from_lidar);
+    written.push_back("calib_kitti.txt");
+  } else {
+    fs::remove(out + "/calib_kitti.txt");
+  }
+  WriteOpenCalibExtrinsic(out + "/lidar-to-camera-extrinsic.json", r.cam_from_lidar);
+  written.push_back("lidar-to-camera-extrinsic.json");
+  std::vector<Frame> updated;
+  for (std::size_t k = 0; k < frames.size(); ++k) {
+    Frame f = *dataset_frames[k];
+    f.image_path = fs::absolute(f.image_path).string();
+    f.scan_path = fs::absolute(f.scan_path).string();
+    f.cam_from_lidar = r.correction * frames[k].cam_from_lidar_init;
+    updated.push_back(f);
+  }
+  WriteFramesJson(out + "/frames.json", updated);
+  written.push_back("frames.json");
+  return written;
+}
+
+int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
+  if (!args.init_file.empty() && args.init_from_dataset)
+    throw std::invalid_argument("give at most one of --init and --init-from-dataset");
+  const std::vector<Frame> all = LoadFrames(args.dataset);
+  const std::vector<const Frame*> selected = SelectFrames(all, args);
+  std::optional<ExtrinsicGuess> guess;
+  if (!args.init_file.empty()) guess = ReadExtrinsicGuess(args.init_file);
+  const std::vector<CalibrationFrame> frames =
+      LoadCalibrationFrames(selected, guess ? &*guess : nullptr, args.init_file);
+  Progress progress("calibrate", frames.size(), global);
+  const CalibrationResult r = Calibrate(args.calibration, frames, progress.Callback());
+  fs::create_directories(args.out);
+  json j = ResultJson(r, frames, args);
+  int code = r.verdict == CalibrationVerdict::kUnreliable ? 3 : 0;
+  if (args.check) {
+    const DecalibrationCheck c = CheckDecalibration(args.calibration, r);
+    j["check"] = {{"status", !c.decided ? "unknown" : c.decalibrated ? "decalibrated" : "ok"},
+                  {"reason", c.reason},
+                  {"threshold_deg", args.calibration.check_rotation_deg},
+                  {"threshold_m", args.calibration.check_translation_m},
+                  {"correction_deg", c.correction_deg},
+                  {"correction_m", c.correction_m},
+                  {"correction", ExtrinsicJson(c.correction)},
+                  {"mahalanobis", c.mahalanobis},
+                  {"confidence", c.confidence}};
+    code = !c.decided ? 3 : c.decalibrated ? 4 : 0;
+    std::cout << "check: " << j["check"]["status"].get<std::string>() << ": " << c.reason << "\n";
+  }
+  WriteOverlays(args.out + "/overlays", r, frames, args.calibration.localizer.render);
+  j["outputs"] = WriteExtrinsics(args.out, r, frames, selected);
+  WriteJson(j, args.out + "/calibration.json");
+  std::cout << ToString(r.verdict) << ": " << r.reason << " (" << r.frames_used << " of "
+            << frames.size() << " frames used, " << r.frames_rejected << " rejected; "
+            << args.out << "/calibration.json)" << std::endl;
+  return code;
+}
+
+int RunEvaluate(CalibrateArgs& args, const GlobalOptions& global) {
+  if (!args.init_file.empty() || args.init_from_dataset || args.check)
+    throw std::invalid_argument(
+        "--evaluate perturbs the dataset's own extrinsic: --init, --init-from-dataset and "
+        "--check do not apply");
+  args.eval.perturbation.protocol = PerturbationProtocolFromString(args.protocol);
+  args.eval.perturbation.max_xy_m = args.max_shift_m;
+  args.eval.perturbation.max_z_m = args.max_shift_m;
+  args.eval.check_at_truth = !args.no_truth_check;
+  const std::vector<Frame> all = LoadFrames(args.dataset);
+  const std::vector<CalibrationFrame> frames =
+      LoadCalibrationFrames(SelectFrames(all, args), nullptr, "");
+  args.eval.Check();
+  Progress progress("calibrate --evaluate",
+                    args.eval.beams.size() * args.eval.trials * frames.size() *
+                        (args.eval.check_at_truth ? 2 : 1),
+                    global);
+  CalibrationEvalReport report = RunCalibrationEvaluation(args.eval, frames, progress.Callback());
+  report.dataset = args.dataset;
+  report.software = BuildInfo();
+  std::cout << WriteCalibrationEvalReport(report, args.out) << std::flush;
+  return 0;
+}
+
+}  // namespace
+
+void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global) {
+  auto args = std::make_shared<CalibrateArgs>();
+#ifdef CAMRELOC_HAVE_LEARNED
+  args->calibration.localizer.matcher.type = "learned";  // the best on real frames (issue 13)
+#endif
+  CLI::App* cmd = app.add_subcommand(
+      "calibrate",
+      "LiDAR-camera extrinsic (cam_from_lidar) from each frame's own scan and image; several "
+      "frames of one rig give one joint estimate. Verdict improved / unchanged / unreliable "
+      "(exit 3: unreliable; --check: exit 4 decalibrated)");
+  cmd->add_option("--dataset", args->dataset, "Dataset (any layout LoadFrames reads)")->required();
+  cmd->add_option("--frames", args->frame_ids, "Only these frame ids (default: all)")
+      ->delimiter(',');
+  cmd->add_option("--init", args->init_file,
+                  "Initial extrinsic: a KITTI calib (Tr_velo_to_cam), an OpenCalib extrinsic JSON, "
+                  "a frames JSON or an extrinsic/calibration JSON (cam_from_lidar)");
+  cmd->add_flag("--init-from-dataset", args->init_from_dataset,
+                "Initial extrinsic = the dataset's own (the default without --init)");
+  cmd->add_option("--out", args->out,
+                  "Output directory: calibration.json, extrinsic.json, calib_kitti.txt, "
+                  "lidar-to-camera-extrinsic.json, frames.json, overlays/ (--evaluate: "
+                  "calibration_eval.json, calibration_eval.md)")
+      ->required();
+  cmd->add_flag("--check", args->check,
+                "Decalibration check of the initial extrinsic: status ok / decalibrated / unknown");
+  cmd->add_option("--check-deg", args->calibration.check_rotation_deg,
+                  "--check: rotation beyond which the extrinsic is decalibrated (deg)")
+      ->capture_default_str();
+  cmd->add_option("--check-m", args->calibration.check_translation_m,
+                  "--check: translation beyond which the extrinsic is decalibrated (m)")
+      ->capture_default_str();
+  cmd->add_flag("--evaluate", args->evaluate,
+                "Evaluation: perturb the dataset's extrinsic, calibrate, score against it");
+  cmd->add_option("--protocol", args->protocol,
+                  "--evaluate: paper (+-10 deg yaw, 1 m on the ground plane) or cmrnet (+-10 deg "
+                  "and +-MAX_SHIFT m on every axis)")
+      ->check(CLI::IsMember({"paper", "cmrnet"}))
+      ->capture_default_str();
+  cmd->add_option("--max-shift", args->max_shift_m, "--evaluate, cmrnet: translation range (m)")
+      ->capture_default_str();
+  cmd->add_option("--trials", args->eval.trials, "--evaluate: perturbations")
+      ->capture_default_str();
+  cmd->add_option("--seed", args->eval.seed, "--evaluate: seed of the perturbations")
+      ->capture_default_str();
+  cmd->add_option("--beams", args->eval.beams,
+                  "--evaluate: emulated beam counts (ring dropout), e.g. 64,32,16")
+      ->delimiter(',');
+  cmd->add_option("--source-beams", args->eval.source_beams,
+                  "--evaluate: beams of the dataset's LiDAR")
+      ->capture_default_str();
+  cmd->add_flag("--no-truth-check", args->no_truth_check,
+                "--evaluate: skip the runs from the true extrinsic (false-alarm rate)");
+  AddLocalizerOptions(cmd, &args->calibration.localizer);
+  cmd->callback([args, &global] {
+    const int code = args->evaluate ? RunEvaluate(*args, global) : RunCalibrate(*args, global);
+    if (code != 0) throw CLI::RuntimeError(code);
+  });
+}
+
+}  // namespace camreloc::cli

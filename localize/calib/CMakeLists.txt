@@ -1,0 +1,8 @@
+camreloc_add_library(camreloc_calib calib
+  calibration.cc
+  calibration_io.cc
+  calibration_eval.cc
+)
+target_link_libraries(camreloc_calib PUBLIC camreloc_eval camreloc_localize
+  PRIVATE nlohmann_json::nlohmann_json)
+camreloc_install_headers(calibration.h calibration_io.h calibration_eval.h)

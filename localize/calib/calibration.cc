@@ -1,0 +1,431 @@
+#include "localize/calib/calibration.h"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <numeric>
+#include <stdexcept>
+
+#include "localize/pose_metrics.h"
+
+namespace camreloc {
+namespace {
+
+constexpr double kRadToDeg = 180.0 / M_PI;
+
+void Require(bool ok, const std::string& field, const std::string& problem) {
+  if (!ok) throw std::invalid_argument("CalibrationOptions." + field + ": " + problem);
+}
+
+std::string Num(double v, int precision = 3) {
+  char buf[48];
+  std::snprintf(buf, sizeof(buf), "%.*f", precision, v);
+  return buf;
+}
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+double Rms(const std::vector<double>& v) {
+  if (v.empty()) return NAN;
+  double s = 0.0;
+  for (double x : v) s += x * x;
+  return std::sqrt(s / v.size());
+}
+
+double LargestEigenvalue(const Eigen::Matrix3d& m) {
+  return Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(m).eigenvalues().maxCoeff();
+}
+
+// Size of a transform: rotation angle (deg) and translation length (m).
+void Size(const Eigen::Isometry3d& t, double* deg, double* m) {
+  *deg = Eigen::AngleAxisd(t.linear()).angle() * kRadToDeg;
+  *m = t.translation().norm();
+}
+
+// The left twist [translation, rotation] of a small transform (first order).
+Eigen::Matrix<double, 6, 1> Twist(const Eigen::Isometry3d& t) {
+  const Eigen::AngleAxisd aa(t.linear());
+  Eigen::Matrix<double, 6, 1> x;
+  x << t.translation(), aa.axis() * aa.angle();
+  return x;
+}
+
+// The pooled correspondences: each frame's points mapped by its initial guess (so one pose, the
+// correction, explains all), its pixels undistorted and re-imaged by one virtual pinhole camera.
+struct Pool {
+  Camera camera;  // virtual pinhole
+  std::vector<Eigen::Vector2d> uv;
+  std::vector<Eigen::Vector3d> p;
+  std::vector<int> frame;  // index into the frames
+  double threshold_px = 0.0;
+};
+
+Pool MakePool(const std::vector<FrameCalibration>& frames) {
+  Pool pool;
+  const Camera* first = nullptr;
+  for (std::size_t k = 0; k < frames.size(); ++k) {
+    if (!frames[k].used) continue;
+    const Camera& c = frames[k].camera;
+    if (!first) {
+      first = &c;
+      const double f = 0.5 * (c.fx + c.fy);
+      pool.camera = Camera::Pinhole(c.width, c.height, f, f, c.cx, c.cy);
+    }
+    const Camera& v = pool.camera;
+    pool.threshold_px =
+        std::max(pool.threshold_px, frames[k].inlier_threshold_px * v.fx / (0.5 * (c.fx + c.fy)));
+    for (std::size_t i = 0; i < frames[k].uv.size(); ++i) {
+      const Eigen::Vector2d xy = c.Undistort(frames[k].uv[i]);
+      pool.uv.emplace_back(v.fx * xy.x() + v.cx, v.fy * xy.y() + v.cy);
+      pool.p.push_back(frames[k].cam_from_lidar_init * frames[k].p_in_lidar[i]);
+      pool.frame.push_back(static_cast<int>(k));
+    }
+  }
+  return pool;
+}
+
+std::vector<double> Residuals(const Pool& pool, const std::vector<char>& mask,
+                              const Eigen::Isometry3d& pose) {
+  std::vector<double> r;
+  for (std::size_t i = 0; i < pool.uv.size(); ++i) {
+    if (!mask[i]) continue;
+    Eigen::Vector2d uv;
+    if (pool.camera.Project(pose * pool.p[i], &uv)) r.push_back((uv - pool.uv[i]).norm());
+  }
+  return r;
+}
+
+// Robust outlier limit: max(floor, factor * 1.4826 * MAD) over the values.
+double OutlierLimit(const std::vector<double>& values, double floor, double factor) {
+  const double med = Median(values);
+  std::vector<double> dev;
+  for (double v : values) dev.push_back(std::abs(v - med));
+  const double mad = Median(dev);
+  return std::max(floor, med + factor * 1.4826 * mad);
+}
+
+std::string FailureSummary(const std::vector<FrameCalibration>& frames) {
+  std::string text;
+  int listed = 0;
+  for (const FrameCalibration& f : frames) {
+    if (f.result.success) continue;
+    if (listed++ == 3) {
+      text += "; ...";
+      break;
+    }
+    text += (text.empty() ? "" : "; ") + f.id + ": " + f.result.failure_reason;
+  }
+  return text;
+}
+
+}  // namespace
+
+std::string ToString(CalibrationVerdict verdict) {
+  switch (verdict) {
+    case CalibrationVerdict::kImproved:
+      return "improved";
+    case CalibrationVerdict::kUnchanged:
+      return "unchanged";
+    case CalibrationVerdict::kUnreliable:
+      return "unreliable";
+  }
+  return "unreliable";
+}
+
+LocalizerOptions DefaultLocalizerOptions() {
+  LocalizerOptions o;
+  o.refine_scale = 1.0;
+  o.max_iterations = 5;
+  return o;
+}
+
+void CalibrationOptions::Check() const {
+  localizer.Check();
+  joint_pnp.Check();
+  Require(min_joint_inliers >= 6, "min_joint_inliers", "must be >= 6");
+  for (const auto& [v, name] :
+       {std::pair{outlier_rotation_deg, "outlier_rotation_deg"},
+        {outlier_translation_m, "outlier_translation_m"}, {outlier_mad_factor, "outlier_mad_factor"},
+        {sigma_floor_deg, "sigma_floor_deg"}, {sigma_floor_m, "sigma_floor_m"},
+        {max_sigma_rotation_deg, "max_sigma_rotation_deg"},
+        {max_sigma_translation_m, "max_sigma_translation_m"}, {unchanged_sigmas, "unchanged_sigmas"},
+        {check_rotation_deg, "check_rotation_deg"}, {check_translation_m, "check_translation_m"}})
+    Require(std::isfinite(v) && v >= 0.0, name, "must be finite and >= 0");
+  Require(max_outlier_rounds >= 0, "max_outlier_rounds", "must be >= 0");
+}
+
+FrameCalibration CalibrateFrame(const CalibrationOptions& options, const CalibrationFrame& frame) {
+  if (!frame.scan || frame.scan->empty())
+    throw std::invalid_argument("frame '" + frame.id + "': the scan has no points");
+  if (!frame.cam_from_lidar_init.matrix().allFinite())
+    throw std::invalid_argument("frame '" + frame.id + "': the initial extrinsic is not finite");
+  LocalizerOptions lo = options.localizer;
+  if (lo.up_in_map.isZero()) lo.up_in_map = Eigen::Vector3d::UnitZ();
+  const Localizer localizer(lo);
+  FrameCalibration f;
+  f.id = frame.id;
+  f.camera = frame.camera;
+  f.cam_from_lidar_init = frame.cam_from_lidar_init;
+  try {
+    f.result = localizer.Localize(MapSourceFromClouds({frame.scan}), frame.camera, frame.image,
+                                  frame.cam_from_lidar_init);
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument("frame '" + frame.id + "': " + e.what());
+  }
+  const LocalizationResult& r = f.result;
+  if (r.success && r.match_points_in_map.size() == r.matches.size()) {
+    for (std::size_t i = 0; i < r.matches.size(); ++i) {
+      if (!r.inlier_mask[i]) continue;
+      f.uv.push_back(r.matches[i].query_px / r.match_scale);
+      f.p_in_lidar.push_back(r.match_points_in_map[i]);
+    }
+    f.inlier_threshold_px = r.inlier_threshold_px / r.match_scale;
+  }
+  return f;
+}
+
+CalibrationResult CombineFrames(const CalibrationOptions& options,
+                                std::vector<FrameCalibration> frames) {
+  options.Check();
+  if (frames.empty()) throw std::invalid_argument("Calibrate: no frames");
+  const auto t0 = std::chrono::steady_clock::now();
+  CalibrationResult out;
+  for (const FrameCalibration& f : frames) out.total_ms += f.result.timings.total_ms;
+  for (FrameCalibration& f : frames) {
+    f.used = f.result.success && !f.uv.empty();
+    f.outlier = false;
+  }
+  auto finish = [&](CalibrationVerdict verdict, const std::string& reason) {
+    out.verdict = verdict;
+    out.reason = reason;
+    out.frames_used = 0;
+    out.frames_rejected = 0;
+    for (const FrameCalibration& f : frames) {
+      out.frames_used += f.used;
+      out.frames_rejected += f.outlier;
+    }
+    out.frames = std::move(frames);
+    out.total_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
+                        .count();
+    return out;
+  };
+  int verified = 0;
+  for (const FrameCalibration& f : frames) verified += f.used;
+  if (verified == 0)
+    return finish(CalibrationVerdict::kUnreliable,
+                  "no frame verified a pose (" + FailureSummary(frames) + ")");
+  PnpResult joint;
+  Pool pool;
+  for (int round = 0;; ++round) {
+    pool = MakePool(frames);
+    PnpOptions po = options.joint_pnp;
+    po.ransac_reproj_error_px = std::max(pool.threshold_px, 1.0);
+    po.min_inliers = options.min_joint_inliers;
+    out.num_correspondences = static_cast<int>(pool.uv.size());
+    if (static_cast<int>(pool.uv.size()) < options.min_joint_inliers)
+      return finish(CalibrationVerdict::kUnreliable,
+                    "too few verified correspondences (" + std::to_string(pool.uv.size()) + " < " +
+                        std::to_string(options.min_joint_inliers) + ")");
+    joint = EstimatePose(po, pool.camera, pool.uv, pool.p);
+    if (!joint.success)
+      return finish(CalibrationVerdict::kUnreliable,
+                    "the joint estimate failed: " + joint.failure_reason);
+    // Consistency of each used frame with the joint estimate.
+    std::vector<double> deg, m;
+    for (FrameCalibration& f : frames) {
+      if (!f.used) continue;
+      const PoseError e =
+          ComputePoseError(f.result.cam_from_map, joint.cam_from_map * f.cam_from_lidar_init);
+      f.to_joint_deg = e.rotation_deg;
+      f.to_joint_m = e.center_m;
+      deg.push_back(e.rotation_deg);
+      m.push_back(e.center_m);
+    }
+    if (deg.size() < 3 || round == options.max_outlier_rounds) break;
+    const double limit_deg =
+        OutlierLimit(deg, options.outlier_rotation_deg, options.outlier_mad_factor);
+    const double limit_m =
+        OutlierLimit(m, options.outlier_translation_m, options.outlier_mad_factor);
+    bool rejected = false;
+    for (FrameCalibration& f : frames) {
+      if (f.used && (f.to_joint_deg > limit_deg || f.to_joint_m > limit_m)) {
+        f.used = false;
+        f.outlier = true;
+        rejected = true;
+      }
+    }
+    if (!rejected) break;
+  }
+  out.has_estimate = true;
+  out.correction = joint.cam_from_map;
+  const FrameCalibration& first = frames.front();
+  out.cam_from_lidar = out.correction * first.cam_from_lidar_init;
+  Size(out.correction, &out.correction_deg, &out.correction_m);
+  out.covariance = joint.covariance;
+  for (int a = 0; a < 3; ++a) {
+    out.sigma_translation_m[a] = std::sqrt(std::max(0.0, joint.covariance(a, a)));
+    out.sigma_rotation_deg[a] = std::sqrt(std::max(0.0, joint.covariance(3 + a, 3 + a))) * kRadToDeg;
+  }
+  out.sigma_translation_max_m =
+      std::sqrt(std::max(0.0, LargestEigenvalue(joint.covariance.topLeftCorner<3, 3>())));
+  out.sigma_rotation_max_deg =
+      std::sqrt(std::max(0.0, LargestEigenvalue(joint.covariance.bottomRightCorner<3, 3>()))) *
+      kRadToDeg;
+  out.num_inliers = joint.num_inliers;
+  const std::vector<double> at_estimate = Residuals(pool, joint.inlier_mask, joint.cam_from_map);
+  const std::vector<double> at_init =
+      Residuals(pool, joint.inlier_mask, Eigen::Isometry3d::Identity());
+  out.rms_px = Rms(at_estimate);
+  out.median_px = Median(at_estimate);
+  out.rms_init_px = Rms(at_init);
+  out.median_init_px = Median(at_init);
+  if (out.num_inliers < options.min_joint_inliers)
+    return finish(CalibrationVerdict::kUnreliable,
+                  "too few joint inliers (" + std::to_string(out.num_inliers) + ")");
+  if (out.sigma_rotation_max_deg > options.max_sigma_rotation_deg ||
+      out.sigma_translation_max_m > options.max_sigma_translation_m)
+    return finish(CalibrationVerdict::kUnreliable,
+                  "the estimate is too uncertain (1 sigma " + Num(out.sigma_rotation_max_deg) +
+                      " deg, " + Num(out.sigma_translation_max_m) + " m)");
+  int used = 0;
+  for (const FrameCalibration& f : frames) used += f.used;
+  const double per_frame = 1.0 / std::sqrt(std::max(1, used));
+  const double sr = std::max(out.sigma_rotation_max_deg, options.sigma_floor_deg * per_frame);
+  const double st = std::max(out.sigma_translation_max_m, options.sigma_floor_m * per_frame);
+  const std::string bounds = Num(options.unchanged_sigmas, 1) + " sigma (" +
+                             Num(options.unchanged_sigmas * sr) + " deg, " +
+                             Num(options.unchanged_sigmas * st) + " m)";
+  if (out.correction_deg <= options.unchanged_sigmas * sr &&
+      out.correction_m <= options.unchanged_sigmas * st)
+    return finish(CalibrationVerdict::kUnchanged,
+                  "the initial guess lies within " + bounds + " of the estimate (correction " +
+                      Num(out.correction_deg) + " deg, " + Num(out.correction_m) + " m)");
+  return finish(CalibrationVerdict::kImproved,
+                "the estimate differs from the initial guess by " + Num(out.correction_deg) +
+                    " deg, " + Num(out.correction_m) + " m, beyond " + bounds);
+}
+
+CalibrationResult Calibrate(const CalibrationOptions& options,
+                            const std::vector<CalibrationFrame>& frames,
+                            const CalibrationProgress& progress) {
+  options.Check();
+  if (frames.empty()) throw std::invalid_argument("Calibrate: no frames");
+  std::vector<FrameCalibration> per_frame;
+  for (std::size_t k = 0; k < frames.size(); ++k) {
+    per_frame.push_back(CalibrateFrame(options, frames[k]));
+    if (progress) progress(k + 1, frames.size());
+  }
+  return CombineFrames(options, std::move(per_frame));
+}
+
+DecalibrationCheck CheckDecalibration(const CalibrationOptions& options,
+                                      const CalibrationResult& result) {
+  DecalibrationCheck c;
+  if (result.verdict == CalibrationVerdict::kUnreliable) {
+    c.reason = "cannot tell: " + result.reason;
+    return c;
+  }
+  c.decided = true;
+  c.correction = result.correction;
+  c.correction_deg = result.correction_deg;
+  c.correction_m = result.correction_m;
+  // Mahalanobis distance under the covariance with the floors added.
+  Eigen::Matrix<double, 6, 6> cov = result.covariance;
+  const double per_frame = 1.0 / std::sqrt(std::max(1, result.frames_used));
+  const double floor_r = options.sigma_floor_deg * per_frame / kRadToDeg;
+  const double floor_m = options.sigma_floor_m * per_frame;
+  for (int a = 0; a < 3; ++a) {
+    cov(a, a) += floor_m * floor_m;
+    cov(3 + a, 3 + a) += floor_r * floor_r;
+  }
+  const Eigen::Matrix<double, 6, 1> x = Twist(result.correction);
+  const double d2 = x.dot(cov.ldlt().solve(x));
+  c.mahalanobis = std::sqrt(std::max(0.0, d2));
+  // Chi-square CDF, 6 degrees of freedom: 1 - e^(-d2/2) (1 + d2/2 + d2^2/8).
+  const double h = 0.5 * d2;
+  c.confidence = std::clamp(1.0 - std::exp(-h) * (1.0 + h + 0.5 * h * h), 0.0, 1.0);
+  const bool beyond_threshold =
+      c.correction_deg > options.check_rotation_deg || c.correction_m > options.check_translation_m;
+  const std::string size = Num(c.correction_deg) + " deg, " + Num(c.correction_m) + " m";
+  const std::string limit =
+      Num(options.check_rotation_deg) + " deg / " + Num(options.check_translation_m) + " m";
+  if (result.verdict == CalibrationVerdict::kUnchanged) {
+    c.reason = "calibrated: the correction (" + size + ") is within the estimate's uncertainty";
+  } else if (!beyond_threshold) {
+    c.reason = "calibrated: the correction (" + size + ") is below the threshold " + limit;
+  } else {
+    c.decalibrated = true;
+    c.reason = "decalibrated: the correction (" + size + ") exceeds " + limit;
+  }
+  return c;
+}
+
+// ---------------------------------------------------------------- rings
+
+std::vector<int> EstimateRings(const PointCloud& scan, int source_beams) {
+  if (source_beams < 1) throw std::invalid_argument("EstimateRings: source_beams must be >= 1");
+  const std::size_t n = scan.size();
+  std::vector<int> ring(n, 0);
+  if (n < 2) return ring;
+  // Scan order: the direction of rotation from the small azimuth steps, a ring break at every
+  // large step against it.
+  std::vector<double> az(n);
+  for (std::size_t i = 0; i < n; ++i) az[i] = std::atan2(scan.points[i].y(), scan.points[i].x());
+  std::vector<double> steps;
+  for (std::size_t i = 1; i < n; ++i) {
+    const double d = az[i] - az[i - 1];
+    if (std::abs(d) < 0.1) steps.push_back(d);
+  }
+  const double direction = Median(steps) >= 0.0 ? 1.0 : -1.0;
+  int rings = 1;
+  for (std::size_t i = 1; i < n; ++i) {
+    if ((az[i] - az[i - 1]) * direction < -M_PI / 2) ++rings;
+    ring[i] = rings - 1;
+  }
+  if (rings >= std::max(1, source_beams / 2) && rings <= 2 * source_beams) return ring;
+  // Elevation: the source_beams - 1 widest gaps between sorted elevations split the beams.
+  std::vector<std::pair<double, std::size_t>> elevation(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3f& p = scan.points[i];
+    elevation[i] = {std::atan2(p.z(), std::hypot(p.x(), p.y())), i};
+  }
+  std::sort(elevation.begin(), elevation.end(), std::greater<>());  // top first
+  std::vector<std::pair<double, std::size_t>> gaps;                  // (gap, index after it)
+  for (std::size_t i = 1; i < n; ++i)
+    gaps.push_back({elevation[i - 1].first - elevation[i].first, i});
+  const std::size_t cuts = std::min<std::size_t>(source_beams - 1, gaps.size());
+  std::partial_sort(gaps.begin(), gaps.begin() + cuts, gaps.end(), std::greater<>());
+  std::vector<std::size_t> starts;
+  for (std::size_t k = 0; k < cuts; ++k) starts.push_back(gaps[k].second);
+  std::sort(starts.begin(), starts.end());
+  int r = 0;
+  std::size_t next = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    while (next < starts.size() && starts[next] == i) {
+      ++r;
+      ++next;
+    }
+    ring[elevation[i].second] = r;
+  }
+  return ring;
+}
+
+PointCloud KeepBeams(const PointCloud& scan, int source_beams, int keep_beams) {
+  if (keep_beams < 1) throw std::invalid_argument("KeepBeams: keep_beams must be >= 1");
+  if (keep_beams >= source_beams) return scan;
+  const int every = std::max(1, source_beams / keep_beams);
+  const std::vector<int> ring = EstimateRings(scan, source_beams);
+  PointCloud out;
+  out.intensity_scale = scan.intensity_scale;
+  for (std::size_t i = 0; i < scan.size(); ++i)
+    if (ring[i] % every == 0) out.Add(scan.points[i], scan.intensity[i]);
+  return out;
+}
+
+}  // namespace camreloc

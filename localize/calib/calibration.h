@@ -1,0 +1,153 @@
+// Target-free LiDAR-camera extrinsic calibration (issue 13): the pose to find is cam_from_lidar,
+// and each frame's own scan is the map. One frame: the localizer (matcher + EPnP/RANSAC +
+// re-render rounds + verdict) started at the initial guess. Many frames of one rig: the verified
+// 2D-3D correspondences of every frame pooled into one robust estimate of the correction to the
+// initial guess(es), with per-frame consistency and rejection of outlier frames. Then a verdict
+// that never passes off the initial guess as a result (improved / unchanged / unreliable) and a
+// decalibration check.
+//
+// The correction is a left (camera-frame) transform: cam_from_lidar_k = correction *
+// cam_from_lidar_init_k. Frames of one rig share one initial guess, and the correction then gives
+// the one extrinsic; frames whose guesses differ (e.g. several drives) share the correction.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <functional>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "localize/localizer.h"
+#include "map/camera.h"
+#include "map/store/tiled_map.h"
+
+namespace camreloc {
+
+struct CalibrationFrame {
+  std::string id;
+  Camera camera;
+  cv::Mat image;  // the camera image (any depth / channels), of the camera's size
+  TilePtr scan;   // the frame's own scan, in its LiDAR frame
+  Eigen::Isometry3d cam_from_lidar_init = Eigen::Isometry3d::Identity();
+};
+
+enum class CalibrationVerdict {
+  kImproved,    // the estimate differs from the guess by more than its uncertainty
+  kUnchanged,   // the guess already lies within the estimate's uncertainty
+  kUnreliable,  // no trustworthy estimate (the reason says why); nothing to load
+};
+std::string ToString(CalibrationVerdict verdict);  // improved | unchanged | unreliable
+
+// The localizer's defaults with the re-render rounds at full resolution (refine_scale 1) and up
+// to 5 of them: on synthetic frames this halves the error of the half-resolution rounds.
+LocalizerOptions DefaultLocalizerOptions();
+
+struct CalibrationOptions {
+  // Per-frame estimation. up_in_map zero: the LiDAR's z axis (the scan is the map). Defaults:
+  // DefaultLocalizerOptions(), refined at full resolution for precision.
+  LocalizerOptions localizer = DefaultLocalizerOptions();
+  // Joint estimate: RANSAC over the pooled correspondences (inlier threshold: the largest
+  // full-resolution threshold of the frames' final rounds), then Levenberg-Marquardt.
+  PnpOptions joint_pnp;
+  int min_joint_inliers = 30;  // fewer: unreliable
+  // A frame whose own estimate lies farther from the joint one than
+  //   max(outlier_rotation_deg, outlier_mad_factor * 1.4826 * MAD of the frames' distances)
+  // (and the same in metres) is an outlier; the joint estimate is redone without it, up to
+  // max_outlier_rounds times.
+  double outlier_rotation_deg = 0.5;
+  double outlier_translation_m = 0.10;
+  double outlier_mad_factor = 3.0;
+  int max_outlier_rounds = 2;
+  // Verdict. The 1-sigma bounds of the covariance, floored: the covariance of reprojection
+  // residuals misses the matcher's correlated errors (on real KITTI frames, single-frame estimates
+  // started at the true extrinsic end 0.1-0.5 deg / 2-12 cm away while their covariance claims
+  // under 0.1 deg / 2 cm). sigma = max(covariance bound, floor / sqrt(frames used)): the floors
+  // are per frame, and independent frames average.
+  double sigma_floor_deg = 0.15;
+  double sigma_floor_m = 0.04;
+  double max_sigma_rotation_deg = 0.3;  // larger (unfloored) bounds: unreliable
+  double max_sigma_translation_m = 0.15;
+  double unchanged_sigmas = 3.0;  // the guess within this many sigmas: unchanged
+  // Decalibration check: a correction beyond these (and beyond the uncertainty) is decalibration.
+  double check_rotation_deg = 0.5;
+  double check_translation_m = 0.05;
+  void Check() const;  // throws std::invalid_argument "CalibrationOptions.<field>: ..."
+};
+
+struct FrameCalibration {
+  std::string id;
+  Camera camera;              // the frame's camera
+  LocalizationResult result;  // cam_from_map = the frame's own cam_from_lidar estimate
+  Eigen::Isometry3d cam_from_lidar_init = Eigen::Isometry3d::Identity();
+  // Verified correspondences of the final round (full-resolution pixels, LiDAR-frame points).
+  std::vector<Eigen::Vector2d> uv;
+  std::vector<Eigen::Vector3d> p_in_lidar;
+  double inlier_threshold_px = 0.0;  // at full resolution
+  bool used = false;                 // its correspondences are in the joint estimate
+  bool outlier = false;              // rejected: inconsistent with the joint estimate
+  double to_joint_deg = NAN, to_joint_m = NAN;  // own estimate vs the joint one
+};
+
+struct CalibrationResult {
+  CalibrationVerdict verdict = CalibrationVerdict::kUnreliable;
+  std::string reason;  // why this verdict (always set)
+  bool has_estimate = false;  // false: no joint pose at all (correction is the identity)
+  // The estimate (also when unreliable, then only for diagnosis): cam_from_lidar of the first
+  // frame and the camera-frame correction to the initial guesses.
+  Eigen::Isometry3d cam_from_lidar = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d correction = Eigen::Isometry3d::Identity();
+  double correction_deg = 0.0, correction_m = 0.0;  // size of the correction
+  // Covariance of the left perturbation [translation (m), rotation (rad)] of cam_from_lidar
+  // (camera frame), and its 1-sigma bounds per camera axis (x right, y down, z forward).
+  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Vector3d sigma_translation_m = Eigen::Vector3d::Zero();
+  Eigen::Vector3d sigma_rotation_deg = Eigen::Vector3d::Zero();
+  double sigma_rotation_max_deg = 0.0, sigma_translation_max_m = 0.0;  // largest eigenvalue
+  // Reprojection of the joint inliers (full-resolution px) at the estimate and at the guess.
+  int num_correspondences = 0, num_inliers = 0;
+  double rms_px = 0.0, median_px = 0.0, rms_init_px = 0.0, median_init_px = 0.0;
+  int frames_used = 0, frames_rejected = 0;
+  std::vector<FrameCalibration> frames;
+  double total_ms = 0.0;
+};
+
+using CalibrationProgress = std::function<void(std::size_t done, std::size_t total)>;
+
+// The frame's own estimate: the localizer on the frame's scan from its initial guess.
+FrameCalibration CalibrateFrame(const CalibrationOptions& options, const CalibrationFrame& frame);
+// The joint estimate, consistency and verdict from per-frame estimates (one or many).
+CalibrationResult CombineFrames(const CalibrationOptions& options,
+                                std::vector<FrameCalibration> frames);
+// CalibrateFrame on every frame, then CombineFrames. Throws std::invalid_argument on bad options
+// or frames (no frames, an empty scan, an image of the wrong size, a non-finite guess).
+CalibrationResult Calibrate(const CalibrationOptions& options,
+                            const std::vector<CalibrationFrame>& frames,
+                            const CalibrationProgress& progress = {});
+
+struct DecalibrationCheck {
+  bool decided = false;       // false: the estimate is unreliable, nothing can be said
+  bool decalibrated = false;  // the current extrinsic is off by more than the threshold
+  std::string reason;
+  Eigen::Isometry3d correction = Eigen::Isometry3d::Identity();  // what to apply (left)
+  double correction_deg = 0.0, correction_m = 0.0;
+  // Mahalanobis distance of the correction under the (floored) covariance, and the probability
+  // that a correction this large is not noise (chi-square, 6 dof).
+  double mahalanobis = 0.0, confidence = 0.0;
+};
+// Whether the initial extrinsic (the current calibration) is off, from a calibration result.
+DecalibrationCheck CheckDecalibration(const CalibrationOptions& options,
+                                      const CalibrationResult& result);
+
+// ---- Sparse LiDARs (evaluation): ring index per point and beam dropout.
+
+// Ring (beam) index of each point, 0 = top: from the scan order when the points are stored ring
+// by ring (KITTI: each backward azimuth jump starts a ring) and that yields between
+// source_beams / 2 and 2 * source_beams rings; otherwise by elevation, source_beams bins of
+// equal point count.
+std::vector<int> EstimateRings(const PointCloud& scan, int source_beams);
+// The points of every (source_beams / keep_beams)-th ring, as a sensor with keep_beams beams
+// would see them. keep_beams >= source_beams: the scan itself.
+PointCloud KeepBeams(const PointCloud& scan, int source_beams, int keep_beams);
+
+}  // namespace camreloc

@@ -1,0 +1,322 @@
+// LiDAR-camera calibration on synthetic frames with exact ground truth: single-frame and joint
+// recovery of a perturbed extrinsic, the verdict (unchanged at the truth, unreliable without
+// structure), the decalibration check, ring emulation, the output formats' round trips and bad
+// input.
+#include "localize/calib/calibration.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <filesystem>
+#include <set>
+
+#include "localize/calib/calibration_eval.h"
+#include "localize/calib/calibration_io.h"
+#include "localize/eval/pose_perturbation.h"
+#include "map/synthetic/synthetic_dataset.h"
+#include "test_support.h"
+
+namespace camreloc {
+namespace {
+
+class CalibrationTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() { world_ = new SyntheticWorld(test::StraightStreet(7, 8)); }
+  static void TearDownTestSuite() {
+    delete world_;
+    world_ = nullptr;
+  }
+  static CalibrationOptions Options() {
+    CalibrationOptions o;
+    o.localizer.matcher.type = "dense";
+    return o;
+  }
+  static Eigen::Isometry3d Truth() { return world_->cam_from_lidar(); }
+  // Frame k of the rig with the guess `init`.
+  static CalibrationFrame Frame(int k, const Eigen::Isometry3d& init) {
+    CalibrationFrame f;
+    f.id = "frame" + std::to_string(k);
+    f.camera = world_->options().camera;
+    f.image = world_->Image(k).image;
+    f.scan = std::make_shared<PointCloud>(world_->Scan(k).cloud);
+    f.cam_from_lidar_init = init;
+    return f;
+  }
+  // The truth decalibrated: turned about the LiDAR's z axis and moved on its ground plane.
+  static Eigen::Isometry3d Decalibrated(double yaw_deg, double right_m) {
+    return OffsetPrior(Truth(), yaw_deg, right_m, Eigen::Vector3d::UnitZ());
+  }
+  static SyntheticWorld* world_;
+};
+SyntheticWorld* CalibrationTest::world_ = nullptr;
+
+TEST_F(CalibrationTest, SingleFrameRecoversAPerturbedExtrinsic) {
+  const Eigen::Isometry3d init = Decalibrated(4.0, 0.4);
+  const CalibrationResult r = Calibrate(Options(), {Frame(2, init)});
+  ASSERT_EQ(r.verdict, CalibrationVerdict::kImproved) << r.reason;
+  ASSERT_TRUE(r.has_estimate);
+  // Measured (dense, this world): 0.12-0.25 deg, 5-9 cm from 4 deg / 0.4 m off; the matches
+  // carry about 0.5 px of bias at the truth (see README "Calibration").
+  const PoseError e = ComputePoseError(r.cam_from_lidar, Truth());
+  EXPECT_LT(e.rotation_deg, 0.5);
+  EXPECT_LT(e.center_m, 0.12);
+  EXPECT_GT(ComputePoseError(init, Truth()).rotation_deg, 3.9);
+  EXPECT_EQ(r.frames_used, 1);
+  EXPECT_GE(r.num_inliers, Options().min_joint_inliers);
+  EXPECT_LT(r.rms_px, r.rms_init_px);  // the estimate explains the matches, the guess does not
+  EXPECT_GT(r.sigma_rotation_max_deg, 0.0);
+  const DecalibrationCheck c = CheckDecalibration(Options(), r);
+  EXPECT_TRUE(c.decided);
+  EXPECT_TRUE(c.decalibrated) << c.reason;
+  EXPECT_GT(c.confidence, 0.99);
+  EXPECT_NEAR(c.correction_deg, r.correction_deg, 1e-12);
+}
+
+TEST_F(CalibrationTest, JointEstimateOfSeveralFramesRecoversTheRigExtrinsic) {
+  const Eigen::Isometry3d init = Decalibrated(-3.0, -0.3);
+  std::vector<CalibrationFrame> frames;
+  for (int k : {1, 3, 5}) frames.push_back(Frame(k, init));
+  const CalibrationResult joint = Calibrate(Options(), frames);
+  ASSERT_EQ(joint.verdict, CalibrationVerdict::kImproved) << joint.reason;
+  EXPECT_EQ(joint.frames_used, 3);
+  EXPECT_EQ(joint.frames_rejected, 0);
+  const PoseError e = ComputePoseError(joint.cam_from_lidar, Truth());
+  EXPECT_LT(e.rotation_deg, 0.35);
+  EXPECT_LT(e.center_m, 0.08);
+  for (const FrameCalibration& f : joint.frames) {
+    EXPECT_TRUE(f.used) << f.id << ": " << f.result.failure_reason;
+    EXPECT_LT(f.to_joint_deg, 0.6);  // each frame agrees with the joint estimate
+  }
+  // The joint correspondences are those of the frames together.
+  int pooled = 0;
+  for (const FrameCalibration& f : joint.frames) pooled += static_cast<int>(f.uv.size());
+  EXPECT_EQ(joint.num_correspondences, pooled);
+}
+
+TEST_F(CalibrationTest, AnInconsistentFrameIsRejected) {
+  const Eigen::Isometry3d init = Decalibrated(2.0, 0.2);
+  std::vector<FrameCalibration> frames;
+  for (int k : {0, 2, 4, 6}) frames.push_back(CalibrateFrame(Options(), Frame(k, init)));
+  for (const FrameCalibration& f : frames) ASSERT_TRUE(f.result.success) << f.result.failure_reason;
+  // Frame 6 "was taken after the sensor moved": its points are shifted 0.5 m in the LiDAR frame.
+  Eigen::Isometry3d moved = Eigen::Isometry3d::Identity();
+  moved.translation() = Eigen::Vector3d(0.0, 0.5, 0.0);
+  for (Eigen::Vector3d& p : frames[3].p_in_lidar) p = moved * p;
+  frames[3].result.cam_from_map = frames[3].result.cam_from_map * moved.inverse();
+  const CalibrationResult r = CombineFrames(Options(), frames);
+  ASSERT_NE(r.verdict, CalibrationVerdict::kUnreliable) << r.reason;
+  EXPECT_TRUE(r.frames[3].outlier);
+  EXPECT_EQ(r.frames_rejected, 1);
+  EXPECT_EQ(r.frames_used, 3);
+  EXPECT_LT(ComputePoseError(r.cam_from_lidar, Truth()).center_m, 0.05);
+}
+
+TEST_F(CalibrationTest, StartedAtTheTruthTheVerdictIsUnchanged) {
+  // Measured: unchanged on 3 of these 4 frames (frame 3 ends 0.45 deg away: "improved").
+  int unchanged = 0;
+  for (int k : {1, 2, 3, 5}) {
+    const CalibrationResult r = Calibrate(Options(), {Frame(k, Truth())});
+    SCOPED_TRACE("frame " + std::to_string(k) + ": " + r.reason);
+    EXPECT_NE(r.verdict, CalibrationVerdict::kUnreliable);
+    EXPECT_TRUE(r.has_estimate);
+    if (r.verdict != CalibrationVerdict::kUnchanged) continue;
+    ++unchanged;
+    const DecalibrationCheck c = CheckDecalibration(Options(), r);
+    EXPECT_TRUE(c.decided);
+    EXPECT_FALSE(c.decalibrated) << c.reason;
+  }
+  EXPECT_GE(unchanged, 3);
+}
+
+TEST_F(CalibrationTest, AFeaturelessSceneIsUnreliable) {
+  CalibrationFrame f = Frame(2, Decalibrated(3.0, 0.3));
+  f.image.setTo(cv::Scalar::all(128));  // no texture
+  auto flat = std::make_shared<PointCloud>();
+  for (int i = 0; i < 20000; ++i)  // a featureless ground plane
+    flat->Add(Eigen::Vector3f(2.0f + 0.01f * (i % 200), -10.0f + 0.1f * (i / 200), -1.7f), 0.5f);
+  f.scan = flat;
+  const CalibrationResult r = Calibrate(Options(), {f});
+  EXPECT_EQ(r.verdict, CalibrationVerdict::kUnreliable);
+  EXPECT_FALSE(r.reason.empty());
+  const DecalibrationCheck c = CheckDecalibration(Options(), r);
+  EXPECT_FALSE(c.decided);
+  EXPECT_NE(c.reason.find("cannot tell"), std::string::npos);
+}
+
+TEST_F(CalibrationTest, BadInputGetsClearErrors) {
+  test::ExpectError([] { Calibrate(Options(), {}); }, {"no frames"});
+  CalibrationFrame empty = Frame(1, Truth());
+  empty.scan = std::make_shared<PointCloud>();
+  test::ExpectError([&] { Calibrate(Options(), {empty}); }, {"frame1", "no points"});
+  CalibrationFrame small = Frame(1, Truth());
+  small.image = cv::Mat(10, 10, CV_8UC1, cv::Scalar(0));
+  test::ExpectError([&] { Calibrate(Options(), {small}); }, {"frame1", "image"});
+  CalibrationFrame nan = Frame(1, Truth());
+  nan.cam_from_lidar_init.translation().x() = NAN;
+  test::ExpectError([&] { Calibrate(Options(), {nan}); }, {"frame1", "not finite"});
+  CalibrationOptions bad = Options();
+  bad.sigma_floor_deg = -1.0;
+  test::ExpectError([&] { bad.Check(); }, {"CalibrationOptions.sigma_floor_deg"});
+}
+
+TEST_F(CalibrationTest, RingsOfASimulatedScanAndBeamDropout) {
+  const SimulatedScan scan = world_->Scan(0);
+  ASSERT_EQ(scan.beam.size(), scan.cloud.size());
+  // The simulator stores points column by column: the elevation path assigns the rings.
+  const std::vector<int> rings = EstimateRings(scan.cloud, 64);
+  std::set<std::pair<int, int>> pairs;
+  for (std::size_t i = 0; i < rings.size(); ++i) pairs.insert({scan.beam[i], rings[i]});
+  std::set<int> beams(scan.beam.begin(), scan.beam.end());
+  EXPECT_EQ(pairs.size(), beams.size());  // one ring per beam: a bijection
+  // Stored ring by ring (KITTI's order): the scan-order path gives the same rings.
+  std::vector<std::size_t> order(scan.cloud.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::size_t a, std::size_t b) { return scan.beam[a] < scan.beam[b]; });
+  PointCloud by_ring;
+  std::vector<int> beam_of;
+  for (std::size_t i : order) {
+    by_ring.Add(scan.cloud.points[i], scan.cloud.intensity[i]);
+    beam_of.push_back(scan.beam[i]);
+  }
+  const std::vector<int> ordered = EstimateRings(by_ring, 64);
+  std::set<std::pair<int, int>> ordered_pairs;
+  for (std::size_t i = 0; i < ordered.size(); ++i) ordered_pairs.insert({beam_of[i], ordered[i]});
+  EXPECT_EQ(ordered_pairs.size(), beams.size());
+  const PointCloud sparse = KeepBeams(scan.cloud, 64, 16);
+  EXPECT_NEAR(static_cast<double>(sparse.size()) / scan.cloud.size(), 0.25, 0.08);
+  EXPECT_EQ(KeepBeams(scan.cloud, 64, 64).size(), scan.cloud.size());
+}
+
+TEST(CalibrationIo, EveryOutputFormatRoundTrips) {
+  const std::string dir = test::TempDir("CalibrationIo", "round_trip");
+  Eigen::Isometry3d t = Eigen::Isometry3d::Identity();
+  t.linear() = (Eigen::AngleAxisd(0.3, Eigen::Vector3d(1, 2, 3).normalized()) *
+                Eigen::AngleAxisd(-M_PI / 2, Eigen::Vector3d::UnitX()))
+                   .toRotationMatrix();
+  t.translation() = Eigen::Vector3d(0.27, -0.08, -1.2);
+  const Camera camera = Camera::Pinhole(1242, 375, 721.5, 721.5, 609.6, 172.9);
+  WriteKittiCalib(dir + "/calib.txt", camera, t);
+  WriteOpenCalibExtrinsic(dir + "/top-to-front-extrinsic.json", t, "top", "front");
+  WriteExtrinsicJson(dir + "/extrinsic.json", t);
+  for (const std::string name : {"calib.txt", "top-to-front-extrinsic.json", "extrinsic.json"}) {
+    const ExtrinsicGuess g = ReadExtrinsicGuess(dir + "/" + name);
+    ASSERT_TRUE(g.common.has_value()) << name;
+    EXPECT_LT((g.common->matrix() - t.matrix()).cwiseAbs().maxCoeff(), 1e-9) << name;
+    EXPECT_LT((g.For("any", name).matrix() - t.matrix()).cwiseAbs().maxCoeff(), 1e-9) << name;
+  }
+  // The KITTI calib is a valid KITTI object calib: P2 is the camera.
+  const KittiObjectCalib kitti = ReadKittiObjectCalib(dir + "/calib.txt");
+  EXPECT_NEAR(kitti.P[2](0, 0), 721.5, 1e-9);
+  // A frames JSON gives a guess per frame.
+  Frame f;
+  f.id = "a";
+  f.image_path = dir + "/a.png";
+  f.scan_path = dir + "/a.bin";
+  f.camera = camera;
+  f.cam_from_lidar = t;
+  WriteFramesJson(dir + "/frames.json", {f});
+  const ExtrinsicGuess frames = ReadExtrinsicGuess(dir + "/frames.json");
+  EXPECT_FALSE(frames.common.has_value());
+  EXPECT_LT((frames.For("a", "frames.json").matrix() - t.matrix()).cwiseAbs().maxCoeff(), 1e-9);
+  test::ExpectError([&] { frames.For("b", "frames.json"); }, {"frames.json", "'b'"});
+  // The quaternion form matches the matrix.
+  const nlohmann::json j = ExtrinsicJson(t);
+  const Eigen::Quaterniond q(j["quaternion_wxyz"][0].get<double>(), j["quaternion_wxyz"][1],
+                             j["quaternion_wxyz"][2], j["quaternion_wxyz"][3]);
+  EXPECT_LT((q.toRotationMatrix() - t.linear()).cwiseAbs().maxCoeff(), 1e-12);
+}
+
+TEST(CalibrationIo, MalformedFilesNameTheFileAndField) {
+  const std::string dir = test::TempDir("CalibrationIo", "malformed");
+  test::ExpectError([&] { ReadExtrinsicGuess(dir + "/missing.json"); }, {"missing.json", "open"});
+  test::WriteText(dir + "/empty.txt", "");
+  test::ExpectError([&] { ReadExtrinsicGuess(dir + "/empty.txt"); }, {"empty.txt", "empty"});
+  test::WriteText(dir + "/bad.json", "{\"cam_from_lidar\": [[1, 0, 0, 0], [0, 1, 0]]}");
+  test::ExpectError([&] { ReadExtrinsicGuess(dir + "/bad.json"); }, {"bad.json", "cam_from_lidar"});
+  test::WriteText(dir + "/scaled.json",
+                  "{\"cam_from_lidar\": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}");
+  test::ExpectError([&] { ReadExtrinsicGuess(dir + "/scaled.json"); },
+                    {"scaled.json", "not a rotation"});
+  test::WriteText(dir + "/nan.json",
+                  "{\"cam_from_lidar\": [[1,0,0,\"x\"],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}");
+  test::ExpectError([&] { ReadExtrinsicGuess(dir + "/nan.json"); }, {"nan.json", "not a number"});
+  test::WriteText(dir + "/other.json", "{\"hello\": 1, \"world\": 2}");
+  test::ExpectError([&] { ReadExtrinsicGuess(dir + "/other.json"); }, {"other.json", "no extrinsic"});
+  test::WriteText(dir + "/calib.txt", "P2: 1 0 0 0 0 1 0 0 0 0 1 0\n");
+  test::ExpectError([&] { ReadExtrinsicGuess(dir + "/calib.txt"); }, {"calib.txt", "Tr_velo_to_cam"});
+  test::WriteText(dir + "/broken.json", "{\"cam_from_lidar\": ");
+  test::ExpectError([&] { ReadExtrinsicGuess(dir + "/broken.json"); }, {"broken.json", "JSON"});
+}
+
+// The summary's literal metrics over hand-made trials.
+TEST(CalibrationEval, SummaryOfHandMadeTrials) {
+  auto frame = [](double e_r, double e_t_m, CalibrationVerdict v, bool detected, bool alarm) {
+    CalibrationEvalFrame f;
+    f.init_error.rotation_deg = 5.0;
+    f.init_error.center_m = 1.0;
+    f.error.rotation_deg = e_r;
+    f.error.center_m = e_t_m;
+    f.verdict = v;
+    f.detected = detected;
+    f.truth_checked = true;
+    f.false_alarm = alarm;
+    f.time_ms = 1000.0 * e_r;
+    return f;
+  };
+  CalibrationEvalTrial t;
+  t.frames = {frame(0.05, 0.01, CalibrationVerdict::kImproved, true, false),
+              frame(0.4, 0.05, CalibrationVerdict::kImproved, true, true),
+              frame(6.0, 2.0, CalibrationVerdict::kImproved, false, false),  // wrong "improved"
+              frame(1.0, 0.1, CalibrationVerdict::kUnreliable, false, false)};
+  t.joint_verdict = CalibrationVerdict::kImproved;
+  t.joint_error.rotation_deg = 0.02;
+  t.joint_error.center_m = 0.004;
+  t.joint_detected = true;
+  t.joint_truth_checked = true;
+  const CalibrationEvalSummary s = SummarizeCalibrationTrials(32, {t});
+  EXPECT_EQ(s.beams, 32);
+  EXPECT_EQ(s.frames, 4);
+  EXPECT_EQ(s.accepted, 3);
+  EXPECT_DOUBLE_EQ(s.e_r_median_deg, 0.4);
+  EXPECT_DOUBLE_EQ(s.e_t_median_cm, 5.0);
+  EXPECT_DOUBLE_EQ(s.acc_5deg_2m, 0.5);
+  EXPECT_DOUBLE_EQ(s.acc_0p5deg_0p1m, 0.5);
+  EXPECT_DOUBLE_EQ(s.acc_0p1deg_0p02m, 0.25);
+  EXPECT_EQ(s.improved, 3);
+  EXPECT_DOUBLE_EQ(s.improved_right, 2.0 / 3.0);
+  EXPECT_DOUBLE_EQ(s.detection_rate, 0.5);
+  EXPECT_DOUBLE_EQ(s.false_alarm_rate, 0.25);
+  EXPECT_DOUBLE_EQ(s.joint_e_t_median_cm, 0.4);
+  EXPECT_DOUBLE_EQ(s.joint_detection_rate, 1.0);
+  EXPECT_DOUBLE_EQ(s.joint_false_alarm_rate, 0.0);
+  EXPECT_DOUBLE_EQ(s.time_ms_median, 0.5 * (400.0 + 1000.0));
+}
+
+}  // namespace
+}  // namespace camreloc
+namespace camreloc { namespace {
+TEST_F(CalibrationTest, DISABLED_Debug) {
+  for (int k : {1, 2, 3, 5}) {
+    for (bool truth : {true, false}) {
+      FrameCalibration f = CalibrateFrame(Options(), Frame(k, truth ? Truth() : Decalibrated(4.0, 0.4)));
+      const PoseError e = ComputePoseError(f.result.cam_from_map, Truth());
+      const CalibrationResult r = CombineFrames(Options(), {f});
+      const PoseError ej = ComputePoseError(r.cam_from_lidar, Truth());
+      {
+        double du = 0, dv = 0, n = 0, rr = 0;
+        std::vector<double> dus, dvs;
+        for (std::size_t i = 0; i < f.uv.size(); ++i) {
+          Eigen::Vector2d uv;
+          if (!f.camera.Project(Truth() * f.p_in_lidar[i], &uv)) continue;
+          du += f.uv[i].x() - uv.x(); dv += f.uv[i].y() - uv.y(); ++n; rr += (f.uv[i]-uv).squaredNorm();
+          dus.push_back(f.uv[i].x() - uv.x()); dvs.push_back(f.uv[i].y() - uv.y());
+        }
+        std::sort(dus.begin(), dus.end()); std::sort(dvs.begin(), dvs.end());
+        if (n) printf("  at truth: mean du %.2f dv %.2f rms %.2f median du %.2f dv %.2f (n %g) scale %.2f final %s\n", du/n, dv/n, std::sqrt(rr/n), dus[dus.size()/2], dvs[dvs.size()/2], n, f.result.match_scale, f.result.final_matcher.c_str());
+      }
+      printf("frame %d truth %d success %d %s inl %d e %.3f deg %.3f m  joint %.3f %.3f  sig %.3f %.3f verdict %s: %s rms %.2f\n", k, truth, f.result.success, f.result.failure_reason.c_str(), f.result.num_inliers, e.rotation_deg, e.center_m, ej.rotation_deg, ej.center_m, r.sigma_rotation_max_deg, r.sigma_translation_max_m, ToString(r.verdict).c_str(), r.reason.c_str(), r.rms_px);
+    }
+  }
+}
+}}
