@@ -61,10 +61,12 @@ int main(int argc, char** argv) {
   AddSynthCommand(app, global);
   AddLocalizeCommand(app, global);
   AddEvalCommand(app, global);
+  AddMergeCommand(app, global);
   AddPairsCommand(app, global);
   AddTrainPlotCommand(app, global);
   AddVerdictCommands(app, global);
   AddCalibrateCommand(app, global);
+  AddTrackCommand(app, global);
   FooterOnEverySubcommand(
       app,
       "Global options, before or after the subcommand: -q,--quiet (no progress on stderr), "

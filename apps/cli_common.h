@@ -69,10 +69,12 @@ void AddMapCommands(CLI::App& app, const GlobalOptions& global);
 void AddRenderCommand(CLI::App& app, const GlobalOptions& global);
 void AddSynthCommand(CLI::App& app, const GlobalOptions& global);
 void AddEvalCommand(CLI::App& app, const GlobalOptions& global);
+void AddMergeCommand(CLI::App& app, const GlobalOptions& global);
 void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global);
 void AddPairsCommand(CLI::App& app, const GlobalOptions& global);
 void AddTrainPlotCommand(CLI::App& app, const GlobalOptions& global);
 void AddVerdictCommands(CLI::App& app, const GlobalOptions& global);
 void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global);
+void AddTrackCommand(CLI::App& app, const GlobalOptions& global);
 
 }  // namespace camreloc::cli

@@ -9,12 +9,14 @@ namespace camreloc::cli {
 namespace {
 
 struct EvalArgs {
-  std::string dataset, out, protocol = "paper";
+  std::string dataset, out, protocol = "paper", shard;
   EvalOptions options;
 };
 
 void Run(EvalArgs& args, const GlobalOptions& global) {
   args.options.perturbation.protocol = PerturbationProtocolFromString(args.protocol);
+  if (!args.shard.empty())
+    ParseShard(args.shard, &args.options.shard_index, &args.options.shard_count);
   const std::vector<Frame> frames = LoadFrames(args.dataset);
   Progress progress(
       "eval",
@@ -52,7 +54,27 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->add_option("--shift", args->options.perturbation.translation_m,
                   "Paper protocol: ground shift of the priors (m)")
       ->capture_default_str();
+  cmd->add_option("--shard", args->shard,
+                  "I/N: only shard I of N (sample g = frame * trials + trial belongs to shard "
+                  "g % N); `camreloc merge` joins the shards' summary.json files");
   cmd->callback([args, &global] { Run(*args, global); });
+}
+
+void AddMergeCommand(CLI::App& app, const GlobalOptions&) {
+  struct MergeArgs {
+    std::vector<std::string> inputs;
+    std::string out;
+  };
+  auto args = std::make_shared<MergeArgs>();
+  CLI::App* cmd = app.add_subcommand(
+      "merge", "Join the summary.json files of `eval --shard I/N` runs into the run's summary");
+  cmd->add_option("inputs", args->inputs, "summary.json of every shard")->required();
+  cmd->add_option("--out", args->out, "Output directory (summary.json, summary.md)")->required();
+  cmd->callback([args] {
+    std::vector<EvalReport> shards;
+    for (const std::string& path : args->inputs) shards.push_back(ReadEvalReport(path));
+    std::cout << WriteEvalReport(MergeEvalReports(shards), args->out) << std::endl;
+  });
 }
 
 }  // namespace camreloc::cli

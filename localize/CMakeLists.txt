@@ -19,4 +19,5 @@ camreloc_install_headers(pose_metrics.h pnp.h matcher.h verdict.h localizer.h re
 
 add_subdirectory(eval)
 add_subdirectory(calib)
+add_subdirectory(track)
 add_subdirectory(learned)

@@ -123,6 +123,8 @@ void EvalOptions::Check() const {
   perturbation.Check();
   localizer.Check();
   if (trials < 1) throw std::invalid_argument("EvalOptions.trials must be >= 1");
+  if (shard_count < 1 || shard_index < 0 || shard_index >= shard_count)
+    throw std::invalid_argument("EvalOptions.shard_index / shard_count: need 0 <= index < count");
 }
 
 EvalSummary Summarize(const std::vector<EvalSample>& samples) {
@@ -222,9 +224,20 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   report.protocol =
       options.perturbation.protocol == PerturbationProtocol::kPaper ? "paper" : "cmrnet";
   report.mode = map_mode ? "map" : "single-frame";
-  const std::size_t total = selected.size() * options.trials;
+  report.shard_index = options.shard_index;
+  report.shard_count = options.shard_count;
+  const auto in_shard = [&](std::size_t k, int trial) {
+    return static_cast<int>((k * options.trials + trial) % options.shard_count) ==
+           options.shard_index;
+  };
+  std::size_t total = 0;
+  for (std::size_t k = 0; k < selected.size(); ++k)
+    for (int trial = 0; trial < options.trials; ++trial) total += in_shard(k, trial);
   for (std::size_t k = 0; k < selected.size(); ++k) {
     const Frame& frame = *selected[k];
+    bool any = false;
+    for (int trial = 0; trial < options.trials; ++trial) any = any || in_shard(k, trial);
+    if (!any) continue;
     const Query q = PrepareQuery(frame, map_mode);
     const cv::Mat image = cv::imread(frame.image_path, cv::IMREAD_GRAYSCALE);
     if (image.empty()) throw std::runtime_error(frame.image_path + ": cannot read image");
@@ -238,9 +251,11 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
     PerturbationOptions po = options.perturbation;
     po.up_in_map = q.up_in_map;
     for (int trial = 0; trial < options.trials; ++trial) {
+      if (!in_shard(k, trial)) continue;
       EvalSample s;
       s.frame_id = frame.id;
       s.trial = trial;
+      s.index = static_cast<int>(k * options.trials + trial);
       s.cam_from_map_gt = q.cam_from_map_gt;
       if (!options.priors_file.empty()) {
         const auto it = priors.find({frame.id, trial});
@@ -267,6 +282,155 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   return report;
 }
 
+namespace {
+
+// A row's number: null -> NaN, "inf" / "-inf" -> infinities (JsonNumber's inverse).
+double RowNumber(const json& row, const char* key, const std::string& where) {
+  if (!row.contains(key)) throw std::runtime_error(where + "." + key + ": missing");
+  const json& v = row[key];
+  if (v.is_null()) return kUndefined;
+  if (v.is_string() && (v == "inf" || v == "-inf"))
+    return v == "inf" ? std::numeric_limits<double>::infinity()
+                      : -std::numeric_limits<double>::infinity();
+  if (!v.is_number()) throw std::runtime_error(where + "." + key + ": not a number");
+  return v.get<double>();
+}
+
+template <typename T>
+T RowValue(const json& row, const char* key, const std::string& where) {
+  if (!row.contains(key)) throw std::runtime_error(where + "." + key + ": missing");
+  try {
+    return row[key].get<T>();
+  } catch (const json::exception&) {
+    throw std::runtime_error(where + "." + key + ": wrong type");
+  }
+}
+
+}  // namespace
+
+EvalReport ReadEvalReport(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error(path + ": cannot open");
+  json j;
+  try {
+    in >> j;
+  } catch (const std::exception& e) {
+    throw std::runtime_error(path + ": not valid JSON (" + e.what() + ")");
+  }
+  EvalReport r;
+  r.dataset = RowValue<std::string>(j, "dataset", path);
+  r.matcher = RowValue<std::string>(j, "matcher", path);
+  r.protocol = RowValue<std::string>(j, "protocol", path);
+  r.mode = RowValue<std::string>(j, "mode", path);
+  if (j.contains("shard")) {
+    r.shard_index = RowValue<int>(j["shard"], "index", path + ": shard");
+    r.shard_count = RowValue<int>(j["shard"], "count", path + ": shard");
+  }
+  if (j.contains("camreloc") && j["camreloc"].is_object())
+    for (const auto& [k, v] : j["camreloc"].items())
+      r.software.push_back({k, v.is_string() ? v.get<std::string>() : v.dump()});
+  if (!j.contains("samples") || !j["samples"].is_array())
+    throw std::runtime_error(path + ": missing array 'samples'");
+  for (std::size_t i = 0; i < j["samples"].size(); ++i) {
+    const json& row = j["samples"][i];
+    const std::string w = path + ": samples[" + std::to_string(i) + "]";
+    EvalSample x;
+    x.frame_id = RowValue<std::string>(row, "frame", w);
+    x.trial = RowValue<int>(row, "trial", w);
+    x.index = RowValue<int>(row, "index", w);
+    LocalizationResult& res = x.result;
+    res.success = RowValue<bool>(row, "success", w);
+    res.failure_reason = RowValue<std::string>(row, "failure_reason", w);
+    res.verdict_source = RowValue<std::string>(row, "verdict_source", w);
+    res.final_matcher = RowValue<std::string>(row, "final_matcher", w);
+    res.num_matches = RowValue<int>(row, "matches", w);
+    res.num_inliers = RowValue<int>(row, "inliers", w);
+    res.num_raw_matches = RowValue<int>(row, "raw_matches", w);
+    res.iterations = RowValue<int>(row, "iterations", w);
+    res.spread = RowNumber(row, "spread", w);
+    res.rms_reproj_error_px = RowNumber(row, "rms_reproj_error_px", w);
+    res.final_update_deg = RowNumber(row, "final_update_deg", w);
+    res.final_update_m = RowNumber(row, "final_update_m", w);
+    res.sigma_rotation_deg = RowNumber(row, "sigma_rotation_deg", w);
+    res.sigma_translation_m = RowNumber(row, "sigma_translation_m", w);
+    res.reproduction_deg = RowNumber(row, "reproduction_deg", w);
+    res.reproduction_m = RowNumber(row, "reproduction_m", w);
+    res.timings.total_ms = RowNumber(row, "time_ms", w);
+    res.timings.render_ms = RowNumber(row, "render_ms", w);
+    res.timings.match_ms = RowNumber(row, "match_ms", w);
+    res.timings.pnp_ms = RowNumber(row, "pnp_ms", w);
+    x.inliers_at_gt = RowValue<int>(row, "inliers_at_gt", w);
+    x.error.rotation_deg = RowNumber(row, "e_r_deg", w);
+    x.error.center_m = RowNumber(row, "e_t_m", w);
+    x.error.translation_m = RowNumber(row, "e_t_paper_m", w);
+    x.prior_error.rotation_deg = RowNumber(row, "prior_e_r_deg", w);
+    x.prior_error.center_m = RowNumber(row, "prior_e_t_m", w);
+    x.prior = PoseFromJson(row.value("prior_cam_from_map", json()), w + ".prior_cam_from_map");
+    res.cam_from_map = PoseFromJson(row.value("cam_from_map", json()), w + ".cam_from_map");
+    x.cam_from_map_gt = PoseFromJson(row.value("cam_from_map_gt", json()), w + ".cam_from_map_gt");
+    r.samples.push_back(std::move(x));
+  }
+  r.summary = Summarize(r.samples);
+  return r;
+}
+
+EvalReport MergeEvalReports(const std::vector<EvalReport>& shards) {
+  if (shards.empty()) throw std::invalid_argument("merge: no shards");
+  const EvalReport& first = shards.front();
+  const int count = first.shard_count;
+  std::set<int> seen_shards, seen_samples;
+  EvalReport merged = first;
+  merged.samples.clear();
+  merged.shard_index = 0;
+  merged.shard_count = 1;
+  for (std::size_t s = 0; s < shards.size(); ++s) {
+    const EvalReport& r = shards[s];
+    const std::string which = "merge: shard " + std::to_string(r.shard_index) + "/" +
+                              std::to_string(r.shard_count) + " (input " + std::to_string(s + 1) +
+                              ")";
+    if (r.dataset != first.dataset || r.matcher != first.matcher ||
+        r.protocol != first.protocol || r.mode != first.mode || r.shard_count != count)
+      throw std::invalid_argument(which + ": another run (dataset, matcher, protocol, mode or "
+                                          "shard count differ from the first input's)");
+    if (!seen_shards.insert(r.shard_index).second)
+      throw std::invalid_argument(which + ": given twice");
+    for (const EvalSample& x : r.samples) {
+      if (x.index % count != r.shard_index)
+        throw std::invalid_argument(which + ": sample " + std::to_string(x.index) +
+                                    " does not belong to this shard");
+      if (!seen_samples.insert(x.index).second)
+        throw std::invalid_argument(which + ": sample " + std::to_string(x.index) + " twice");
+      merged.samples.push_back(x);
+    }
+  }
+  if (static_cast<int>(seen_shards.size()) != count) {
+    std::string missing;
+    for (int i = 0; i < count; ++i)
+      if (!seen_shards.count(i)) missing += (missing.empty() ? "" : ", ") + std::to_string(i);
+    throw std::invalid_argument("merge: shard(s) " + missing + " of " + std::to_string(count) +
+                                " missing");
+  }
+  std::sort(merged.samples.begin(), merged.samples.end(),
+            [](const EvalSample& a, const EvalSample& b) { return a.index < b.index; });
+  merged.summary = Summarize(merged.samples);
+  return merged;
+}
+
+void ParseShard(const std::string& text, int* index, int* count) {
+  const std::size_t slash = text.find('/');
+  try {
+    if (slash == std::string::npos) throw std::invalid_argument("");
+    std::size_t a = 0, b = 0;
+    *index = std::stoi(text.substr(0, slash), &a);
+    *count = std::stoi(text.substr(slash + 1), &b);
+    if (a != slash || b != text.size() - slash - 1 || *count < 1 || *index < 0 ||
+        *index >= *count)
+      throw std::invalid_argument("");
+  } catch (const std::exception&) {
+    throw std::invalid_argument("--shard '" + text + "': expected I/N with 0 <= I < N");
+  }
+}
+
 std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   namespace fs = std::filesystem;
   fs::create_directories(dir);
@@ -276,6 +440,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["matcher"] = report.matcher;
   j["protocol"] = report.protocol;
   j["mode"] = report.mode;
+  j["shard"] = {{"index", report.shard_index}, {"count", report.shard_count}};
   std::set<std::string> verdicts;
   for (const EvalSample& x : report.samples) {
     if (!x.result.verdict_source.empty()) verdicts.insert(x.result.verdict_source);
@@ -310,6 +475,12 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   for (const EvalSample& x : report.samples) {
     j["samples"].push_back({{"frame", x.frame_id},
                             {"trial", x.trial},
+                            {"index", x.index},
+                            {"verdict_source", x.result.verdict_source},
+                            {"e_t_paper_m", x.error.translation_m},
+                            {"render_ms", x.result.timings.render_ms},
+                            {"match_ms", x.result.timings.match_ms},
+                            {"pnp_ms", x.result.timings.pnp_ms},
                             {"success", x.result.success},
                             {"failure_reason", x.result.failure_reason},
                             {"e_r_deg", x.error.rotation_deg},

@@ -23,6 +23,10 @@ struct EvalOptions {
   std::string map_dir;
   std::vector<std::string> frame_ids;  // only these frames (empty: all)
   std::string priors_file;             // rerun the samples of an earlier summary.json
+  // Sharding (scale beyond one machine): sample g = k * trials + j (frame k of the selection,
+  // trial j) belongs to shard g % shard_count; this run computes shard shard_index only. The
+  // shards are disjoint, deterministic and together the whole run (MergeEvalReports).
+  int shard_index = 0, shard_count = 1;
   LocalizerOptions localizer;
   void Check() const;
 };
@@ -30,6 +34,7 @@ struct EvalOptions {
 struct EvalSample {
   std::string frame_id;
   int trial = 0;
+  int index = 0;  // k * trials + j: the sample's place in the unsharded run
   Eigen::Isometry3d cam_from_map_gt = Eigen::Isometry3d::Identity();
   Eigen::Isometry3d prior = Eigen::Isometry3d::Identity();
   LocalizationResult result;
@@ -70,6 +75,7 @@ struct EvalSummary {
 
 struct EvalReport {
   std::string dataset, matcher, protocol, mode;
+  int shard_index = 0, shard_count = 1;  // of the run that made it (merged: 0 of 1)
   // Written as summary.json "camreloc": {key: value, ...} (the CLI's version and build).
   std::vector<std::pair<std::string, std::string>> software;
   std::vector<EvalSample> samples;
@@ -87,6 +93,17 @@ EvalSummary Summarize(const std::vector<EvalSample>& samples);
 // Priors keyed by (frame id, trial) from an earlier summary.json (its "samples" rows). Throws
 // std::runtime_error naming the file and the row on malformed input.
 std::map<std::pair<std::string, int>, Eigen::Isometry3d> ReadEvalPriors(const std::string& path);
+
+// The report of one summary.json written by WriteEvalReport (its sample rows; the summary is
+// recomputed from them). Throws std::runtime_error naming the file and the row on malformed input.
+EvalReport ReadEvalReport(const std::string& path);
+// The shards of one run (ReadEvalReport of each) as that run's report: the samples in their
+// unsharded order, the summary recomputed. Throws std::invalid_argument when the shards do not
+// belong together (another dataset, matcher, protocol, mode or shard count, a shard missing or
+// given twice, a sample in two shards).
+EvalReport MergeEvalReports(const std::vector<EvalReport>& shards);
+// Parses "i/N" (0 <= i < N); throws std::invalid_argument otherwise.
+void ParseShard(const std::string& text, int* index, int* count);
 
 // DIR/summary.json (summary + per-sample rows with priors), DIR/summary.md (markdown table).
 // Returns the one-line summary.

@@ -8,6 +8,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <set>
 #include <sstream>
 
 #include "localize/calib/calibration_io.h"
@@ -413,6 +414,69 @@ TEST(Cli, CalibrateImprovesAPerturbedGuessAndWritesEveryFormat) {
                                    "/absent.json --out " + dir + "/x");
   EXPECT_NE(missing.exit_code, 0);
   EXPECT_NE(missing.output.find("absent.json"), std::string::npos) << missing.output;
+}
+
+
+// eval --shard I/N: disjoint shards whose merge is the single run, metric for metric; merge
+// refuses a missing or repeated shard.
+TEST(Cli, MergedShardsEqualTheSingleRun) {
+  const std::string dir = TempDir("shards");
+  const std::string frames = WriteTinyDataset(dir, 160);
+  const std::string eval =
+      "eval --dataset " + frames + " --matcher sift --trials 3 --seed 4 --out " + dir;
+  ASSERT_EQ(RunCli(eval + "/single").exit_code, 0);
+  for (int i = 0; i < 3; ++i) {
+    const RunResult r = RunCli(eval + "/shard" + std::to_string(i) + " --shard " +
+                               std::to_string(i) + "/3");
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+  }
+  auto read = [](const std::string& path) {
+    std::ifstream in(path);
+    EXPECT_TRUE(in) << path;
+    return nlohmann::json::parse(in);
+  };
+  std::set<int> indices;
+  for (int i = 0; i < 3; ++i) {
+    const nlohmann::json shard = read(dir + "/shard" + std::to_string(i) + "/summary.json");
+    EXPECT_EQ(shard["shard"]["count"], 3);
+    for (const auto& row : shard["samples"]) {
+      EXPECT_EQ(row["index"].get<int>() % 3, i);
+      EXPECT_TRUE(indices.insert(row["index"].get<int>()).second);  // disjoint
+    }
+  }
+  EXPECT_EQ(indices.size(), 6u);  // 2 frames x 3 trials, all of them
+  const std::string shards =
+      dir + "/shard2/summary.json " + dir + "/shard0/summary.json " + dir + "/shard1/summary.json";
+  const RunResult merge = RunCli("merge --out " + dir + "/merged " + shards);
+  ASSERT_EQ(merge.exit_code, 0) << merge.output;
+  nlohmann::json single = read(dir + "/single/summary.json");
+  nlohmann::json merged = read(dir + "/merged/summary.json");
+  ASSERT_EQ(single["samples"].size(), merged["samples"].size());
+  for (std::size_t k = 0; k < single["samples"].size(); ++k) {
+    EXPECT_EQ(single["samples"][k]["frame"], merged["samples"][k]["frame"]);
+    EXPECT_EQ(single["samples"][k]["trial"], merged["samples"][k]["trial"]);
+    EXPECT_EQ(single["samples"][k]["e_r_deg"].dump(), merged["samples"][k]["e_r_deg"].dump());
+  }
+  single.erase("samples");
+  merged.erase("samples");
+  single["camreloc"].erase("command");
+  merged["camreloc"].erase("command");
+  for (auto& [key, value] : single.items()) {  // timings differ from run to run: not metrics
+    if (key.find("_ms_") != std::string::npos) continue;
+    EXPECT_EQ(value.dump(), merged[key].dump()) << key;
+  }
+  EXPECT_EQ(single.size(), merged.size());
+  const RunResult missing = RunCli("merge --out " + dir + "/bad " + dir + "/shard0/summary.json " +
+                                   dir + "/shard1/summary.json");
+  EXPECT_NE(missing.exit_code, 0);
+  EXPECT_NE(missing.output.find("shard(s) 2 of 3 missing"), std::string::npos) << missing.output;
+  const RunResult twice = RunCli("merge --out " + dir + "/bad " + shards + " " + dir +
+                                 "/shard1/summary.json");
+  EXPECT_NE(twice.exit_code, 0);
+  EXPECT_NE(twice.output.find("twice"), std::string::npos) << twice.output;
+  const RunResult bad = RunCli(eval + "/x --shard 3/3");
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.output.find("--shard '3/3'"), std::string::npos) << bad.output;
 }
 
 }  // namespace
