@@ -12,6 +12,7 @@ PACKAGES=(
   libpcl-dev liboctomap-dev libopencv-dev libeigen3-dev libflann-dev libgeographiclib-dev
   libtorch-dev libopenblas0-openmp
   libcli11-dev nlohmann-json3-dev libyaml-cpp-dev libgtest-dev libbenchmark-dev
+  chromium  # headless, for the test that opens an eval's report.html in a browser
 )
 
 # Another apt or dpkg (an unattended upgrade at boot, a second install) may hold the package locks
@@ -87,8 +88,9 @@ demo() {
   done
   echo "== 4. localize the query cameras off the trajectory from perturbed priors (paper protocol)"
   "$cli" eval --dataset "$out/sequence/queries_frames.json" --map "$out/map" --protocol paper \
-    --trials 3 --seed 1 --out "$out/eval"
+    --trials 3 --seed 1 --report --out "$out/eval"
   cat "$out/eval/summary.md"
+  echo "   report to look at in a browser: $out/eval/report.html"
 }
 
 install_missing

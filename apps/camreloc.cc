@@ -43,6 +43,7 @@ int main(int argc, char** argv) {
   app.set_version_flag("--version", VersionText,
                        "Version, git commit, build type, render kernel of this CPU, LibTorch");
   GlobalOptions global;
+  global.command_line = ShellCommandLine(argc, argv);
   app.add_flag("-q,--quiet", global.quiet, "No progress output on stderr");
   app.add_option("-j,--threads", global.num_threads, "Worker threads (OpenMP and LibTorch)")
       ->check(CLI::Range(1, 256))

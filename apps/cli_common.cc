@@ -157,6 +157,43 @@ void WritePng(const std::string& path, const cv::Mat& image) {
   WriteFileAtomic(path, std::string(bytes.begin(), bytes.end()));
 }
 
+std::string ShellCommandLine(int argc, const char* const* argv) {
+  std::string line;
+  for (int i = 0; i < argc; ++i) {
+    const std::string word = argv[i];
+    const bool plain = !word.empty() && word.find_first_not_of(
+                                            "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+                                            "0123456789_-+=/.,:@%") == std::string::npos;
+    std::string quoted = "'";
+    for (const char c : word) quoted += c == '\'' ? std::string("'\\''") : std::string(1, c);
+    line += (i ? " " : "") + (plain ? word : quoted + "'");
+  }
+  return line;
+}
+
+void AddReportOptions(CLI::App* cmd, bool* report, ReportOptions* options, bool with_samples) {
+  CLI::Option* flag = cmd->add_flag(
+      "--report", *report,
+      "Also write report.html: one self-contained page (pictures embedded, no network) to look "
+      "at the run in a browser");
+  if (!with_samples) return;
+  cmd->add_option("--report-samples", options->detailed_samples,
+                  "Samples the report shows in detail, with pictures: a third the worst, a third "
+                  "the best, the rest at random (0: none)")
+      ->check(CLI::NonNegativeNumber)
+      ->needs(flag)
+      ->capture_default_str();
+}
+
+RunInfo ReportRunInfo(const GlobalOptions& global) { return {global.command_line, BuildInfo()}; }
+
+void WriteReport(const std::string& dir, const std::string& html, const GlobalOptions& global) {
+  std::filesystem::create_directories(dir);
+  const std::string path = dir + "/report.html";
+  WriteFileAtomic(path, html);
+  Info(global, "camreloc: wrote " + path);
+}
+
 void Info(const GlobalOptions& global, const std::string& message) {
   if (!global.quiet) std::cerr << message << "\n";
 }

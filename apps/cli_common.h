@@ -9,15 +9,20 @@
 #include <string>
 #include <vector>
 
+#include "localize/eval/report.h"
 #include "localize/localizer.h"
 #include "map/store/georeference.h"
 
 namespace camreloc::cli {
 
 struct GlobalOptions {
-  bool quiet = false;   // no progress indicator
-  int num_threads = 2;  // OpenMP threads, set once in main
+  bool quiet = false;        // no progress indicator
+  int num_threads = 2;       // OpenMP threads, set once in main
+  std::string command_line;  // as typed (ShellCommandLine), for the reports
 };
+
+// argv as one line a shell reads back to the same words (words with special characters quoted).
+std::string ShellCommandLine(int argc, const char* const* argv);
 
 // A one-line progress indicator on stderr, drawn only when stderr is a terminal and not quiet.
 class Progress {
@@ -57,6 +62,13 @@ void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options);
 // The matcher options plus the localizer's hypothesis search: --yaw-hypotheses,
 // --lateral-hypotheses, --fallback-hypotheses and --fallback-lateral.
 void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options);
+// --report (*report: write report.html, localize/eval/report.h) on `cmd`; with_samples:
+// --report-samples N as well (options->detailed_samples, >= 0, needs --report).
+void AddReportOptions(CLI::App* cmd, bool* report, ReportOptions* options, bool with_samples);
+// The run for a report: the command line and BuildInfo().
+RunInfo ReportRunInfo(const GlobalOptions& global);
+// Writes `html` to DIR/report.html (atomically) and names it on stderr (unless --quiet).
+void WriteReport(const std::string& dir, const std::string& html, const GlobalOptions& global);
 // Informational line on stderr (suppressed by --quiet).
 void Info(const GlobalOptions& global, const std::string& message);
 

@@ -11,9 +11,13 @@ namespace {
 struct EvalArgs {
   std::string dataset, out, protocol = "paper";
   EvalOptions options;
+  bool report = false;
+  ReportOptions report_options;
 };
 
 void Run(EvalArgs& args, const GlobalOptions& global) {
+  args.report_options.seed = args.options.seed;
+  args.report_options.Check();
   args.options.perturbation.protocol = PerturbationProtocolFromString(args.protocol);
   const std::vector<Frame> frames = LoadFrames(args.dataset);
   Progress progress(
@@ -25,6 +29,12 @@ void Run(EvalArgs& args, const GlobalOptions& global) {
   report.dataset = args.dataset;
   report.software = BuildInfo();
   std::cout << WriteEvalReport(report, args.out) << std::endl;
+  if (args.report) {
+    WriteReport(
+        args.out,
+        EvalHtmlReport(args.report_options, ReportRunInfo(global), args.options, frames, report),
+        global);
+  }
 }
 
 }  // namespace
@@ -34,7 +44,8 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
   CLI::App* cmd =
       app.add_subcommand("eval", "Localize perturbed priors of every frame and score the results");
   cmd->add_option("--dataset", args->dataset, "Dataset (any layout LoadFrames reads)")->required();
-  cmd->add_option("--out", args->out, "Output directory (summary.json, summary.md)")->required();
+  cmd->add_option("--out", args->out, "Output directory (summary.json, summary.md, report.html)")
+      ->required();
   cmd->add_option("--protocol", args->protocol, "Prior perturbation: paper or cmrnet")
       ->check(CLI::IsMember({"paper", "cmrnet"}))
       ->capture_default_str();
@@ -52,6 +63,7 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->add_option("--shift", args->options.perturbation.translation_m,
                   "Paper protocol: ground shift of the priors (m)")
       ->capture_default_str();
+  AddReportOptions(cmd, &args->report, &args->report_options, /*with_samples=*/true);
   cmd->callback([args, &global] { Run(*args, global); });
 }
 

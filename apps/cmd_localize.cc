@@ -4,6 +4,7 @@
 #include <iostream>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 
 #include "apps/cli_common.h"
 #include "localize/eval/pose_perturbation.h"
@@ -28,6 +29,8 @@ struct LocalizeArgs {
   double heading_deg = 0.0;
   // ... then moved by OffsetPrior (localize/eval/pose_perturbation.h).
   double perturb_yaw_deg = 0.0, perturb_shift_m = 0.0;
+  bool report = false;
+  ReportOptions report_options;
 };
 
 Eigen::Isometry3d PriorFromWgs84(const TiledMap* map, const std::vector<double>& lla,
@@ -39,14 +42,21 @@ Eigen::Isometry3d PriorFromWgs84(const TiledMap* map, const std::vector<double>&
   return map->georeference().LevelCamFromMap({lla[0], lla[1], lla[2]}, heading_deg);
 }
 
-// The frame's true camera pose: in the map (map mode: map_from_lidar + cam_from_lidar) or in its
-// own scan's lidar frame (single-frame mode: the calibration).
-Eigen::Isometry3d PriorFromDataset(const Frame& frame, const TiledMap* map) {
+// The frame's true camera pose: in the map (map mode: map_from_lidar + cam_from_lidar; none when
+// the frame has no map_from_lidar) or in its own scan's lidar frame (single-frame mode: the
+// calibration).
+std::optional<Eigen::Isometry3d> DatasetPose(const Frame& frame, const TiledMap* map) {
   if (!map) return frame.cam_from_lidar;
-  if (!frame.map_from_lidar)
+  if (!frame.map_from_lidar) return std::nullopt;
+  return FrameCamFromMap(frame);
+}
+
+Eigen::Isometry3d PriorFromDataset(const Frame& frame, const TiledMap* map) {
+  const std::optional<Eigen::Isometry3d> pose = DatasetPose(frame, map);
+  if (!pose)
     throw std::invalid_argument("--prior-from-dataset: frame '" + frame.id +
                                 "' has no map_from_lidar (a pose in the map)");
-  return FrameCamFromMap(frame);
+  return *pose;
 }
 
 Eigen::Isometry3d Prior(const LocalizeArgs& args, const Frame& frame, const TiledMap* map) {
@@ -94,22 +104,12 @@ cv::Mat ReadQueryImage(const std::string& path, const Camera& camera) {
   return image;
 }
 
-void WritePictures(const std::string& out, const RenderOptions& render, const MapSource& source,
-                   const Camera& camera, const cv::Mat& image, const Eigen::Isometry3d& prior,
-                   const LocalizationResult& r) {
+void WritePictures(const std::string& out, const ResultPictures& pictures) {
   std::filesystem::create_directories(out);
-  RenderOptions pictures = render;
-  pictures.fill_holes = false;
-  const RenderedView before =
-      Render(pictures, camera, prior, source.clouds(camera, prior, pictures.max_depth_m));
-  const RenderedView after = Render(pictures, camera, r.cam_from_map,
-                                    source.clouds(camera, r.cam_from_map, pictures.max_depth_m));
-  WritePng(out + "/overlay_prior.png", DrawOverlay(before, image, 60.0));
-  WritePng(out + "/overlay_result.png", DrawOverlay(after, image, 60.0));
-  cv::Mat gray;
-  cv::cvtColor(image, gray, cv::COLOR_BGR2GRAY);
-  WritePng(out + "/matches.png", DrawMatchPairs(after.Intensity8U(), gray, r));
-  WritePng(out + "/displacements.png", DrawMatchDisplacements(gray, r));
+  WritePng(out + "/overlay_prior.png", pictures.overlay_prior);
+  WritePng(out + "/overlay_result.png", pictures.overlay_estimate);
+  WritePng(out + "/matches.png", pictures.matches);
+  WritePng(out + "/displacements.png", pictures.displacements);
 }
 
 nlohmann::json ResultJson(const LocalizationResult& r, const Eigen::Isometry3d& prior,
@@ -150,29 +150,36 @@ nlohmann::json ResultJson(const LocalizationResult& r, const Eigen::Isometry3d& 
   return j;
 }
 
-int Run(const LocalizeArgs& args) {
+int Run(const LocalizeArgs& args, const GlobalOptions& global) {
+  args.report_options.Check();
   const std::vector<Frame> frames = LoadFrames(args.dataset);
   const Frame& frame = FindFrame(frames, args);
-  const cv::Mat image =
-      ReadQueryImage(args.image.empty() ? frame.image_path : args.image, frame.camera);
+  const std::string image_path = args.image.empty() ? frame.image_path : args.image;
+  const cv::Mat image = ReadQueryImage(image_path, frame.camera);
   std::unique_ptr<TiledMap> map;
-  MapSource source;
-  if (!args.map_dir.empty()) {
-    map = std::make_unique<TiledMap>(args.map_dir);
-    source = MapSourceFromTiledMap(map.get());
-  } else {
-    source = MapSourceFromClouds(
-        {std::make_shared<PointCloud>(ReadScan(frame.scan_path, frame.scan_options))});
-  }
+  if (!args.map_dir.empty()) map = std::make_unique<TiledMap>(args.map_dir);
+  const MapSource source = MapSourceForFrame(frame, map.get());
   const Eigen::Isometry3d prior = Prior(args, frame, map.get());
   LocalizerOptions options = args.localizer;
   if (!map) options.up_in_map = Eigen::Vector3d::UnitZ();  // single scan: the lidar frame, z up
   const LocalizationResult r = Localizer(options).Localize(source, frame.camera, image, prior);
 
-  WritePictures(args.out, options.render, source, frame.camera, image, prior, r);
+  // The dataset's pose is the truth of the frame's own image only.
+  const std::optional<Eigen::Isometry3d> truth =
+      args.image.empty() ? DatasetPose(frame, map.get()) : std::nullopt;
+  const ResultPictures pictures =
+      DrawResultPictures(options.render, source, frame.camera, image, prior, r, truth);
+  WritePictures(args.out, pictures);
   const nlohmann::json j =
       ResultJson(r, prior, options.matcher, map ? &map->georeference() : nullptr);
   WriteJson(j, args.out + "/result.json");
+  if (args.report) {
+    const LocalizeRecord record{args.dataset,         frame.id, image_path, args.map_dir,
+                                options.matcher.type, prior,    truth,      r};
+    WriteReport(args.out,
+                LocalizeHtmlReport(args.report_options, ReportRunInfo(global), record, pictures),
+                global);
+  }
   WriteJson(j, "");
   if (!r.success) {
     std::cerr << "camreloc: localization failed: " << r.failure_reason
@@ -228,10 +235,12 @@ void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global) {
                   "the ground plane (negative: to the left)")
       ->capture_default_str();
   AddLocalizerOptions(cmd, &args->localizer);
-  cmd->add_option("--out", args->out, "Output directory (result.json, overlays, matches.png)")
+  cmd->add_option("--out", args->out,
+                  "Output directory (result.json, overlays, matches.png, report.html)")
       ->required();
-  cmd->callback([args] {
-    const int code = Run(*args);
+  AddReportOptions(cmd, &args->report, &args->report_options, /*with_samples=*/false);
+  cmd->callback([args, &global] {
+    const int code = Run(*args, global);
     if (code != 0) throw CLI::RuntimeError(code);
   });
 }

@@ -9,6 +9,7 @@
 #include <stdexcept>
 
 #include "localize/pose_metrics.h"
+#include "map/io/scan_io.h"
 
 namespace camreloc {
 namespace {
@@ -362,6 +363,12 @@ MapSource MapSourceFromClouds(std::vector<TilePtr> clouds, double radius_m) {
     return !box.isEmpty() && box.exteriorDistance(c) <= radius_m;
   };
   return source;
+}
+
+MapSource MapSourceForFrame(const Frame& frame, TiledMap* map) {
+  if (map) return MapSourceFromTiledMap(map);
+  return MapSourceFromClouds(
+      {std::make_shared<PointCloud>(ReadScan(frame.scan_path, frame.scan_options))});
 }
 
 void LocalizerOptions::Check() const {

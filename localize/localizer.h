@@ -16,6 +16,7 @@
 #include "localize/pnp.h"
 #include "localize/verdict.h"
 #include "map/camera.h"
+#include "map/io/frames_io.h"
 #include "map/render/renderer.h"
 #include "map/store/tiled_map.h"
 
@@ -33,6 +34,10 @@ MapSource MapSourceFromTiledMap(TiledMap* map);  // the map must outlive the sou
 // Fixed clouds (e.g. a single scan: the paper's single-frame protocol); `contains` accepts camera
 // centres within `radius_m` of any point's bounding box.
 MapSource MapSourceFromClouds(std::vector<TilePtr> clouds, double radius_m = 20.0);
+// Where `frame`'s query is localized: `map` when given (it must outlive the source), else the
+// frame's own scan (read here, in its lidar frame: the paper's single-frame protocol). Throws
+// std::runtime_error naming the file when the scan cannot be read.
+MapSource MapSourceForFrame(const Frame& frame, TiledMap* map);
 
 struct LocalizerOptions {
   RenderOptions render;

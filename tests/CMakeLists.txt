@@ -35,8 +35,13 @@ camreloc_add_test(localize/pnp localize/pnp_test.cc)
 camreloc_add_test(localize/localizer localize/localizer_test.cc opencv_imgcodecs opencv_imgproc)
 camreloc_add_test(localize/verdict localize/verdict_test.cc nlohmann_json::nlohmann_json)
 camreloc_add_test(localize/eval/evaluation localize/eval/evaluation_test.cc opencv_imgcodecs opencv_imgproc)
+camreloc_add_test(localize/eval/report localize/eval/report_test.cc opencv_imgcodecs opencv_imgproc)
 camreloc_add_test(apps/cli apps/cli_test.cc opencv_imgcodecs opencv_core nlohmann_json::nlohmann_json)
 add_dependencies(test_apps_cli camreloc)
+# The eval report in headless Chromium (skips when chromium is absent; setup.sh installs it).
+camreloc_add_test(apps/report_browser apps/report_browser_test.cc opencv_imgcodecs opencv_core
+  nlohmann_json::nlohmann_json)
+add_dependencies(test_apps_report_browser camreloc)
 camreloc_add_test(localize/matcher_contract localize/matcher_contract_test.cc opencv_imgproc)
 if(TARGET camreloc_learned)
   target_link_libraries(test_localize_matcher_contract PRIVATE camreloc_learned torch)

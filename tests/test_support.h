@@ -52,6 +52,15 @@ inline SyntheticDatasetOptions StraightStreet(std::uint64_t seed, int num_scans)
   return o;
 }
 
+// A small, fast straight street: 3 scans of 32 beams, a 480x160 camera, no material ground truth.
+inline SyntheticDatasetOptions SmallStreet(std::uint64_t seed) {
+  SyntheticDatasetOptions o = StraightStreet(seed, 3);
+  o.lidar.num_beams = 32;
+  o.camera = Camera::Pinhole(480, 160, 300.0, 300.0, 239.5, 79.5);
+  o.write_ground_truth = false;
+  return o;
+}
+
 inline void WriteText(const std::string& path, const std::string& text) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   out << text;

@@ -95,7 +95,6 @@ bool Within(const PoseError& e, double deg, double m) {
 }
 
 struct Query {
-  std::vector<TilePtr> own_scan;  // single-frame mode
   Eigen::Isometry3d cam_from_map_gt;
   Eigen::Vector3d up_in_map;
 };
@@ -109,8 +108,6 @@ Query PrepareQuery(const Frame& frame, bool map_mode) {
     q.cam_from_map_gt = FrameCamFromMap(frame);
     q.up_in_map = frame.map_from_lidar->linear() * Eigen::Vector3d::UnitZ();
   } else {
-    q.own_scan.push_back(
-        std::make_shared<PointCloud>(ReadScan(frame.scan_path, frame.scan_options)));
     q.cam_from_map_gt = frame.cam_from_lidar;
     q.up_in_map = Eigen::Vector3d::UnitZ();  // the lidar's z axis
   }
@@ -233,8 +230,7 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
     const Localizer localizer(lo);
     if (k == 0 && !localizer.finish_matcher().empty())
       report.matcher += "+" + localizer.finish_matcher();
-    const MapSource source =
-        map_mode ? MapSourceFromTiledMap(map.get()) : MapSourceFromClouds(q.own_scan);
+    const MapSource source = MapSourceForFrame(frame, map.get());
     PerturbationOptions po = options.perturbation;
     po.up_in_map = q.up_in_map;
     for (int trial = 0; trial < options.trials; ++trial) {

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <sstream>
@@ -302,16 +303,59 @@ TEST(Cli, PriorFromDatasetWithPerturbation) {
   EXPECT_FALSE(single["prior_pose"].contains("wgs84"));
 }
 
+// Runs `camreloc <args>`, expects it to fail with a message containing `part`; returns the exit
+// code.
+int ExpectRefused(const std::string& args, const std::string& part) {
+  const RunResult r = RunCli(args);
+  EXPECT_NE(r.exit_code, 0) << args;
+  EXPECT_NE(r.output.find(part), std::string::npos) << r.output;
+  return r.exit_code;
+}
+
 TEST(Cli, PriorErrorsNameTheOption) {
   const GeoScene s = MakeGeoScene("prior_errors");
   const std::string localize =
       "localize --dataset " + s.frames + " --map " + s.map + " --out " + s.dir + "/x ";
-  const RunResult two = RunCli(localize + "--prior-from-dataset --prior-xyz-ypr 1,0,0,0,0,0");
-  EXPECT_EQ(two.exit_code, 1);
-  EXPECT_NE(two.output.find("exactly one of"), std::string::npos) << two.output;
-  const RunResult pitch = RunCli(localize + "--prior-xyz-ypr 1,0,0,0,95,0");
-  EXPECT_EQ(pitch.exit_code, 1);
-  EXPECT_NE(pitch.output.find("--prior-xyz-ypr: pitch_deg"), std::string::npos) << pitch.output;
+  EXPECT_EQ(ExpectRefused(localize + "--prior-from-dataset --prior-xyz-ypr 1,0,0,0,0,0",
+                          "exactly one of"),
+            1);
+  EXPECT_EQ(ExpectRefused(localize + "--prior-xyz-ypr 1,0,0,0,95,0", "--prior-xyz-ypr: pitch_deg"),
+            1);
+}
+
+TEST(Cli, ReportOptionsAreChecked) {
+  const std::string dir = TempDir("report_options");
+  const std::string eval = "eval --dataset " + WriteTinyDataset(dir, 160) + " --out " + dir + "/e ";
+  ExpectRefused(eval + "--report --report-samples -1", "--report-samples");
+  ExpectRefused(eval + "--report-samples 3", "requires --report");
+  EXPECT_FALSE(fs::exists(dir + "/e/summary.json"));  // refused before the run
+}
+
+int Occurrences(const std::string& text, const std::string& part) {
+  int n = 0;
+  for (std::size_t at = text.find(part); at != std::string::npos; at = text.find(part, at + 1)) ++n;
+  return n;
+}
+
+TEST(Cli, LocalizeReportIsOneSelfContainedPage) {
+  const GeoScene s = MakeGeoScene("localize_report");
+  const RunResult r = RunCli("localize --dataset " + s.frames + " --map " + s.map +
+                             " --frame f1 --prior-from-dataset --perturb-yaw 2 --matcher sift "
+                             "--report --out " +
+                             s.dir + "/r");
+  EXPECT_TRUE(r.exit_code == 0 || r.exit_code == 3) << r.output;
+  std::ifstream in(s.dir + "/r/report.html");
+  ASSERT_TRUE(in) << r.output;
+  const std::string page((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(page.find("<title>camreloc localize: f1</title>"), std::string::npos);
+  // The command line as typed, and the build.
+  EXPECT_NE(page.find("--perturb-yaw 2 --matcher sift --report --out"), std::string::npos);
+  EXPECT_NE(page.find("git_commit"), std::string::npos);
+  // The frame's own image with a map pose: the truth is known (prior, estimate, truth, matches,
+  // intensity), and every picture is embedded.
+  EXPECT_NE(page.find("map at the ground truth"), std::string::npos);
+  EXPECT_EQ(Occurrences(page, "<img "), 5);
+  EXPECT_EQ(Occurrences(page, "<img src=\"data:image/jpeg;base64,"), 5);
 }
 
 TEST(Cli, TrainPlotDrawsCurvesAndNamesAMissingLog) {
