@@ -228,11 +228,22 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
     po.ransac_reproj_error_px = std::max(pool.threshold_px, 1.0);
     po.min_inliers = options.min_joint_inliers;
     out.num_correspondences = static_cast<int>(pool.uv.size());
-    if (static_cast<int>(pool.uv.size()) < options.min_joint_inliers)
+    if (verified > 1 && static_cast<int>(pool.uv.size()) < options.min_joint_inliers)
       return finish(CalibrationVerdict::kUnreliable,
                     "too few verified correspondences (" + std::to_string(pool.uv.size()) + " < " +
                         std::to_string(options.min_joint_inliers) + ")");
-    joint = EstimatePose(po, pool.camera, pool.uv, pool.p);
+    if (verified == 1 && round == 0) {
+      // One verified frame: its own (already verified) estimate, re-expressed as the correction.
+      const FrameCalibration& f = *std::find_if(frames.begin(), frames.end(),
+                                                [](const FrameCalibration& x) { return x.used; });
+      joint.success = true;
+      joint.cam_from_map = f.result.cam_from_map * f.cam_from_lidar_init.inverse();
+      joint.covariance = f.result.covariance;
+      joint.num_inliers = static_cast<int>(pool.uv.size());
+      joint.inlier_mask.assign(pool.uv.size(), 1);
+    } else {
+      joint = EstimatePose(po, pool.camera, pool.uv, pool.p);
+    }
     if (!joint.success)
       return finish(CalibrationVerdict::kUnreliable,
                     "the joint estimate failed: " + joint.failure_reason);
@@ -285,7 +296,7 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
   out.median_px = Median(at_estimate);
   out.rms_init_px = Rms(at_init);
   out.median_init_px = Median(at_init);
-  if (out.num_inliers < options.min_joint_inliers)
+  if (verified > 1 && out.num_inliers < options.min_joint_inliers)
     return finish(CalibrationVerdict::kUnreliable,
                   "too few joint inliers (" + std::to_string(out.num_inliers) + ")");
   if (out.sigma_rotation_max_deg > options.max_sigma_rotation_deg ||

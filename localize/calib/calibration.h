@@ -50,7 +50,7 @@ struct CalibrationOptions {
   // Joint estimate: RANSAC over the pooled correspondences (inlier threshold: the largest
   // full-resolution threshold of the frames' final rounds), then Levenberg-Marquardt.
   PnpOptions joint_pnp;
-  int min_joint_inliers = 30;  // fewer: unreliable
+  int min_joint_inliers = 30;  // several frames: fewer joint inliers is unreliable
   // A frame whose own estimate lies farther from the joint one than
   //   max(outlier_rotation_deg, outlier_mad_factor * 1.4826 * MAD of the frames' distances)
   // (and the same in metres) is an outlier; the joint estimate is redone without it, up to
@@ -60,12 +60,12 @@ struct CalibrationOptions {
   double outlier_mad_factor = 3.0;
   int max_outlier_rounds = 2;
   // Verdict. The 1-sigma bounds of the covariance, floored: the covariance of reprojection
-  // residuals misses the matcher's correlated errors (on real KITTI frames, single-frame estimates
-  // started at the true extrinsic end 0.1-0.5 deg / 2-12 cm away while their covariance claims
-  // under 0.1 deg / 2 cm). sigma = max(covariance bound, floor / sqrt(frames used)): the floors
-  // are per frame, and independent frames average.
-  double sigma_floor_deg = 0.15;
-  double sigma_floor_m = 0.04;
+  // residuals misses the matcher's correlated errors (on the held-out KITTI drive 0009, learned
+  // single-frame estimates end a median 0.37 deg / 10.6 cm from the truth while their covariance
+  // claims under 0.1 deg / 2 cm). sigma = max(covariance bound, floor / sqrt(frames used)): the
+  // floors are per frame, and independent frames average.
+  double sigma_floor_deg = 0.2;
+  double sigma_floor_m = 0.06;
   double max_sigma_rotation_deg = 0.3;  // larger (unfloored) bounds: unreliable
   double max_sigma_translation_m = 0.15;
   double unchanged_sigmas = 3.0;  // the guess within this many sigmas: unchanged

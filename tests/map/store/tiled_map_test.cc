@@ -10,6 +10,7 @@
 #include <random>
 #include <set>
 #include <sstream>
+#include <thread>
 #include <tuple>
 #include <unordered_set>
 
@@ -425,6 +426,42 @@ TEST(TiledMap, LruCacheStaysBoundedAndReloadsEqualTiles) {
   }
   EXPECT_GT(evictions_seen, 0);
   EXPECT_EQ(reference.cached_bytes() > options.cache_bytes, true);
+}
+
+// Many concurrent readers of one map directory (shards on shared storage): each reader its own
+// TiledMap (a TiledMap is not thread-safe), all reading every tile at once, each equal to a
+// serial read.
+TEST(TiledMap, ConcurrentReadersSeeEqualTiles) {
+  const std::vector<PosedScan> scans = RandomScans(10, 4, 2000);
+  const std::string dir = TestDir("concurrent");
+  BuildTiledMap(SmallOptions(), SourceOf(scans), dir);
+  TiledMap reference(dir);
+  std::vector<TilePtr> originals;
+  for (int i = 0; i < int(reference.tiles().size()); ++i) originals.push_back(reference.Tile(i));
+  ASSERT_GE(originals.size(), 4u);
+  constexpr int kReaders = 8;
+  std::vector<int> mismatches(kReaders, 0), loaded(kReaders, 0);
+  std::vector<std::thread> readers;
+  for (int r = 0; r < kReaders; ++r) {
+    readers.emplace_back([&, r] {
+      TiledMapOptions small;
+      small.cache_bytes = 1;  // every access reads the file again
+      TiledMap map(dir, small);
+      for (int pass = 0; pass < 5; ++pass) {
+        for (int k = 0; k < int(originals.size()); ++k) {
+          const int i = (k + r + pass) % int(originals.size());
+          const TilePtr t = map.Tile(i);
+          ++loaded[r];
+          mismatches[r] += t->points != originals[i]->points || t->intensity != originals[i]->intensity;
+        }
+      }
+    });
+  }
+  for (std::thread& t : readers) t.join();
+  for (int r = 0; r < kReaders; ++r) {
+    EXPECT_EQ(loaded[r], 5 * int(originals.size()));
+    EXPECT_EQ(mismatches[r], 0) << "reader " << r;
+  }
 }
 
 // ------------------------------------------------------------------ crash safety
