@@ -11,6 +11,16 @@ option(CAMRELOC_BUILD_BENCHMARKS "Build the Google Benchmark binary camreloc_ben
 option(CAMRELOC_WITH_TORCH "Build the learned matcher (LibTorch)" ON)
 # Shared libraries keep PCL, OctoMap, GeographicLib and yaml-cpp out of the link interface that
 # find_package(camreloc) users see.
+# AddressSanitizer + UndefinedBehaviorSanitizer on every camreloc target (README "Sanitizers").
+option(CAMRELOC_SANITIZE "Build with -fsanitize=address,undefined" OFF)
+# libFuzzer harnesses of the file readers (clang only; implies CAMRELOC_SANITIZE; README "Fuzzing").
+option(CAMRELOC_FUZZ "Build the libFuzzer harnesses in tests/fuzz" OFF)
+if(CAMRELOC_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "CAMRELOC_FUZZ needs clang (-DCMAKE_CXX_COMPILER=clang++)")
+  endif()
+  set(CAMRELOC_SANITIZE ON)
+endif()
 option(CAMRELOC_SHARED_LIBS "Build camreloc::map and camreloc::localize as shared libraries" ON)
 if(CAMRELOC_SHARED_LIBS)
   set(CAMRELOC_LIBRARY_TYPE SHARED)
@@ -37,6 +47,16 @@ function(camreloc_configure_target target)
   target_compile_features(${target} PUBLIC cxx_std_17)
   set_target_properties(${target} PROPERTIES CXX_EXTENSIONS OFF POSITION_INDEPENDENT_CODE ON)
   target_compile_options(${target} PRIVATE -Wall -Wextra -Wno-unused-parameter)
+  if(CAMRELOC_SANITIZE)
+    # Any UB report is fatal, so that a test or a fuzz run fails on it.
+    set(sanitize -fsanitize=address,undefined -fno-sanitize-recover=undefined
+      -fno-omit-frame-pointer)
+    target_compile_options(${target} PRIVATE ${sanitize})
+    target_link_options(${target} PUBLIC -fsanitize=address,undefined)
+  endif()
+  if(CAMRELOC_FUZZ)
+    target_compile_options(${target} PRIVATE -fsanitize=fuzzer-no-link)
+  endif()
 endfunction()
 
 # camreloc_add_library(<target> <export name> <sources...>): one library of the tree; the folder of
@@ -112,6 +132,9 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/camrelocConfig.cmake
 if(CAMRELOC_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+if(CAMRELOC_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()
 if(CAMRELOC_BUILD_BENCHMARKS)
   add_subdirectory(tests/bench)

@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -170,6 +171,22 @@ void WritePng(const std::string& path, const cv::Mat& image) {
 
 void Info(const GlobalOptions& global, const std::string& message) {
   if (!global.quiet) std::cerr << message << "\n";
+}
+
+void Warnings::Add(const std::string& message) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (std::find(list_.begin(), list_.end(), message) != list_.end()) return;
+  list_.push_back(message);
+  std::cerr << "camreloc: warning: " << message << std::endl;
+}
+
+WarningSink Warnings::Sink() {
+  return [this](const std::string& message) { Add(message); };
+}
+
+std::vector<std::string> Warnings::List() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return list_;
 }
 
 }  // namespace camreloc::cli

@@ -4,12 +4,14 @@
 #include <CLI/CLI.hpp>
 #include <cstddef>
 #include <functional>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
 
 #include "localize/localizer.h"
+#include "map/io/scan_io.h"
 #include "map/store/georeference.h"
 
 namespace camreloc::cli {
@@ -62,6 +64,21 @@ void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options);
 void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options);
 // Informational line on stderr (suppressed by --quiet).
 void Info(const GlobalOptions& global, const std::string& message);
+
+// The one place where the warnings of a command go (the libraries hand them to a WarningSink):
+// each distinct warning is printed once as one line "camreloc: warning: ..." on stderr (also with
+// --quiet) and kept for the command's JSON output ("warnings": [...]). Thread-safe.
+class Warnings {
+ public:
+  void Add(const std::string& message);
+  WarningSink Sink();  // valid while this object lives
+  std::vector<std::string> List() const;
+  nlohmann::json Json() const { return List(); }
+
+ private:
+  mutable std::mutex mutex_;
+  std::vector<std::string> list_;
+};
 
 // Each subcommand registers itself on the root app; its callback does the work and throws on error.
 using CommandRegistrar = void (*)(CLI::App& app, const GlobalOptions& global);

@@ -188,7 +188,8 @@ std::vector<std::string> WriteExtrinsics(const std::string& out, const Calibrati
 int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
   if (!args.init_file.empty() && args.init_from_dataset)
     throw std::invalid_argument("give at most one of --init and --init-from-dataset");
-  const std::vector<Frame> all = LoadFrames(args.dataset);
+  Warnings warnings;
+  const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
   const std::vector<const Frame*> selected = SelectFrames(all, args);
   std::optional<ExtrinsicGuess> guess;
   if (!args.init_file.empty()) guess = ReadExtrinsicGuess(args.init_file);
@@ -215,6 +216,7 @@ int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
   }
   WriteOverlays(args.out + "/overlays", r, frames, args.calibration.localizer.render);
   j["outputs"] = WriteExtrinsics(args.out, r, frames, selected);
+  j["warnings"] = warnings.Json();
   WriteJson(j, args.out + "/calibration.json");
   std::cout << ToString(r.verdict) << ": " << r.reason << " (" << r.frames_used << " of "
             << frames.size() << " frames used, " << r.frames_rejected << " rejected; "
@@ -231,7 +233,8 @@ int RunEvaluate(CalibrateArgs& args, const GlobalOptions& global) {
   args.eval.perturbation.max_xy_m = args.max_shift_m;
   args.eval.perturbation.max_z_m = args.max_shift_m;
   args.eval.check_at_truth = !args.no_truth_check;
-  const std::vector<Frame> all = LoadFrames(args.dataset);
+  Warnings warnings;
+  const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
   const std::vector<CalibrationFrame> frames =
       LoadCalibrationFrames(SelectFrames(all, args), nullptr, "");
   args.eval.Check();
@@ -241,6 +244,7 @@ int RunEvaluate(CalibrateArgs& args, const GlobalOptions& global) {
                     global);
   CalibrationEvalReport report = RunCalibrationEvaluation(args.eval, frames, progress.Callback());
   report.dataset = args.dataset;
+  report.warnings = warnings.List();
   report.software = BuildInfo();
   std::cout << WriteCalibrationEvalReport(report, args.out) << std::flush;
   return 0;

@@ -15,7 +15,8 @@ struct EvalArgs {
 
 void Run(EvalArgs& args, const GlobalOptions& global) {
   args.options.perturbation.protocol = PerturbationProtocolFromString(args.protocol);
-  const std::vector<Frame> frames = LoadFrames(args.dataset);
+  Warnings warnings;
+  const std::vector<Frame> frames = LoadFrames(args.dataset, warnings.Sink());
   Progress progress(
       "eval",
       (args.options.frame_ids.empty() ? frames.size() : args.options.frame_ids.size()) *
@@ -24,6 +25,7 @@ void Run(EvalArgs& args, const GlobalOptions& global) {
   EvalReport report = RunEvaluation(args.options, frames, progress.Callback());
   report.dataset = args.dataset;
   report.software = BuildInfo();
+  report.warnings = warnings.List();
   std::cout << WriteEvalReport(report, args.out) << std::endl;
 }
 

@@ -140,7 +140,8 @@ nlohmann::json ResultJson(const LocalizationResult& r, const Eigen::Isometry3d& 
 }
 
 int Run(const LocalizeArgs& args) {
-  const std::vector<Frame> frames = LoadFrames(args.dataset);
+  Warnings warnings;
+  const std::vector<Frame> frames = LoadFrames(args.dataset, warnings.Sink());
   const Frame& frame = FindFrame(frames, args);
   const cv::Mat image =
       ReadCameraImage(args.image.empty() ? frame.image_path : args.image, frame.camera);
@@ -159,8 +160,8 @@ int Run(const LocalizeArgs& args) {
   const LocalizationResult r = Localizer(options).Localize(source, frame.camera, image, prior);
 
   WritePictures(args.out, options.render, source, frame.camera, image, prior, r);
-  const nlohmann::json j =
-      ResultJson(r, prior, options.matcher, map ? &map->georeference() : nullptr);
+  nlohmann::json j = ResultJson(r, prior, options.matcher, map ? &map->georeference() : nullptr);
+  j["warnings"] = warnings.Json();
   WriteJson(j, args.out + "/result.json");
   WriteJson(j, "");
   if (!r.success) {

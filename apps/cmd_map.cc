@@ -38,10 +38,14 @@ void RunBuild(const BuildArgs& args, const GlobalOptions& global) {
     options.projector.origin_longitude_deg = args.origin[1];
     options.projector.origin_altitude_m = args.origin[2];
   }
-  const ScanSource source = PosedScansFromFrames(LoadFrames(args.dataset), args.exclude);
+  Warnings warnings;
+  const ScanSource source =
+      PosedScansFromFrames(LoadFrames(args.dataset, warnings.Sink()), args.exclude);
   Progress progress("map build", source.size, global);
   const MapBuildStats stats = BuildTiledMap(options, source, args.out, progress.Callback());
-  WriteJson(ToJson(stats, args.out), args.json_out);
+  nlohmann::json j = ToJson(stats, args.out);
+  j["warnings"] = warnings.Json();
+  WriteJson(j, args.json_out);
 }
 
 void RunInfo(const std::string& dir, const std::string& json_out) {

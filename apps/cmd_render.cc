@@ -32,7 +32,8 @@ std::optional<Eigen::Isometry3d> PoseFromArgs(const std::vector<double>& m) {
 }
 
 void Run(const RenderArgs& args) {
-  const std::vector<Frame> frames = LoadFrames(args.dataset);
+  Warnings warnings;
+  const std::vector<Frame> frames = LoadFrames(args.dataset, warnings.Sink());
   const Frame& frame = SelectFrame(frames, args.frame_id, args.dataset);
   const cv::Mat image = cv::imread(frame.image_path, cv::IMREAD_COLOR);
   if (image.empty()) throw std::runtime_error(frame.image_path + ": cannot read image");
@@ -59,7 +60,8 @@ void Run(const RenderArgs& args) {
              {"points_in_view", view.num_points_in_view},
              {"measured_pixel_fraction", double(measured) / (view.index.rows * view.index.cols)},
              {"outputs",
-              {args.out + "/intensity.png", args.out + "/depth.png", args.out + "/overlay.png"}}},
+              {args.out + "/intensity.png", args.out + "/depth.png", args.out + "/overlay.png"}},
+             {"warnings", warnings.Json()}},
             "");
 }
 

@@ -263,7 +263,7 @@ std::string WriteCalibrationEvalReport(const CalibrationEvalReport& report,
   }
   const json j = {{"camreloc", software},   {"dataset", report.dataset},
                   {"matcher", report.matcher}, {"protocol", report.protocol},
-                  {"summaries", summaries}, {"trials", trials}};
+                  {"summaries", summaries}, {"trials", trials}, {"warnings", report.warnings}};
   WriteFileAtomic(dir + "/calibration_eval.json", j.dump(2) + "\n");
   std::ostringstream md;
   md << "# Calibration evaluation: " << report.dataset << "\n\nmatcher " << report.matcher

@@ -75,6 +75,7 @@ struct CalibrationEvalSummary {
 struct CalibrationEvalReport {
   std::string dataset, matcher, protocol;
   std::vector<std::pair<std::string, std::string>> software;
+  std::vector<std::string> warnings;  // "warnings": damaged input that was accepted
   std::vector<CalibrationEvalTrial> trials;
   std::vector<CalibrationEvalSummary> summaries;  // one per beam count, in options order
 };

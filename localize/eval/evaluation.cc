@@ -306,6 +306,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["inliers_median"] = s.inliers_median;
   j["camreloc"] = json::object();
   for (const auto& [key, value] : report.software) j["camreloc"][key] = value;
+  j["warnings"] = report.warnings;
   j["samples"] = json::array();
   for (const EvalSample& x : report.samples) {
     j["samples"].push_back({{"frame", x.frame_id},

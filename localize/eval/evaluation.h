@@ -72,6 +72,7 @@ struct EvalReport {
   std::string dataset, matcher, protocol, mode;
   // Written as summary.json "camreloc": {key: value, ...} (the CLI's version and build).
   std::vector<std::pair<std::string, std::string>> software;
+  std::vector<std::string> warnings;  // summary.json "warnings": damaged input that was accepted
   std::vector<EvalSample> samples;
   EvalSummary summary;
 };

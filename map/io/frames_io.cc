@@ -30,6 +30,18 @@ bool LoadKnownLayout(const fs::path& dir, std::vector<Frame>* frames) {
   return false;
 }
 
+// The sub-folders a tree search descends into: not hidden, not "_"-prefixed (_tools).
+std::vector<fs::path> SearchedSubFolders(const fs::path& dir) {
+  std::vector<fs::path> out;
+  for (const auto& child : SortedEntries(dir)) {
+    const std::string name = child.filename().string();
+    if (fs::is_directory(child) && !name.empty() && name[0] != '.' && name[0] != '_') {
+      out.push_back(child);
+    }
+  }
+  return out;
+}
+
 // Depth-first: a folder that is a data set loads; otherwise its sub-folders are searched and
 // their frame ids prefixed with the sub-folder name.
 void LoadTree(const fs::path& dir, const std::string& id_prefix, int depth,
@@ -41,11 +53,22 @@ void LoadTree(const fs::path& dir, const std::string& id_prefix, int depth,
     return;
   }
   if (depth >= 8) return;
-  for (const auto& child : SortedEntries(dir)) {
-    const std::string name = child.filename().string();
-    if (!fs::is_directory(child) || name.empty() || name[0] == '.' || name[0] == '_') continue;
-    LoadTree(child, id_prefix + name + "/", depth + 1, frames);
+  for (const auto& child : SearchedSubFolders(dir)) {
+    LoadTree(child, id_prefix + child.filename().string() + "/", depth + 1, frames);
   }
+}
+
+// What the first folder of the tree that resembles a layout lacks, as "<layout>: <what>", or "".
+std::string NearestLayout(const fs::path& dir, int depth) {
+  for (const DatasetLayout* layout : kLayouts) {
+    const std::string lacks = layout->lacks ? layout->lacks(dir) : "";
+    if (!lacks.empty()) return lacks;
+  }
+  if (depth >= 8) return "";
+  for (const auto& child : SearchedSubFolders(dir)) {
+    if (std::string lacks = NearestLayout(child, depth + 1); !lacks.empty()) return lacks;
+  }
+  return "";
 }
 
 // A file: a DGP scene JSON (scene_*.json that is not a frames file) or a frames JSON.
@@ -54,13 +77,24 @@ std::vector<Frame> LoadFile(const std::string& path) {
   if (EndsWith(name, ".json") && StartsWith(name, "scene_") && !IsFramesJson(path)) {
     return LoadDgpScene(path);
   }
-  return ReadFramesJson(path);
+  return ReadFramesJsonFrames(path);
 }
 
 }  // namespace
+
+// Hands the frames' warnings to `warn` and makes it their scans' warning sink.
+std::vector<Frame> WithWarningSink(std::vector<Frame> frames, const WarningSink& warn) {
+  for (Frame& f : frames) {
+    f.scan_options.warn = warn;
+    if (!warn) continue;
+    for (const std::string& w : f.warnings) warn(w);
+  }
+  return frames;
+}
+
 }  // namespace io_internal
 
-std::vector<Frame> LoadFrames(const std::string& path) {
+std::vector<Frame> LoadFrames(const std::string& path, const WarningSink& warn) {
   namespace fs = std::filesystem;
   std::vector<Frame> frames;
   if (fs::is_regular_file(path)) {
@@ -70,8 +104,13 @@ std::vector<Frame> LoadFrames(const std::string& path) {
   } else {
     io_internal::Fail(path, "no such file or directory");
   }
-  if (frames.empty()) io_internal::Fail(path, "no frames found (no known data set layout)");
-  return frames;
+  if (frames.empty()) {
+    const std::string nearest =
+        fs::is_directory(path) ? io_internal::NearestLayout(path, 0) : std::string();
+    io_internal::Fail(path, "no frames found (no known data set layout)" +
+                                (nearest.empty() ? "" : "; nearest layout: " + nearest));
+  }
+  return io_internal::WithWarningSink(std::move(frames), warn);
 }
 
 }  // namespace camreloc

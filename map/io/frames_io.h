@@ -22,6 +22,9 @@ struct Frame {
   Camera camera;  // intrinsics of image_path, width/height of the actual image
   Eigen::Isometry3d cam_from_lidar = Eigen::Isometry3d::Identity();
   std::optional<Eigen::Isometry3d> map_from_lidar;  // scan pose in the dataset's map frame
+  // What loading found surprising but accepted about this frame's files (a converted image, a
+  // stated size that differs from the image's): one line each, naming the file.
+  std::vector<std::string> warnings;
 };
 
 // KITTI object calibration (calib/NNNNNN.txt): P0..P3 (3x4), R0_rect (3x3), Tr_velo_to_cam (3x4).
@@ -61,11 +64,17 @@ void ReadImageSize(const std::string& path, int* width, int* height);
 //  - a SUSTechPOINTS example folder (lidar/, camera/<name>/, calib/camera/<name>.json),
 //  - a RELLIS-3D example folder (camera_info.txt, transforms.yaml),
 //  - a folder holding several of the above (searched recursively, ids prefixed by the sub-path).
-// Throws std::runtime_error naming the file and field on malformed input, or when nothing loads.
-std::vector<Frame> LoadFrames(const std::string& path);
+// Each reader checks that the parts of a frame agree (the image against the intrinsics and the
+// size its format states, poses against scans, no duplicate keys) and that no frame of a layout
+// lacks a file. Throws std::runtime_error naming the file and field on malformed input; when
+// nothing loads, the error names the nearest layout and what it lacks.
+// `warn` receives every frame's warnings, and becomes each frame's scan_options.warn (so that
+// reading the scan later reports dropped points there).
+std::vector<Frame> LoadFrames(const std::string& path, const WarningSink& warn = {});
 
-// The generic frames file: reads / writes (atomically) the JSON documented in the README.
-std::vector<Frame> ReadFramesJson(const std::string& path);
+// The generic frames file: reads / writes (atomically) the JSON documented in the README. An image
+// that exists must have the camera's size and fit its intrinsics; `warn` as for LoadFrames.
+std::vector<Frame> ReadFramesJson(const std::string& path, const WarningSink& warn = {});
 void WriteFramesJson(const std::string& path, const std::vector<Frame>& frames);
 
 }  // namespace camreloc

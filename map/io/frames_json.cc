@@ -65,6 +65,21 @@ Eigen::Isometry3d TransformFromJson(const Json& j, const std::string& path,
   return io_internal::IsometryFrom44(io_internal::Matrix4FromRows(j, path, field), path, field);
 }
 
+// An image that exists must fit the camera: the intrinsics against the image (a scaled image is
+// an error naming the image), and exactly the size the camera states (the frames file is exact).
+// A missing image is left to whoever reads it (building a map needs only the scans).
+void CheckCameraAgainstImage(const std::string& path, const std::string& field, Frame* frame) {
+  if (!fs::is_regular_file(frame->image_path)) return;
+  const Camera stated = frame->camera;
+  frame->camera = io_internal::WithImageSize(stated, frame->image_path, &frame->warnings);
+  if (frame->camera.width != stated.width || frame->camera.height != stated.height) {
+    Fail(path, field + ".width/height: " + std::to_string(stated.width) + "x" +
+                   std::to_string(stated.height) + ", but " + frame->image_path + " is " +
+                   std::to_string(frame->camera.width) + "x" +
+                   std::to_string(frame->camera.height));
+  }
+}
+
 Frame FrameFromJson(const Json& j, const std::string& path, const std::string& field,
                     const fs::path& json_dir) {
   JsonFields f(j, field, path);
@@ -91,6 +106,7 @@ Frame FrameFromJson(const Json& j, const std::string& path, const std::string& f
   if (map_from_lidar && !map_from_lidar->is_null()) {
     frame.map_from_lidar = TransformFromJson(*map_from_lidar, path, f.Name("map_from_lidar"));
   }
+  CheckCameraAgainstImage(path, f.Name("camera"), &frame);
   return frame;
 }
 
@@ -109,7 +125,11 @@ bool IsFramesJson(const std::string& path) {
 
 }  // namespace io_internal
 
-std::vector<Frame> ReadFramesJson(const std::string& path) {
+std::vector<Frame> ReadFramesJson(const std::string& path, const WarningSink& warn) {
+  return io_internal::WithWarningSink(io_internal::ReadFramesJsonFrames(path), warn);
+}
+
+std::vector<Frame> io_internal::ReadFramesJsonFrames(const std::string& path) {
   const Json j = io_internal::ReadJson(path);
   if (j.contains("format") && j["format"] != kFramesFormat) {
     Fail(path, std::string("format: expected \"") + kFramesFormat + "\"");

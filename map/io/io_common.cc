@@ -6,8 +6,10 @@
 #include <cmath>
 #include <cstdint>
 #include <fstream>
+#include <iomanip>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <set>
 #include <sstream>
 #include <stdexcept>
 
@@ -25,17 +27,21 @@ std::uint32_t BigEndian(const unsigned char* p, int bytes) {
   return v;
 }
 
-bool PngSize(const std::vector<unsigned char>& b, int* width, int* height) {
+// IHDR of a PNG: size, bit depth, colour type.
+bool PngInfo(const std::vector<unsigned char>& b, ImageInfo* info) {
   static const unsigned char kSig[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
-  if (b.size() < 24 || !std::equal(kSig, kSig + 8, b.begin())) return false;
+  if (b.size() < 26 || !std::equal(kSig, kSig + 8, b.begin())) return false;
   if (std::string(b.begin() + 12, b.begin() + 16) != "IHDR") return false;
-  *width = static_cast<int>(BigEndian(&b[16], 4));
-  *height = static_cast<int>(BigEndian(&b[20], 4));
+  info->format = "PNG";
+  info->width = static_cast<int>(std::min<std::uint32_t>(BigEndian(&b[16], 4), 1u << 30));
+  info->height = static_cast<int>(std::min<std::uint32_t>(BigEndian(&b[20], 4), 1u << 30));
+  info->bit_depth = b[24];
+  info->png_color_type = b[25];
   return true;
 }
 
 // Walks the JPEG marker segments to the first SOFn (baseline, progressive, ...).
-bool JpegSize(const std::vector<unsigned char>& b, int* width, int* height) {
+bool JpegInfo(const std::vector<unsigned char>& b, ImageInfo* info) {
   if (b.size() < 4 || b[0] != 0xFF || b[1] != 0xD8) return false;
   std::size_t pos = 2;
   while (pos + 4 <= b.size()) {
@@ -53,8 +59,9 @@ bool JpegSize(const std::vector<unsigned char>& b, int* width, int* height) {
     const bool sof =
         marker >= 0xC0 && marker <= 0xCF && marker != 0xC4 && marker != 0xC8 && marker != 0xCC;
     if (sof && pos + 9 <= b.size()) {
-      *height = static_cast<int>(BigEndian(&b[pos + 5], 2));
-      *width = static_cast<int>(BigEndian(&b[pos + 7], 2));
+      info->format = "JPEG";
+      info->height = static_cast<int>(BigEndian(&b[pos + 5], 2));
+      info->width = static_cast<int>(BigEndian(&b[pos + 7], 2));
       return true;
     }
     pos += 2 + length;
@@ -69,6 +76,48 @@ std::vector<unsigned char> ReadPrefix(const std::string& path, std::size_t max_b
   in.read(reinterpret_cast<char*>(b.data()), static_cast<std::streamsize>(max_bytes));
   b.resize(static_cast<std::size_t>(in.gcount()));
   return b;
+}
+
+std::string Lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+  return s;
+}
+
+// "PNG", "JPEG" or "" from the file name.
+std::string FormatOfExtension(const std::string& path) {
+  const std::string ext = Lower(fs::path(path).extension().string());
+  if (ext == ".png") return "PNG";
+  if (ext == ".jpg" || ext == ".jpeg") return "JPEG";
+  return "";
+}
+
+// Warnings for a file that is read although its format surprises: another format than its name
+// says, or more than 8 bits per channel (the image readers convert it to 8 bits).
+void WarnSurprisingFormat(const std::string& path, const ImageInfo& info,
+                          std::vector<std::string>* warnings) {
+  const std::string named = FormatOfExtension(path);
+  if (!named.empty() && !info.format.empty() && named != info.format) {
+    warnings->push_back(path + ": a " + info.format + " file named ." +
+                        Lower(fs::path(path).extension().string().substr(1)) + ": read as " +
+                        info.format + " (by its content)");
+  }
+  if (info.format == "PNG" && info.bit_depth == 16) {
+    warnings->push_back(path + ": a 16-bit PNG: converted to 8 bits per channel (value / 256)");
+  }
+}
+
+// A principal point (cx, cy) that lies near the centre of an image s times the size of this one
+// (s consistent in x and y, and not about 1): the image was scaled against its calibration.
+// Returns s, or 0 when the image fits the intrinsics.
+double ScaleAgainstIntrinsics(const Camera& camera) {
+  const double sx = 2.0 * camera.cx / camera.width, sy = 2.0 * camera.cy / camera.height;
+  const double s = 0.5 * (sx + sy);
+  if (!(std::abs(sx - sy) <= 0.15 * s)) return 0.0;
+  return s < 0.7 || s > 1.4 ? s : 0.0;
+}
+
+std::string Size(int width, int height) {
+  return std::to_string(width) + "x" + std::to_string(height);
 }
 
 }  // namespace
@@ -87,7 +136,13 @@ bool EndsWith(const std::string& s, const std::string& suffix) {
 bool StartsWith(const std::string& s, const std::string& prefix) { return s.rfind(prefix, 0) == 0; }
 
 void RequireFile(const std::string& path) {
+  if (fs::is_directory(path)) Fail(path, "is a directory, not a file");
   if (!fs::is_regular_file(path)) Fail(path, "no such file");
+}
+
+void RequireReadableFile(const std::string& path) {
+  RequireFile(path);
+  if (!std::ifstream(path, std::ios::binary)) Fail(path, "cannot open file (not readable)");
 }
 
 std::string ReadText(const std::string& path) {
@@ -100,11 +155,27 @@ std::string ReadText(const std::string& path) {
 }
 
 nlohmann::json ReadJson(const std::string& path) {
+  using Json = nlohmann::json;
+  std::vector<std::set<std::string>> keys;  // of each object being parsed
+  std::string duplicate;
+  const Json::parser_callback_t reject_duplicates = [&](int, Json::parse_event_t event,
+                                                        Json& parsed) {
+    if (event == Json::parse_event_t::object_start) keys.emplace_back();
+    if (event == Json::parse_event_t::object_end && !keys.empty()) keys.pop_back();
+    if (event == Json::parse_event_t::key && !keys.empty() &&
+        !keys.back().insert(parsed.get<std::string>()).second && duplicate.empty()) {
+      duplicate = parsed.get<std::string>();
+    }
+    return true;
+  };
+  Json j;
   try {
-    return nlohmann::json::parse(ReadText(path));
-  } catch (const nlohmann::json::exception& e) {
+    j = Json::parse(ReadText(path), reject_duplicates);
+  } catch (const Json::exception& e) {
     Fail(path, std::string("invalid JSON: ") + e.what());
   }
+  if (!duplicate.empty()) Fail(path, "key \"" + duplicate + "\" given twice in one object");
+  return j;
 }
 
 std::vector<fs::path> SortedEntries(const fs::path& dir) {
@@ -199,14 +270,53 @@ void SetRadTan(const std::vector<double>& dist, const std::string& path, const s
   camera->dist = dist;
 }
 
-Camera WithImageSize(Camera camera, const std::string& image_path) {
-  ReadImageSize(image_path, &camera.width, &camera.height);
+void CheckImageFitsIntrinsics(const Camera& camera, const std::string& image_path) {
+  std::ostringstream what;
+  what.precision(6);
+  what << "image is " << Size(camera.width, camera.height) << ", but the intrinsics' principal point ("
+       << camera.cx << ", " << camera.cy << ")";
+  if (const double s = ScaleAgainstIntrinsics(camera); s > 0.0) {
+    what << " belongs to an image about " << std::setprecision(3) << s << " times that size ("
+         << Size(static_cast<int>(std::lround(s * camera.width)),
+                 static_cast<int>(std::lround(s * camera.height)))
+         << "): the image is scaled against its calibration";
+    Fail(image_path, what.str());
+  }
+  if (!(camera.cx >= 0.0 && camera.cx <= camera.width && camera.cy >= 0.0 &&
+        camera.cy <= camera.height)) {
+    what << " lies outside it: the image does not belong to this calibration";
+    Fail(image_path, what.str());
+  }
+}
+
+Camera WithImageSize(Camera camera, const std::string& image_path,
+                     std::vector<std::string>* warnings) {
+  const ImageInfo info = ReadImageInfo(image_path);
+  WarnSurprisingFormat(image_path, info, warnings);
+  camera.width = info.width;
+  camera.height = info.height;
   try {
     camera.Check();
   } catch (const std::invalid_argument& e) {
     Fail(image_path, std::string("camera: ") + e.what());
   }
+  CheckImageFitsIntrinsics(camera, image_path);
   return camera;
+}
+
+void CheckStatedImageSize(const Frame& frame, int stated_width, int stated_height,
+                          const std::string& path, const std::string& field,
+                          std::vector<std::string>* warnings) {
+  const Camera& c = frame.camera;
+  if (stated_width == c.width && stated_height == c.height) return;
+  const std::string what = field + ": states an image of " + Size(stated_width, stated_height) +
+                           ", but " + frame.image_path + " is " + Size(c.width, c.height);
+  const double sx = static_cast<double>(c.width) / stated_width;
+  const double sy = static_cast<double>(c.height) / stated_height;
+  if (stated_width <= 0 || stated_height <= 0 || std::abs(sx - sy) < 0.02) {
+    Fail(path, what + " (an image scaled against its calibration)");
+  }
+  warnings->push_back(path + ": " + what + "; the intrinsics fit the image: using its size");
 }
 
 Frame MakeFrame(const std::string& id, const std::string& image, const std::string& scan,
@@ -217,23 +327,30 @@ Frame MakeFrame(const std::string& id, const std::string& image, const std::stri
   f.image_path = image;
   f.scan_path = scan;
   f.scan_options.intensity_scale = intensity_scale;
-  f.camera = WithImageSize(camera, image);
+  f.camera = WithImageSize(camera, image, &f.warnings);
+  RequireReadableFile(scan);
   f.cam_from_lidar = cam_from_lidar;
   return f;
+}
+
+ImageInfo ReadImageInfo(const std::string& path) {
+  RequireFile(path);
+  const std::vector<unsigned char> head = ReadPrefix(path, 1 << 18);
+  ImageInfo info;
+  if (PngInfo(head, &info) || JpegInfo(head, &info)) return info;
+  const cv::Mat image = cv::imread(path, cv::IMREAD_UNCHANGED);
+  if (image.empty()) Fail(path, "cannot read the image size");
+  info.width = image.cols;
+  info.height = image.rows;
+  return info;
 }
 
 }  // namespace io_internal
 
 void ReadImageSize(const std::string& path, int* width, int* height) {
-  io_internal::RequireFile(path);
-  const std::vector<unsigned char> head = io_internal::ReadPrefix(path, 1 << 18);
-  if (io_internal::PngSize(head, width, height) || io_internal::JpegSize(head, width, height)) {
-    return;
-  }
-  const cv::Mat image = cv::imread(path, cv::IMREAD_UNCHANGED);
-  if (image.empty()) io_internal::Fail(path, "cannot read the image size");
-  *width = image.cols;
-  *height = image.rows;
+  const io_internal::ImageInfo info = io_internal::ReadImageInfo(path);
+  *width = info.width;
+  *height = info.height;
 }
 
 }  // namespace camreloc

@@ -22,9 +22,11 @@ using Matrix34d = Eigen::Matrix<double, 3, 4>;
 bool EndsWith(const std::string& s, const std::string& suffix);
 bool StartsWith(const std::string& s, const std::string& prefix);
 
-void RequireFile(const std::string& path);         // "no such file"
+void RequireFile(const std::string& path);          // "no such file", "is a directory"
+void RequireReadableFile(const std::string& path);  // RequireFile, then "cannot open file"
 std::string ReadText(const std::string& path);     // the whole file
-nlohmann::json ReadJson(const std::string& path);  // "invalid JSON: ..."
+// "invalid JSON: ...", or a key given twice in one object (JSON parsers keep one silently).
+nlohmann::json ReadJson(const std::string& path);
 
 // Entries of `dir`, sorted (none when it cannot be listed).
 std::vector<std::filesystem::path> SortedEntries(const std::filesystem::path& dir);
@@ -61,9 +63,31 @@ Camera PinholeFromK(const Eigen::Matrix3d& K);
 void SetRadTan(const std::vector<double>& dist, const std::string& path, const std::string& field,
                Camera* camera);
 
-// `camera` with the size of `image_path`, checked ("<image>: camera: ...").
-Camera WithImageSize(Camera camera, const std::string& image_path);
-// One frame; its camera takes the image's size.
+// What an image file's header says: its size, "PNG" / "JPEG" (from the content, "" for another
+// format, read through OpenCV), and for a PNG its bit depth and colour type.
+struct ImageInfo {
+  int width = 0, height = 0;
+  std::string format;
+  int bit_depth = 8;
+  int png_color_type = -1;
+};
+ImageInfo ReadImageInfo(const std::string& path);
+
+// Throws "<image>: ..." when the principal point of `camera` (sized as its image) lies outside the
+// image, or when it belongs to an image scaled by a factor against this one.
+void CheckImageFitsIntrinsics(const Camera& camera, const std::string& image_path);
+// `camera` with the size of `image_path`, checked ("<image>: camera: ...") and fitted against it
+// (CheckImageFitsIntrinsics). A surprising format (a JPEG named .png, a 16-bit PNG) is accepted and
+// appended to *warnings.
+Camera WithImageSize(Camera camera, const std::string& image_path,
+                     std::vector<std::string>* warnings);
+// The image size that `path`'s `field` states against the frame's image (its camera has the
+// image's size): equal is fine; a uniform scale is an error; any other difference (the
+// intrinsics were already checked against the image) is a warning, and the image's size is used.
+void CheckStatedImageSize(const Frame& frame, int stated_width, int stated_height,
+                          const std::string& path, const std::string& field,
+                          std::vector<std::string>* warnings);
+// One frame; its camera takes the image's size (WithImageSize; warnings into Frame::warnings).
 Frame MakeFrame(const std::string& id, const std::string& image, const std::string& scan,
                 const Camera& camera, const Eigen::Isometry3d& cam_from_lidar,
                 float intensity_scale);

@@ -29,11 +29,15 @@ using io_internal::StemNumber;
 
 // ---------------------------------------------------------------- text files
 
-// "key: v0 v1 ..." lines; lines without ':' or with non-numeric values are skipped.
+// "key: v0 v1 ..." lines; lines without ':' are skipped; a non-numeric value or a key given twice
+// is an error.
 std::map<std::string, std::vector<double>> ReadKeyedNumbers(const std::string& path) {
   std::istringstream in(io_internal::ReadText(path));
   std::map<std::string, std::vector<double>> out;
+  std::map<std::string, int> line_of_key;
+  int line_number = 0;
   for (std::string line; std::getline(in, line);) {
+    ++line_number;
     const auto colon = line.find(':');
     if (colon == std::string::npos) continue;
     std::string key = line.substr(0, colon);
@@ -47,6 +51,11 @@ std::map<std::string, std::vector<double>> ReadKeyedNumbers(const std::string& p
       v.push_back(std::strtod(tok.c_str(), &end));
       if (*end != '\0') Fail(path, key + ": bad number '" + tok + "'");
     }
+    if (const auto it = line_of_key.find(key); it != line_of_key.end()) {
+      Fail(path, key + ": given twice (lines " + std::to_string(it->second) + " and " +
+                     std::to_string(line_number) + ")");
+    }
+    line_of_key[key] = line_number;
     out[key] = v;
   }
   return out;
@@ -107,7 +116,9 @@ std::map<long, std::string> NumberedFiles(const fs::path& dir, const std::string
   std::map<long, std::string> out;
   if (!fs::is_directory(dir)) return out;
   for (const auto& p : SortedEntries(dir)) {
-    if (p.extension() == ext && StemNumber(p) >= 0) out[StemNumber(p)] = p.string();
+    if (p.extension() != ext || StemNumber(p) < 0) continue;
+    if (!fs::is_regular_file(p)) Fail(p.string(), "is not a regular file (a directory?)");
+    out[StemNumber(p)] = p.string();
   }
   return out;
 }
@@ -119,14 +130,17 @@ std::string KittiFrameId(const fs::path& scan, int camera_index) {
 
 constexpr float kKittiIntensityScale = 1.0f;  // reflectance in [0, 1]
 
-// Directory named `name` at depth <= max_depth below `dir` holding a file ending with `ext`.
+// Directory named `name` at depth <= max_depth below `dir` holding a file ending with `ext` (any
+// such directory when `ext` is empty).
 std::vector<fs::path> FindDirs(const fs::path& dir, const std::string& name, const std::string& ext,
                                int max_depth) {
   std::vector<fs::path> out;
   if (max_depth < 1) return out;
   for (const auto& p : SortedEntries(dir)) {
     if (!fs::is_directory(p)) continue;
-    if (p.filename() == name && !FilesEndingWith(p, ext).empty()) out.push_back(p);
+    if (p.filename() == name && (ext.empty() || !FilesEndingWith(p, ext).empty())) {
+      out.push_back(p);
+    }
     const auto deeper = FindDirs(p, name, ext, max_depth - 1);
     out.insert(out.end(), deeper.begin(), deeper.end());
   }
@@ -169,14 +183,51 @@ std::optional<KittiObjectDirs> FindKittiObjectDirs(const fs::path& dir) {
   return dirs;
 }
 
+// The file `dir`/NNNNNN`ext` that frame `number` needs, named as the other files of `numbered`
+// are (same digit count), for an error message.
+std::string ExpectedFile(const fs::path& dir, const std::map<long, std::string>& numbered,
+                         long number, const std::string& ext) {
+  std::size_t digits = 6;
+  if (!numbered.empty()) digits = fs::path(numbered.begin()->second).stem().string().size();
+  std::string stem = std::to_string(number);
+  if (stem.size() < digits) stem.insert(0, digits - stem.size(), '0');
+  return (dir / (stem + ext)).string();
+}
+
+// Every frame number found in one of the folders of a KITTI layout must be in all of them: a frame
+// lacking a file is an error naming the frame and the file.
+void RequireCompleteFrames(const std::string& layout,
+                           const std::vector<std::pair<fs::path, std::string>>& dirs,
+                           const std::vector<std::map<long, std::string>>& files) {
+  std::map<long, std::string> any;
+  for (const auto& f : files) any.insert(f.begin(), f.end());
+  for (const auto& [number, example] : any) {
+    for (std::size_t i = 0; i < dirs.size(); ++i) {
+      if (files[i].count(number)) continue;
+      const std::string frame = fs::path(example).stem().string();
+      Fail(ExpectedFile(dirs[i].first, files[i], number, dirs[i].second),
+           "no such file: frame " + frame + " of the " + layout + " lacks it (" + example +
+               " is there)");
+    }
+  }
+}
+
 std::vector<Frame> LoadKittiObjectDirs(const KittiObjectDirs& dirs) {
   const auto calibs = NumberedFiles(dirs.calib, ".txt");
   const auto scans = NumberedFiles(dirs.velodyne, ".bin");
-  std::vector<Frame> frames;
+  std::vector<std::pair<fs::path, std::string>> folders = {{dirs.velodyne, ".bin"},
+                                                           {dirs.calib, ".txt"}};
+  std::vector<std::map<long, std::string>> files = {scans, calibs};
   for (const auto& [cam_index, image_dir] : dirs.images) {
-    const auto images = NumberedFiles(image_dir, ".png");
+    folders.emplace_back(image_dir, ".png");
+    files.push_back(NumberedFiles(image_dir, ".png"));
+  }
+  RequireCompleteFrames("KITTI object layout", folders, files);
+  std::vector<Frame> frames;
+  std::size_t image_files = 2;
+  for (const auto& [cam_index, image_dir] : dirs.images) {
+    const auto& images = files[image_files++];
     for (const auto& [number, scan] : scans) {
-      if (!calibs.count(number) || !images.count(number)) continue;
       const std::string& calib_path = calibs.at(number);
       const KittiObjectCalib calib = ReadKittiObjectCalib(calib_path);
       Eigen::Isometry3d cam_from_rect0;
@@ -217,7 +268,13 @@ std::vector<Frame> LoadKittiObjectFlat(const fs::path& dir) {
     if (StemNumber(scan) < 0) continue;
     const std::string image = FlatImage(dir, stem);
     const std::string calib_path = FlatCalib(dir, stem);
-    if (image.empty() || calib_path.empty()) continue;
+    if (image.empty() || calib_path.empty()) {
+      Fail(image.empty() ? (dir / (stem + ".png")).string() : (dir / (stem + ".txt")).string(),
+           "no such file: frame " + stem + " of the flat KITTI object folder lacks its " +
+               (image.empty() ? "image (" + stem + ".png or " + stem + "_image.png)"
+                              : "calibration (" + stem + ".txt or " + stem + "_calib.txt)") +
+               " (" + scan.string() + " is there)");
+    }
     const KittiObjectCalib calib = ReadKittiObjectCalib(calib_path);
     Eigen::Isometry3d cam_from_rect0;
     const Camera camera = KittiCamera(calib.P, 2, calib_path, &cam_from_rect0);
@@ -225,6 +282,17 @@ std::vector<Frame> LoadKittiObjectFlat(const fs::path& dir) {
                                cam_from_rect0 * calib.rect0_from_velo, kKittiIntensityScale));
   }
   return frames;
+}
+
+// A poses file, when there is one, holds a pose for every scan (line k for scan k).
+void RequirePosesForScans(const std::string& poses_path,
+                          const std::vector<Eigen::Isometry3d>& poses,
+                          const std::map<long, std::string>& scans) {
+  if (poses_path.empty() || scans.empty()) return;
+  const auto& [last, last_scan] = *scans.rbegin();
+  if (last < static_cast<long>(poses.size())) return;
+  Fail(poses_path, std::to_string(poses.size()) + " poses, but scan " + last_scan +
+                       " needs line " + std::to_string(last + 1) + " (one pose per scan)");
 }
 
 bool IsKittiOdometry(const fs::path& dir) {
@@ -243,6 +311,16 @@ std::vector<Frame> LoadKittiOdometry(const fs::path& dir) {
   const std::vector<Eigen::Isometry3d> poses =
       poses_path.empty() ? std::vector<Eigen::Isometry3d>{} : ReadKittiPoses(poses_path);
   const auto scans = NumberedFiles(dir / "velodyne", ".bin");
+  RequirePosesForScans(poses_path, poses, scans);
+  std::vector<std::pair<fs::path, std::string>> folders = {{dir / "velodyne", ".bin"}};
+  std::vector<std::map<long, std::string>> files = {scans};
+  for (int cam : {2, 3}) {
+    const fs::path image_dir = dir / ("image_" + std::to_string(cam));
+    if (!fs::is_directory(image_dir)) continue;
+    folders.emplace_back(image_dir, ".png");
+    files.push_back(NumberedFiles(image_dir, ".png"));
+  }
+  RequireCompleteFrames("KITTI odometry sequence", folders, files);
   std::vector<Frame> frames;
   for (int cam : {2, 3}) {
     const auto images = NumberedFiles(dir / ("image_" + std::to_string(cam)), ".png");
@@ -260,6 +338,91 @@ std::vector<Frame> LoadKittiOdometry(const fs::path& dir) {
     }
   }
   return frames;
+}
+
+// ---------------------------------------------------------------- nearest layout
+
+// Numbered entries of `dir` ending with `ext`, files or not (for the diagnosis only).
+std::map<long, fs::path> NumberedEntries(const fs::path& dir, const std::string& ext) {
+  std::map<long, fs::path> out;
+  for (const auto& p : SortedEntries(dir)) {
+    if (p.extension() == ext && StemNumber(p) >= 0) out[StemNumber(p)] = p;
+  }
+  return out;
+}
+
+// What a folder with some of calib/, velodyne/, image_2|3/ (each once, at most 3 deep) lacks:
+// a folder, or the first frame's file (absent, or not a regular file).
+std::string KittiObjectSplitLacks(const fs::path& dir) {
+  const std::pair<const char*, const char*> kinds[] = {
+      {"velodyne", ".bin"}, {"calib", ".txt"}, {"image_2", ".png"}};
+  std::vector<std::pair<fs::path, std::string>> found;
+  std::string missing_dir;
+  for (const auto& [name, ext] : kinds) {
+    const auto dirs = FindDirs(dir, name, "", 3);
+    if (dirs.size() == 1) {
+      found.emplace_back(dirs[0], ext);
+    } else if (missing_dir.empty()) {
+      missing_dir = name;
+    }
+  }
+  if (found.size() < 2) return "";
+  const std::string layout = "KITTI object layout " + dir.string();
+  if (!missing_dir.empty()) return layout + " lacks a single " + missing_dir + "/ folder";
+  std::map<long, fs::path> any;
+  for (const auto& [d, ext] : found) {
+    const auto entries = NumberedEntries(d, ext);
+    any.insert(entries.begin(), entries.end());
+  }
+  for (const auto& [number, example] : any) {
+    for (const auto& [d, ext] : found) {
+      const auto entries = NumberedEntries(d, ext);
+      const auto it = entries.find(number);
+      const std::string frame = example.stem().string();
+      if (it == entries.end()) {
+        std::map<long, std::string> names;
+        for (const auto& [n, e] : entries) names[n] = e.string();
+        return layout + ": frame " + frame + " lacks " + ExpectedFile(d, names, number, ext) +
+               " (" + example.string() + " is there)";
+      }
+      if (!fs::is_regular_file(it->second)) {
+        return layout + ": frame " + frame + ": " + it->second.string() + " is not a regular file";
+      }
+    }
+  }
+  return layout + " holds no frame";
+}
+
+// What a folder with velodyne/ and image_2|3/ but no calib.txt, or calib.txt and one of the
+// folders, lacks as a KITTI odometry sequence.
+std::string KittiOdometryLacks(const fs::path& dir) {
+  if (fs::is_directory(dir / "calib")) return "";  // a KITTI object layout's folder
+  const bool calib = !OdometryCalibPath(dir).empty();
+  const bool velodyne = fs::is_directory(dir / "velodyne");
+  const bool images = fs::is_directory(dir / "image_2") || fs::is_directory(dir / "image_3");
+  if (calib + velodyne + images < 2) return "";
+  const std::string lacks = !calib ? "calib.txt (or calib_with_Tr.txt)"
+                            : !velodyne ? "a velodyne/ folder"
+                                        : "an image_2/ or image_3/ folder";
+  return "KITTI odometry sequence " + dir.string() + " lacks " + lacks;
+}
+
+// A flat folder where some numbered frame has two of scan, image and calibration but not all.
+std::string KittiObjectFlatLacks(const fs::path& dir) {
+  for (const auto& p : SortedEntries(dir)) {
+    const std::string name = p.filename().string();
+    const auto dot = name.find('.');
+    const std::string stem = name.substr(0, dot);
+    if (dot == std::string::npos || StemNumber(stem) < 0) continue;
+    const bool scan = fs::exists(dir / (stem + ".bin"));
+    const std::string image = FlatImage(dir, stem), calib = FlatCalib(dir, stem);
+    if (scan + !image.empty() + !calib.empty() != 2) continue;
+    const std::string lacks = !scan ? stem + ".bin (a regular file)"
+                              : image.empty() ? stem + ".png or " + stem + "_image.png"
+                                              : stem + ".txt or " + stem + "_calib.txt";
+    return "flat KITTI object folder " + dir.string() + ": frame " + stem + " lacks " + lacks;
+  }
+  return "";
 }
 
 }  // namespace
@@ -328,9 +491,11 @@ Camera CameraFromProjection(const Eigen::Matrix<double, 3, 4>& P,
 
 namespace io_internal {
 
-const DatasetLayout kKittiOdometry = {IsKittiOdometry, LoadKittiOdometry};
-const DatasetLayout kKittiObjectSplit = {IsKittiObjectSplit, LoadKittiObjectSplit};
-const DatasetLayout kKittiObjectFlat = {IsKittiObjectFlat, LoadKittiObjectFlat};
+const DatasetLayout kKittiOdometry = {IsKittiOdometry, LoadKittiOdometry, KittiOdometryLacks};
+const DatasetLayout kKittiObjectSplit = {IsKittiObjectSplit, LoadKittiObjectSplit,
+                                         KittiObjectSplitLacks};
+const DatasetLayout kKittiObjectFlat = {IsKittiObjectFlat, LoadKittiObjectFlat,
+                                        KittiObjectFlatLacks};
 
 }  // namespace io_internal
 }  // namespace camreloc

@@ -11,10 +11,13 @@
 namespace camreloc::io_internal {
 
 // One layout: holds(dir) tells whether the folder `dir` is one data set of it, load(dir) reads
-// that data set's frames (ids unique within it).
+// that data set's frames (ids unique within it). lacks(dir), for a folder that resembles the
+// layout without holding it (null where not known), says what it lacks ("" when it does not
+// resemble it): the error LoadFrames gives when no layout holds a folder names the nearest one.
 struct DatasetLayout {
   bool (*holds)(const std::filesystem::path& dir);
   std::vector<Frame> (*load)(const std::filesystem::path& dir);
+  std::string (*lacks)(const std::filesystem::path& dir) = nullptr;
 };
 
 // kitti_layouts.cc: a KITTI odometry sequence; KITTI object split folders (calib/, velodyne/,
@@ -35,5 +38,9 @@ extern const DatasetLayout kNoobCalibration;
 std::vector<Frame> LoadDgpScene(const std::string& scene_path);
 // Whether `path` is a generic frames file: a JSON object with "frames" (frames_json.cc).
 bool IsFramesJson(const std::string& path);
+// Reads the frames file; the warnings go into each Frame::warnings (frames_json.cc).
+std::vector<Frame> ReadFramesJsonFrames(const std::string& path);
+// Hands the frames' warnings to `warn` and sets it as their scan_options.warn (frames_io.cc).
+std::vector<Frame> WithWarningSink(std::vector<Frame> frames, const WarningSink& warn);
 
 }  // namespace camreloc::io_internal

@@ -39,6 +39,21 @@ bool IsOpenCalib(const fs::path& dir) {
          !FilesEndingWith(dir, "-extrinsic.json").empty();
 }
 
+// param.img_dist_w / img_dist_h, the image size the intrinsic file states, against the frame's
+// image (CheckStatedImageSize: manual_calib states 1080 rows, its PNG and intrinsics have 1200).
+void CheckStatedSize(const Json& intr, const std::string& path, Frame* frame) {
+  if (!intr.contains("img_dist_w") || !intr.contains("img_dist_h")) return;
+  const Json& w = intr["img_dist_w"];
+  const Json& h = intr["img_dist_h"];
+  if (!w.is_number() || !h.is_number()) Fail(path, "param.img_dist_w/h: expected numbers");
+  const double width = w.get<double>(), height = h.get<double>();
+  if (!(width >= 1.0 && width <= 1e6 && height >= 1.0 && height <= 1e6)) {
+    Fail(path, "param.img_dist_w/h: expected a positive image size");
+  }
+  CheckStatedImageSize(*frame, static_cast<int>(width), static_cast<int>(height), path,
+                       "param.img_dist_w/h", &frame->warnings);
+}
+
 std::vector<Frame> LoadOpenCalib(const fs::path& dir) {
   const std::string intrinsic_path = FilesEndingWith(dir, "-intrinsic.json").front().string();
   const std::string extrinsic_path = FilesEndingWith(dir, "-extrinsic.json").front().string();
@@ -48,19 +63,33 @@ std::vector<Frame> LoadOpenCalib(const fs::path& dir) {
   const Camera camera = IntrinsicFromParam(intr, intrinsic_path);
   const Eigen::Isometry3d cam_from_lidar = ExtrinsicFromParam(extr, extrinsic_path);
   std::vector<Frame> frames;
-  // Image size: the image's own (the manual_calib JSON's img_dist_h is wrong).
   for (const auto& scan : FilesEndingWith(dir, ".pcd")) {
     const std::string stem = scan.stem().string();
     const std::string image = FirstExisting({dir / (stem + ".png"), dir / (stem + ".jpg")});
-    if (!image.empty()) {
-      frames.push_back(MakeFrame(stem, image, scan.string(), camera, cam_from_lidar, 255.0f));
+    if (image.empty()) {
+      Fail((dir / (stem + ".png")).string(), "no such file: the OpenCalib frame " + stem +
+                                                 " lacks its image (.png or .jpg beside " +
+                                                 scan.string() + ")");
     }
+    frames.push_back(MakeFrame(stem, image, scan.string(), camera, cam_from_lidar, 255.0f));
+    CheckStatedSize(intr, intrinsic_path, &frames.back());
   }
   return frames;
 }
 
+// One of the two calibration files without the other, or both without a scan.
+std::string OpenCalibLacks(const fs::path& dir) {
+  const bool intr = !FilesEndingWith(dir, "-intrinsic.json").empty();
+  const bool extr = !FilesEndingWith(dir, "-extrinsic.json").empty();
+  if (!intr && !extr) return "";
+  const std::string what = !intr  ? "lacks its <camera>-intrinsic.json"
+                           : !extr ? "lacks its <lidar>-to-<camera>-extrinsic.json"
+                                   : "holds no .pcd scan";
+  return "OpenCalib folder " + dir.string() + " " + what;
+}
+
 }  // namespace
 
-const DatasetLayout kOpenCalib = {IsOpenCalib, LoadOpenCalib};
+const DatasetLayout kOpenCalib = {IsOpenCalib, LoadOpenCalib, OpenCalibLacks};
 
 }  // namespace camreloc::io_internal

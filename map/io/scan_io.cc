@@ -11,6 +11,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -109,7 +110,9 @@ int ParseInt(const std::string& path, const std::string& key, const std::string&
   try {
     std::size_t used = 0;
     const long v = std::stol(token, &used);
-    if (used != token.size() || v < 0) throw std::invalid_argument(token);
+    if (used != token.size() || v < 0 || v > std::numeric_limits<int>::max()) {
+      throw std::invalid_argument(token);
+    }
     return static_cast<int>(v);
   } catch (const std::exception&) {
     Fail(path, "header " + key + ": bad value '" + token + "'");
@@ -278,7 +281,19 @@ void RequireBytes(const std::string& path, std::size_t have, std::size_t need, c
   }
 }
 
+// The point count must fit the data: at least `min_bytes_per_point` each (no allocation for a
+// header that claims more points than the file can hold).
+void RequirePointCount(const std::string& path, const PcdHeader& h, std::size_t data_bytes,
+                       std::size_t min_bytes_per_point) {
+  if (h.record_bytes == 0) Fail(path, "header SIZE/COUNT: a point record of 0 B");
+  if (h.num_points > data_bytes / min_bytes_per_point) {
+    Fail(path, "header POINTS: " + std::to_string(h.num_points) + " points do not fit in " +
+                   std::to_string(data_bytes) + " B of " + h.data + " data");
+  }
+}
+
 RawScan ReadPcdBinary(const std::string& path, const std::vector<char>& bytes, const PcdHeader& h) {
+  RequirePointCount(path, h, bytes.size() - h.data_offset, h.record_bytes);
   RequireBytes(path, bytes.size() - h.data_offset, h.num_points * h.record_bytes, "binary data");
   const char* data = bytes.data() + h.data_offset;
   return CollectXyzi(path, h, [&](std::size_t i, const PcdField& f) {
@@ -294,6 +309,12 @@ RawScan ReadPcdCompressed(const std::string& path, const std::vector<char>& byte
   std::uint32_t sizes[2];
   std::memcpy(sizes, bytes.data() + h.data_offset, 8);
   RequireBytes(path, bytes.size() - h.data_offset - 8, sizes[0], "binary_compressed data");
+  if (h.record_bytes == 0) Fail(path, "header SIZE/COUNT: a point record of 0 B");
+  // LZF expands a 3-byte back reference to at most 264 bytes.
+  if (sizes[1] / 88 > sizes[0] + 1) {
+    Fail(path, "binary_compressed: raw size " + std::to_string(sizes[1]) + " B is impossible for " +
+                   std::to_string(sizes[0]) + " B of LZF data");
+  }
   if (sizes[1] != h.num_points * h.record_bytes) {
     Fail(path, "binary_compressed: raw size " + std::to_string(sizes[1]) + " B does not match " +
                    std::to_string(h.num_points) + " points x " + std::to_string(h.record_bytes) +
@@ -311,6 +332,8 @@ RawScan ReadPcdCompressed(const std::string& path, const std::vector<char>& byte
 }
 
 RawScan ReadPcdAscii(const std::string& path, const std::vector<char>& bytes, const PcdHeader& h) {
+  // Each value takes at least two characters (a digit and a separator).
+  RequirePointCount(path, h, bytes.size() - h.data_offset + 1, 2 * std::max<std::size_t>(h.record_columns, 1));
   std::vector<double> values;
   values.reserve(h.num_points * h.record_columns);
   const char* p = bytes.data() + h.data_offset;
@@ -433,34 +456,62 @@ RawScan ReadPly(const std::string& path) {
 
 // ---------------------------------------------------------------- validation, normalization
 
-bool IsValid(const Eigen::Vector3f& p, float intensity) {
-  return p.allFinite() && std::isfinite(intensity) && p.squaredNorm() >= 1e-12f;
+// A point that is no "no return" slot (at the origin) and whose values are finite and plausible.
+bool IsFiniteAndPlausible(const Eigen::Vector3f& p, float intensity, float max_abs_coordinate_m) {
+  return p.allFinite() && std::isfinite(intensity) &&
+         p.cwiseAbs().maxCoeff() <= max_abs_coordinate_m;
 }
+bool IsOrigin(const Eigen::Vector3f& p) { return p.squaredNorm() < 1e-12f; }
 
-// Scale rule of ScanReadOptions::intensity_scale over the finite intensities.
-float DetectIntensityScale(const RawScan& raw) {
+// Scale rule of ScanReadOptions::intensity_scale over the valid points' intensities.
+float DetectIntensityScale(const RawScan& raw, float max_abs_coordinate_m) {
   float max_value = 0.0f;
   for (std::size_t i = 0; i < raw.points.size(); ++i) {
-    if (IsValid(raw.points[i], raw.intensity[i])) max_value = std::max(max_value, raw.intensity[i]);
+    const Eigen::Vector3f& p = raw.points[i];
+    if (IsFiniteAndPlausible(p, raw.intensity[i], max_abs_coordinate_m) && !IsOrigin(p)) {
+      max_value = std::max(max_value, raw.intensity[i]);
+    }
   }
   if (max_value <= 1.0f) return 1.0f;
   if (max_value <= 255.0f) return 255.0f;
   return 65535.0f;
 }
 
+std::string ImplausibleWhat(float max_abs_coordinate_m) {
+  std::ostringstream what;
+  what << "a non-finite value or a coordinate beyond " << max_abs_coordinate_m << " m";
+  return what.str();
+}
+
 PointCloud Finalize(const std::string& path, const RawScan& raw, const ScanReadOptions& options) {
+  if (raw.points.empty()) Fail(path, "empty scan: the file holds no points");
+  const float max_abs = options.max_abs_coordinate_m;
   PointCloud cloud;
   cloud.intensity_scale =
-      options.intensity_scale > 0.0f ? options.intensity_scale : DetectIntensityScale(raw);
+      options.intensity_scale > 0.0f ? options.intensity_scale : DetectIntensityScale(raw, max_abs);
   cloud.Reserve(raw.points.size());
+  std::size_t implausible = 0;
   for (std::size_t i = 0; i < raw.points.size(); ++i) {
     const Eigen::Vector3f& p = raw.points[i];
     const float value = raw.intensity[i];
-    if (options.drop_invalid_points && !IsValid(p, value)) continue;
-    if (!p.allFinite() || !std::isfinite(value)) {
-      Fail(path, "point " + std::to_string(i) + ": non-finite value");
+    if (!IsFiniteAndPlausible(p, value, max_abs)) {
+      if (!options.drop_invalid_points) {
+        Fail(path, "point " + std::to_string(i) + ": " + ImplausibleWhat(max_abs));
+      }
+      ++implausible;
+      continue;
     }
+    if (IsOrigin(p) && options.drop_invalid_points) continue;
     cloud.Add(p, std::clamp(value / cloud.intensity_scale, 0.0f, 1.0f));
+  }
+  const std::string counts =
+      std::to_string(implausible) + " of " + std::to_string(raw.points.size()) + " points";
+  if (cloud.size() == 0) {
+    Fail(path, "no valid point: all " + std::to_string(raw.points.size()) +
+                   " points lie at the origin or have " + ImplausibleWhat(max_abs));
+  }
+  if (implausible > 0 && options.warn) {
+    options.warn(path + ": dropped " + counts + " with " + ImplausibleWhat(max_abs));
   }
   return cloud;
 }
@@ -521,6 +572,7 @@ std::string ToString(ScanFormat format) {
 }
 
 PointCloud ReadScan(const std::string& path, const ScanReadOptions& options) {
+  if (fs::is_directory(path)) Fail(path, "is a directory, not a file");
   if (!fs::is_regular_file(path)) Fail(path, "no such file");
   try {
     return Finalize(path, ReadRaw(path, options.format), options);

@@ -2,6 +2,7 @@
 // message names the file and the field (or byte offset) that is wrong.
 #pragma once
 
+#include <functional>
 #include <string>
 
 #include "map/point_cloud.h"
@@ -20,19 +21,28 @@ ScanFormat ScanFormatFromString(
     const std::string& name);             // "auto", "kitti", "nuscenes", "pcd", "ply"
 std::string ToString(ScanFormat format);  // inverse of ScanFormatFromString
 
+// Receives one warning: one line, naming the file, about input that was accepted although it is
+// damaged or surprising (dropped points, a converted image). Readers never print; the application
+// decides where warnings go. An empty sink drops them.
+using WarningSink = std::function<void(const std::string&)>;
+
 struct ScanReadOptions {
   ScanFormat format = ScanFormat::kAuto;
   // Sensor units per normalized unit. <= 0: detect from the data (max <= 1 -> 1, <= 255 -> 255,
   // else 65535). The result's intensity_scale records what was used.
   float intensity_scale = 0.0f;
-  // Points at the origin (|p| < 1e-6, "no return" slots of organized scans) and non-finite points
-  // are dropped. Non-finite values are an error when false.
+  // Points at the origin (|p| < 1e-6, "no return" slots of organized scans) are dropped silently;
+  // points with a non-finite value or a coordinate beyond max_abs_coordinate_m are dropped with a
+  // warning naming the file and the count. They are an error when false.
   bool drop_invalid_points = true;
+  float max_abs_coordinate_m = 1e6f;
+  WarningSink warn;  // where the dropped-points warning goes (not part of a frames file)
 };
 
 // Reads a scan in its sensor frame. Intensity is normalized to [0, 1] (values above the scale are
-// clamped). Throws std::runtime_error naming the file on a missing file, a byte size that is not a
-// whole number of records, a missing field, or non-finite values (when not dropped).
+// clamped). Throws std::runtime_error naming the file on a missing file, an empty scan (no records),
+// a byte size that is not a whole number of records, a missing field, a header whose point count
+// the data cannot hold, invalid values (when not dropped), or when no valid point is left.
 PointCloud ReadScan(const std::string& path, const ScanReadOptions& options = {});
 
 // Writes x, y, z, intensity (float32, normalized intensity) as a binary PCD, atomically

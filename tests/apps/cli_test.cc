@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <sstream>
@@ -136,6 +137,43 @@ TEST(Cli, WrongImageSizeIsAnError) {
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.output.find("image0.png"), std::string::npos) << r.output;
   EXPECT_FALSE(fs::exists(dir + "/view/intensity.png"));
+}
+
+TEST(Cli, ScaledImageIsAnErrorWithNoOutput) {
+  const std::string dir = TempDir("scaled_image");
+  const std::string frames = WriteTinyDataset(dir, 160);
+  cv::imwrite(dir + "/image0.png", cv::Mat(60, 80, CV_8UC3, cv::Scalar(90, 90, 90)));
+  const RunResult r = RunCli("render --dataset " + frames + " --frame f0 --out " + dir + "/view");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.output.find(dir + "/image0.png"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("scaled against its calibration"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(dir + "/view"));
+}
+
+// Accepted but damaged input: one line on stderr per warning, and the same in the JSON output.
+TEST(Cli, WarningsGoToStderrAndTheJsonOutput) {
+  const std::string dir = TempDir("warnings");
+  const std::string frames = WriteTinyDataset(dir, 160);
+  std::vector<uchar> jpeg;
+  cv::imencode(".jpg", cv::Mat(120, 160, CV_8UC3, cv::Scalar(90, 90, 90)), jpeg);
+  std::ofstream(dir + "/image1.png", std::ios::binary)
+      .write(reinterpret_cast<const char*>(jpeg.data()), jpeg.size());
+  PointCloud scan = ReadScan(dir + "/scan1.pcd");
+  scan.Add({std::numeric_limits<float>::quiet_NaN(), 0.0f, 0.0f}, 0.5f);
+  scan.Add({1e30f, 0.0f, 0.0f}, 0.5f);
+  WritePcdBinary(dir + "/scan1.pcd", scan);
+  const RunResult r = RunCli("render --dataset " + frames + " --frame f1 --out " + dir + "/view");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::string image_warning =
+      "camreloc: warning: " + dir + "/image1.png: a JPEG file named .png";
+  const std::string scan_warning =
+      "camreloc: warning: " + dir + "/scan1.pcd: dropped 2 of 24002 points";
+  EXPECT_NE(r.output.find(image_warning), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find(scan_warning), std::string::npos) << r.output;
+  const nlohmann::json j = nlohmann::json::parse(r.output.substr(r.output.find("\n{") + 1));
+  ASSERT_EQ(j["warnings"].size(), 2u) << j.dump();
+  EXPECT_EQ(j["warnings"][0].get<std::string>().find(dir + "/image1.png"), 0u);
+  EXPECT_EQ(j["warnings"][1].get<std::string>().find(dir + "/scan1.pcd"), 0u);
 }
 
 TEST(Cli, PriorOutsideTheMapIsAnError) {

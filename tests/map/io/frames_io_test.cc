@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -288,6 +289,220 @@ TEST(FramesIo, LoadFramesErrors) {
   const std::string dir = TempDir("empty_tree");
   ExpectError([&] { LoadFrames(dir); }, {dir, "no frames found"});
   ExpectError([&] { LoadFrames(dir + "/nothing_here"); }, {"nothing_here", "no such file"});
+}
+
+// ---------------------------------------------------------------- consistency checks
+
+void WriteKittiScan(const std::string& path) {
+  const float xyzi[] = {5, 0, 0, 0.5f, 6, 1, 0, 0.2f, 7, -1, 1, 0.1f};
+  std::ofstream(path, std::ios::binary).write(reinterpret_cast<const char*>(xyzi), sizeof(xyzi));
+}
+
+std::string Stem(int i) {
+  char stem[16];
+  std::snprintf(stem, sizeof(stem), "%06d", i);
+  return stem;
+}
+
+// A fresh KITTI object split `name`/training with frames 0..n-1: the kuixu3 calibration (made for
+// 1242x375 images), a `width` x `height` image, a 3-point scan.
+std::string WriteKittiSplit(const std::string& name, int n, int width = 1242, int height = 375) {
+  const std::string dir = test::TempDir("frames_io", name, true) + "/training";
+  for (const char* sub : {"calib", "image_2", "velodyne"}) fs::create_directories(dir + "/" + sub);
+  for (int i = 0; i < n; ++i) {
+    WriteText(dir + "/calib/" + Stem(i) + ".txt", kKittiCalib);
+    cv::imwrite(dir + "/image_2/" + Stem(i) + ".png",
+                cv::Mat(height, width, CV_8UC3, cv::Scalar(10, 20, 30)));
+    WriteKittiScan(dir + "/velodyne/" + Stem(i) + ".bin");
+  }
+  return dir;
+}
+
+// LoadFrames with its warnings collected.
+std::vector<Frame> LoadWithWarnings(const std::string& path, std::vector<std::string>* warnings) {
+  return LoadFrames(path, [warnings](const std::string& w) { warnings->push_back(w); });
+}
+
+bool Contains(const std::string& s, const std::string& part) {
+  return s.find(part) != std::string::npos;
+}
+
+TEST(FramesIoChecks, ImageScaledAgainstItsCalibrationIsAnError) {
+  const std::string half = WriteKittiSplit("half_resolution", 1, 621, 187);
+  ExpectError([&] { LoadFrames(half); },
+              {half + "/image_2/000000.png", "621x187", "scaled against its calibration"});
+  const std::string tiny = WriteKittiSplit("one_pixel", 1, 1, 1);
+  ExpectError([&] { LoadFrames(tiny); }, {tiny + "/image_2/000000.png", "1x1", "outside"});
+  const std::string full = WriteKittiSplit("full_resolution", 1);
+  std::vector<std::string> warnings;
+  EXPECT_EQ(LoadWithWarnings(full, &warnings).size(), 1u);
+  EXPECT_TRUE(warnings.empty());
+}
+
+TEST(FramesIoChecks, DuplicateKeysAreAnError) {
+  const std::string path = TempDir("duplicate") + "/calib.txt";
+  const std::string p2 = std::string(kKittiCalib).substr(std::string(kKittiCalib).find("P2:"));
+  WriteText(path, kKittiCalib + p2.substr(0, p2.find('\n') + 1));
+  ExpectError([&] { ReadKittiObjectCalib(path); }, {path, "P2", "given twice", "lines 3 and 7"});
+  ExpectError([&] { ReadKittiOdometryCalib(path); }, {path, "P2", "given twice"});
+  const std::string json = TempDir("duplicate") + "/frames.json";
+  WriteText(json, R"({"frames": [], "format": "camreloc_frames", "frames": []})");
+  ExpectError([&] { ReadFramesJson(json); }, {json, "\"frames\"", "given twice"});
+}
+
+// A KITTI odometry sequence with scans 0..num_scans-1 and `num_poses` poses.
+std::string WriteOdometry(const std::string& name, int num_scans, int num_poses) {
+  const std::string dir = test::TempDir("frames_io", name, true);
+  for (const char* sub : {"image_2", "velodyne"}) fs::create_directories(dir + "/" + sub);
+  std::string calib = ReplaceLine(ReplaceLine(kKittiCalib, "R0_rect", ""), "Tr_velo_to_cam", "");
+  WriteText(dir + "/calib.txt", calib + "Tr: 0 -1 0 0 0 0 -1 0 1 0 0 0\n");
+  std::string poses;
+  for (int k = 0; k < num_poses; ++k) poses += "1 0 0 " + std::to_string(k) + " 0 1 0 0 0 0 1 0\n";
+  WriteText(dir + "/poses.txt", poses);
+  for (int i = 0; i < num_scans; ++i) {
+    cv::imwrite(dir + "/image_2/" + Stem(i) + ".png", cv::Mat(375, 1242, CV_8UC3));
+    WriteKittiScan(dir + "/velodyne/" + Stem(i) + ".bin");
+  }
+  return dir;
+}
+
+TEST(FramesIoChecks, FewerPosesThanScansIsAnError) {
+  const std::string short_poses = WriteOdometry("short_poses", 3, 2);
+  ExpectError([&] { LoadFrames(short_poses); },
+              {short_poses + "/poses.txt", "2 poses", "000002.bin", "line 3"});
+  const std::string enough = WriteOdometry("enough_poses", 3, 3);
+  const auto frames = LoadFrames(enough);
+  ASSERT_EQ(frames.size(), 3u);
+  for (const Frame& f : frames) EXPECT_TRUE(f.map_from_lidar.has_value()) << f.id;
+}
+
+TEST(FramesIoChecks, IncompleteKittiFrameNamesTheFrameAndTheFile) {
+  // Two frames, the second without its calibration: the layout is clear, frame 000001 lacks it.
+  const std::string two = WriteKittiSplit("missing_calib", 2);
+  fs::remove(two + "/calib/000001.txt");
+  ExpectError([&] { LoadFrames(two); },
+              {two + "/calib/000001.txt", "frame 000001", "no such file"});
+  // The only frame without its calibration: no layout holds the folder; the nearest one says.
+  const std::string one = WriteKittiSplit("missing_only_calib", 1);
+  fs::remove(one + "/calib/000000.txt");
+  ExpectError([&] { LoadFrames(one); },
+              {"nearest layout", "KITTI object", one + "/calib/000000.txt", "frame 000000"});
+  // A scan that is a directory.
+  const std::string dir_scan = WriteKittiSplit("directory_scan", 2);
+  fs::remove(dir_scan + "/velodyne/000001.bin");
+  fs::create_directories(dir_scan + "/velodyne/000001.bin");
+  ExpectError([&] { LoadFrames(dir_scan); }, {dir_scan + "/velodyne/000001.bin", "regular file"});
+  // A flat folder whose frame lacks its calibration.
+  const std::string flat = test::TempDir("frames_io", "flat_missing_calib", true);
+  WriteKittiScan(flat + "/000003.bin");
+  cv::imwrite(flat + "/000003.png", cv::Mat(375, 1242, CV_8UC3));
+  ExpectError([&] { LoadFrames(flat); }, {"nearest layout", "frame 000003", "000003.txt"});
+  // An odometry sequence with an image but no scan for frame 1.
+  const std::string odometry = WriteOdometry("odometry_missing_scan", 2, 2);
+  fs::remove(odometry + "/velodyne/000001.bin");
+  ExpectError([&] { LoadFrames(odometry); },
+              {odometry + "/velodyne/000001.bin", "frame 000001", "no such file"});
+}
+
+TEST(FramesIoChecks, SurprisingImageFormatsAreAWarning) {
+  const std::string dir = WriteKittiSplit("image_formats", 1);
+  const std::string png = dir + "/image_2/000000.png";
+  std::vector<uchar> jpeg;
+  cv::imencode(".jpg", cv::Mat(375, 1242, CV_8UC3, cv::Scalar(1, 2, 3)), jpeg);
+  std::ofstream(png, std::ios::binary).write(reinterpret_cast<const char*>(jpeg.data()), jpeg.size());
+  std::vector<std::string> warnings;
+  auto frames = LoadWithWarnings(dir, &warnings);
+  ASSERT_EQ(frames.size(), 1u);
+  EXPECT_EQ(frames[0].camera.width, 1242);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_TRUE(Contains(warnings[0], png) && Contains(warnings[0], "a JPEG file named .png"))
+      << warnings[0];
+  EXPECT_EQ(frames[0].warnings, warnings);
+
+  cv::imwrite(png, cv::Mat(375, 1242, CV_16UC3, cv::Scalar(1000, 2000, 3000)));
+  warnings.clear();
+  frames = LoadWithWarnings(dir, &warnings);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_TRUE(Contains(warnings[0], png) && Contains(warnings[0], "16-bit PNG") &&
+              Contains(warnings[0], "8 bits"))
+      << warnings[0];
+
+  cv::imwrite(png, cv::Mat(375, 1242, CV_8UC1, cv::Scalar(100)));  // grayscale: normal
+  warnings.clear();
+  frames = LoadWithWarnings(dir, &warnings);
+  EXPECT_EQ(frames.size(), 1u);
+  EXPECT_TRUE(warnings.empty());
+  // The sink also becomes the scans' sink.
+  EXPECT_TRUE(static_cast<bool>(frames[0].scan_options.warn));
+}
+
+// An OpenCalib folder: intrinsics of a 1920x1200 camera, the stated size, a width x height image.
+std::string WriteOpenCalib(const std::string& name, int stated_w, int stated_h, int width,
+                           int height) {
+  const std::string dir = test::TempDir("frames_io", name, true);
+  WriteText(dir + "/center_camera-intrinsic.json",
+            "{\"center_camera-intrinsic\": {\"param\": {\"img_dist_w\": " +
+                std::to_string(stated_w) + ", \"img_dist_h\": " + std::to_string(stated_h) +
+                ", \"cam_K\": {\"data\": [[2000, 0, 950], [0, 2000, 600], [0, 0, 1]]}}}}");
+  WriteText(dir + "/lidar-to-center_camera-extrinsic.json",
+            "{\"lidar-to-center_camera-extrinsic\": {\"param\": {\"sensor_calib\": {\"data\": "
+            "[[0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0], [0, 0, 0, 1]]}}}}");
+  WriteText(dir + "/0.pcd",
+            "VERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\n"
+            "WIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n5 0 0 10\n");
+  cv::imwrite(dir + "/0.png", cv::Mat(height, width, CV_8UC3, cv::Scalar(1, 2, 3)));
+  return dir;
+}
+
+TEST(FramesIoChecks, OpenCalibStatedImageSize) {
+  std::vector<std::string> warnings;
+  EXPECT_EQ(LoadWithWarnings(WriteOpenCalib("opencalib_same", 1920, 1200, 1920, 1200), &warnings)
+                .size(),
+            1u);
+  EXPECT_TRUE(warnings.empty());
+  // As manual_calib: 1080 rows stated, 1200 in the PNG, intrinsics that fit the PNG.
+  const std::string rows = WriteOpenCalib("opencalib_rows", 1920, 1080, 1920, 1200);
+  const auto frames = LoadWithWarnings(rows, &warnings);
+  ASSERT_EQ(frames.size(), 1u);
+  EXPECT_EQ(frames[0].camera.height, 1200);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_TRUE(Contains(warnings[0], rows + "/center_camera-intrinsic.json") &&
+              Contains(warnings[0], "1920x1080") && Contains(warnings[0], "1920x1200"))
+      << warnings[0];
+  // The image at half the stated size (and of the intrinsics): an error.
+  const std::string half = WriteOpenCalib("opencalib_half", 1920, 1200, 960, 600);
+  ExpectError([&] { LoadFrames(half); }, {half + "/0.png", "scaled"});
+  // A stated size that is a uniform scale of the image's, intrinsics fitting the image: an error.
+  const std::string stated = WriteOpenCalib("opencalib_stated_double", 3840, 2400, 1920, 1200);
+  ExpectError([&] { LoadFrames(stated); },
+              {stated + "/center_camera-intrinsic.json", "param.img_dist_w/h", "scaled"});
+}
+
+TEST(FramesIoChecks, FramesJsonCameraSizeAgainstTheImage) {
+  const std::string dir = test::TempDir("frames_io", "frames_json_size", true);
+  Frame f = SampleFrame(dir, 0);
+  fs::create_directories(dir + "/images");
+  const std::string path = dir + "/frames.json";
+  cv::imwrite(f.image_path, cv::Mat(480, 640, CV_8UC3));
+  WriteFramesJson(path, {f});
+  EXPECT_EQ(ReadFramesJson(path).size(), 1u);
+  cv::imwrite(f.image_path, cv::Mat(240, 320, CV_8UC3));
+  ExpectError([&] { ReadFramesJson(path); }, {f.image_path, "320x240", "scaled"});
+  cv::imwrite(f.image_path, cv::Mat(500, 640, CV_8UC3));
+  ExpectError([&] { ReadFramesJson(path); },
+              {path, "frames[0].camera.width/height", "640x480", f.image_path, "640x500"});
+}
+
+TEST(FramesIoReal, ManualCalibLoadsWithAWarningAboutItsStatedSize) {
+  if (!fs::exists(kReal)) GTEST_SKIP() << "no shared data at " << kReal;
+  std::vector<std::string> warnings;
+  const auto frames = LoadWithWarnings(kReal + "/opencalib/manual_calib", &warnings);
+  ASSERT_EQ(frames.size(), 1u);
+  EXPECT_EQ(frames[0].camera.height, 1200);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_TRUE(Contains(warnings[0], "center_camera-intrinsic.json") &&
+              Contains(warnings[0], "1920x1080"))
+      << warnings[0];
 }
 
 // ---------------------------------------------------------------- real data

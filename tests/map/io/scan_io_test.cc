@@ -99,6 +99,73 @@ TEST(ScanIo, InvalidPointsDroppedOrReported) {
   ExpectError([&] { ReadScan(path, keep); }, {path, "point 2", "non-finite"});
 }
 
+TEST(ScanIo, DroppedPointsAreAWarningNamingTheFileAndTheCount) {
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  const float inf = std::numeric_limits<float>::infinity();
+  const std::string path = TempPath("damaged.bin");
+  WriteFloats(path, {1, 2, 3, 0.1f, nan, 1, 1, 0.3f, 4, 5, 6, 0.4f, 1e30f, 0, 0, 0.5f,
+                     1, inf, 1, 0.2f, 7, 8, 9, nan, 0, 0, 0, 0.1f});
+  std::vector<std::string> warnings;
+  ScanReadOptions options;
+  options.warn = [&](const std::string& w) { warnings.push_back(w); };
+  const PointCloud cloud = ReadScan(path, options);
+  ASSERT_EQ(cloud.size(), 2u);  // NaN, 1e30, Inf and NaN intensity dropped; the origin silently
+  EXPECT_EQ(cloud.points[1], Eigen::Vector3f(4, 5, 6));
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_NE(warnings[0].find(path), std::string::npos) << warnings[0];
+  EXPECT_NE(warnings[0].find("dropped 4 of 7 points"), std::string::npos) << warnings[0];
+
+  warnings.clear();
+  const std::string clean = TempPath("clean.bin");
+  WriteFloats(clean, {1, 2, 3, 0.1f, 0, 0, 0, 0.2f});
+  EXPECT_EQ(ReadScan(clean, options).size(), 1u);
+  EXPECT_TRUE(warnings.empty());
+}
+
+TEST(ScanIo, NothingValidLeftIsAnError) {
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  const std::string path = TempPath("all_nan.bin");
+  WriteFloats(path, {nan, 1, 1, 0.3f, 1e30f, 0, 0, 0.5f, 0, 0, 0, 0.1f});
+  ExpectError([&] { ReadScan(path); }, {path, "no valid point", "all 3 points"});
+}
+
+TEST(ScanIo, EmptyScanIsAnError) {
+  const std::string bin = TempPath("empty.bin");
+  WriteText(bin, "");
+  ExpectError([&] { ReadScan(bin); }, {bin, "empty scan"});
+  const std::string pcd = TempPath("empty.pcd");
+  WriteText(pcd,
+            "VERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\n"
+            "WIDTH 0\nHEIGHT 1\nPOINTS 0\nDATA binary\n");
+  ExpectError([&] { ReadScan(pcd); }, {pcd, "empty scan"});
+  const std::string dir = TempPath("a_directory.bin");
+  fs::create_directories(dir);
+  ExpectError([&] { ReadScan(dir); }, {dir, "is a directory"});
+}
+
+// Headers that claim more points than their data can hold fail before allocating them.
+TEST(ScanIo, PcdPointCountBeyondTheData) {
+  const std::string head =
+      "VERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\n"
+      "WIDTH 2000000000\nHEIGHT 1\nPOINTS 2000000000\nDATA ";
+  const std::string ascii = TempPath("huge_ascii.pcd");
+  WriteText(ascii, head + "ascii\n1 2 3 4\n");
+  ExpectError([&] { ReadScan(ascii); }, {ascii, "POINTS", "do not fit"});
+  const std::string binary = TempPath("huge_binary.pcd");
+  WriteText(binary, head + "binary\n0123456789abcdef");
+  ExpectError([&] { ReadScan(binary); }, {binary, "POINTS", "do not fit"});
+  const std::string zero = TempPath("zero_record.pcd");
+  WriteText(zero,
+            "FIELDS x y z intensity\nSIZE 0 0 0 0\nTYPE F F F F\nPOINTS 2000000000\nDATA binary\n");
+  ExpectError([&] { ReadScan(zero); }, {zero, "0 B"});
+  const std::string compressed = TempPath("huge_compressed.pcd");
+  std::string text = head + "binary_compressed\n";
+  const std::uint32_t sizes[2] = {4, 4000000000u};
+  text.append(reinterpret_cast<const char*>(sizes), 8);
+  WriteText(compressed, text + "abcd");
+  ExpectError([&] { ReadScan(compressed); }, {compressed, "raw size"});
+}
+
 TEST(ScanIo, MalformedBinaryScans) {
   const std::string missing = TempPath("does_not_exist.bin");
   ExpectError([&] { ReadScan(missing); }, {missing, "no such file"});

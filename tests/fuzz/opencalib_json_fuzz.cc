@@ -1,0 +1,7 @@
+// libFuzzer harness of fuzz::OpenCalibJson (tests/fuzz/fuzz_targets.h).
+#include "tests/fuzz/fuzz_targets.h"
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  camreloc::fuzz::OpenCalibJson(data, size);
+  return 0;
+}

@@ -1,0 +1,7 @@
+// libFuzzer harness of fuzz::Poses (tests/fuzz/fuzz_targets.h).
+#include "tests/fuzz/fuzz_targets.h"
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  camreloc::fuzz::Poses(data, size);
+  return 0;
+}
