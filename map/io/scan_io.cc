@@ -293,7 +293,10 @@ void RequirePointCount(const std::string& path, const PcdHeader& h, std::size_t 
 }
 
 RawScan ReadPcdBinary(const std::string& path, const std::vector<char>& bytes, const PcdHeader& h) {
-  RequirePointCount(path, h, bytes.size() - h.data_offset, h.record_bytes);
+  if (h.record_bytes == 0) Fail(path, "header SIZE/COUNT: a point record of 0 B");
+  if (h.num_points > std::numeric_limits<std::size_t>::max() / h.record_bytes) {
+    RequirePointCount(path, h, bytes.size() - h.data_offset, h.record_bytes);
+  }
   RequireBytes(path, bytes.size() - h.data_offset, h.num_points * h.record_bytes, "binary data");
   const char* data = bytes.data() + h.data_offset;
   return CollectXyzi(path, h, [&](std::size_t i, const PcdField& f) {

@@ -153,7 +153,7 @@ TEST(ScanIo, PcdPointCountBeyondTheData) {
   ExpectError([&] { ReadScan(ascii); }, {ascii, "POINTS", "do not fit"});
   const std::string binary = TempPath("huge_binary.pcd");
   WriteText(binary, head + "binary\n0123456789abcdef");
-  ExpectError([&] { ReadScan(binary); }, {binary, "POINTS", "do not fit"});
+  ExpectError([&] { ReadScan(binary); }, {binary, "truncated binary data", "32000000000 B"});
   const std::string zero = TempPath("zero_record.pcd");
   WriteText(zero,
             "FIELDS x y z intensity\nSIZE 0 0 0 0\nTYPE F F F F\nPOINTS 2000000000\nDATA binary\n");
