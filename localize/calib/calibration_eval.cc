@@ -261,9 +261,10 @@ std::string WriteCalibrationEvalReport(const CalibrationEvalReport& report,
     if (t.joint_truth_checked) row["joint"]["false_alarm"] = t.joint_false_alarm;
     trials.push_back(row);
   }
-  const json j = {{"camreloc", software},   {"dataset", report.dataset},
-                  {"matcher", report.matcher}, {"protocol", report.protocol},
-                  {"summaries", summaries}, {"trials", trials}, {"warnings", report.warnings}};
+  const json j = {{"camreloc", software},       {"dataset", report.dataset},
+                  {"matcher", report.matcher},  {"protocol", report.protocol},
+                  {"summaries", summaries},     {"trials", trials},
+                  {"warnings", report.warnings}};
   WriteFileAtomic(dir + "/calibration_eval.json", j.dump(2) + "\n");
   std::ostringstream md;
   md << "# Calibration evaluation: " << report.dataset << "\n\nmatcher " << report.matcher

@@ -273,8 +273,8 @@ void SetRadTan(const std::vector<double>& dist, const std::string& path, const s
 void CheckImageFitsIntrinsics(const Camera& camera, const std::string& image_path) {
   std::ostringstream what;
   what.precision(6);
-  what << "image is " << Size(camera.width, camera.height) << ", but the intrinsics' principal point ("
-       << camera.cx << ", " << camera.cy << ")";
+  what << "image is " << Size(camera.width, camera.height)
+       << ", but the intrinsics' principal point (" << camera.cx << ", " << camera.cy << ")";
   if (const double s = ScaleAgainstIntrinsics(camera); s > 0.0) {
     what << " belongs to an image about " << std::setprecision(3) << s << " times that size ("
          << Size(static_cast<int>(std::lround(s * camera.width)),

@@ -291,8 +291,8 @@ void RequirePosesForScans(const std::string& poses_path,
   if (poses_path.empty() || scans.empty()) return;
   const auto& [last, last_scan] = *scans.rbegin();
   if (last < static_cast<long>(poses.size())) return;
-  Fail(poses_path, std::to_string(poses.size()) + " poses, but scan " + last_scan +
-                       " needs line " + std::to_string(last + 1) + " (one pose per scan)");
+  Fail(poses_path, std::to_string(poses.size()) + " poses, but scan " + last_scan + " needs line " +
+                       std::to_string(last + 1) + " (one pose per scan)");
 }
 
 bool IsKittiOdometry(const fs::path& dir) {
@@ -401,7 +401,7 @@ std::string KittiOdometryLacks(const fs::path& dir) {
   const bool velodyne = fs::is_directory(dir / "velodyne");
   const bool images = fs::is_directory(dir / "image_2") || fs::is_directory(dir / "image_3");
   if (calib + velodyne + images < 2) return "";
-  const std::string lacks = !calib ? "calib.txt (or calib_with_Tr.txt)"
+  const std::string lacks = !calib      ? "calib.txt (or calib_with_Tr.txt)"
                             : !velodyne ? "a velodyne/ folder"
                                         : "an image_2/ or image_3/ folder";
   return "KITTI odometry sequence " + dir.string() + " lacks " + lacks;
@@ -417,7 +417,7 @@ std::string KittiObjectFlatLacks(const fs::path& dir) {
     const bool scan = fs::exists(dir / (stem + ".bin"));
     const std::string image = FlatImage(dir, stem), calib = FlatCalib(dir, stem);
     if (scan + !image.empty() + !calib.empty() != 2) continue;
-    const std::string lacks = !scan ? stem + ".bin (a regular file)"
+    const std::string lacks = !scan           ? stem + ".bin (a regular file)"
                               : image.empty() ? stem + ".png or " + stem + "_image.png"
                                               : stem + ".txt or " + stem + "_calib.txt";
     return "flat KITTI object folder " + dir.string() + ": frame " + stem + " lacks " + lacks;

@@ -82,7 +82,7 @@ std::string OpenCalibLacks(const fs::path& dir) {
   const bool intr = !FilesEndingWith(dir, "-intrinsic.json").empty();
   const bool extr = !FilesEndingWith(dir, "-extrinsic.json").empty();
   if (!intr && !extr) return "";
-  const std::string what = !intr  ? "lacks its <camera>-intrinsic.json"
+  const std::string what = !intr   ? "lacks its <camera>-intrinsic.json"
                            : !extr ? "lacks its <lidar>-to-<camera>-extrinsic.json"
                                    : "holds no .pcd scan";
   return "OpenCalib folder " + dir.string() + " " + what;

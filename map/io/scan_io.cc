@@ -336,7 +336,8 @@ RawScan ReadPcdCompressed(const std::string& path, const std::vector<char>& byte
 
 RawScan ReadPcdAscii(const std::string& path, const std::vector<char>& bytes, const PcdHeader& h) {
   // Each value takes at least two characters (a digit and a separator).
-  RequirePointCount(path, h, bytes.size() - h.data_offset + 1, 2 * std::max<std::size_t>(h.record_columns, 1));
+  RequirePointCount(path, h, bytes.size() - h.data_offset + 1,
+                    2 * std::max<std::size_t>(h.record_columns, 1));
   std::vector<double> values;
   values.reserve(h.num_points * h.record_columns);
   const char* p = bytes.data() + h.data_offset;

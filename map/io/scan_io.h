@@ -40,9 +40,10 @@ struct ScanReadOptions {
 };
 
 // Reads a scan in its sensor frame. Intensity is normalized to [0, 1] (values above the scale are
-// clamped). Throws std::runtime_error naming the file on a missing file, an empty scan (no records),
-// a byte size that is not a whole number of records, a missing field, a header whose point count
-// the data cannot hold, invalid values (when not dropped), or when no valid point is left.
+// clamped). Throws std::runtime_error naming the file on a missing file, an empty scan (no
+// records), a byte size that is not a whole number of records, a missing field, a header whose
+// point count the data cannot hold, invalid values (when not dropped), or when no valid point is
+// left.
 PointCloud ReadScan(const std::string& path, const ScanReadOptions& options = {});
 
 // Writes x, y, z, intensity (float32, normalized intensity) as a binary PCD, atomically

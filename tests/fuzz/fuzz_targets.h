@@ -121,7 +121,7 @@ inline void OpenCalibJson(Bytes data, std::size_t size) {
 // Every target by harness name (tests/fuzz/<name>_fuzz.cc, fuzz_regressions/<name>/).
 inline const std::map<std::string, void (*)(Bytes, std::size_t)>& Targets() {
   static const std::map<std::string, void (*)(Bytes, std::size_t)> targets = {
-      {"kitti_bin", KittiBin}, {"pcd", Pcd},
+      {"kitti_bin", KittiBin},     {"pcd", Pcd},
       {"kitti_calib", KittiCalib}, {"poses", Poses},
       {"frames_json", FramesJson}, {"opencalib_json", OpenCalibJson}};
   return targets;

@@ -409,7 +409,8 @@ TEST(FramesIoChecks, SurprisingImageFormatsAreAWarning) {
   const std::string png = dir + "/image_2/000000.png";
   std::vector<uchar> jpeg;
   cv::imencode(".jpg", cv::Mat(375, 1242, CV_8UC3, cv::Scalar(1, 2, 3)), jpeg);
-  std::ofstream(png, std::ios::binary).write(reinterpret_cast<const char*>(jpeg.data()), jpeg.size());
+  std::ofstream(png, std::ios::binary)
+      .write(reinterpret_cast<const char*>(jpeg.data()), jpeg.size());
   std::vector<std::string> warnings;
   auto frames = LoadWithWarnings(dir, &warnings);
   ASSERT_EQ(frames.size(), 1u);
@@ -456,9 +457,9 @@ std::string WriteOpenCalib(const std::string& name, int stated_w, int stated_h, 
 
 TEST(FramesIoChecks, OpenCalibStatedImageSize) {
   std::vector<std::string> warnings;
-  EXPECT_EQ(LoadWithWarnings(WriteOpenCalib("opencalib_same", 1920, 1200, 1920, 1200), &warnings)
-                .size(),
-            1u);
+  EXPECT_EQ(
+      LoadWithWarnings(WriteOpenCalib("opencalib_same", 1920, 1200, 1920, 1200), &warnings).size(),
+      1u);
   EXPECT_TRUE(warnings.empty());
   // As manual_calib: 1080 rows stated, 1200 in the PNG, intrinsics that fit the PNG.
   const std::string rows = WriteOpenCalib("opencalib_rows", 1920, 1080, 1920, 1200);

@@ -103,8 +103,8 @@ TEST(ScanIo, DroppedPointsAreAWarningNamingTheFileAndTheCount) {
   const float nan = std::numeric_limits<float>::quiet_NaN();
   const float inf = std::numeric_limits<float>::infinity();
   const std::string path = TempPath("damaged.bin");
-  WriteFloats(path, {1, 2, 3, 0.1f, nan, 1, 1, 0.3f, 4, 5, 6, 0.4f, 1e30f, 0, 0, 0.5f,
-                     1, inf, 1, 0.2f, 7, 8, 9, nan, 0, 0, 0, 0.1f});
+  WriteFloats(path, {1, 2,    3, 0.1f, nan, 1,    1, 0.3f, 4, 5,   6, 0.4f, 1e30f, 0,
+                     0, 0.5f, 1, inf,  1,   0.2f, 7, 8,    9, nan, 0, 0,    0,     0.1f});
   std::vector<std::string> warnings;
   ScanReadOptions options;
   options.warn = [&](const std::string& w) { warnings.push_back(w); };
