@@ -141,7 +141,8 @@ nlohmann::json ResultJson(const LocalizationResult& r, const Eigen::Isometry3d& 
 
 int Run(const LocalizeArgs& args, const GlobalOptions& global) {
   args.report_options.Check();
-  const std::vector<Frame> frames = LoadFrames(args.dataset);
+  Warnings warnings;
+  const std::vector<Frame> frames = LoadFrames(args.dataset, warnings.Sink());
   const Frame& frame = FindFrame(frames, args);
   const std::string image_path = args.image.empty() ? frame.image_path : args.image;
   const cv::Mat image = ReadCameraImage(image_path, frame.camera);
@@ -159,8 +160,8 @@ int Run(const LocalizeArgs& args, const GlobalOptions& global) {
   const ResultPictures pictures =
       DrawResultPictures(options.render, source, frame.camera, image, prior, r, truth);
   WritePictures(args.out, pictures);
-  const nlohmann::json j =
-      ResultJson(r, prior, options.matcher, map ? &map->georeference() : nullptr);
+  nlohmann::json j = ResultJson(r, prior, options.matcher, map ? &map->georeference() : nullptr);
+  j["warnings"] = warnings.Json();
   WriteJson(j, args.out + "/result.json");
   if (args.report) {
     const LocalizeRecord record{args.dataset,         frame.id, image_path, args.map_dir,

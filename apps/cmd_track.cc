@@ -29,7 +29,8 @@ json Finite(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 int Run(TrackArgs& args, const GlobalOptions& global) {
   if (!(args.fps > 0.0)) throw std::invalid_argument("--fps must be > 0");
-  const std::vector<Frame> all = LoadFrames(args.dataset);
+  Warnings warnings;
+  const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
   std::vector<const Frame*> frames;
   for (const std::string& id : args.frame_ids) {
     const auto it =
@@ -112,7 +113,8 @@ int Run(TrackArgs& args, const GlobalOptions& global) {
                     {"rpe_rotation_rmse_deg", Finite(s.rpe_rotation_rmse_deg)},
                     {"tracking_ms_median", s.tracking_ms_median},
                     {"relocalization_ms_median", s.relocalization_ms_median}}},
-                  {"frames", rows}};
+                  {"frames", rows},
+                  {"warnings", warnings.Json()}};
   WriteJson(j, args.out + "/track.json");
   char line[320];
   std::snprintf(line, sizeof(line),

@@ -78,6 +78,7 @@ struct EvalReport {
   int shard_index = 0, shard_count = 1;  // of the run that made it (merged: 0 of 1)
   // Written as summary.json "camreloc": {key: value, ...} (the CLI's version and build).
   std::vector<std::pair<std::string, std::string>> software;
+  std::vector<std::string> warnings;  // summary.json "warnings": damaged input that was accepted
   std::vector<EvalSample> samples;
   EvalSummary summary;
 };
