@@ -295,28 +295,3 @@ TEST(CalibrationEval, SummaryOfHandMadeTrials) {
 
 }  // namespace
 }  // namespace camreloc
-namespace camreloc { namespace {
-TEST_F(CalibrationTest, DISABLED_Debug) {
-  for (int k : {1, 2, 3, 5}) {
-    for (bool truth : {true, false}) {
-      FrameCalibration f = CalibrateFrame(Options(), Frame(k, truth ? Truth() : Decalibrated(4.0, 0.4)));
-      const PoseError e = ComputePoseError(f.result.cam_from_map, Truth());
-      const CalibrationResult r = CombineFrames(Options(), {f});
-      const PoseError ej = ComputePoseError(r.cam_from_lidar, Truth());
-      {
-        double du = 0, dv = 0, n = 0, rr = 0;
-        std::vector<double> dus, dvs;
-        for (std::size_t i = 0; i < f.uv.size(); ++i) {
-          Eigen::Vector2d uv;
-          if (!f.camera.Project(Truth() * f.p_in_lidar[i], &uv)) continue;
-          du += f.uv[i].x() - uv.x(); dv += f.uv[i].y() - uv.y(); ++n; rr += (f.uv[i]-uv).squaredNorm();
-          dus.push_back(f.uv[i].x() - uv.x()); dvs.push_back(f.uv[i].y() - uv.y());
-        }
-        std::sort(dus.begin(), dus.end()); std::sort(dvs.begin(), dvs.end());
-        if (n) printf("  at truth: mean du %.2f dv %.2f rms %.2f median du %.2f dv %.2f (n %g) scale %.2f final %s\n", du/n, dv/n, std::sqrt(rr/n), dus[dus.size()/2], dvs[dvs.size()/2], n, f.result.match_scale, f.result.final_matcher.c_str());
-      }
-      printf("frame %d truth %d success %d %s inl %d e %.3f deg %.3f m  joint %.3f %.3f  sig %.3f %.3f verdict %s: %s rms %.2f\n", k, truth, f.result.success, f.result.failure_reason.c_str(), f.result.num_inliers, e.rotation_deg, e.center_m, ej.rotation_deg, ej.center_m, r.sigma_rotation_max_deg, r.sigma_translation_max_m, ToString(r.verdict).c_str(), r.reason.c_str(), r.rms_px);
-    }
-  }
-}
-}}
