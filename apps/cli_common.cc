@@ -190,8 +190,8 @@ void AddReportOptions(CLI::App* cmd, bool* report, ReportOptions* options, bool 
       "at the run in a browser");
   if (!with_samples) return;
   cmd->add_option("--report-samples", options->detailed_samples,
-                  "Samples the report shows in detail, with pictures: a third the worst, a third "
-                  "the best, the rest at random (0: none)")
+                  "Samples (eval) or frames (calibrate, track) the report shows in detail, with "
+                  "pictures: a third the worst, a third the best, the rest at random (0: none)")
       ->check(CLI::NonNegativeNumber)
       ->needs(flag)
       ->capture_default_str();

@@ -9,6 +9,7 @@
 #include "localize/calib/calibration.h"
 #include "localize/calib/calibration_eval.h"
 #include "localize/calib/calibration_io.h"
+#include "localize/calib/calibration_report.h"
 #include "map/io/scan_io.h"
 #include "map/render/renderer.h"
 #include "map/rigid_transform.h"
@@ -30,6 +31,8 @@ struct CalibrateArgs {
   bool no_truth_check = false;
   CalibrationEvalOptions eval;
   CalibrationOptions& calibration = eval.calibration;
+  bool report = false;
+  ReportOptions report_options;
 };
 
 std::vector<const Frame*> SelectFrames(const std::vector<Frame>& frames, const CalibrateArgs& a) {
@@ -99,34 +102,35 @@ json ResultJson(const CalibrationResult& r, const std::vector<CalibrationFrame>&
                          {"initial", ExtrinsicJson(f.cam_from_lidar_init)},
                          {"time_ms", f.result.timings.total_ms}});
   }
-  json j = {{"camreloc", BuildInfoJson()},
-            {"dataset", args.dataset},
-            {"matcher", args.calibration.localizer.matcher.type},
-            {"verdict", ToString(r.verdict)},
-            {"reason", r.reason},
-            {"initial", ExtrinsicJson(frames.front().cam_from_lidar_init)},
-            {"estimate", r.has_estimate ? ExtrinsicJson(r.cam_from_lidar) : json(nullptr)},
-            {"correction",
-             {{"rotation_deg", r.correction_deg},
-              {"translation_m", r.correction_m},
-              {"cam_from_cam_initial", ExtrinsicJson(r.correction)}}},
-            {"covariance", covariance},
-            {"covariance_convention",
-             "left perturbation [translation m, rotation rad] in the camera frame"},
-            {"sigma", SigmaJson(r.sigma_translation_m, r.sigma_rotation_deg)},
-            {"sigma_max", {{"rotation_deg", r.sigma_rotation_max_deg},
-                           {"translation_m", r.sigma_translation_max_m}}},
-            {"reprojection",
-             {{"correspondences", r.num_correspondences},
-              {"inliers", r.num_inliers},
-              {"rms_px", Finite(r.rms_px)},
-              {"median_px", Finite(r.median_px)},
-              {"rms_initial_px", Finite(r.rms_init_px)},
-              {"median_initial_px", Finite(r.median_init_px)}}},
-            {"frames_used", r.frames_used},
-            {"frames_rejected", r.frames_rejected},
-            {"frames", per_frame},
-            {"time_ms", r.total_ms}};
+  json j = {
+      {"camreloc", BuildInfoJson()},
+      {"dataset", args.dataset},
+      {"matcher", args.calibration.localizer.matcher.type},
+      {"verdict", ToString(r.verdict)},
+      {"reason", r.reason},
+      {"initial", ExtrinsicJson(frames.front().cam_from_lidar_init)},
+      {"estimate", r.has_estimate ? ExtrinsicJson(r.cam_from_lidar) : json(nullptr)},
+      {"correction",
+       {{"rotation_deg", r.correction_deg},
+        {"translation_m", r.correction_m},
+        {"cam_from_cam_initial", ExtrinsicJson(r.correction)}}},
+      {"covariance", covariance},
+      {"covariance_convention",
+       "left perturbation [translation m, rotation rad] in the camera frame"},
+      {"sigma", SigmaJson(r.sigma_translation_m, r.sigma_rotation_deg)},
+      {"sigma_max",
+       {{"rotation_deg", r.sigma_rotation_max_deg}, {"translation_m", r.sigma_translation_max_m}}},
+      {"reprojection",
+       {{"correspondences", r.num_correspondences},
+        {"inliers", r.num_inliers},
+        {"rms_px", Finite(r.rms_px)},
+        {"median_px", Finite(r.median_px)},
+        {"rms_initial_px", Finite(r.rms_init_px)},
+        {"median_initial_px", Finite(r.median_init_px)}}},
+      {"frames_used", r.frames_used},
+      {"frames_rejected", r.frames_rejected},
+      {"frames", per_frame},
+      {"time_ms", r.total_ms}};
   // The result in the extrinsic JSON's keys (ReadExtrinsicGuess reads this file as a guess),
   // only when there is a result to load.
   if (r.verdict != CalibrationVerdict::kUnreliable) j.update(ExtrinsicJson(r.cam_from_lidar));
@@ -188,6 +192,7 @@ std::vector<std::string> WriteExtrinsics(const std::string& out, const Calibrati
 int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
   if (!args.init_file.empty() && args.init_from_dataset)
     throw std::invalid_argument("give at most one of --init and --init-from-dataset");
+  args.report_options.Check();
   Warnings warnings;
   const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
   const std::vector<const Frame*> selected = SelectFrames(all, args);
@@ -200,9 +205,18 @@ int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
   fs::create_directories(args.out);
   json j = ResultJson(r, frames, args);
   int code = r.verdict == CalibrationVerdict::kUnreliable ? 3 : 0;
+  CalibrationRecord record;
+  record.dataset = args.dataset;
+  record.matcher = args.calibration.localizer.matcher.type;
+  record.init_source = args.init_file.empty() ? "the dataset's extrinsic" : args.init_file;
+  record.check_rotation_deg = args.calibration.check_rotation_deg;
+  record.check_translation_m = args.calibration.check_translation_m;
   if (args.check) {
     const DecalibrationCheck c = CheckDecalibration(args.calibration, r);
-    j["check"] = {{"status", !c.decided ? "unknown" : c.decalibrated ? "decalibrated" : "ok"},
+    record.check = c;
+    j["check"] = {{"status", !c.decided       ? "unknown"
+                             : c.decalibrated ? "decalibrated"
+                                              : "ok"},
                   {"reason", c.reason},
                   {"threshold_deg", args.calibration.check_rotation_deg},
                   {"threshold_m", args.calibration.check_translation_m},
@@ -218,9 +232,16 @@ int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
   j["outputs"] = WriteExtrinsics(args.out, r, frames, selected);
   j["warnings"] = warnings.Json();
   WriteJson(j, args.out + "/calibration.json");
+  if (args.report) {
+    record.result = r;
+    WriteReport(args.out,
+                CalibrationHtmlReport(args.report_options, ReportRunInfo(global),
+                                      args.calibration.localizer.render, record, frames),
+                global);
+  }
   std::cout << ToString(r.verdict) << ": " << r.reason << " (" << r.frames_used << " of "
-            << frames.size() << " frames used, " << r.frames_rejected << " rejected; "
-            << args.out << "/calibration.json)" << std::endl;
+            << frames.size() << " frames used, " << r.frames_rejected << " rejected; " << args.out
+            << "/calibration.json)" << std::endl;
   return code;
 }
 
@@ -233,6 +254,7 @@ int RunEvaluate(CalibrateArgs& args, const GlobalOptions& global) {
   args.eval.perturbation.max_xy_m = args.max_shift_m;
   args.eval.perturbation.max_z_m = args.max_shift_m;
   args.eval.check_at_truth = !args.no_truth_check;
+  args.report_options.Check();
   Warnings warnings;
   const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
   const std::vector<CalibrationFrame> frames =
@@ -247,6 +269,10 @@ int RunEvaluate(CalibrateArgs& args, const GlobalOptions& global) {
   report.warnings = warnings.List();
   report.software = BuildInfo();
   std::cout << WriteCalibrationEvalReport(report, args.out) << std::flush;
+  if (args.report)
+    WriteReport(args.out,
+                CalibrationEvalHtmlReport(args.report_options, ReportRunInfo(global), report),
+                global);
   return 0;
 }
 
@@ -270,10 +296,11 @@ void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global) {
                   "a frames JSON or an extrinsic/calibration JSON (cam_from_lidar)");
   cmd->add_flag("--init-from-dataset", args->init_from_dataset,
                 "Initial extrinsic = the dataset's own (the default without --init)");
-  cmd->add_option("--out", args->out,
-                  "Output directory: calibration.json, extrinsic.json, calib_kitti.txt, "
-                  "lidar-to-camera-extrinsic.json, frames.json, overlays/ (--evaluate: "
-                  "calibration_eval.json, calibration_eval.md)")
+  cmd->add_option(
+         "--out", args->out,
+         "Output directory: calibration.json, extrinsic.json, calib_kitti.txt, "
+         "lidar-to-camera-extrinsic.json, frames.json, overlays/, report.html (--evaluate: "
+         "calibration_eval.json, calibration_eval.md, report.html)")
       ->required();
   cmd->add_flag("--check", args->check,
                 "Decalibration check of the initial extrinsic: status ok / decalibrated / unknown");
@@ -305,6 +332,7 @@ void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->add_flag("--no-truth-check", args->no_truth_check,
                 "--evaluate: skip the runs from the true extrinsic (false-alarm rate)");
   AddLocalizerOptions(cmd, &args->calibration.localizer);
+  AddReportOptions(cmd, &args->report, &args->report_options, /*with_samples=*/true);
   cmd->callback([args, &global] {
     const int code = args->evaluate ? RunEvaluate(*args, global) : RunCalibrate(*args, global);
     if (code != 0) throw CLI::RuntimeError(code);

@@ -6,6 +6,7 @@
 
 #include "apps/cli_common.h"
 #include "localize/eval/pose_perturbation.h"
+#include "localize/track/track_report.h"
 #include "localize/track/tracker.h"
 #include "map/io/atomic_file.h"
 #include "map/render/frame_view.h"
@@ -23,12 +24,15 @@ struct TrackArgs {
   double perturb_yaw_deg = 0.0, perturb_shift_m = 0.0;
   double fps = 10.0;
   TrackerOptions tracker;
+  bool report = false;
+  ReportOptions report_options;
 };
 
 json Finite(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 int Run(TrackArgs& args, const GlobalOptions& global) {
   if (!(args.fps > 0.0)) throw std::invalid_argument("--fps must be > 0");
+  args.report_options.Check();
   Warnings warnings;
   const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
   std::vector<const Frame*> frames;
@@ -75,8 +79,8 @@ int Run(TrackArgs& args, const GlobalOptions& global) {
     throw std::invalid_argument("the first prior's camera centre lies outside the map " +
                                 args.map_dir);
   Progress progress("track", inputs.size(), global);
-  const std::vector<TrackFrame> track = RunTracking(
-      args.tracker, MapSourceFromTiledMap(&map), inputs, first_prior, progress.Callback());
+  const std::vector<TrackFrame> track = RunTracking(args.tracker, MapSourceFromTiledMap(&map),
+                                                    inputs, first_prior, progress.Callback());
   const TrackSummary s = SummarizeTrack(track);
 
   std::filesystem::create_directories(args.out);
@@ -92,8 +96,8 @@ int Run(TrackArgs& args, const GlobalOptions& global) {
                 {"prior_cam_from_map", RowMajor(f.prior)},
                 {"inliers", f.result.num_inliers},
                 {"time_ms", f.result.timings.total_ms}};
-    row["pose"] = f.state == TrackState::kLost ? json(nullptr)
-                                               : PoseJson(f.result.cam_from_map, nullptr);
+    row["pose"] =
+        f.state == TrackState::kLost ? json(nullptr) : PoseJson(f.result.cam_from_map, nullptr);
     if (f.error) row["error"] = {{"e_r_deg", f.error->rotation_deg}, {"e_t_m", f.error->center_m}};
     rows.push_back(row);
   }
@@ -116,6 +120,19 @@ int Run(TrackArgs& args, const GlobalOptions& global) {
                   {"frames", rows},
                   {"warnings", warnings.Json()}};
   WriteJson(j, args.out + "/track.json");
+  if (args.report) {
+    TrackRecord record;
+    record.dataset = args.dataset;
+    record.map_dir = args.map_dir;
+    record.matcher = args.tracker.tracking.matcher.type;
+    record.up_in_map = up;
+    record.frames = track;
+    WriteReport(
+        args.out,
+        TrackHtmlReport(args.report_options, ReportRunInfo(global), args.tracker.tracking.render,
+                        MapSourceFromTiledMap(&map), record, inputs),
+        global);
+  }
   char line[320];
   std::snprintf(line, sizeof(line),
                 "track: %d frames, %d lost, %d relocalized, tracked %.3f, ATE %.3f m, RPE %.3f m / "
@@ -154,7 +171,10 @@ void AddTrackCommand(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   // One matcher for both searches: the option sets the wide search's, copied to tracking below.
   AddLocalizerOptions(cmd, &args->tracker.relocalization);
-  cmd->add_option("--out", args->out, "Output directory")->required();
+  cmd->add_option("--out", args->out,
+                  "Output directory (trajectory.tum, track.json, trajectory.png, report.html)")
+      ->required();
+  AddReportOptions(cmd, &args->report, &args->report_options, /*with_samples=*/true);
   cmd->callback([args, &global] {
     const LocalizerOptions tracking_shape = TrackerOptions::TrackingDefaults();
     LocalizerOptions& t = args->tracker.tracking;

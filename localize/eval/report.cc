@@ -11,18 +11,14 @@
 #include <stdexcept>
 
 #include "localize/eval/html_page.h"
+#include "localize/eval/report_parts.h"
 #include "localize/eval/svg_plot.h"
 #include "map/store/tiled_map.h"
 
 namespace camreloc {
-namespace {
+namespace report {
 
-// The accuracy tier the page ranks and marks by (the paper's middle one).
-constexpr double kGoodDeg = 2.0, kGoodM = 0.5;
-constexpr char kEstimateColour[] = "#1f77b4", kAllColour[] = "#9467bd", kPriorColour[] = "#888";
-
-// A number for the page: "-" when undefined, "inf" when infinite.
-std::string Fmt(double x, int decimals = 3) {
+std::string Fmt(double x, int decimals) {
   if (std::isnan(x)) return "-";
   if (std::isinf(x)) return x > 0 ? "inf" : "-inf";
   char buf[48];
@@ -30,7 +26,6 @@ std::string Fmt(double x, int decimals = 3) {
   return buf;
 }
 
-// A number as a sort key (the table's script reads "Infinity"; undefined sorts as text, last).
 std::string SortKey(double x) {
   if (std::isnan(x)) return "";
   if (std::isinf(x)) return x > 0 ? "Infinity" : "-Infinity";
@@ -40,18 +35,16 @@ std::string SortKey(double x) {
 }
 
 HtmlCell Text(const std::string& text) { return {HtmlEscape(text), ""}; }
-HtmlCell Number(double x, int decimals = 3) { return {Fmt(x, decimals), SortKey(x)}; }
+HtmlCell Number(double x, int decimals) { return {Fmt(x, decimals), SortKey(x)}; }
+HtmlCell YesNo(bool yes) { return {yes ? "yes" : "no", yes ? "1" : "0"}; }
 
-std::string KeyValueTable(const std::vector<std::pair<std::string, std::string>>& rows) {
+std::string KeyValueTable(const Facts& rows) {
   HtmlTable table;
   for (const auto& [key, value] : rows) table.rows.push_back({Text(key), Text(value)});
   return HtmlTableMarkup(table);
 }
 
-// The page's head: title, the command line, then the run's inputs and build beside `second` (a
-// heading and a table).
-std::string PageHead(const std::string& title, const RunInfo& run,
-                     std::vector<std::pair<std::string, std::string>> inputs,
+std::string PageHead(const std::string& title, const RunInfo& run, Facts inputs,
                      const std::string& second) {
   for (const auto& entry : run.software) inputs.push_back(entry);
   return "<h1>" + HtmlEscape(title) + "</h1>\n<pre>" + HtmlEscape(run.command_line) +
@@ -59,14 +52,6 @@ std::string PageHead(const std::string& title, const RunInfo& run,
          "</div>\n<div>" + second + "</div></div>\n";
 }
 
-// The sample's distance from the accuracy tier: below 1 is within 2 deg / 0.5 m.
-double Badness(const PoseError& e) {
-  return std::max(e.rotation_deg / kGoodDeg, e.center_m / kGoodM);
-}
-
-std::string SampleName(const EvalSample& s) { return s.frame_id + " #" + std::to_string(s.trial); }
-
-// A failure reason without its numbers (the parenthesized parts): the histogram's bucket.
 std::string ReasonCategory(const std::string& reason) {
   std::string out;
   int depth = 0;
@@ -79,16 +64,145 @@ std::string ReasonCategory(const std::string& reason) {
   return out.empty() ? reason : out;
 }
 
+std::string FailureHistogram(const std::vector<std::string>& reasons, const std::string& title) {
+  std::map<std::string, int> counts;
+  for (const std::string& r : reasons) ++counts[ReasonCategory(r)];
+  std::vector<PlotBar> bars;
+  for (const auto& [reason, count] : counts)
+    bars.push_back({reason, double(count), NAN, "#d62728"});
+  std::stable_sort(bars.begin(), bars.end(),
+                   [](const PlotBar& a, const PlotBar& b) { return a.value > b.value; });
+  return SvgBarChart(title, "", bars, 640);
+}
+
 double Quantile(std::vector<double> v, double q) {
   if (v.empty()) return NAN;
   std::sort(v.begin(), v.end());
   return v[static_cast<std::size_t>(std::lround(q * (v.size() - 1)))];
 }
 
-// ------------------------------------------------------------------------------------- plots
+std::string StageTimes(const std::vector<const LocalizationResult*>& results,
+                       const std::string& title) {
+  std::vector<double> render, match, pnp, other, total;
+  for (const LocalizationResult* r : results) {
+    const StageTimings& t = r->timings;
+    render.push_back(t.render_ms);
+    match.push_back(t.match_ms);
+    pnp.push_back(t.pnp_ms);
+    other.push_back(std::max(0.0, t.total_ms - t.render_ms - t.match_ms - t.pnp_ms));
+    total.push_back(t.total_ms);
+  }
+  const bool spread = results.size() > 1;
+  const auto bar = [spread](const std::string& name, const std::vector<double>& v) {
+    return PlotBar{name, Quantile(v, 0.5), spread ? Quantile(v, 0.9) : NAN, "#4c78a8"};
+  };
+  const std::string heading = title.empty() ? "Time per stage" : title;
+  return SvgBarChart(spread ? heading + ": median (90th percentile)" : heading, " ms",
+                     {bar("render", render), bar("match", match), bar("EPnP + RANSAC + LM", pnp),
+                      bar("other", other), bar("total", total)},
+                     460);
+}
 
-// The fraction of all `n` samples whose value is at most x, as a step curve (non-finite values
-// never count).
+Facts ResultFacts(const LocalizationResult& r) {
+  return {
+      {"success", r.success ? "yes" : "no"},
+      {"failure reason", r.success ? "-" : r.failure_reason},
+      {"final matcher", r.final_matcher.empty() ? "-" : r.final_matcher},
+      {"matches / inliers", std::to_string(r.num_matches) + " / " + std::to_string(r.num_inliers)},
+      {"raw matches (final round)", std::to_string(r.num_raw_matches)},
+      {"rms reprojection error (px)", Fmt(r.rms_reproj_error_px, 2)},
+      {"hypothesis / rounds", std::to_string(r.hypothesis) + " / " + std::to_string(r.iterations)},
+      {"inlier spread (4x4 cells)", Fmt(r.spread, 3)},
+      {"sigma rotation (deg) / translation (m)",
+       Fmt(r.sigma_rotation_deg) + " / " + Fmt(r.sigma_translation_m)},
+      {"final update (deg / m)", Fmt(r.final_update_deg) + " / " + Fmt(r.final_update_m)},
+      {"reproduction (deg / m)", Fmt(r.reproduction_deg) + " / " + Fmt(r.reproduction_m)},
+      {"verdict", r.verdict_source.empty() ? "-" : r.verdict_source},
+      {"time total / render / match / pnp (ms)",
+       Fmt(r.timings.total_ms, 0) + " / " + Fmt(r.timings.render_ms, 0) + " / " +
+           Fmt(r.timings.match_ms, 0) + " / " + Fmt(r.timings.pnp_ms, 0)}};
+}
+
+std::string Figure(const cv::Mat& image, const std::string& caption, const ReportOptions& o) {
+  ImageEmbedOptions embed;
+  embed.max_width_px = o.image_width_px;
+  embed.jpeg_quality = o.jpeg_quality;
+  return "<figure>" + HtmlImage(image, caption, embed) + "<figcaption>" + HtmlEscape(caption) +
+         "</figcaption></figure>\n";
+}
+
+std::string MatchCaption(const LocalizationResult& r) {
+  if (r.matches.empty())
+    return "rendered view at the estimate (top), query (bottom): no final round";
+  return "matches of the final round, rendered view at the estimate (top) to query (bottom): " +
+         std::to_string(r.num_inliers) + " inliers green, " +
+         std::to_string(r.matches.size() - r.num_inliers) + " outliers red";
+}
+
+std::vector<DetailedSample> PickDetailed(const ReportOptions& options,
+                                         const std::vector<double>& badness) {
+  options.Check();
+  const auto bad = [&](std::size_t i) { return std::isnan(badness[i]) ? INFINITY : badness[i]; };
+  std::vector<std::size_t> order(badness.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::size_t a, std::size_t b) { return bad(a) > bad(b); });
+  const std::size_t n = std::min<std::size_t>(options.detailed_samples, badness.size());
+  std::vector<DetailedSample> picks;
+  if (n == badness.size()) {
+    for (const std::size_t i : order) picks.push_back({i, ""});
+    return picks;
+  }
+  const std::size_t worst = (n + 2) / 3, best = (n - worst + 1) / 2;
+  for (std::size_t k = 0; k < worst; ++k)
+    picks.push_back({order[k], "worst " + std::to_string(k + 1)});
+  for (std::size_t k = 0; k < best; ++k)
+    picks.push_back({order[order.size() - 1 - k], "best " + std::to_string(k + 1)});
+  // The random few: from the rows between the worst and the best.
+  std::vector<std::size_t> middle(order.begin() + worst, order.end() - best);
+  std::mt19937_64 rng(options.seed);
+  std::shuffle(middle.begin(), middle.end(), rng);
+  middle.resize(n - worst - best);
+  std::sort(middle.begin(), middle.end());
+  for (const std::size_t i : middle) picks.push_back({i, "random"});
+  return picks;
+}
+
+std::string DetailsNote(const std::vector<DetailedSample>& picks, std::size_t n,
+                        const ReportOptions& o, const std::string& noun,
+                        const std::string& ranking) {
+  std::map<std::string, int> kinds;
+  for (const DetailedSample& d : picks) ++kinds[d.why.substr(0, d.why.find(' '))];
+  if (picks.size() == n)
+    return "<p>All " + std::to_string(n) + " " + noun + " are shown, worst first.</p>\n";
+  const std::string left_out = "Left out: the other " + std::to_string(n - picks.size()) + " " +
+                               noun +
+                               ", which are in the table only (camreloc: --report-samples N "
+                               "shows more).";
+  if (picks.empty()) return "<p>No " + noun + " shown in detail. " + left_out + "</p>\n";
+  return "<p>" + std::to_string(picks.size()) + " of " + std::to_string(n) + " " + noun +
+         " are shown: the " + std::to_string(kinds["worst"]) + " worst and the " +
+         std::to_string(kinds["best"]) + " best (" + ranking + ") and " +
+         std::to_string(kinds["random"]) + " at random (seed " + std::to_string(o.seed) + "). " +
+         left_out + "</p>\n";
+}
+
+Facts ErrorFacts(const PoseError& error, const PoseError& prior_error) {
+  return {{"e_r / e_t of the estimate",
+           Fmt(error.rotation_deg) + " deg / " + Fmt(error.center_m) + " m"},
+          {"e_r / e_t of the prior",
+           Fmt(prior_error.rotation_deg) + " deg / " + Fmt(prior_error.center_m) + " m"}};
+}
+
+std::string PictureFigures(const ResultPictures& p, const LocalizationResult& r,
+                           const ReportOptions& o) {
+  std::string html = Figure(p.overlay_prior, "map at the prior", o) +
+                     Figure(p.overlay_estimate, "map at the estimate", o);
+  if (!p.overlay_truth.empty()) html += Figure(p.overlay_truth, "map at the ground truth", o);
+  html += Figure(p.intensity, "rendered intensity at the estimate", o);
+  return html + Figure(p.matches, MatchCaption(r), o);
+}
+
 PlotSeries Cumulative(std::vector<double> values, std::size_t n, const std::string& name,
                       const char* colour, bool dashed) {
   PlotSeries s{name, colour, {0.0}, {0.0}, dashed};
@@ -104,6 +218,51 @@ PlotSeries Cumulative(std::vector<double> values, std::size_t n, const std::stri
   s.y.push_back(static_cast<double>(values.size()) / n);
   return s;
 }
+
+std::vector<bool> DetailedMask(const std::vector<DetailedSample>& picks, std::size_t n) {
+  std::vector<bool> detailed(n, false);
+  for (const DetailedSample& d : picks) detailed.at(d.index) = true;
+  return detailed;
+}
+
+HtmlCell RowName(const std::string& name, const std::string& anchor, bool linked,
+                 std::size_t index) {
+  const std::string text = HtmlEscape(name);
+  return {linked ? "<a href=\"#" + anchor + "\">" + text + "</a>" : text,
+          SortKey(static_cast<double>(index))};
+}
+
+std::string RowsSection(const std::string& heading, const std::string& noun,
+                        const HtmlTable& table) {
+  return "<h2>" + HtmlEscape(heading) +
+         "</h2>\n<p class=\"note\">Click a column's header to sort by it; linked " + noun +
+         " have details below.</p>\n" + HtmlTableMarkup(table);
+}
+
+std::string DetailHeading(const std::string& anchor, const std::string& name,
+                          const std::string& why) {
+  return "<h3 id=\"" + anchor + "\">" + HtmlEscape(name) +
+         (why.empty() ? "" : " (" + HtmlEscape(why) + ")") + "</h3>\n";
+}
+
+}  // namespace report
+
+namespace {
+
+using namespace report;
+
+// The accuracy tier the page ranks and marks by (the paper's middle one).
+constexpr double kGoodDeg = 2.0, kGoodM = 0.5;
+constexpr char kEstimateColour[] = "#1f77b4", kAllColour[] = "#9467bd", kPriorColour[] = "#888";
+
+// The sample's distance from the accuracy tier: below 1 is within 2 deg / 0.5 m.
+double Badness(const PoseError& e) {
+  return std::max(e.rotation_deg / kGoodDeg, e.center_m / kGoodM);
+}
+
+std::string SampleName(const EvalSample& s) { return s.frame_id + " #" + std::to_string(s.trial); }
+
+// ------------------------------------------------------------------------------------- plots
 
 // e_r (rotation) or e_t (centre) curves: accepted estimates, all estimates, the priors.
 std::string ErrorCurves(const std::vector<EvalSample>& samples, bool rotation) {
@@ -131,93 +290,13 @@ std::string ErrorCurves(const std::vector<EvalSample>& samples, bool rotation) {
 }
 
 std::string FailureHistogram(const std::vector<EvalSample>& samples) {
-  std::map<std::string, int> counts;
-  for (const EvalSample& s : samples) {
-    if (!s.result.success) ++counts[ReasonCategory(s.result.failure_reason)];
-  }
-  std::vector<PlotBar> bars;
-  for (const auto& [reason, count] : counts)
-    bars.push_back({reason, double(count), NAN, "#d62728"});
-  std::stable_sort(bars.begin(), bars.end(),
-                   [](const PlotBar& a, const PlotBar& b) { return a.value > b.value; });
-  return SvgBarChart("Failure reasons (samples)", "", bars, 640);
-}
-
-// Median time of each stage, the 90th percentile as the whisker.
-std::string StageTimes(const std::vector<const LocalizationResult*>& results) {
-  std::vector<double> render, match, pnp, other, total;
-  for (const LocalizationResult* r : results) {
-    const StageTimings& t = r->timings;
-    render.push_back(t.render_ms);
-    match.push_back(t.match_ms);
-    pnp.push_back(t.pnp_ms);
-    other.push_back(std::max(0.0, t.total_ms - t.render_ms - t.match_ms - t.pnp_ms));
-    total.push_back(t.total_ms);
-  }
-  const bool spread = results.size() > 1;
-  const auto bar = [spread](const std::string& name, const std::vector<double>& v) {
-    return PlotBar{name, Quantile(v, 0.5), spread ? Quantile(v, 0.9) : NAN, "#4c78a8"};
-  };
-  return SvgBarChart(spread ? "Time per stage: median (90th percentile)" : "Time per stage", " ms",
-                     {bar("render", render), bar("match", match), bar("EPnP + RANSAC + LM", pnp),
-                      bar("other", other), bar("total", total)},
-                     460);
+  std::vector<std::string> reasons;
+  for (const EvalSample& s : samples)
+    if (!s.result.success) reasons.push_back(s.result.failure_reason);
+  return report::FailureHistogram(reasons, "Failure reasons (samples)");
 }
 
 // ------------------------------------------------------------------------------------ details
-
-std::vector<std::pair<std::string, std::string>> ResultFacts(const LocalizationResult& r) {
-  return {
-      {"success", r.success ? "yes" : "no"},
-      {"failure reason", r.success ? "-" : r.failure_reason},
-      {"final matcher", r.final_matcher.empty() ? "-" : r.final_matcher},
-      {"matches / inliers", std::to_string(r.num_matches) + " / " + std::to_string(r.num_inliers)},
-      {"raw matches (final round)", std::to_string(r.num_raw_matches)},
-      {"rms reprojection error (px)", Fmt(r.rms_reproj_error_px, 2)},
-      {"hypothesis / rounds", std::to_string(r.hypothesis) + " / " + std::to_string(r.iterations)},
-      {"inlier spread (4x4 cells)", Fmt(r.spread, 3)},
-      {"sigma rotation (deg) / translation (m)",
-       Fmt(r.sigma_rotation_deg) + " / " + Fmt(r.sigma_translation_m)},
-      {"final update (deg / m)", Fmt(r.final_update_deg) + " / " + Fmt(r.final_update_m)},
-      {"reproduction (deg / m)", Fmt(r.reproduction_deg) + " / " + Fmt(r.reproduction_m)},
-      {"verdict", r.verdict_source.empty() ? "-" : r.verdict_source},
-      {"time total / render / match / pnp (ms)",
-       Fmt(r.timings.total_ms, 0) + " / " + Fmt(r.timings.render_ms, 0) + " / " +
-           Fmt(r.timings.match_ms, 0) + " / " + Fmt(r.timings.pnp_ms, 0)}};
-}
-
-std::vector<std::pair<std::string, std::string>> ErrorFacts(const PoseError& error,
-                                                            const PoseError& prior_error) {
-  return {{"e_r / e_t of the estimate",
-           Fmt(error.rotation_deg) + " deg / " + Fmt(error.center_m) + " m"},
-          {"e_r / e_t of the prior",
-           Fmt(prior_error.rotation_deg) + " deg / " + Fmt(prior_error.center_m) + " m"}};
-}
-
-std::string Figure(const cv::Mat& image, const std::string& caption, const ReportOptions& o) {
-  ImageEmbedOptions embed;
-  embed.max_width_px = o.image_width_px;
-  embed.jpeg_quality = o.jpeg_quality;
-  return "<figure>" + HtmlImage(image, caption, embed) + "<figcaption>" + HtmlEscape(caption) +
-         "</figcaption></figure>\n";
-}
-
-std::string MatchCaption(const LocalizationResult& r) {
-  if (r.matches.empty())
-    return "rendered view at the estimate (top), query (bottom): no final round";
-  return "matches of the final round, rendered view at the estimate (top) to query (bottom): " +
-         std::to_string(r.num_inliers) + " inliers green, " +
-         std::to_string(r.matches.size() - r.num_inliers) + " outliers red";
-}
-
-std::string PictureFigures(const ResultPictures& p, const LocalizationResult& r,
-                           const ReportOptions& o) {
-  std::string html = Figure(p.overlay_prior, "map at the prior", o) +
-                     Figure(p.overlay_estimate, "map at the estimate", o);
-  if (!p.overlay_truth.empty()) html += Figure(p.overlay_truth, "map at the ground truth", o);
-  html += Figure(p.intensity, "rendered intensity at the estimate", o);
-  return html + Figure(p.matches, MatchCaption(r), o);
-}
 
 // ------------------------------------------------------------------------------------- eval
 
@@ -254,25 +333,15 @@ std::string SamplesSection(const EvalReport& report, const std::vector<bool>& de
                   "matches", "final matcher",   "time (ms)"};
   for (std::size_t i = 0; i < report.samples.size(); ++i) {
     const EvalSample& s = report.samples[i];
-    const std::string name = HtmlEscape(SampleName(s));
-    table.rows.push_back(
-        {{detailed[i] ? "<a href=\"#" + SampleAnchor(i) + "\">" + name + "</a>" : name,
-          SortKey(static_cast<double>(i))},
-         {s.result.success ? "yes" : "no", s.result.success ? "1" : "0"},
-         Text(s.result.success ? "" : s.result.failure_reason),
-         Number(s.error.rotation_deg),
-         Number(s.error.center_m),
-         Number(s.prior_error.rotation_deg),
-         Number(s.prior_error.center_m),
-         Number(s.result.num_inliers, 0),
-         Number(s.result.num_matches, 0),
-         Text(s.result.final_matcher),
-         Number(s.result.timings.total_ms, 0)});
+    table.rows.push_back({RowName(SampleName(s), SampleAnchor(i), detailed[i], i),
+                          YesNo(s.result.success),
+                          Text(s.result.success ? "" : s.result.failure_reason),
+                          Number(s.error.rotation_deg), Number(s.error.center_m),
+                          Number(s.prior_error.rotation_deg), Number(s.prior_error.center_m),
+                          Number(s.result.num_inliers, 0), Number(s.result.num_matches, 0),
+                          Text(s.result.final_matcher), Number(s.result.timings.total_ms, 0)});
   }
-  return "<h2>Samples</h2>\n<p class=\"note\">Click a column's header to sort by it; linked "
-         "samples "
-         "have details below.</p>\n" +
-         HtmlTableMarkup(table);
+  return RowsSection("Samples", "samples", table);
 }
 
 std::string PlotsSection(const EvalReport& report) {
@@ -284,25 +353,6 @@ std::string PlotsSection(const EvalReport& report) {
          "</div>\n<p class=\"note\">Accepted estimates: successes within the error (failures never "
          "count); all estimates: the final estimate of every sample, accepted or not; dotted: "
          "2 deg / 0.5 m.</p>\n";
-}
-
-// What the details hold and what they leave out.
-std::string DetailsNote(const std::vector<DetailedSample>& picks, std::size_t n,
-                        const ReportOptions& o) {
-  std::map<std::string, int> kinds;
-  for (const DetailedSample& d : picks) ++kinds[d.why.substr(0, d.why.find(' '))];
-  if (picks.size() == n)
-    return "<p>All " + std::to_string(n) + " samples are shown, worst first.</p>\n";
-  const std::string left_out = "Left out: the other " + std::to_string(n - picks.size()) +
-                               " samples, which are in the table only (camreloc: "
-                               "--report-samples N shows more).";
-  if (picks.empty()) return "<p>No sample is shown in detail. " + left_out + "</p>\n";
-  return "<p>" + std::to_string(picks.size()) + " of " + std::to_string(n) +
-         " samples are shown: the " + std::to_string(kinds["worst"]) + " worst and the " +
-         std::to_string(kinds["best"]) +
-         " best (by the larger of e_r / 2 deg and e_t / 0.5 m of the final estimate) and " +
-         std::to_string(kinds["random"]) + " at random (seed " + std::to_string(o.seed) + "). " +
-         left_out + "</p>\n";
 }
 
 // The pictures of the picked samples, rendered again frame by frame.
@@ -336,17 +386,19 @@ std::map<std::size_t, ResultPictures> RenderPicks(const EvalOptions& eval,
 std::string DetailsSection(const ReportOptions& o, const EvalOptions& eval,
                            const std::vector<Frame>& frames, const EvalReport& report,
                            const std::vector<DetailedSample>& picks) {
-  std::string html = "<h2>Details</h2>\n" + DetailsNote(picks, report.samples.size(), o);
+  std::string html =
+      "<h2>Details</h2>\n" +
+      DetailsNote(picks, report.samples.size(), o, "samples",
+                  "by the larger of e_r / 2 deg and e_t / 0.5 m of the final estimate");
   const std::map<std::size_t, ResultPictures> pictures = RenderPicks(eval, frames, report, picks);
   for (const DetailedSample& d : picks) {
     const EvalSample& s = report.samples[d.index];
-    std::vector<std::pair<std::string, std::string>> facts = ErrorFacts(s.error, s.prior_error);
+    Facts facts = ErrorFacts(s.error, s.prior_error);
     const auto result = ResultFacts(s.result);
     facts.insert(facts.end(), result.begin(), result.end());
     facts.push_back({"final matches the ground truth explains", std::to_string(s.inliers_at_gt)});
-    html += "<h3 id=\"" + SampleAnchor(d.index) + "\">" + HtmlEscape(SampleName(s)) +
-            (d.why.empty() ? "" : " (" + HtmlEscape(d.why) + ")") + "</h3>\n" +
-            KeyValueTable(facts) + PictureFigures(pictures.at(d.index), s.result, o);
+    html += DetailHeading(SampleAnchor(d.index), SampleName(s), d.why) + KeyValueTable(facts) +
+            PictureFigures(pictures.at(d.index), s.result, o);
   }
   return html;
 }
@@ -368,31 +420,9 @@ void ReportOptions::Check() const {
 
 std::vector<DetailedSample> PickDetailedSamples(const ReportOptions& options,
                                                 const std::vector<EvalSample>& samples) {
-  options.Check();
-  std::vector<std::size_t> order(samples.size());
-  std::iota(order.begin(), order.end(), 0);
-  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
-    return Badness(samples[a].error) > Badness(samples[b].error);
-  });
-  const std::size_t n = std::min<std::size_t>(options.detailed_samples, samples.size());
-  std::vector<DetailedSample> picks;
-  if (n == samples.size()) {
-    for (const std::size_t i : order) picks.push_back({i, ""});
-    return picks;
-  }
-  const std::size_t worst = (n + 2) / 3, best = (n - worst + 1) / 2;
-  for (std::size_t k = 0; k < worst; ++k)
-    picks.push_back({order[k], "worst " + std::to_string(k + 1)});
-  for (std::size_t k = 0; k < best; ++k)
-    picks.push_back({order[order.size() - 1 - k], "best " + std::to_string(k + 1)});
-  // The random few: from the samples between the worst and the best.
-  std::vector<std::size_t> middle(order.begin() + worst, order.end() - best);
-  std::mt19937_64 rng(options.seed);
-  std::shuffle(middle.begin(), middle.end(), rng);
-  middle.resize(n - worst - best);
-  std::sort(middle.begin(), middle.end());
-  for (const std::size_t i : middle) picks.push_back({i, "random"});
-  return picks;
+  std::vector<double> badness;
+  for (const EvalSample& s : samples) badness.push_back(Badness(s.error));
+  return PickDetailed(options, badness);
 }
 
 std::string EvalHtmlReport(const ReportOptions& options, const RunInfo& run,
@@ -402,8 +432,7 @@ std::string EvalHtmlReport(const ReportOptions& options, const RunInfo& run,
   if (report.samples.empty())
     throw std::invalid_argument("EvalHtmlReport: the eval has no samples");
   const std::vector<DetailedSample> picks = PickDetailedSamples(options, report.samples);
-  std::vector<bool> detailed(report.samples.size(), false);
-  for (const DetailedSample& d : picks) detailed[d.index] = true;
+  const std::vector<bool> detailed = DetailedMask(picks, report.samples.size());
   const std::string title = "camreloc eval: " + report.dataset;
   const std::string body =
       PageHead(title, run,
@@ -422,7 +451,7 @@ std::string LocalizeHtmlReport(const ReportOptions& options, const RunInfo& run,
                                const LocalizeRecord& record, const ResultPictures& pictures) {
   options.Check();
   const std::string title = "camreloc localize: " + record.frame_id;
-  std::vector<std::pair<std::string, std::string>> facts;
+  Facts facts;
   if (record.cam_from_map_gt) {
     facts = ErrorFacts(ComputePoseError(record.result.cam_from_map, *record.cam_from_map_gt),
                        ComputePoseError(record.prior, *record.cam_from_map_gt));

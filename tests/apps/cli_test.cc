@@ -370,6 +370,15 @@ TEST(Cli, ReportOptionsAreChecked) {
   ExpectRefused(eval + "--report --report-samples -1", "--report-samples");
   ExpectRefused(eval + "--report-samples 3", "requires --report");
   EXPECT_FALSE(fs::exists(dir + "/e/summary.json"));  // refused before the run
+  // calibrate and track take the same options.
+  const std::string frames = dir + "/tiny";
+  ExpectRefused("calibrate --dataset " + frames + " --report-samples 2 --out " + dir + "/c",
+                "requires --report");
+  ExpectRefused(
+      "track --dataset " + frames + " --map " + dir + " --report-samples 2 --out " + dir + "/t",
+      "requires --report");
+  EXPECT_FALSE(fs::exists(dir + "/c/calibration.json"));
+  EXPECT_FALSE(fs::exists(dir + "/t/track.json"));
 }
 
 int Occurrences(const std::string& text, const std::string& part) {
@@ -425,7 +434,6 @@ TEST(Cli, TrainPlotDrawsCurvesAndNamesAMissingLog) {
   EXPECT_NE(missing.output.find("absent/log.csv"), std::string::npos) << missing.output;
 }
 
-
 // calibrate on a two-scan synthetic sequence: a perturbed guess is improved and every output format
 // loads back to the estimate; --check flags the guess (exit 4); a gray image is unreliable (exit 3,
 // no extrinsic files); --evaluate writes one summary per beam count; conflicting options fail.
@@ -455,8 +463,8 @@ TEST(Cli, CalibrateImprovesAPerturbedGuessAndWritesEveryFormat) {
   for (int a = 0; a < 4; ++a)
     for (int b = 0; b < 4; ++b) estimate(a, b) = j["estimate"]["cam_from_lidar"][a][b];
   EXPECT_LT(ComputePoseError(Eigen::Isometry3d(estimate), truth).rotation_deg, 0.5);
-  for (const std::string name :
-       {"extrinsic.json", "calib_kitti.txt", "lidar-to-camera-extrinsic.json", "calibration.json"}) {
+  for (const std::string name : {"extrinsic.json", "calib_kitti.txt",
+                                 "lidar-to-camera-extrinsic.json", "calibration.json"}) {
     const ExtrinsicGuess g = ReadExtrinsicGuess(dir + "/cal/" + name);
     ASSERT_TRUE(g.common) << name;
     EXPECT_LT((g.common->matrix() - estimate).cwiseAbs().maxCoeff(), 1e-6) << name;
@@ -468,8 +476,8 @@ TEST(Cli, CalibrateImprovesAPerturbedGuessAndWritesEveryFormat) {
 
   // A gray image: unreliable, and the earlier run's extrinsic files are gone from that folder.
   const std::string gray = dir + "/seq/image_2/" + frames[1].id + ".png";
-  cv::imwrite(gray, cv::Mat(frames[1].camera.height, frames[1].camera.width, CV_8UC1,
-                            cv::Scalar(100)));
+  cv::imwrite(gray,
+              cv::Mat(frames[1].camera.height, frames[1].camera.width, CV_8UC1, cv::Scalar(100)));
   const RunResult u = RunCli(calibrate + "--out " + dir + "/cal");
   EXPECT_EQ(u.exit_code, 3) << u.output;
   EXPECT_NE(u.output.find("unreliable"), std::string::npos) << u.output;
@@ -498,7 +506,6 @@ TEST(Cli, CalibrateImprovesAPerturbedGuessAndWritesEveryFormat) {
   EXPECT_NE(missing.output.find("absent.json"), std::string::npos) << missing.output;
 }
 
-
 // eval --shard I/N: disjoint shards whose merge is the single run, metric for metric; merge
 // refuses a missing or repeated shard.
 TEST(Cli, MergedShardsEqualTheSingleRun) {
@@ -508,8 +515,8 @@ TEST(Cli, MergedShardsEqualTheSingleRun) {
       "eval --dataset " + frames + " --matcher sift --trials 3 --seed 4 --out " + dir;
   ASSERT_EQ(RunCli(eval + "/single").exit_code, 0);
   for (int i = 0; i < 3; ++i) {
-    const RunResult r = RunCli(eval + "/shard" + std::to_string(i) + " --shard " +
-                               std::to_string(i) + "/3");
+    const RunResult r =
+        RunCli(eval + "/shard" + std::to_string(i) + " --shard " + std::to_string(i) + "/3");
     ASSERT_EQ(r.exit_code, 0) << r.output;
   }
   auto read = [](const std::string& path) {
@@ -552,8 +559,8 @@ TEST(Cli, MergedShardsEqualTheSingleRun) {
                                    dir + "/shard1/summary.json");
   EXPECT_NE(missing.exit_code, 0);
   EXPECT_NE(missing.output.find("shard(s) 2 of 3 missing"), std::string::npos) << missing.output;
-  const RunResult twice = RunCli("merge --out " + dir + "/bad " + shards + " " + dir +
-                                 "/shard1/summary.json");
+  const RunResult twice =
+      RunCli("merge --out " + dir + "/bad " + shards + " " + dir + "/shard1/summary.json");
   EXPECT_NE(twice.exit_code, 0);
   EXPECT_NE(twice.output.find("twice"), std::string::npos) << twice.output;
   const RunResult bad = RunCli(eval + "/x --shard 3/3");

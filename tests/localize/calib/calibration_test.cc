@@ -12,12 +12,19 @@
 
 #include "localize/calib/calibration_eval.h"
 #include "localize/calib/calibration_io.h"
+#include "localize/calib/calibration_report.h"
 #include "localize/eval/pose_perturbation.h"
 #include "map/synthetic/synthetic_dataset.h"
 #include "test_support.h"
 
 namespace camreloc {
 namespace {
+
+int Count(const std::string& text, const std::string& part) {
+  int n = 0;
+  for (std::size_t at = text.find(part); at != std::string::npos; at = text.find(part, at + 1)) ++n;
+  return n;
+}
 
 class CalibrationTest : public ::testing::Test {
  protected:
@@ -109,6 +116,32 @@ TEST_F(CalibrationTest, AnInconsistentFrameIsRejected) {
   EXPECT_EQ(r.frames_rejected, 1);
   EXPECT_EQ(r.frames_used, 3);
   EXPECT_LT(ComputePoseError(r.cam_from_lidar, Truth()).center_m, 0.05);
+
+  // The report of this result: the verdict, every frame in the table, the outlier among the two
+  // frames shown in detail, each with its five pictures.
+  std::vector<CalibrationFrame> inputs;
+  for (int k : {0, 2, 4, 6}) inputs.push_back(Frame(k, init));
+  CalibrationRecord record;
+  record.dataset = "synthetic street";
+  record.matcher = "dense";
+  record.init_source = "a test";
+  record.result = r;
+  ReportOptions report;
+  report.detailed_samples = 2;
+  const std::string page = CalibrationHtmlReport(report, {"calibrate --test", {}},
+                                                 Options().localizer.render, record, inputs);
+  EXPECT_NE(page.find("camreloc calibrate: synthetic street"), std::string::npos);
+  EXPECT_NE(page.find(ToString(r.verdict)), std::string::npos);
+  for (int k : {0, 2, 4, 6})
+    EXPECT_NE(page.find(">frame" + std::to_string(k) + "<"), std::string::npos) << k;
+  EXPECT_NE(page.find("<h3 id=\"frame-3\">frame6 (worst 1)</h3>"), std::string::npos);
+  EXPECT_EQ(Count(page, "<img "), 2 * 5);
+  EXPECT_EQ(Count(page, "<svg"), 4);
+  EXPECT_NE(page.find("Left out: the other 2 frames"), std::string::npos);
+  // Frames that are not the result's are refused.
+  inputs.pop_back();
+  test::ExpectError([&] { CalibrationHtmlReport(report, {}, {}, record, inputs); },
+                    {"CalibrationHtmlReport", "3 frames for a result of 4"});
 }
 
 TEST_F(CalibrationTest, StartedAtTheTruthTheVerdictIsUnchanged) {
@@ -242,9 +275,11 @@ TEST(CalibrationIo, MalformedFilesNameTheFileAndField) {
                   "{\"cam_from_lidar\": [[1,0,0,\"x\"],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}");
   test::ExpectError([&] { ReadExtrinsicGuess(dir + "/nan.json"); }, {"nan.json", "not a number"});
   test::WriteText(dir + "/other.json", "{\"hello\": 1, \"world\": 2}");
-  test::ExpectError([&] { ReadExtrinsicGuess(dir + "/other.json"); }, {"other.json", "no extrinsic"});
+  test::ExpectError([&] { ReadExtrinsicGuess(dir + "/other.json"); },
+                    {"other.json", "no extrinsic"});
   test::WriteText(dir + "/calib.txt", "P2: 1 0 0 0 0 1 0 0 0 0 1 0\n");
-  test::ExpectError([&] { ReadExtrinsicGuess(dir + "/calib.txt"); }, {"calib.txt", "Tr_velo_to_cam"});
+  test::ExpectError([&] { ReadExtrinsicGuess(dir + "/calib.txt"); },
+                    {"calib.txt", "Tr_velo_to_cam"});
   test::WriteText(dir + "/broken.json", "{\"cam_from_lidar\": ");
   test::ExpectError([&] { ReadExtrinsicGuess(dir + "/broken.json"); }, {"broken.json", "JSON"});
 }
@@ -291,6 +326,21 @@ TEST(CalibrationEval, SummaryOfHandMadeTrials) {
   EXPECT_DOUBLE_EQ(s.joint_detection_rate, 1.0);
   EXPECT_DOUBLE_EQ(s.joint_false_alarm_rate, 0.0);
   EXPECT_DOUBLE_EQ(s.time_ms_median, 0.5 * (400.0 + 1000.0));
+
+  // Its page: the summary row, the curves, one table row per frame and one for the joint estimate.
+  CalibrationEvalReport report;
+  report.dataset = "hand-made";
+  report.trials = {t};
+  report.trials[0].beams = 32;
+  report.summaries = {s};
+  const std::string page = CalibrationEvalHtmlReport({}, {"calibrate --evaluate", {}}, report);
+  EXPECT_NE(page.find("camreloc calibrate --evaluate: hand-made"), std::string::npos);
+  EXPECT_EQ(Count(page, "<svg"), 2);
+  EXPECT_EQ(Count(page, "<td>unreliable</td>"), 1);
+  EXPECT_EQ(Count(page, "<td>improved</td>"), 4);        // three frames and the joint estimate
+  EXPECT_NE(page.find("0.667 (3)"), std::string::npos);  // improved right
+  report.trials.clear();
+  test::ExpectError([&] { CalibrationEvalHtmlReport({}, {}, report); }, {"no trials"});
 }
 
 }  // namespace

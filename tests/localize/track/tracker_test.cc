@@ -8,11 +8,19 @@
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
+#include "localize/eval/html_page.h"
+#include "localize/track/track_report.h"
 #include "map/synthetic/synthetic_dataset.h"
 #include "test_support.h"
 
 namespace camreloc {
 namespace {
+
+int Count(const std::string& text, const std::string& part) {
+  int n = 0;
+  for (std::size_t at = text.find(part); at != std::string::npos; at = text.find(part, at + 1)) ++n;
+  return n;
+}
 
 TEST(Tracker, TracksASyntheticDriveAndRecoversAfterAForcedLoss) {
   const SyntheticWorld world(test::StraightStreet(11, 9));
@@ -41,9 +49,8 @@ TEST(Tracker, TracksASyntheticDriveAndRecoversAfterAForcedLoss) {
       RunTracking(options, source, inputs, *inputs.front().cam_from_map_gt);
   ASSERT_EQ(track.size(), 7u);
   const std::vector<TrackState> expected = {
-      TrackState::kInitialized, TrackState::kTracked,     TrackState::kTracked,
-      TrackState::kLost,        TrackState::kRelocalized, TrackState::kTracked,
-      TrackState::kTracked};
+      TrackState::kInitialized, TrackState::kTracked, TrackState::kTracked, TrackState::kLost,
+      TrackState::kRelocalized, TrackState::kTracked, TrackState::kTracked};
   for (std::size_t k = 0; k < track.size(); ++k) {
     EXPECT_EQ(ToString(track[k].state), ToString(expected[k]))
         << "frame " << track[k].id << ": " << track[k].result.failure_reason;
@@ -70,6 +77,33 @@ TEST(Tracker, TracksASyntheticDriveAndRecoversAfterAForcedLoss) {
   cv::Mat gray;
   cv::cvtColor(plot, gray, cv::COLOR_BGR2GRAY);
   EXPECT_GT(cv::countNonZero(gray != 255), 100);  // something was drawn
+
+  // The report: the lost frame first among the two details (five pictures each, with the truth),
+  // the trajectory, every frame in the table, the loss among the reasons.
+  TrackRecord record;
+  record.dataset = "straight street";
+  record.map_dir = "clouds";
+  record.matcher = "dense";
+  record.up_in_map = up;
+  record.frames = track;
+  ReportOptions report;
+  report.detailed_samples = 2;
+  const std::string page = TrackHtmlReport(report, {"track --test", {}}, options.tracking.render,
+                                           source, record, inputs);
+  EXPECT_NE(page.find("camreloc track: straight street"), std::string::npos);
+  EXPECT_NE(page.find("<h3 id=\"frame-3\">4 (worst 1)</h3>"), std::string::npos);
+  EXPECT_NE(page.find("map at the last estimate tried (lost)"), std::string::npos);
+  EXPECT_EQ(Count(page, "<img "), 1 + 2 * 5);
+  // Rows of the frames table: state, then the wide search (no after tracked and lost frames).
+  EXPECT_EQ(Count(page, "<td>tracked</td><td data-sort=\"0\">no</td>"), 4);
+  EXPECT_EQ(Count(page, "<td>lost</td><td data-sort=\"0\">no</td>"), 1);
+  EXPECT_EQ(Count(page, "<td>relocalized</td><td data-sort=\"1\">yes</td>"), 1);
+  EXPECT_NE(page.find("Why frames were lost"), std::string::npos);
+  EXPECT_NE(page.find(HtmlEscape(track[3].result.failure_reason)), std::string::npos);
+  std::vector<TrackInput> fewer(inputs.begin(), inputs.end() - 1);
+  test::ExpectError(
+      [&] { TrackHtmlReport(report, {}, options.tracking.render, source, record, fewer); },
+      {"TrackHtmlReport", "6 inputs for 7 frames"});
 }
 
 TEST(Tracker, BadInputGetsClearErrors) {
