@@ -30,11 +30,11 @@ bool Selected(const std::string& id, const PairsArgs& args) {
   return (args.include.empty() || any(args.include)) && !any(args.exclude);
 }
 
-std::vector<PairSource> LoadSources(const PairsArgs& args, const GlobalOptions& global) {
+std::vector<PairSource> LoadSources(const PairsArgs& args, Warnings& warnings) {
   std::vector<PairSource> sources;
   if (!args.dataset.empty()) {
     std::vector<Frame> frames;
-    for (const Frame& f : LoadFrames(args.dataset))
+    for (const Frame& f : LoadFrames(args.dataset, warnings.Sink()))
       if (Selected(f.id, args)) frames.push_back(f);
     sources = args.map_neighbours > 0 ? MapModePairSourcesFromFrames(frames, args.map_neighbours)
                                       : PairSourcesFromFrames(frames);
@@ -53,7 +53,8 @@ std::vector<PairSource> LoadSources(const PairsArgs& args, const GlobalOptions& 
 }
 
 void Run(const PairsArgs& args, const GlobalOptions& global) {
-  const std::vector<PairSource> sources = LoadSources(args, global);
+  Warnings warnings;
+  const std::vector<PairSource> sources = LoadSources(args, warnings);
   Info(global, "pairs: " + std::to_string(sources.size()) + " source frames");
   Progress progress("pairs", static_cast<std::size_t>(args.count), global);
   const PairShardSummary s = WritePairShards(args.options, sources, args.out, args.count, args.seed,
@@ -62,7 +63,8 @@ void Run(const PairsArgs& args, const GlobalOptions& global) {
                       {"sources", sources.size()},
                       {"pairs", s.num_pairs},
                       {"shards", s.num_shards},
-                      {"mean_repeatable_fraction", s.mean_repeatable_fraction}};
+                      {"mean_repeatable_fraction", s.mean_repeatable_fraction},
+                      {"warnings", warnings.Json()}};
   std::cout << j.dump(2) << std::endl;
 }
 

@@ -69,6 +69,19 @@ std::string DgpSceneJson(const fs::path& dir) {
 
 bool IsDgpSceneDir(const fs::path& dir) { return !DgpSceneJson(dir).empty(); }
 
+// A folder with a scene_*.json but no calibration/ folder, or calibration/ holding DGP
+// calibration JSONs but no scene_*.json beside it.
+std::string DgpSceneLacks(const fs::path& dir) {
+  bool scene = false;
+  for (const auto& p : FilesEndingWith(dir, ".json"))
+    scene = scene || StartsWith(p.filename().string(), "scene_");
+  const bool calibration = fs::is_directory(dir / "calibration") &&
+                           !FilesEndingWith(dir / "calibration", ".json").empty();
+  if (scene == calibration) return "";
+  return "DGP scene folder " + dir.string() + " lacks " +
+         (scene ? "its calibration/ folder" : "its scene_*.json (beside calibration/)");
+}
+
 std::vector<Frame> LoadDgpSceneDir(const fs::path& dir) { return LoadDgpScene(DgpSceneJson(dir)); }
 
 }  // namespace
@@ -121,6 +134,6 @@ std::vector<Frame> LoadDgpScene(const std::string& scene_path) {
   return frames;
 }
 
-const DatasetLayout kDgpScene = {IsDgpSceneDir, LoadDgpSceneDir};
+const DatasetLayout kDgpScene = {IsDgpSceneDir, LoadDgpSceneDir, DgpSceneLacks};
 
 }  // namespace camreloc::io_internal

@@ -66,8 +66,21 @@ std::vector<Frame> LoadRellis(const fs::path& dir) {
   return frames;
 }
 
+// A folder with one of camera_info.txt and transforms.yaml.
+std::string RellisLacks(const fs::path& dir) {
+  const bool info = fs::exists(dir / "camera_info.txt");
+  const bool transforms = fs::exists(dir / "transforms.yaml");
+  if (info == transforms) {
+    if (!info || IsRellis(dir)) return "";
+    return "RELLIS-3D folder " + dir.string() +
+           ": camera_info.txt and transforms.yaml must be regular files";
+  }
+  return "RELLIS-3D folder " + dir.string() + " lacks " +
+         (info ? "transforms.yaml (lidar_from_cam)" : "camera_info.txt (the intrinsics)");
+}
+
 }  // namespace
 
-const DatasetLayout kRellis = {IsRellis, LoadRellis};
+const DatasetLayout kRellis = {IsRellis, LoadRellis, RellisLacks};
 
 }  // namespace camreloc::io_internal

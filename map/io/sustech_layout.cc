@@ -37,8 +37,20 @@ std::vector<Frame> LoadSustech(const fs::path& dir) {
   return frames;
 }
 
+// A folder with calib/camera/ but no lidar/, or lidar/ beside camera/ or calib/ but no
+// calib/camera/ (lidar/ alone is too common to name SUSTechPOINTS).
+std::string SustechLacks(const fs::path& dir) {
+  const bool calib = fs::is_directory(dir / "calib" / "camera");
+  const bool lidar = fs::is_directory(dir / "lidar");
+  const bool sibling = fs::is_directory(dir / "camera") || fs::is_directory(dir / "calib");
+  std::string lacks;
+  if (calib && !lidar) lacks = "its lidar/ folder (<frame>.pcd)";
+  if (!calib && lidar && sibling) lacks = "its calib/camera/ folder (<camera>.json)";
+  return lacks.empty() ? "" : "SUSTechPOINTS scene " + dir.string() + " lacks " + lacks;
+}
+
 }  // namespace
 
-const DatasetLayout kSustech = {IsSustech, LoadSustech};
+const DatasetLayout kSustech = {IsSustech, LoadSustech, SustechLacks};
 
 }  // namespace camreloc::io_internal

@@ -176,6 +176,14 @@ TEST(Cli, WarningsGoToStderrAndTheJsonOutput) {
   ASSERT_EQ(j["warnings"].size(), 2u) << j.dump();
   EXPECT_EQ(j["warnings"][0].get<std::string>().find(dir + "/image1.png"), 0u);
   EXPECT_EQ(j["warnings"][1].get<std::string>().find(dir + "/scan1.pcd"), 0u);
+  // pairs (training data) reads the same frames: the same warnings.
+  const RunResult p =
+      RunCli("pairs --dataset " + frames + " --count 2 --seed 1 --out " + dir + "/pairs");
+  ASSERT_EQ(p.exit_code, 0) << p.output;
+  EXPECT_NE(p.output.find(image_warning), std::string::npos) << p.output;
+  const nlohmann::json pj = nlohmann::json::parse(p.output.substr(p.output.find("\n{") + 1));
+  ASSERT_EQ(pj["warnings"].size(), 2u) << pj.dump();
+  EXPECT_EQ(pj["warnings"][1].get<std::string>().find(dir + "/scan1.pcd"), 0u);
 }
 
 TEST(Cli, PriorOutsideTheMapIsAnError) {

@@ -404,6 +404,47 @@ TEST(FramesIoChecks, IncompleteKittiFrameNamesTheFrameAndTheFile) {
               {odometry + "/velodyne/000001.bin", "frame 000001", "no such file"});
 }
 
+// Folders that resemble the other layouts, one part missing: the error names the layout and the
+// part.
+TEST(FramesIoChecks, NearestLayoutOfDgpSustechAndRellisFolders) {
+  const std::string dgp = test::TempDir("frames_io", "dgp_without_calibration", true);
+  test::WriteText(dgp + "/scene_0123.json", "{}");
+  ExpectError([&] { LoadFrames(dgp); },
+              {"nearest layout", "DGP scene folder " + dgp, "lacks its calibration/ folder"});
+  const std::string dgp_scene = test::TempDir("frames_io", "dgp_without_scene", true);
+  fs::create_directories(dgp_scene + "/calibration");
+  test::WriteText(dgp_scene + "/calibration/abc.json", "{}");
+  ExpectError([&] { LoadFrames(dgp_scene); }, {"DGP scene folder", "lacks its scene_*.json"});
+
+  const std::string sustech = test::TempDir("frames_io", "sustech_without_lidar", true);
+  fs::create_directories(sustech + "/calib/camera");
+  fs::create_directories(sustech + "/camera/front");
+  test::WriteText(sustech + "/calib/camera/front.json", "{}");
+  ExpectError([&] { LoadFrames(sustech); },
+              {"nearest layout", "SUSTechPOINTS scene " + sustech, "lacks its lidar/ folder"});
+  const std::string sustech_calib = test::TempDir("frames_io", "sustech_without_calib", true);
+  fs::create_directories(sustech_calib + "/lidar");
+  fs::create_directories(sustech_calib + "/camera/front");
+  ExpectError([&] { LoadFrames(sustech_calib); }, {"SUSTechPOINTS", "calib/camera/ folder"});
+
+  const std::string rellis = test::TempDir("frames_io", "rellis_without_transforms", true);
+  test::WriteText(rellis + "/camera_info.txt", "");
+  ExpectError([&] { LoadFrames(rellis); },
+              {"nearest layout", "RELLIS-3D folder " + rellis, "lacks transforms.yaml"});
+  const std::string rellis_info = test::TempDir("frames_io", "rellis_without_info", true);
+  test::WriteText(rellis_info + "/transforms.yaml", "");
+  ExpectError([&] { LoadFrames(rellis_info); }, {"RELLIS-3D", "lacks camera_info.txt"});
+  // A folder that resembles nothing names no layout.
+  const std::string empty = test::TempDir("frames_io", "resembles_nothing", true);
+  fs::create_directories(empty + "/lidar");
+  try {
+    LoadFrames(empty);
+    ADD_FAILURE() << "an empty folder loaded";
+  } catch (const std::exception& e) {
+    EXPECT_EQ(std::string(e.what()).find("nearest layout"), std::string::npos) << e.what();
+  }
+}
+
 TEST(FramesIoChecks, SurprisingImageFormatsAreAWarning) {
   const std::string dir = WriteKittiSplit("image_formats", 1);
   const std::string png = dir + "/image_2/000000.png";
