@@ -33,7 +33,7 @@ include(CMakePackageConfigHelpers)
 list(APPEND CMAKE_MODULE_PATH /usr/share/cmake/geographiclib)
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d videoio)
 find_package(PCL 1.10 REQUIRED COMPONENTS common io)
 find_package(octomap REQUIRED)
 find_package(GeographicLib REQUIRED)

@@ -14,14 +14,15 @@ add_executable(camreloc
   cmd_verdict.cc
   cmd_calibrate.cc
   cmd_track.cc
+  cmd_survey.cc
 )
 camreloc_configure_target(camreloc)
 # The binaries sit at the top of the build folder (build/camreloc, build/camreloc_train).
 set_target_properties(camreloc PROPERTIES INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}"
   RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
-target_link_libraries(camreloc PRIVATE camreloc_track camreloc_calib camreloc_eval camreloc_learned_data camreloc_synthetic
+target_link_libraries(camreloc PRIVATE camreloc_track camreloc_survey camreloc_calib camreloc_eval camreloc_learned_data camreloc_synthetic
   camreloc_localize camreloc_map CLI11::CLI11 nlohmann_json::nlohmann_json opencv_imgcodecs
-  opencv_imgproc OpenMP::OpenMP_CXX)
+  opencv_imgproc opencv_videoio OpenMP::OpenMP_CXX)
 # The default --model: next to the binary, in <binary>/<bindir-to-datadir>/camreloc/models (an
 # install), else the source tree's copy (the build tree's binary).
 file(RELATIVE_PATH CAMRELOC_MODEL_DIR_FROM_BIN "${CMAKE_INSTALL_FULL_BINDIR}"

@@ -68,6 +68,7 @@ int main(int argc, char** argv) {
   AddVerdictCommands(app, global);
   AddCalibrateCommand(app, global);
   AddTrackCommand(app, global);
+  AddSurveyCommand(app, global);
   FooterOnEverySubcommand(
       app,
       "Global options, before or after the subcommand: -q,--quiet (no progress on stderr), "

@@ -206,6 +206,14 @@ void WriteReport(const std::string& dir, const std::string& html, const GlobalOp
   Info(global, "camreloc: wrote " + path);
 }
 
+const Frame& FrameWithId(const std::vector<Frame>& frames, const std::string& id,
+                         const std::string& dataset) {
+  const auto it = std::find_if(frames.begin(), frames.end(),
+                               [&](const Frame& f) { return id.empty() || f.id == id; });
+  if (it == frames.end()) throw std::runtime_error(dataset + ": no frame with id '" + id + "'");
+  return *it;
+}
+
 void Info(const GlobalOptions& global, const std::string& message) {
   if (!global.quiet) std::cerr << message << "\n";
 }

@@ -74,6 +74,10 @@ void AddReportOptions(CLI::App* cmd, bool* report, ReportOptions* options, bool 
 RunInfo ReportRunInfo(const GlobalOptions& global);
 // Writes `html` to DIR/report.html (atomically) and names it on stderr (unless --quiet).
 void WriteReport(const std::string& dir, const std::string& html, const GlobalOptions& global);
+// The frame of `--frame ID` (the first when `id` is empty); throws std::runtime_error
+// "<dataset>: no frame with id '<id>'" when none has it.
+const Frame& FrameWithId(const std::vector<Frame>& frames, const std::string& id,
+                         const std::string& dataset);
 // Informational line on stderr (suppressed by --quiet).
 void Info(const GlobalOptions& global, const std::string& message);
 
@@ -105,5 +109,6 @@ void AddTrainPlotCommand(CLI::App& app, const GlobalOptions& global);
 void AddVerdictCommands(CLI::App& app, const GlobalOptions& global);
 void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global);
 void AddTrackCommand(CLI::App& app, const GlobalOptions& global);
+void AddSurveyCommand(CLI::App& app, const GlobalOptions& global);
 
 }  // namespace camreloc::cli

@@ -36,17 +36,7 @@ struct CalibrateArgs {
 };
 
 std::vector<const Frame*> SelectFrames(const std::vector<Frame>& frames, const CalibrateArgs& a) {
-  std::vector<const Frame*> out;
-  for (const std::string& id : a.frame_ids) {
-    const auto it =
-        std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return f.id == id; });
-    if (it == frames.end())
-      throw std::runtime_error(a.dataset + ": --frames: no frame with id '" + id + "'");
-    out.push_back(&*it);
-  }
-  if (a.frame_ids.empty())
-    for (const Frame& f : frames) out.push_back(&f);
-  return out;
+  return FramesWithIds(frames, a.frame_ids, a.dataset);
 }
 
 std::vector<CalibrationFrame> LoadCalibrationFrames(const std::vector<const Frame*>& frames,

@@ -84,15 +84,6 @@ Eigen::Isometry3d Prior(const LocalizeArgs& args, const Frame& frame, const Tile
   return OffsetPrior(prior, args.perturb_yaw_deg, args.perturb_shift_m, Eigen::Vector3d::UnitZ());
 }
 
-const Frame& FindFrame(const std::vector<Frame>& frames, const LocalizeArgs& args) {
-  const auto it = std::find_if(frames.begin(), frames.end(), [&](const Frame& f) {
-    return args.frame_id.empty() || f.id == args.frame_id;
-  });
-  if (it == frames.end())
-    throw std::runtime_error(args.dataset + ": no frame with id '" + args.frame_id + "'");
-  return *it;
-}
-
 void WritePictures(const std::string& out, const ResultPictures& pictures) {
   std::filesystem::create_directories(out);
   WritePng(out + "/overlay_prior.png", pictures.overlay_prior);
@@ -143,7 +134,7 @@ int Run(const LocalizeArgs& args, const GlobalOptions& global) {
   args.report_options.Check();
   Warnings warnings;
   const std::vector<Frame> frames = LoadFrames(args.dataset, warnings.Sink());
-  const Frame& frame = FindFrame(frames, args);
+  const Frame& frame = FrameWithId(frames, args.frame_id, args.dataset);
   const std::string image_path = args.image.empty() ? frame.image_path : args.image;
   const cv::Mat image = ReadCameraImage(image_path, frame.camera);
   std::unique_ptr<TiledMap> map;

@@ -35,16 +35,7 @@ int Run(TrackArgs& args, const GlobalOptions& global) {
   args.report_options.Check();
   Warnings warnings;
   const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
-  std::vector<const Frame*> frames;
-  for (const std::string& id : args.frame_ids) {
-    const auto it =
-        std::find_if(all.begin(), all.end(), [&](const Frame& f) { return f.id == id; });
-    if (it == all.end())
-      throw std::runtime_error(args.dataset + ": --frames: no frame with id '" + id + "'");
-    frames.push_back(&*it);
-  }
-  if (args.frame_ids.empty())
-    for (const Frame& f : all) frames.push_back(&f);
+  const std::vector<const Frame*> frames = FramesWithIds(all, args.frame_ids, args.dataset);
   if (frames.empty()) throw std::runtime_error(args.dataset + ": no frames to track");
   TiledMap map(args.map_dir);
   // Map up axis: the first frame's LiDAR z axis in the map (vehicle-mounted LiDARs are level).

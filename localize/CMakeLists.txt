@@ -15,9 +15,11 @@ camreloc_add_library(camreloc_localize localize
 )
 target_link_libraries(camreloc_localize PUBLIC camreloc_map
   PRIVATE opencv_calib3d opencv_features2d opencv_imgproc nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX)
-camreloc_install_headers(pose_metrics.h pnp.h matcher.h verdict.h localizer.h result_pictures.h)
+camreloc_install_headers(pose_metrics.h pnp.h matcher.h verdict.h localizer.h result_pictures.h
+  statistics.h)
 
 add_subdirectory(eval)
 add_subdirectory(calib)
 add_subdirectory(track)
+add_subdirectory(survey)
 add_subdirectory(learned)

@@ -39,6 +39,7 @@ camreloc_add_test(localize/eval/evaluation localize/eval/evaluation_test.cc open
 camreloc_add_test(localize/calib/calibration localize/calib/calibration_test.cc camreloc_calib
   nlohmann_json::nlohmann_json)
 camreloc_add_test(localize/track/tracker localize/track/tracker_test.cc camreloc_track opencv_imgproc)
+camreloc_add_test(localize/survey/survey localize/survey/survey_test.cc camreloc_survey opencv_imgproc)
 camreloc_add_test(localize/eval/report localize/eval/report_test.cc opencv_imgcodecs opencv_imgproc)
 camreloc_add_test(apps/cli apps/cli_test.cc camreloc_calib opencv_imgcodecs opencv_core
   nlohmann_json::nlohmann_json)

@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "localize/pose_metrics.h"
+#include "localize/statistics.h"
 
 namespace camreloc {
 namespace {
@@ -22,20 +23,6 @@ std::string Num(double v, int precision = 3) {
   char buf[48];
   std::snprintf(buf, sizeof(buf), "%.*f", precision, v);
   return buf;
-}
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
-double Rms(const std::vector<double>& v) {
-  if (v.empty()) return NAN;
-  double s = 0.0;
-  for (double x : v) s += x * x;
-  return std::sqrt(s / v.size());
 }
 
 double LargestEigenvalue(const Eigen::Matrix3d& m) {
@@ -149,13 +136,16 @@ void CalibrationOptions::Check() const {
   localizer.Check();
   joint_pnp.Check();
   Require(min_joint_inliers >= 6, "min_joint_inliers", "must be >= 6");
-  for (const auto& [v, name] :
-       {std::pair{outlier_rotation_deg, "outlier_rotation_deg"},
-        {outlier_translation_m, "outlier_translation_m"}, {outlier_mad_factor, "outlier_mad_factor"},
-        {sigma_floor_deg, "sigma_floor_deg"}, {sigma_floor_m, "sigma_floor_m"},
-        {max_sigma_rotation_deg, "max_sigma_rotation_deg"},
-        {max_sigma_translation_m, "max_sigma_translation_m"}, {unchanged_sigmas, "unchanged_sigmas"},
-        {check_rotation_deg, "check_rotation_deg"}, {check_translation_m, "check_translation_m"}})
+  for (const auto& [v, name] : {std::pair{outlier_rotation_deg, "outlier_rotation_deg"},
+                                {outlier_translation_m, "outlier_translation_m"},
+                                {outlier_mad_factor, "outlier_mad_factor"},
+                                {sigma_floor_deg, "sigma_floor_deg"},
+                                {sigma_floor_m, "sigma_floor_m"},
+                                {max_sigma_rotation_deg, "max_sigma_rotation_deg"},
+                                {max_sigma_translation_m, "max_sigma_translation_m"},
+                                {unchanged_sigmas, "unchanged_sigmas"},
+                                {check_rotation_deg, "check_rotation_deg"},
+                                {check_translation_m, "check_translation_m"}})
     Require(std::isfinite(v) && v >= 0.0, name, "must be finite and >= 0");
   Require(max_outlier_rounds >= 0, "max_outlier_rounds", "must be >= 0");
 }
@@ -211,8 +201,8 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
       out.frames_rejected += f.outlier;
     }
     out.frames = std::move(frames);
-    out.total_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0)
-                        .count();
+    out.total_ms +=
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     return out;
   };
   int verified = 0;
@@ -281,7 +271,8 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
   out.covariance = joint.covariance;
   for (int a = 0; a < 3; ++a) {
     out.sigma_translation_m[a] = std::sqrt(std::max(0.0, joint.covariance(a, a)));
-    out.sigma_rotation_deg[a] = std::sqrt(std::max(0.0, joint.covariance(3 + a, 3 + a))) * kRadToDeg;
+    out.sigma_rotation_deg[a] =
+        std::sqrt(std::max(0.0, joint.covariance(3 + a, 3 + a))) * kRadToDeg;
   }
   out.sigma_translation_max_m =
       std::sqrt(std::max(0.0, LargestEigenvalue(joint.covariance.topLeftCorner<3, 3>())));
@@ -301,9 +292,9 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
                   "too few joint inliers (" + std::to_string(out.num_inliers) + ")");
   if (out.sigma_rotation_max_deg > options.max_sigma_rotation_deg ||
       out.sigma_translation_max_m > options.max_sigma_translation_m)
-    return finish(CalibrationVerdict::kUnreliable,
-                  "the estimate is too uncertain (1 sigma " + Num(out.sigma_rotation_max_deg) +
-                      " deg, " + Num(out.sigma_translation_max_m) + " m)");
+    return finish(CalibrationVerdict::kUnreliable, "the estimate is too uncertain (1 sigma " +
+                                                       Num(out.sigma_rotation_max_deg) + " deg, " +
+                                                       Num(out.sigma_translation_max_m) + " m)");
   int used = 0;
   for (const FrameCalibration& f : frames) used += f.used;
   const double per_frame = 1.0 / std::sqrt(std::max(1, used));
@@ -317,9 +308,9 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
     return finish(CalibrationVerdict::kUnchanged,
                   "the initial guess lies within " + bounds + " of the estimate (correction " +
                       Num(out.correction_deg) + " deg, " + Num(out.correction_m) + " m)");
-  return finish(CalibrationVerdict::kImproved,
-                "the estimate differs from the initial guess by " + Num(out.correction_deg) +
-                    " deg, " + Num(out.correction_m) + " m, beyond " + bounds);
+  return finish(CalibrationVerdict::kImproved, "the estimate differs from the initial guess by " +
+                                                   Num(out.correction_deg) + " deg, " +
+                                                   Num(out.correction_m) + " m, beyond " + bounds);
 }
 
 CalibrationResult Calibrate(const CalibrationOptions& options,
@@ -407,7 +398,7 @@ std::vector<int> EstimateRings(const PointCloud& scan, int source_beams) {
     elevation[i] = {std::atan2(p.z(), std::hypot(p.x(), p.y())), i};
   }
   std::sort(elevation.begin(), elevation.end(), std::greater<>());  // top first
-  std::vector<std::pair<double, std::size_t>> gaps;                  // (gap, index after it)
+  std::vector<std::pair<double, std::size_t>> gaps;                 // (gap, index after it)
   for (std::size_t i = 1; i < n; ++i)
     gaps.push_back({elevation[i - 1].first - elevation[i].first, i});
   const std::size_t cuts = std::min<std::size_t>(source_beams - 1, gaps.size());

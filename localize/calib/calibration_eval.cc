@@ -7,26 +7,13 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "localize/statistics.h"
 #include "map/io/atomic_file.h"
 
 namespace camreloc {
 namespace {
 
 using nlohmann::json;
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
-double Mean(const std::vector<double>& v) {
-  if (v.empty()) return NAN;
-  double s = 0.0;
-  for (double x : v) s += x;
-  return s / v.size();
-}
 
 bool Accepted(CalibrationVerdict v) { return v != CalibrationVerdict::kUnreliable; }
 
@@ -82,7 +69,8 @@ CalibrationEvalReport RunCalibrationEvaluation(const CalibrationEvalOptions& opt
       f.scan = std::make_shared<PointCloud>(KeepBeams(*f.scan, options.source_beams, beams));
     std::vector<CalibrationEvalTrial> trials;
     for (int trial = 0; trial < options.trials; ++trial) {
-      std::seed_seq seq{static_cast<std::uint64_t>(options.seed), static_cast<std::uint64_t>(trial)};
+      std::seed_seq seq{static_cast<std::uint64_t>(options.seed),
+                        static_cast<std::uint64_t>(trial)};
       std::mt19937_64 rng(seq);
       const Eigen::Isometry3d truth0 = frames.front().cam_from_lidar_init;
       const Eigen::Isometry3d perturbation = SamplePrior(po, truth0, &rng) * truth0.inverse();
@@ -110,9 +98,9 @@ CalibrationEvalReport RunCalibrationEvaluation(const CalibrationEvalOptions& opt
           FrameCalibration truth_fc = CalibrateFrame(options.calibration, f);
           if (progress) progress(++done, total);
           row.truth_checked = true;
-          row.false_alarm =
-              CheckDecalibration(options.calibration, CombineFrames(options.calibration, {truth_fc}))
-                  .decalibrated;
+          row.false_alarm = CheckDecalibration(options.calibration,
+                                               CombineFrames(options.calibration, {truth_fc}))
+                                .decalibrated;
           at_truth.push_back(std::move(truth_fc));
         }
         t.frames.push_back(row);
@@ -277,9 +265,9 @@ std::string WriteCalibrationEvalReport(const CalibrationEvalReport& report,
     md << "| " << s.beams << " | " << s.frames << " | " << s.accepted << " | "
        << Cell(s.e_t_median_cm) << " | " << Cell(s.e_r_median_deg, 3) << " | "
        << Cell(s.acc_5deg_2m) << " | " << Cell(s.acc_2deg_0p5m) << " | " << Cell(s.acc_0p5deg_0p1m)
-       << " | " << Cell(s.acc_0p1deg_0p02m) << " | " << Cell(s.improved_right) << " ("
-       << s.improved << ") | " << Cell(s.detection_rate) << " | " << Cell(s.false_alarm_rate)
-       << " | " << Cell(s.joint_e_t_median_cm) << " | " << Cell(s.joint_e_r_median_deg, 3) << " | "
+       << " | " << Cell(s.acc_0p1deg_0p02m) << " | " << Cell(s.improved_right) << " (" << s.improved
+       << ") | " << Cell(s.detection_rate) << " | " << Cell(s.false_alarm_rate) << " | "
+       << Cell(s.joint_e_t_median_cm) << " | " << Cell(s.joint_e_r_median_deg, 3) << " | "
        << s.joint_accepted << "/" << s.joint_trials << " | " << Cell(s.time_ms_median / 1000.0, 1)
        << " |\n";
   }

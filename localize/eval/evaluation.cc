@@ -13,6 +13,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "localize/statistics.h"
 #include "map/io/atomic_file.h"
 #include "map/render/frame_view.h"
 #include "map/rigid_transform.h"
@@ -71,15 +72,6 @@ json JsonNumber(double x) {
   if (std::isnan(x)) return nullptr;
   if (std::isinf(x)) return x > 0 ? "inf" : "-inf";
   return x;
-}
-
-// Median; NaN for none (statistics over successes when nothing succeeded); 0 for no samples at
-// all is the caller's choice.
-double Median(std::vector<double> v) {
-  if (v.empty()) return kUndefined;
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
 void MeanStd(const std::vector<double>& v, double* mean, double* std_dev) {
@@ -202,16 +194,7 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
                          const EvalProgress& progress) {
   options.Check();
   const bool map_mode = !options.map_dir.empty();
-  std::vector<const Frame*> selected;
-  for (const std::string& id : options.frame_ids) {
-    const auto it =
-        std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return f.id == id; });
-    if (it == frames.end()) throw std::runtime_error("--frames: no frame with id '" + id + "'");
-    selected.push_back(&*it);
-  }
-  if (options.frame_ids.empty()) {
-    for (const Frame& f : frames) selected.push_back(&f);
-  }
+  const std::vector<const Frame*> selected = FramesWithIds(frames, options.frame_ids, "");
   const auto priors = options.priors_file.empty() ? decltype(ReadEvalPriors("")){}
                                                   : ReadEvalPriors(options.priors_file);
   std::unique_ptr<TiledMap> map;
@@ -384,10 +367,11 @@ EvalReport MergeEvalReports(const std::vector<EvalReport>& shards) {
     const std::string which = "merge: shard " + std::to_string(r.shard_index) + "/" +
                               std::to_string(r.shard_count) + " (input " + std::to_string(s + 1) +
                               ")";
-    if (r.dataset != first.dataset || r.matcher != first.matcher ||
-        r.protocol != first.protocol || r.mode != first.mode || r.shard_count != count)
-      throw std::invalid_argument(which + ": another run (dataset, matcher, protocol, mode or "
-                                          "shard count differ from the first input's)");
+    if (r.dataset != first.dataset || r.matcher != first.matcher || r.protocol != first.protocol ||
+        r.mode != first.mode || r.shard_count != count)
+      throw std::invalid_argument(which +
+                                  ": another run (dataset, matcher, protocol, mode or "
+                                  "shard count differ from the first input's)");
     if (!seen_shards.insert(r.shard_index).second)
       throw std::invalid_argument(which + ": given twice");
     for (const EvalSample& x : r.samples) {
@@ -419,8 +403,7 @@ void ParseShard(const std::string& text, int* index, int* count) {
     std::size_t a = 0, b = 0;
     *index = std::stoi(text.substr(0, slash), &a);
     *count = std::stoi(text.substr(slash + 1), &b);
-    if (a != slash || b != text.size() - slash - 1 || *count < 1 || *index < 0 ||
-        *index >= *count)
+    if (a != slash || b != text.size() - slash - 1 || *count < 1 || *index < 0 || *index >= *count)
       throw std::invalid_argument("");
   } catch (const std::exception&) {
     throw std::invalid_argument("--shard '" + text + "': expected I/N with 0 <= I < N");

@@ -6,24 +6,12 @@
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
+#include "localize/statistics.h"
+
 namespace camreloc {
 namespace {
 
 constexpr double kRadToDeg = 180.0 / M_PI;
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
-double Rms(const std::vector<double>& v) {
-  if (v.empty()) return NAN;
-  double s = 0.0;
-  for (double x : v) s += x * x;
-  return std::sqrt(s / v.size());
-}
 
 // `delta` scaled to `s` times its motion (rotation angle and translation), for the velocity model.
 Eigen::Isometry3d Scaled(const Eigen::Isometry3d& delta, double s) {
@@ -81,8 +69,7 @@ Eigen::Isometry3d Tracker::Predict(double time_s) const {
   if (dt <= 0.0 || dt > options_.max_velocity_gap_s) return last.map_from_cam.inverse();
   // Constant velocity in the camera frame: the last step, scaled to the time since the last pose.
   const Eigen::Isometry3d step = prev.map_from_cam.inverse() * last.map_from_cam;
-  const Eigen::Isometry3d predicted =
-      last.map_from_cam * Scaled(step, (time_s - last.time_s) / dt);
+  const Eigen::Isometry3d predicted = last.map_from_cam * Scaled(step, (time_s - last.time_s) / dt);
   return predicted.inverse();
 }
 
@@ -160,8 +147,8 @@ TrackSummary SummarizeTrack(const std::vector<TrackFrame>& frames) {
   s.rotation_rmse_deg = Rms(rot);
   s.rpe_translation_rmse_m = Rms(rpe_t);
   s.rpe_rotation_rmse_deg = Rms(rpe_r);
-  s.tracking_ms_median = Median(tracking_ms);
-  s.relocalization_ms_median = Median(reloc_ms);
+  s.tracking_ms_median = tracking_ms.empty() ? 0.0 : Median(tracking_ms);
+  s.relocalization_ms_median = reloc_ms.empty() ? 0.0 : Median(reloc_ms);
   return s;
 }
 
@@ -183,7 +170,8 @@ std::string TumTrajectory(const std::vector<TrackFrame>& frames) {
 cv::Mat DrawTrajectory(const std::vector<TrackFrame>& frames, const Eigen::Vector3d& up_in_map,
                        int size_px) {
   // Plane axes normal to up.
-  const Eigen::Vector3d up = up_in_map.norm() > 0 ? up_in_map.normalized() : Eigen::Vector3d::UnitZ();
+  const Eigen::Vector3d up =
+      up_in_map.norm() > 0 ? up_in_map.normalized() : Eigen::Vector3d::UnitZ();
   Eigen::Vector3d a = up.unitOrthogonal(), b = up.cross(a);
   if (std::abs(up.z()) > 0.9) {  // z up: keep map x to the right, y up in the picture
     a = (Eigen::Vector3d::UnitX() - up.x() * up).normalized();
@@ -230,7 +218,8 @@ cv::Mat DrawTrajectory(const std::vector<TrackFrame>& frames, const Eigen::Vecto
       continue;
     }
     const cv::Point p = px(plane(f.result.cam_from_map));
-    if (prev_good) cv::line(img, px(plane(prev_good->result.cam_from_map)), p, blue, 2, cv::LINE_AA);
+    if (prev_good)
+      cv::line(img, px(plane(prev_good->result.cam_from_map)), p, blue, 2, cv::LINE_AA);
     cv::circle(img, p, 3, blue, cv::FILLED, cv::LINE_AA);
     if (f.state == TrackState::kRelocalized) cv::circle(img, p, 9, red, 2, cv::LINE_AA);
     prev_good = &f;
@@ -238,8 +227,8 @@ cv::Mat DrawTrajectory(const std::vector<TrackFrame>& frames, const Eigen::Vecto
   char scale_text[64];
   std::snprintf(scale_text, sizeof(scale_text), "%.1f m", span);
   cv::line(img, {margin, size_px - 15}, {size_px - margin, size_px - 15}, gray, 1);
-  cv::putText(img, scale_text, {size_px / 2 - 20, size_px - 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, gray,
-              1, cv::LINE_AA);
+  cv::putText(img, scale_text, {size_px / 2 - 20, size_px - 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
+              gray, 1, cv::LINE_AA);
   cv::putText(img, "truth", {10, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, green, 1, cv::LINE_AA);
   cv::putText(img, "estimate", {10, 40}, cv::FONT_HERSHEY_SIMPLEX, 0.5, blue, 1, cv::LINE_AA);
   cv::putText(img, "lost (x) / relocalized (o)", {10, 60}, cv::FONT_HERSHEY_SIMPLEX, 0.5, red, 1,

@@ -1,7 +1,9 @@
 // LoadFrames: which data set layout a path holds (layouts.h), searched through a folder tree.
 #include "map/io/frames_io.h"
 
+#include <algorithm>
 #include <filesystem>
+#include <stdexcept>
 
 #include "map/io/io_common.h"
 #include "map/io/layouts.h"
@@ -111,6 +113,23 @@ std::vector<Frame> LoadFrames(const std::string& path, const WarningSink& warn) 
                                 (nearest.empty() ? "" : "; nearest layout: " + nearest));
   }
   return io_internal::WithWarningSink(std::move(frames), warn);
+}
+
+std::vector<const Frame*> FramesWithIds(const std::vector<Frame>& frames,
+                                        const std::vector<std::string>& ids,
+                                        const std::string& source) {
+  std::vector<const Frame*> out;
+  for (const std::string& id : ids) {
+    const auto it =
+        std::find_if(frames.begin(), frames.end(), [&](const Frame& f) { return f.id == id; });
+    if (it == frames.end())
+      throw std::runtime_error((source.empty() ? "" : source + ": ") +
+                               "--frames: no frame with id '" + id + "'");
+    out.push_back(&*it);
+  }
+  if (ids.empty())
+    for (const Frame& f : frames) out.push_back(&f);
+  return out;
 }
 
 }  // namespace camreloc

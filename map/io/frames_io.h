@@ -72,6 +72,12 @@ void ReadImageSize(const std::string& path, int* width, int* height);
 // reading the scan later reports dropped points there).
 std::vector<Frame> LoadFrames(const std::string& path, const WarningSink& warn = {});
 
+// The frames with these ids, in this order; all of them, in theirs, when `ids` is empty. Throws
+// std::runtime_error "<source>: --frames: no frame with id '<id>'" for an id none has.
+std::vector<const Frame*> FramesWithIds(const std::vector<Frame>& frames,
+                                        const std::vector<std::string>& ids,
+                                        const std::string& source);
+
 // The generic frames file: reads / writes (atomically) the JSON documented in the README. An image
 // that exists must have the camera's size and fit its intrinsics; `warn` as for LoadFrames.
 std::vector<Frame> ReadFramesJson(const std::string& path, const WarningSink& warn = {});

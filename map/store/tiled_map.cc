@@ -61,8 +61,10 @@ using TileGridKey = std::pair<int, int>;
 using VoxelMap = std::unordered_map<VoxelKey, VoxelSum, VoxelKeyHash>;
 using TileVoxels = std::map<TileGridKey, VoxelMap>;  // ordered: deterministic output
 
+// ix in the high 32 bits, iy in the low (shifted as unsigned: shifting a negative value is UB).
 long long PackTileKey(int ix, int iy) {
-  return (static_cast<long long>(ix) << 32) | static_cast<std::uint32_t>(iy);
+  const std::uint64_t high = static_cast<std::uint64_t>(static_cast<std::uint32_t>(ix)) << 32;
+  return static_cast<long long>(high | static_cast<std::uint32_t>(iy));
 }
 
 VoxelKey KeyOf(const Eigen::Vector3d& p, double tile_size_m, double voxel_size_m) {

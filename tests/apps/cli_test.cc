@@ -198,6 +198,41 @@ TEST(Cli, PriorOutsideTheMapIsAnError) {
   EXPECT_NE(r.output.find("outside the map"), std::string::npos) << r.output;
 }
 
+TEST(Cli, SurveyBadInputsAreNamedWithNoOutput) {
+  const std::string dir = TempDir("survey_bad");
+  const std::string frames = WriteTinyDataset(dir, 160);
+  ASSERT_EQ(RunCli("map build --dataset " + frames + " --out " + dir + "/map").exit_code, 0);
+  const std::string base = "survey --dataset " + frames + " --frame f0 --map " + dir + "/map ";
+  struct Case {
+    std::string args, expected;
+  };
+  test::WriteText(dir + "/broken.mp4", "not a video at all");
+  const std::vector<Case> cases = {
+      {"--position-from-dataset --video " + dir + "/broken.mp4", "broken.mp4: --video: cannot be read"},
+      {"--position-from-dataset --video " + dir + "/none.mp4", "none.mp4: --video: no such file"},
+      {"--position 500,0,0", "outside the map"},
+      {"--position 0,0", "the position has no height"},
+      {"--position 0,0,0 --position-from-dataset", "exactly one of"},
+      {"--position-from-dataset --images " + dir + "/missing.png", "missing.png"},
+      {"--position-from-dataset --heading-range 0,90", "has no georeference"},
+      {"--position-from-dataset --trials 2 --images " + dir + "/image1.png",
+       "--trials needs the frame's own image"},
+      {"--position-from-dataset --radius -2", "--radius must be in [0, 100]"},
+  };
+  for (const Case& c : cases) {
+    const std::string out = dir + "/out";
+    const RunResult r = RunCli(base + c.args + " --out " + out);
+    EXPECT_EQ(r.exit_code, 1) << c.args << ": " << r.output;
+    EXPECT_NE(r.output.find(c.expected), std::string::npos) << c.args << ": " << r.output;
+    EXPECT_FALSE(fs::exists(out + "/survey.json")) << c.args;
+  }
+  // An empty query list.
+  const RunResult empty = RunCli(base + "--position-from-dataset --images \"\" --out " + dir + "/out");
+  EXPECT_EQ(empty.exit_code, 1) << empty.output;
+  EXPECT_NE(empty.output.find("--images: an empty file name"), std::string::npos) << empty.output;
+  EXPECT_FALSE(fs::exists(dir + "/out/survey.json"));
+}
+
 TEST(Cli, GlobalOptionsOnEitherSideOfTheSubcommand) {
   const std::string dir = TempDir("global_options");
   const std::string frames = WriteTinyDataset(dir, 160);

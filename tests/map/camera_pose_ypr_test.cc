@@ -29,17 +29,17 @@ TEST(CameraPoseYpr, YawZeroLooksAlongMapXLevel) {
 
 TEST(CameraPoseYpr, SignsOfEachAngle) {
   // yaw 90: looking along map +y (counter-clockwise seen from above).
-  EXPECT_LT((AxesInMap({{}, 90.0, 0.0, 0.0}).col(2) - Eigen::Vector3d::UnitY()).norm(), 1e-12);
+  EXPECT_LT((AxesInMap({Eigen::Vector3d::Zero(), 90.0, 0.0, 0.0}).col(2) - Eigen::Vector3d::UnitY()).norm(), 1e-12);
   // pitch +10: the optical axis rises by sin(10 deg), still heading along +x.
-  const Eigen::Vector3d up10 = AxesInMap({{}, 0.0, 10.0, 0.0}).col(2);
+  const Eigen::Vector3d up10 = AxesInMap({Eigen::Vector3d::Zero(), 0.0, 10.0, 0.0}).col(2);
   EXPECT_NEAR(up10.z(), std::sin(10 * kDegToRad), 1e-12);
   EXPECT_NEAR(up10.y(), 0.0, 1e-12);
   // roll +10: clockwise seen from behind, the camera's right side goes down.
-  const Eigen::Matrix3d rolled = AxesInMap({{}, 0.0, 0.0, 10.0});
+  const Eigen::Matrix3d rolled = AxesInMap({Eigen::Vector3d::Zero(), 0.0, 0.0, 10.0});
   EXPECT_NEAR(rolled.col(0).z(), -std::sin(10 * kDegToRad), 1e-12);
   EXPECT_LT((rolled.col(2) - Eigen::Vector3d::UnitX()).norm(), 1e-12);
   // Yaw turns last, about map z: yaw 90 + pitch 10 looks up along +y.
-  const Eigen::Vector3d both = AxesInMap({{}, 90.0, 10.0, 0.0}).col(2);
+  const Eigen::Vector3d both = AxesInMap({Eigen::Vector3d::Zero(), 90.0, 10.0, 0.0}).col(2);
   EXPECT_LT((both - Eigen::Vector3d(0, std::cos(10 * kDegToRad), std::sin(10 * kDegToRad))).norm(),
             1e-12);
 }
@@ -69,8 +69,8 @@ TEST(CameraPoseYpr, LookingStraightDownKeepsTheImageOrientation) {
 }
 
 TEST(CameraPoseYpr, BadValuesNameTheField) {
-  test::ExpectError([] { CamFromMap({{}, 0.0, 91.0, 0.0}); }, {"pitch_deg"});
-  test::ExpectError([] { CamFromMap({{}, NAN, 0.0, 0.0}); }, {"yaw_deg"});
+  test::ExpectError([] { CamFromMap({Eigen::Vector3d::Zero(), 0.0, 91.0, 0.0}); }, {"pitch_deg"});
+  test::ExpectError([] { CamFromMap({Eigen::Vector3d::Zero(), NAN, 0.0, 0.0}); }, {"yaw_deg"});
   test::ExpectError([] { CamFromMap({{0, INFINITY, 0}, 0.0, 0.0, 0.0}); }, {"position"});
 }
 

@@ -404,6 +404,23 @@ TEST(FramesIoChecks, IncompleteKittiFrameNamesTheFrameAndTheFile) {
               {odometry + "/velodyne/000001.bin", "frame 000001", "no such file"});
 }
 
+TEST(FramesIo, FramesWithIdsKeepsTheGivenOrderAndNamesAnUnknownId) {
+  std::vector<Frame> frames(3);
+  frames[0].id = "a";
+  frames[1].id = "b";
+  frames[2].id = "c";
+  const std::vector<const Frame*> picked = FramesWithIds(frames, {"c", "a"}, "set");
+  ASSERT_EQ(picked.size(), 2u);
+  EXPECT_EQ(picked[0], &frames[2]);
+  EXPECT_EQ(picked[1], &frames[0]);
+  EXPECT_EQ(FramesWithIds(frames, {}, "set").size(), 3u);
+  ExpectError(
+      [&] {
+        FramesWithIds(frames, {"a", "x"}, "set");
+      },
+      {"set: --frames: no frame with id 'x'"});
+}
+
 // Folders that resemble the other layouts, one part missing: the error names the layout and the
 // part.
 TEST(FramesIoChecks, NearestLayoutOfDgpSustechAndRellisFolders) {
