@@ -1,9 +1,12 @@
 // camreloc eval: the benchmark harness (see localize/evaluation.h).
+#include <algorithm>
+#include <filesystem>
 #include <iostream>
 
 #include "apps/build_info.h"
 #include "apps/cli_common.h"
 #include "localize/eval/evaluation.h"
+#include "localize/survey/survey_eval.h"
 
 namespace camreloc::cli {
 namespace {
@@ -81,10 +84,28 @@ void AddMergeCommand(CLI::App& app, const GlobalOptions&) {
   };
   auto args = std::make_shared<MergeArgs>();
   CLI::App* cmd = app.add_subcommand(
-      "merge", "Join the summary.json files of `eval --shard I/N` runs into the run's summary");
-  cmd->add_option("inputs", args->inputs, "summary.json of every shard")->required();
-  cmd->add_option("--out", args->out, "Output directory (summary.json, summary.md)")->required();
+      "merge",
+      "Join the summary.json files of `eval --shard I/N` runs (or the survey_eval.json files of "
+      "`survey --trials --shard I/N` runs) into the run's summary");
+  cmd->add_option("inputs", args->inputs, "summary.json (or survey_eval.json) of every shard")
+      ->required();
+  cmd->add_option("--out", args->out,
+                  "Output directory (summary.json, summary.md; or survey_eval.json)")
+      ->required();
   cmd->callback([args] {
+    const std::size_t surveys = static_cast<std::size_t>(
+        std::count_if(args->inputs.begin(), args->inputs.end(), IsSurveyEvalFile));
+    if (surveys > 0) {
+      if (surveys != args->inputs.size())
+        throw std::invalid_argument("merge: mixes survey_eval.json and eval summary.json files");
+      std::vector<SurveyEval> shards;
+      for (const std::string& path : args->inputs) shards.push_back(ReadSurveyEval(path));
+      const SurveyEval merged = MergeSurveyEvals(shards);
+      std::filesystem::create_directories(args->out);
+      WriteSurveyEval(merged, args->out + "/survey_eval.json");
+      std::cout << SurveyEvalLine(merged) << std::endl;
+      return;
+    }
     std::vector<EvalReport> shards;
     for (const std::string& path : args->inputs) shards.push_back(ReadEvalReport(path));
     std::cout << WriteEvalReport(MergeEvalReports(shards), args->out) << std::endl;

@@ -4,13 +4,13 @@
 #include <filesystem>
 #include <iostream>
 #include <opencv2/videoio.hpp>
-#include <random>
 
 #include "apps/cli_common.h"
+#include "localize/eval/evaluation.h"
 #include "localize/pose_metrics.h"
 #include "localize/result_pictures.h"
-#include "localize/statistics.h"
 #include "localize/survey/survey.h"
+#include "localize/survey/survey_eval.h"
 #include "map/camera_pose_ypr.h"
 #include "map/render/frame_view.h"
 #include "map/rigid_transform.h"
@@ -36,10 +36,9 @@ struct SurveyArgs {
   std::vector<double> pitch_range = {-40.0, 5.0};
   int trials = 0;
   std::uint64_t seed = 1;
+  std::string shard;
   SurveyOptions survey;
 };
-
-json Finite(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
 // Evenly spaced frames of the video, each of the camera's size.
 std::vector<cv::Mat> ReadVideo(const std::string& path, int max_frames, const Camera& camera) {
@@ -203,69 +202,33 @@ json ResultJson(const SurveyResult& s, const SurveyPrior& prior, const Georefere
   return j;
 }
 
-// --trials: the prior centre moved uniformly inside the disk of --perturb-position (default the
-// radius) around the truth, the heading unknown; summary of the errors and times.
+// --trials: surveys from priors moved at random around the truth (localize/survey/survey_eval.h).
 int RunTrials(const SurveyArgs& args, const Frame& frame, const std::vector<cv::Mat>& images,
               const MapSource& source, const SurveyPrior& base, const Eigen::Isometry3d& truth,
               const GlobalOptions& global, Warnings& warnings) {
-  std::mt19937_64 rng(args.seed);
-  std::uniform_real_distribution<double> u(0.0, 1.0);
-  const Eigen::Vector3d up = args.survey.up_in_map.normalized();
-  Eigen::Vector3d e1 = Eigen::Vector3d::UnitX() - up.x() * up;
-  e1.normalize();
-  const Eigen::Vector3d e2 = up.cross(e1);
-  const double shift = args.perturb_position_m > 0.0 ? args.perturb_position_m : base.radius_m;
-  json rows = json::array();
-  std::vector<double> er, et, ms;
-  int successes = 0, correct = 0;
+  SurveyEval eval;
+  SurveyEvalOptions& o = eval.options;
+  o.survey = args.survey;
+  o.trials = args.trials;
+  o.seed = args.seed;
+  o.max_offset_m = args.perturb_position_m > 0.0 ? args.perturb_position_m : base.radius_m;
+  if (!args.shard.empty()) ParseShard(args.shard, &o.shard_index, &o.shard_count);
+  eval.dataset = args.dataset;
+  eval.frame = frame.id;
+  eval.map = args.map_dir;
+  eval.matcher = args.survey.localizer.matcher.type;
+  const json build = BuildInfoJson();
+  for (const auto& [k, v] : build.items())
+    eval.software.push_back({k, v.is_string() ? v.get<std::string>() : v.dump()});
   Progress progress("survey", static_cast<std::size_t>(args.trials), global);
-  for (int t = 0; t < args.trials; ++t) {
-    const double rho = shift * std::sqrt(u(rng)), phi = 2.0 * M_PI * u(rng);
-    SurveyPrior prior = base;
-    prior.position_in_map += rho * (std::cos(phi) * e1 + std::sin(phi) * e2);
-    const SurveyResult s = Survey(args.survey, source, frame.camera, images, prior);
-    const PoseError e = ComputePoseError(s.localization.cam_from_map, truth);
-    const bool ok = s.localization.success && e.rotation_deg < 1.0 && e.center_m < 0.3;
-    successes += s.localization.success;
-    correct += ok;
-    if (s.localization.success) {
-      er.push_back(e.rotation_deg);
-      et.push_back(e.center_m);
-    }
-    ms.push_back(s.timings.total_ms);
-    rows.push_back({{"trial", t},
-                    {"prior_offset_m", rho},
-                    {"success", s.localization.success},
-                    {"failure_reason", s.localization.failure_reason},
-                    {"within_1deg_0.3m", ok},
-                    {"e_r_deg", e.rotation_deg},
-                    {"e_t_m", e.center_m},
-                    {"hypotheses", s.num_hypotheses},
-                    {"winner", s.winner},
-                    {"timings_ms", TimingsJson(s.timings)}});
-    progress.Update(static_cast<std::size_t>(t + 1));
-  }
-  const json j = {{"camreloc", BuildInfoJson()},
-                  {"dataset", args.dataset},
-                  {"frame", frame.id},
-                  {"map", args.map_dir},
-                  {"matcher", args.survey.localizer.matcher.type},
-                  {"summary",
-                   {{"trials", args.trials},
-                    {"prior_offset_max_m", shift},
-                    {"successes", successes},
-                    {"within_1deg_0.3m", correct},
-                    {"accuracy_1deg_0.3m", static_cast<double>(correct) / args.trials},
-                    {"precision", successes > 0 ? json(static_cast<double>(correct) / successes)
-                                                : json(nullptr)},
-                    {"median_e_r_deg_successes", Finite(Median(er))},
-                    {"median_e_t_m_successes", Finite(Median(et))},
-                    {"median_time_ms", Finite(Median(ms))}}},
-                  {"trials", rows},
-                  {"warnings", warnings.Json()}};
+  eval.rows = RunSurveyTrials(o, source, frame.camera, images, base, truth, [&](int done, int) {
+    progress.Update(static_cast<std::size_t>(done));
+  });
+  eval.summary = SummarizeSurveyTrials(o, eval.rows);
+  eval.warnings = warnings.List();
   std::filesystem::create_directories(args.out);
-  WriteJson(j, args.out + "/survey_eval.json");
-  WriteJson(j["summary"], "");
+  WriteSurveyEval(eval, args.out + "/survey_eval.json");
+  std::cout << SurveyEvalLine(eval) << std::endl;
   return 0;
 }
 
@@ -291,6 +254,8 @@ int Run(SurveyArgs& args, const GlobalOptions& global) {
   // The dataset's pose is the truth of the frame's own image only.
   const std::optional<Eigen::Isometry3d> truth =
       args.images.empty() && args.video.empty() ? Truth(frame) : std::nullopt;
+  if (!args.shard.empty() && args.trials == 0)
+    throw std::invalid_argument("--shard needs --trials");
   if (args.trials > 0) {
     if (!truth)
       throw std::invalid_argument("--trials needs the frame's own image and its pose in the map");
@@ -391,6 +356,10 @@ void AddSurveyCommand(CLI::App& app, const GlobalOptions& global) {
                   "centre (needs --position-from-dataset); writes survey_eval.json")
       ->capture_default_str();
   cmd->add_option("--seed", args->seed, "Seed of --trials")->capture_default_str();
+  cmd->add_option("--shard", args->shard,
+                  "I/N with --trials: only the trials t with t % N == I (each trial's prior "
+                  "depends on the seed and t only); `camreloc merge` joins the shards' "
+                  "survey_eval.json files");
   AddLocalizerOptions(cmd, &args->survey.localizer);
   cmd->add_option("--out", args->out,
                   "Output directory (survey.json, overlays, matches.png, query_fused.png)")

@@ -41,7 +41,7 @@ camreloc_add_test(localize/calib/calibration localize/calib/calibration_test.cc 
 camreloc_add_test(localize/track/tracker localize/track/tracker_test.cc camreloc_track opencv_imgproc)
 camreloc_add_test(localize/survey/survey localize/survey/survey_test.cc camreloc_survey opencv_imgproc)
 camreloc_add_test(localize/eval/report localize/eval/report_test.cc opencv_imgcodecs opencv_imgproc)
-camreloc_add_test(apps/cli apps/cli_test.cc camreloc_calib opencv_imgcodecs opencv_core
+camreloc_add_test(apps/cli apps/cli_test.cc camreloc_calib opencv_imgcodecs opencv_videoio opencv_core
   nlohmann_json::nlohmann_json)
 add_dependencies(test_apps_cli camreloc)
 # The eval report in headless Chromium (skips when chromium is absent; setup.sh installs it).

@@ -13,6 +13,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "localize/eval/row_value.h"
 #include "localize/statistics.h"
 #include "map/io/atomic_file.h"
 #include "map/render/frame_view.h"
@@ -275,27 +276,12 @@ double RowNumber(const json& row, const char* key, const std::string& where) {
   return v.get<double>();
 }
 
-template <typename T>
-T RowValue(const json& row, const char* key, const std::string& where) {
-  if (!row.contains(key)) throw std::runtime_error(where + "." + key + ": missing");
-  try {
-    return row[key].get<T>();
-  } catch (const json::exception&) {
-    throw std::runtime_error(where + "." + key + ": wrong type");
-  }
-}
+using eval_internal::RowValue;
 
 }  // namespace
 
 EvalReport ReadEvalReport(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error(path + ": cannot open");
-  json j;
-  try {
-    in >> j;
-  } catch (const std::exception& e) {
-    throw std::runtime_error(path + ": not valid JSON (" + e.what() + ")");
-  }
+  const json j = eval_internal::ReadJsonFile(path);
   EvalReport r;
   r.dataset = RowValue<std::string>(j, "dataset", path);
   r.matcher = RowValue<std::string>(j, "matcher", path);
@@ -305,9 +291,7 @@ EvalReport ReadEvalReport(const std::string& path) {
     r.shard_index = RowValue<int>(j["shard"], "index", path + ": shard");
     r.shard_count = RowValue<int>(j["shard"], "count", path + ": shard");
   }
-  if (j.contains("camreloc") && j["camreloc"].is_object())
-    for (const auto& [k, v] : j["camreloc"].items())
-      r.software.push_back({k, v.is_string() ? v.get<std::string>() : v.dump()});
+  r.software = eval_internal::SoftwarePairs(j);
   if (!j.contains("samples") || !j["samples"].is_array())
     throw std::runtime_error(path + ": missing array 'samples'");
   for (std::size_t i = 0; i < j["samples"].size(); ++i) {

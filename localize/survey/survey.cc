@@ -540,12 +540,14 @@ SurveyResult Survey(const SurveyOptions& options, const MapSource& map, const Ca
     RenderOptions render = options.localizer.render;
     render.fill_holes = false;
     render.max_depth_m = options.max_range_m;
+    // The map source need not be thread-safe (TiledMap is not): its clouds are fetched here.
+    std::vector<std::vector<TilePtr>> clouds;
+    for (const SurveyHypothesis& h : candidates)
+      clouds.push_back(map.clouds(fine_camera, h.cam_from_map, options.max_range_m));
 #pragma omp parallel for num_threads(threads) schedule(dynamic)
     for (int i = 0; i < static_cast<int>(candidates.size()); ++i) {
       SurveyHypothesis& h = candidates[i];
-      const RenderedView view =
-          Render(render, fine_camera, h.cam_from_map,
-                 map.clouds(fine_camera, h.cam_from_map, options.max_range_m));
+      const RenderedView view = Render(render, fine_camera, h.cam_from_map, clouds[i]);
       h.score = RenderedViewScore(view, fine_query, log_far, options.min_covered_fraction);
     }
     std::stable_sort(

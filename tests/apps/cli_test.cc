@@ -10,6 +10,7 @@
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
 #include <set>
 #include <sstream>
 
@@ -198,7 +199,7 @@ TEST(Cli, PriorOutsideTheMapIsAnError) {
   EXPECT_NE(r.output.find("outside the map"), std::string::npos) << r.output;
 }
 
-TEST(Cli, SurveyBadInputsAreNamedWithNoOutput) {
+TEST(Cli, SurveyFusesAVideoAndNamesBadInputsWithNoOutput) {
   const std::string dir = TempDir("survey_bad");
   const std::string frames = WriteTinyDataset(dir, 160);
   ASSERT_EQ(RunCli("map build --dataset " + frames + " --out " + dir + "/map").exit_code, 0);
@@ -226,6 +227,22 @@ TEST(Cli, SurveyBadInputsAreNamedWithNoOutput) {
     EXPECT_NE(r.output.find(c.expected), std::string::npos) << c.args << ": " << r.output;
     EXPECT_FALSE(fs::exists(out + "/survey.json")) << c.args;
   }
+  // A readable video: its frames are fused (the tiny wall may or may not be found: exit 0 or 3).
+  const std::string video = dir + "/cam.avi";
+  {
+    cv::VideoWriter writer(video, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 5.0, {160, 120});
+    ASSERT_TRUE(writer.isOpened());
+    for (int k = 0; k < 3; ++k) writer.write(cv::imread(dir + "/image0.png"));
+  }
+  const RunResult v = RunCli(base + "--position-from-dataset --radius 1 --position-step 1 --video " +
+                             video + " --out " + dir + "/video_out");
+  EXPECT_TRUE(v.exit_code == 0 || v.exit_code == 3) << v.output;
+  std::ifstream in(dir + "/video_out/survey.json");
+  ASSERT_TRUE(in.good()) << v.output;
+  const nlohmann::json j = nlohmann::json::parse(in);
+  EXPECT_EQ(j["images"], 3);
+  EXPECT_EQ(j["success"].get<bool>(), v.exit_code == 0);
+  if (v.exit_code == 3) EXPECT_TRUE(j["pose"].is_null());
   // An empty query list.
   const RunResult empty = RunCli(base + "--position-from-dataset --images \"\" --out " + dir + "/out");
   EXPECT_EQ(empty.exit_code, 1) << empty.output;

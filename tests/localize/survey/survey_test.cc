@@ -3,9 +3,12 @@
 // input is named.
 #include "localize/survey/survey.h"
 
+#include "localize/survey/survey_eval.h"
+
 #include <gtest/gtest.h>
 
 #include <opencv2/imgproc.hpp>
+#include <sstream>
 
 #include "localize/pose_metrics.h"
 #include "map/camera_pose_ypr.h"
@@ -128,6 +131,79 @@ TEST(Survey, BadInputIsNamed) {
   bad_options.yaw_step_deg = 0.1;
   test::ExpectError([&] { Survey(bad_options, w.source, camera, {image}, prior); },
                     {"SurveyOptions.yaw_step_deg"});
+}
+
+// Rows without their times (which differ from run to run).
+std::string RowsText(const std::vector<SurveyTrial>& rows) {
+  std::ostringstream s;
+  s.precision(17);
+  for (const SurveyTrial& r : rows)
+    s << r.trial << " " << r.prior_offset_m << " " << r.success << " " << r.within << " "
+      << r.e_r_deg << " " << r.e_t_m << " " << r.hypotheses << " " << r.winner << " "
+      << r.failure_reason << "\n";
+  return s.str();
+}
+
+TEST(SurveyEval, MergedShardsEqualTheSingleRunAndRoundTrip) {
+  const PoleWorld& w = World();
+  const Eigen::Isometry3d truth = w.world.query_cam_from_map(0);
+  SurveyEvalOptions o;
+  o.survey = DenseSurvey(w.up);
+  o.survey.position_step_m = 2.0;  // a coarse grid: fast, the same code
+  o.survey.yaw_step_deg = 8.0;
+  o.survey.pitch_min_deg = -30.0;
+  o.survey.pitch_max_deg = -10.0;
+  o.survey.refined_hypotheses = 2;
+  o.trials = 3;
+  o.seed = 5;
+  o.max_offset_m = 2.0;
+  SurveyPrior base;
+  base.position_in_map = truth.inverse().translation();
+  base.radius_m = 2.0;
+  base.height_above_ground_m = 6.0;
+  const Camera& camera = w.world.query_camera(0);
+  const std::vector<cv::Mat> images = {w.world.QueryImage(0).image};
+  SurveyEval single;
+  single.options = o;
+  single.dataset = "synthetic";
+  single.rows = RunSurveyTrials(o, w.source, camera, images, base, truth);
+  single.summary = SummarizeSurveyTrials(o, single.rows);
+  ASSERT_EQ(single.rows.size(), 3u);
+  EXPECT_GE(single.summary.within, 2);  // the coarse grid still finds the camera
+  // Priors depend on (seed, trial) only.
+  double offset = 0.0;
+  SurveyTrialPrior(o, base, w.up, 1, &offset);
+  EXPECT_DOUBLE_EQ(offset, single.rows[1].prior_offset_m);
+  EXPECT_LE(offset, 2.0);
+
+  const std::string dir = test::TempDir("survey", "merge", /*fresh=*/true);
+  std::vector<SurveyEval> shards;
+  for (int i = 0; i < 2; ++i) {
+    SurveyEval shard = single;
+    shard.options.shard_index = i;
+    shard.options.shard_count = 2;
+    shard.rows = RunSurveyTrials(shard.options, w.source, camera, images, base, truth);
+    shard.summary = SummarizeSurveyTrials(shard.options, shard.rows);
+    const std::string path = dir + "/shard" + std::to_string(i) + ".json";
+    WriteSurveyEval(shard, path);
+    ASSERT_TRUE(IsSurveyEvalFile(path));
+    shards.push_back(ReadSurveyEval(path));
+    EXPECT_EQ(RowsText(shards.back().rows), RowsText(shard.rows));  // round trip
+  }
+  EXPECT_EQ(shards[0].rows.size(), 2u);  // trials 0 and 2
+  const SurveyEval merged = MergeSurveyEvals(shards);
+  EXPECT_EQ(RowsText(merged.rows), RowsText(single.rows));
+  EXPECT_EQ(merged.summary.within, single.summary.within);
+  EXPECT_EQ(merged.summary.successes, single.summary.successes);
+  EXPECT_DOUBLE_EQ(merged.summary.median_e_r_deg, single.summary.median_e_r_deg);
+  EXPECT_DOUBLE_EQ(merged.summary.median_e_t_m, single.summary.median_e_t_m);
+  test::ExpectError([&] { MergeSurveyEvals({shards[0]}); }, {"1 survey_eval files for 2 shards"});
+  test::ExpectError([&] { MergeSurveyEvals({shards[0], shards[0]}); }, {"shard 0 is repeated"});
+  SurveyEval foreign = shards[1];
+  foreign.options.seed = 6;
+  test::ExpectError([&] { MergeSurveyEvals({shards[0], foreign}); }, {"from another run"});
+  test::WriteText(dir + "/bad.json", R"({"kind": "survey_eval", "dataset": 3})");
+  test::ExpectError([&] { ReadSurveyEval(dir + "/bad.json"); }, {"bad.json.dataset: wrong type"});
 }
 
 }  // namespace
