@@ -2,10 +2,12 @@
 #include <algorithm>
 #include <filesystem>
 #include <iostream>
+#include <set>
 
 #include "apps/build_info.h"
 #include "apps/cli_common.h"
 #include "localize/eval/evaluation.h"
+#include "localize/eval/localize_list.h"
 #include "localize/survey/survey_eval.h"
 
 namespace camreloc::cli {
@@ -93,17 +95,31 @@ void AddMergeCommand(CLI::App& app, const GlobalOptions&) {
                   "Output directory (summary.json, summary.md; or survey_eval.json)")
       ->required();
   cmd->callback([args] {
-    const std::size_t surveys = static_cast<std::size_t>(
-        std::count_if(args->inputs.begin(), args->inputs.end(), IsSurveyEvalFile));
-    if (surveys > 0) {
-      if (surveys != args->inputs.size())
-        throw std::invalid_argument("merge: mixes survey_eval.json and eval summary.json files");
+    std::set<std::string> kinds;
+    for (const std::string& path : args->inputs)
+      kinds.insert(IsSurveyEvalFile(path)     ? "survey_eval"
+                   : IsLocalizeListFile(path) ? "localize_list"
+                                              : "eval");
+    if (kinds.size() > 1)
+      throw std::invalid_argument(
+          "merge: the inputs are of different kinds (eval summary.json, survey_eval.json, "
+          "localize_list.json)");
+    if (*kinds.begin() == "survey_eval") {
       std::vector<SurveyEval> shards;
       for (const std::string& path : args->inputs) shards.push_back(ReadSurveyEval(path));
       const SurveyEval merged = MergeSurveyEvals(shards);
       std::filesystem::create_directories(args->out);
       WriteSurveyEval(merged, args->out + "/survey_eval.json");
       std::cout << SurveyEvalLine(merged) << std::endl;
+      return;
+    }
+    if (*kinds.begin() == "localize_list") {
+      std::vector<LocalizeList> shards;
+      for (const std::string& path : args->inputs) shards.push_back(ReadLocalizeList(path));
+      const LocalizeList merged = MergeLocalizeLists(shards);
+      std::filesystem::create_directories(args->out);
+      WriteLocalizeList(merged, args->out + "/localize_list.json");
+      std::cout << LocalizeListLine(merged) << std::endl;
       return;
     }
     std::vector<EvalReport> shards;

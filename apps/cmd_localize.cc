@@ -1,12 +1,16 @@
 // camreloc localize: the pose of one query image in a map from a prior.
 #include <algorithm>
+#include <cctype>
 #include <filesystem>
 #include <iostream>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <optional>
+#include <set>
 
 #include "apps/cli_common.h"
+#include "localize/eval/evaluation.h"
+#include "localize/eval/localize_list.h"
 #include "localize/eval/pose_perturbation.h"
 #include "localize/learned/learned_matcher.h"
 #include "localize/localizer.h"
@@ -31,6 +35,10 @@ struct LocalizeArgs {
   double perturb_yaw_deg = 0.0, perturb_shift_m = 0.0;
   bool report = false;
   ReportOptions report_options;
+  // A query list: these frames (or all), each with its prior from the dataset; --shard I/N.
+  std::vector<std::string> frames;
+  bool all_frames = false;
+  std::string shard;
 };
 
 Eigen::Isometry3d PriorFromWgs84(const TiledMap* map, const std::vector<double>& lla,
@@ -130,40 +138,124 @@ nlohmann::json ResultJson(const LocalizationResult& r, const Eigen::Isometry3d& 
   return j;
 }
 
-int Run(const LocalizeArgs& args, const GlobalOptions& global) {
-  args.report_options.Check();
-  Warnings warnings;
-  const std::vector<Frame> frames = LoadFrames(args.dataset, warnings.Sink());
-  const Frame& frame = FrameWithId(frames, args.frame_id, args.dataset);
+struct OneResult {
+  LocalizationResult result;
+  std::optional<Eigen::Isometry3d> truth;
+  nlohmann::json json;
+};
+
+// One query: localization, result.json, pictures and (--report) report.html in `out`.
+OneResult LocalizeOne(const LocalizeArgs& args, const Frame& frame, TiledMap* map,
+                      const std::string& out, const GlobalOptions& global,
+                      const Warnings& warnings) {
   const std::string image_path = args.image.empty() ? frame.image_path : args.image;
   const cv::Mat image = ReadCameraImage(image_path, frame.camera);
-  std::unique_ptr<TiledMap> map;
-  if (!args.map_dir.empty()) map = std::make_unique<TiledMap>(args.map_dir);
-  const MapSource source = MapSourceForFrame(frame, map.get());
-  const Eigen::Isometry3d prior = Prior(args, frame, map.get());
+  const MapSource source = MapSourceForFrame(frame, map);
+  const Eigen::Isometry3d prior = Prior(args, frame, map);
   LocalizerOptions options = args.localizer;
   if (!map) options.up_in_map = Eigen::Vector3d::UnitZ();  // single scan: the lidar frame, z up
-  const LocalizationResult r = Localizer(options).Localize(source, frame.camera, image, prior);
-
+  OneResult one;
+  const LocalizationResult& r = one.result =
+      Localizer(options).Localize(source, frame.camera, image, prior);
   // The dataset's pose is the truth of the frame's own image only.
-  const std::optional<Eigen::Isometry3d> truth =
-      args.image.empty() ? DatasetPose(frame, map.get()) : std::nullopt;
+  one.truth = args.image.empty() ? DatasetPose(frame, map) : std::nullopt;
   const ResultPictures pictures =
-      DrawResultPictures(options.render, source, frame.camera, image, prior, r, truth);
-  WritePictures(args.out, pictures);
-  nlohmann::json j = ResultJson(r, prior, options.matcher, map ? &map->georeference() : nullptr);
-  j["warnings"] = warnings.Json();
-  WriteJson(j, args.out + "/result.json");
+      DrawResultPictures(options.render, source, frame.camera, image, prior, r, one.truth);
+  WritePictures(out, pictures);
+  one.json = ResultJson(r, prior, options.matcher, map ? &map->georeference() : nullptr);
+  one.json["warnings"] = warnings.Json();
+  WriteJson(one.json, out + "/result.json");
   if (args.report) {
     const LocalizeRecord record{args.dataset,         frame.id, image_path, args.map_dir,
-                                options.matcher.type, prior,    truth,      r};
-    WriteReport(args.out,
+                                options.matcher.type, prior,    one.truth,  r};
+    WriteReport(out,
                 LocalizeHtmlReport(args.report_options, ReportRunInfo(global), record, pictures),
                 global);
   }
-  WriteJson(j, "");
-  if (!r.success) {
-    std::cerr << "camreloc: localization failed: " << r.failure_reason
+  return one;
+}
+
+// A folder name for a frame id ("query/pole_6m" -> "query_pole_6m").
+std::string SafeName(const std::string& id) {
+  std::string name = id;
+  for (char& c : name)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '-' && c != '_' && c != '.') c = '_';
+  return name.empty() || name == "." || name == ".." ? "_" + name : name;
+}
+
+// --frames / --all-frames: every listed query (of this --shard) into OUT/<id>/, and
+// OUT/localize_list.json.
+int RunList(const LocalizeArgs& args, const GlobalOptions& global) {
+  if (!args.image.empty() || !args.frame_id.empty())
+    throw std::invalid_argument("--frames / --all-frames take neither --image nor --frame");
+  if (!args.prior_from_dataset || !args.prior.empty() || !args.prior_wgs84.empty() ||
+      !args.prior_xyz_ypr.empty())
+    throw std::invalid_argument(
+        "a query list takes each query's prior from the dataset: give --prior-from-dataset "
+        "(and --perturb-yaw / --perturb-shift)");
+  Warnings warnings;
+  const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
+  const std::vector<const Frame*> frames =
+      FramesWithIds(all, args.all_frames ? std::vector<std::string>{} : args.frames, args.dataset);
+  if (frames.empty()) throw std::invalid_argument(args.dataset + ": the query list is empty");
+  std::unique_ptr<TiledMap> map;
+  if (!args.map_dir.empty()) map = std::make_unique<TiledMap>(args.map_dir);
+  LocalizeList list;
+  list.dataset = args.dataset;
+  list.map = args.map_dir;
+  list.matcher = args.localizer.matcher.type;
+  list.list_size = static_cast<int>(frames.size());
+  if (!args.shard.empty()) ParseShard(args.shard, &list.shard_index, &list.shard_count);
+  const nlohmann::json build = BuildInfoJson();
+  for (const auto& [k, v] : build.items())
+    list.software.push_back({k, v.is_string() ? v.get<std::string>() : v.dump()});
+  std::set<std::string> names;
+  for (const Frame* f : frames)
+    if (!names.insert(SafeName(f->id)).second)
+      throw std::invalid_argument(args.dataset + ": frame ids give the same folder name '" +
+                                  SafeName(f->id) + "'");
+  Progress progress("localize", frames.size(), global);
+  for (std::size_t k = static_cast<std::size_t>(list.shard_index); k < frames.size();
+       k += static_cast<std::size_t>(list.shard_count)) {
+    const Frame& frame = *frames[k];
+    const OneResult one =
+        LocalizeOne(args, frame, map.get(), args.out + "/" + SafeName(frame.id), global, warnings);
+    LocalizeListRow row;
+    row.index = static_cast<int>(k);
+    row.id = frame.id;
+    row.success = one.result.success;
+    row.failure_reason = one.result.failure_reason;
+    row.cam_from_map = one.result.cam_from_map;
+    row.num_inliers = one.result.num_inliers;
+    row.time_ms = one.result.timings.total_ms;
+    if (one.truth) {
+      const PoseError e = ComputePoseError(one.result.cam_from_map, *one.truth);
+      row.e_r_deg = e.rotation_deg;
+      row.e_t_m = e.center_m;
+    }
+    list.rows.push_back(row);
+    progress.Update(k + 1);
+  }
+  list.summary = SummarizeLocalizeList(list.rows);
+  list.warnings = warnings.List();
+  WriteLocalizeList(list, args.out + "/localize_list.json");
+  std::cout << LocalizeListLine(list) << std::endl;
+  return 0;
+}
+
+int Run(const LocalizeArgs& args, const GlobalOptions& global) {
+  args.report_options.Check();
+  if (!args.frames.empty() || args.all_frames) return RunList(args, global);
+  if (!args.shard.empty()) throw std::invalid_argument("--shard needs --frames or --all-frames");
+  Warnings warnings;
+  const std::vector<Frame> frames = LoadFrames(args.dataset, warnings.Sink());
+  const Frame& frame = FrameWithId(frames, args.frame_id, args.dataset);
+  std::unique_ptr<TiledMap> map;
+  if (!args.map_dir.empty()) map = std::make_unique<TiledMap>(args.map_dir);
+  const OneResult one = LocalizeOne(args, frame, map.get(), args.out, global, warnings);
+  WriteJson(one.json, "");
+  if (!one.result.success) {
+    std::cerr << "camreloc: localization failed: " << one.result.failure_reason
               << " (the prior is not a result)\n";
     return 3;
   }
@@ -180,6 +272,14 @@ void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global) {
                   "Dataset holding the query frame (camera intrinsics, image)")
       ->required();
   cmd->add_option("--frame", args->frame_id, "Frame id (default: the first)");
+  cmd->add_option("--frames", args->frames,
+                  "A query list: these frames, each into OUT/<id>/ with its prior from the "
+                  "dataset (--prior-from-dataset), and OUT/localize_list.json")
+      ->delimiter(',');
+  cmd->add_flag("--all-frames", args->all_frames, "A query list of every frame of the dataset");
+  cmd->add_option("--shard", args->shard,
+                  "I/N with a query list: only queries k with k % N == I; `camreloc merge` "
+                  "joins the shards' localize_list.json files");
   cmd->add_option("--image", args->image, "Query image (default: the frame's image)");
   cmd->add_option("--map", args->map_dir, "Tiled map (default: the frame's own scan)");
   CLI::Option_group* priors = cmd->add_option_group("prior", "The prior pose: exactly one of");

@@ -45,4 +45,26 @@ inline std::vector<std::pair<std::string, std::string>> SoftwarePairs(const nloh
   return pairs;
 }
 
+// The "warnings" array of a result file as text (none when absent).
+inline std::vector<std::string> Warnings(const nlohmann::json& j) {
+  std::vector<std::string> out;
+  if (j.contains("warnings") && j["warnings"].is_array())
+    for (const nlohmann::json& w : j["warnings"])
+      out.push_back(w.is_string() ? w.get<std::string>() : w.dump());
+  return out;
+}
+
+// The "kind" of the JSON result file at `path` ("" when it has none or is not readable JSON):
+// `camreloc merge` tells eval, survey and localize-list shards apart by it.
+inline std::string ResultFileKind(const std::string& path) {
+  try {
+    const nlohmann::json j = ReadJsonFile(path);
+    return j.is_object() && j.contains("kind") && j["kind"].is_string()
+               ? j["kind"].get<std::string>()
+               : "";
+  } catch (const std::exception&) {
+    return "";
+  }
+}
+
 }  // namespace camreloc::eval_internal

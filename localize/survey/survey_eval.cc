@@ -182,15 +182,7 @@ void WriteSurveyEval(const SurveyEval& eval, const std::string& path) {
 }
 
 bool IsSurveyEvalFile(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) return false;
-  try {
-    json j;
-    in >> j;
-    return j.is_object() && j.contains("kind") && j["kind"] == "survey_eval";
-  } catch (const std::exception&) {
-    return false;
-  }
+  return eval_internal::ResultFileKind(path) == "survey_eval";
 }
 
 SurveyEval ReadSurveyEval(const std::string& path) {
@@ -213,9 +205,7 @@ SurveyEval ReadSurveyEval(const std::string& path) {
   o.shard_index = RowValue<int>(shard, "index", path + ".shard");
   o.shard_count = RowValue<int>(shard, "count", path + ".shard");
   e.software = eval_internal::SoftwarePairs(j);
-  if (j.contains("warnings") && j["warnings"].is_array())
-    for (const json& w : j["warnings"])
-      e.warnings.push_back(w.is_string() ? w.get<std::string>() : w.dump());
+  e.warnings = eval_internal::Warnings(j);
   if (!j.contains("rows") || !j["rows"].is_array())
     throw std::runtime_error(path + ".rows: missing");
   for (std::size_t i = 0; i < j["rows"].size(); ++i) {

@@ -568,6 +568,58 @@ TEST(Cli, CalibrateImprovesAPerturbedGuessAndWritesEveryFormat) {
 
 // eval --shard I/N: disjoint shards whose merge is the single run, metric for metric; merge
 // refuses a missing or repeated shard.
+TEST(Cli, LocalizeQueryListShardsMergeToTheSingleRun) {
+  const std::string dir = TempDir("query_list");
+  const std::string frames = WriteTinyDataset(dir, 160);
+  const std::string list = "localize --dataset " + frames +
+                           " --all-frames --prior-from-dataset --perturb-yaw 2 --matcher sift --out " + dir;
+  ASSERT_EQ(RunCli(list + "/single").exit_code, 0);
+  for (int i = 0; i < 2; ++i) {
+    const RunResult r =
+        RunCli(list + "/shard" + std::to_string(i) + " --shard " + std::to_string(i) + "/2");
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+  }
+  EXPECT_TRUE(fs::exists(dir + "/shard0/f0/result.json"));
+  EXPECT_FALSE(fs::exists(dir + "/shard0/f1"));  // query 1 is shard 1's
+  EXPECT_TRUE(fs::exists(dir + "/shard1/f1/overlay_result.png"));
+  const RunResult merge = RunCli("merge --out " + dir + "/merged " + dir +
+                                 "/shard1/localize_list.json " + dir + "/shard0/localize_list.json");
+  ASSERT_EQ(merge.exit_code, 0) << merge.output;
+  auto rows = [](const std::string& path) {
+    std::ifstream in(path);
+    EXPECT_TRUE(in) << path;
+    nlohmann::json j = nlohmann::json::parse(in);
+    for (auto& row : j["rows"]) row.erase("time_ms");  // differs from run to run
+    return j;
+  };
+  const nlohmann::json single = rows(dir + "/single/localize_list.json");
+  const nlohmann::json merged = rows(dir + "/merged/localize_list.json");
+  EXPECT_EQ(single["rows"].size(), 2u);
+  EXPECT_EQ(single["rows"].dump(), merged["rows"].dump());
+  EXPECT_EQ(single["summary"]["successes"], merged["summary"]["successes"]);
+  EXPECT_EQ(merged["shard"]["count"], 1);
+  const RunResult missing = RunCli("merge --out " + dir + "/bad " + dir + "/shard0/localize_list.json");
+  EXPECT_EQ(missing.exit_code, 1);
+  EXPECT_NE(missing.output.find("1 localize_list files for 2 shards"), std::string::npos)
+      << missing.output;
+  const RunResult mixed = RunCli("merge --out " + dir + "/bad " + dir +
+                                 "/shard0/localize_list.json " + dir + "/shard1/f1/result.json");
+  EXPECT_EQ(mixed.exit_code, 1);
+  EXPECT_NE(mixed.output.find("different kinds"), std::string::npos) << mixed.output;
+  // Query-list errors name the option.
+  const std::string base = "localize --dataset " + frames + " --out " + dir + "/err ";
+  for (const auto& [args, expected] : std::vector<std::pair<std::string, std::string>>{
+           {"--frames f0,f9 --prior-from-dataset", "no frame with id 'f9'"},
+           {"--frames f0 --prior-xyz-ypr 0,0,0,0,0,0", "--prior-from-dataset"},
+           {"--frames f0 --frame f1 --prior-from-dataset", "neither --image nor --frame"},
+           {"--prior-from-dataset --shard 0/2", "--shard needs --frames or --all-frames"}}) {
+    const RunResult r = RunCli(base + args);
+    EXPECT_EQ(r.exit_code, 1) << args << ": " << r.output;
+    EXPECT_NE(r.output.find(expected), std::string::npos) << args << ": " << r.output;
+  }
+  EXPECT_FALSE(fs::exists(dir + "/err/localize_list.json"));
+}
+
 TEST(Cli, MergedShardsEqualTheSingleRun) {
   const std::string dir = TempDir("shards");
   const std::string frames = WriteTinyDataset(dir, 160);
