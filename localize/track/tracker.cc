@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
+#include "localize/eval/pose_perturbation.h"
 #include "localize/statistics.h"
 
 namespace camreloc {
@@ -39,6 +40,10 @@ void TrackerOptions::Check() const {
   relocalization.Check();
   if (!(max_velocity_gap_s > 0.0))
     throw std::invalid_argument("TrackerOptions.max_velocity_gap_s: must be > 0");
+  for (double yaw : relocalization_yaw_turns_deg)
+    if (!(std::abs(yaw) <= 180.0))
+      throw std::invalid_argument(
+          "TrackerOptions.relocalization_yaw_turns_deg: must be in [-180, 180]");
 }
 
 std::string ToString(TrackState state) {
@@ -86,6 +91,24 @@ TrackFrame Tracker::Step(const TrackInput& input, const Eigen::Isometry3d& first
   f.prior = good_.empty() ? first_prior : Predict(input.time_s);
   const Localizer& localizer = f.relocalization ? relocalization_ : tracking_;
   f.result = localizer.Localize(map_, input.camera, input.image, f.prior);
+  if (!f.result.success && !f.relocalization) {
+    // The narrow search failed (an abrupt turn, a bump): the wide search on the same frame
+    // before the frame counts as lost.
+    f.relocalization = true;
+    f.result = relocalization_.Localize(map_, input.camera, input.image, f.prior);
+  }
+  // Still nothing: the wide search again from the prediction turned about the up axis (the
+  // motion model misses turns that began after the last good pose).
+  for (std::size_t k = 0; !f.result.success && k < options_.relocalization_yaw_turns_deg.size();
+       ++k) {
+    const Eigen::Vector3d up = options_.relocalization.up_in_map.norm() > 0.5
+                                   ? options_.relocalization.up_in_map.normalized()
+                                   : Eigen::Vector3d(-f.prior.linear().row(1).transpose());
+    const Eigen::Isometry3d turned =
+        OffsetPrior(f.prior, options_.relocalization_yaw_turns_deg[k], 0.0, up);
+    LocalizationResult r = relocalization_.Localize(map_, input.camera, input.image, turned);
+    if (r.success) f.result = std::move(r);
+  }
   started_ = true;
   last_time_s_ = input.time_s;
   if (!f.result.success) {

@@ -1,8 +1,9 @@
 // Video tracking in a map (issue 14): each frame is localized from a constant-velocity prediction
-// of the previous poses with a narrow search; a frame whose localization fails is "lost" (its
-// estimate is not reported), and the next frame is re-localized with the wide search from the
-// prediction of the last good pose. Metrics against ground truth (ATE, RPE), the TUM trajectory
-// and a top-view plot.
+// of the previous poses with a narrow search; when that fails, the frame is searched widely at
+// once (and from the prediction turned by a few yaw angles); a frame no search localizes is
+// "lost" (its estimate is not reported), and the next frame is re-localized with the wide search
+// from the prediction of the last good pose. Metrics against ground truth (ATE, RPE), the TUM
+// trajectory and a top-view plot.
 #pragma once
 
 #include <Eigen/Geometry>
@@ -27,6 +28,10 @@ struct TrackerOptions {
   // The constant-velocity model uses the last two good poses when they are at most this far apart
   // in time; else (or with one pose) the prediction is the last good pose.
   double max_velocity_gap_s = 1.0;
+  // A frame whose narrow search fails is searched widely at once (it is "relocalized", not lost,
+  // when that succeeds); when the wide search fails too, it is repeated from the prediction
+  // turned about the up axis by each of these angles (deg) until one succeeds.
+  std::vector<double> relocalization_yaw_turns_deg = {-14.0, 14.0};
   static LocalizerOptions TrackingDefaults();
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
@@ -47,7 +52,7 @@ struct TrackFrame {
   double time_s = 0.0;
   TrackState state = TrackState::kLost;
   Eigen::Isometry3d prior = Eigen::Isometry3d::Identity();  // the prediction it started from
-  LocalizationResult result;  // cam_from_map is a result only when state != lost
+  LocalizationResult result;    // cam_from_map is a result only when state != lost
   bool relocalization = false;  // localized with the wide search
   std::optional<Eigen::Isometry3d> cam_from_map_gt;
   std::optional<PoseError> error;  // of a non-lost estimate, when the truth is known

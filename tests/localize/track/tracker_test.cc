@@ -94,9 +94,9 @@ TEST(Tracker, TracksASyntheticDriveAndRecoversAfterAForcedLoss) {
   EXPECT_NE(page.find("<h3 id=\"frame-3\">4 (worst 1)</h3>"), std::string::npos);
   EXPECT_NE(page.find("map at the last estimate tried (lost)"), std::string::npos);
   EXPECT_EQ(Count(page, "<img "), 1 + 2 * 5);
-  // Rows of the frames table: state, then the wide search (no after tracked and lost frames).
+  // Rows of the frames table: state, then the wide search (no after tracked frames).
   EXPECT_EQ(Count(page, "<td>tracked</td><td data-sort=\"0\">no</td>"), 4);
-  EXPECT_EQ(Count(page, "<td>lost</td><td data-sort=\"0\">no</td>"), 1);
+  EXPECT_EQ(Count(page, "<td>lost</td><td data-sort=\"1\">yes</td>"), 1);  // searched widely too
   EXPECT_EQ(Count(page, "<td>relocalized</td><td data-sort=\"1\">yes</td>"), 1);
   EXPECT_NE(page.find("Why frames were lost"), std::string::npos);
   EXPECT_NE(page.find(HtmlEscape(track[3].result.failure_reason)), std::string::npos);
