@@ -242,7 +242,9 @@ TEST(Cli, SurveyFusesAVideoAndNamesBadInputsWithNoOutput) {
   const nlohmann::json j = nlohmann::json::parse(in);
   EXPECT_EQ(j["images"], 3);
   EXPECT_EQ(j["success"].get<bool>(), v.exit_code == 0);
-  if (v.exit_code == 3) EXPECT_TRUE(j["pose"].is_null());
+  if (v.exit_code == 3) {
+    EXPECT_TRUE(j["pose"].is_null());
+  }
   // An empty query list.
   const RunResult empty = RunCli(base + "--position-from-dataset --images \"\" --out " + dir + "/out");
   EXPECT_EQ(empty.exit_code, 1) << empty.output;
