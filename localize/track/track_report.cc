@@ -86,7 +86,8 @@ std::string PlotsSection(const TrackRecord& record) {
          SvgBarChart("Frames by state", "", state_bars) +
          FailureHistogram(reasons, "Why frames were lost (frames)") + "</div>\n<p class=\"note\">" +
          (truth ? "Dotted vertical lines: lost frames (no estimate). " : "") +
-         "A wide search runs on the first frame and after a loss.</p>\n";
+         "A wide search runs on the first frame, after a loss, and on a frame whose narrow search "
+         "failed.</p>\n";
 }
 
 std::string FramesSection(const std::vector<TrackFrame>& frames,
