@@ -209,7 +209,8 @@ TEST(Cli, SurveyFusesAVideoAndNamesBadInputsWithNoOutput) {
   };
   test::WriteText(dir + "/broken.mp4", "not a video at all");
   const std::vector<Case> cases = {
-      {"--position-from-dataset --video " + dir + "/broken.mp4", "broken.mp4: --video: cannot be read"},
+      {"--position-from-dataset --video " + dir + "/broken.mp4",
+       "broken.mp4: --video: cannot be read"},
       {"--position-from-dataset --video " + dir + "/none.mp4", "none.mp4: --video: no such file"},
       {"--position 500,0,0", "outside the map"},
       {"--position 0,0", "the position has no height"},
@@ -234,8 +235,9 @@ TEST(Cli, SurveyFusesAVideoAndNamesBadInputsWithNoOutput) {
     ASSERT_TRUE(writer.isOpened());
     for (int k = 0; k < 3; ++k) writer.write(cv::imread(dir + "/image0.png"));
   }
-  const RunResult v = RunCli(base + "--position-from-dataset --radius 1 --position-step 1 --video " +
-                             video + " --out " + dir + "/video_out");
+  const RunResult v =
+      RunCli(base + "--position-from-dataset --radius 1 --position-step 1 --video " + video +
+             " --out " + dir + "/video_out");
   EXPECT_TRUE(v.exit_code == 0 || v.exit_code == 3) << v.output;
   std::ifstream in(dir + "/video_out/survey.json");
   ASSERT_TRUE(in.good()) << v.output;
@@ -246,7 +248,8 @@ TEST(Cli, SurveyFusesAVideoAndNamesBadInputsWithNoOutput) {
     EXPECT_TRUE(j["pose"].is_null());
   }
   // An empty query list.
-  const RunResult empty = RunCli(base + "--position-from-dataset --images \"\" --out " + dir + "/out");
+  const RunResult empty =
+      RunCli(base + "--position-from-dataset --images \"\" --out " + dir + "/out");
   EXPECT_EQ(empty.exit_code, 1) << empty.output;
   EXPECT_NE(empty.output.find("--images: an empty file name"), std::string::npos) << empty.output;
   EXPECT_FALSE(fs::exists(dir + "/out/survey.json"));
@@ -573,8 +576,9 @@ TEST(Cli, CalibrateImprovesAPerturbedGuessAndWritesEveryFormat) {
 TEST(Cli, LocalizeQueryListShardsMergeToTheSingleRun) {
   const std::string dir = TempDir("query_list");
   const std::string frames = WriteTinyDataset(dir, 160);
-  const std::string list = "localize --dataset " + frames +
-                           " --all-frames --prior-from-dataset --perturb-yaw 2 --matcher sift --out " + dir;
+  const std::string list =
+      "localize --dataset " + frames +
+      " --all-frames --prior-from-dataset --perturb-yaw 2 --matcher sift --out " + dir;
   ASSERT_EQ(RunCli(list + "/single").exit_code, 0);
   for (int i = 0; i < 2; ++i) {
     const RunResult r =
@@ -584,8 +588,9 @@ TEST(Cli, LocalizeQueryListShardsMergeToTheSingleRun) {
   EXPECT_TRUE(fs::exists(dir + "/shard0/f0/result.json"));
   EXPECT_FALSE(fs::exists(dir + "/shard0/f1"));  // query 1 is shard 1's
   EXPECT_TRUE(fs::exists(dir + "/shard1/f1/overlay_result.png"));
-  const RunResult merge = RunCli("merge --out " + dir + "/merged " + dir +
-                                 "/shard1/localize_list.json " + dir + "/shard0/localize_list.json");
+  const RunResult merge =
+      RunCli("merge --out " + dir + "/merged " + dir + "/shard1/localize_list.json " + dir +
+             "/shard0/localize_list.json");
   ASSERT_EQ(merge.exit_code, 0) << merge.output;
   auto rows = [](const std::string& path) {
     std::ifstream in(path);
@@ -600,7 +605,8 @@ TEST(Cli, LocalizeQueryListShardsMergeToTheSingleRun) {
   EXPECT_EQ(single["rows"].dump(), merged["rows"].dump());
   EXPECT_EQ(single["summary"]["successes"], merged["summary"]["successes"]);
   EXPECT_EQ(merged["shard"]["count"], 1);
-  const RunResult missing = RunCli("merge --out " + dir + "/bad " + dir + "/shard0/localize_list.json");
+  const RunResult missing =
+      RunCli("merge --out " + dir + "/bad " + dir + "/shard0/localize_list.json");
   EXPECT_EQ(missing.exit_code, 1);
   EXPECT_NE(missing.output.find("1 localize_list files for 2 shards"), std::string::npos)
       << missing.output;

@@ -29,7 +29,9 @@ TEST(CameraPoseYpr, YawZeroLooksAlongMapXLevel) {
 
 TEST(CameraPoseYpr, SignsOfEachAngle) {
   // yaw 90: looking along map +y (counter-clockwise seen from above).
-  EXPECT_LT((AxesInMap({Eigen::Vector3d::Zero(), 90.0, 0.0, 0.0}).col(2) - Eigen::Vector3d::UnitY()).norm(), 1e-12);
+  EXPECT_LT((AxesInMap({Eigen::Vector3d::Zero(), 90.0, 0.0, 0.0}).col(2) - Eigen::Vector3d::UnitY())
+                .norm(),
+            1e-12);
   // pitch +10: the optical axis rises by sin(10 deg), still heading along +x.
   const Eigen::Vector3d up10 = AxesInMap({Eigen::Vector3d::Zero(), 0.0, 10.0, 0.0}).col(2);
   EXPECT_NEAR(up10.z(), std::sin(10 * kDegToRad), 1e-12);

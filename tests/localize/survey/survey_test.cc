@@ -3,14 +3,13 @@
 // input is named.
 #include "localize/survey/survey.h"
 
-#include "localize/survey/survey_eval.h"
-
 #include <gtest/gtest.h>
 
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
 #include "localize/pose_metrics.h"
+#include "localize/survey/survey_eval.h"
 #include "map/camera_pose_ypr.h"
 #include "map/synthetic/synthetic_dataset.h"
 #include "test_support.h"
