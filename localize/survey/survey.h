@@ -8,10 +8,13 @@
 //      the points), from which every heading x pitch hypothesis is cut as a low-resolution view:
 //      a yaw turn is a column shift of the panorama, so a 360 deg search costs one gather per
 //      hypothesis;
-//   3. each view is ranked against the query by the normalized cross-correlation of their gradient
-//      magnitudes (the image's edges against the map's intensity and depth edges);
+//   3. each view is ranked against the query by the correlation of edge orientations (doubled-
+//      angle gradient fields: the image's against the map's intensity plus depth) over the pixels
+//      the map covers; the best ones are rendered again by the renderer at a finer scale and
+//      scored the same way;
 //   4. the best-ranked hypotheses (distinct in position and heading) are refined by Localizer, and
-//      the best one its verdict accepts is the result.
+//      the one its verdict accepts with the most inliers is the result.
+// The map source is queried from the calling thread only (TiledMap is not thread-safe).
 // Several images of the static camera are fused into their temporal median first: what moves
 // differs from frame to frame, the static scene repeats.
 #pragma once
