@@ -333,6 +333,12 @@ void SurveyOptions::Check() const {
     throw std::invalid_argument("SurveyOptions.ground_search_radius_m must be > 0");
   if (refined_hypotheses < 1)
     throw std::invalid_argument("SurveyOptions.refined_hypotheses must be >= 1");
+  if (!(min_covered_fraction >= 0.0 && min_covered_fraction <= 1.0))
+    throw std::invalid_argument("SurveyOptions.min_covered_fraction must be in [0, 1]");
+  if (reranked_hypotheses < 1)
+    throw std::invalid_argument("SurveyOptions.reranked_hypotheses must be >= 1");
+  if (!(rerank_scale >= 0.0 && rerank_scale <= 1.0))
+    throw std::invalid_argument("SurveyOptions.rerank_scale must be in [0, 1]");
   if (!(distinct_yaw_deg >= 0.0 && distinct_distance_m >= 0.0))
     throw std::invalid_argument("SurveyOptions.distinct_* must be >= 0");
   if (num_threads < 0) throw std::invalid_argument("SurveyOptions.num_threads must be >= 0");

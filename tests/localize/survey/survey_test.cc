@@ -130,6 +130,10 @@ TEST(Survey, BadInputIsNamed) {
   bad_options.yaw_step_deg = 0.1;
   test::ExpectError([&] { Survey(bad_options, w.source, camera, {image}, prior); },
                     {"SurveyOptions.yaw_step_deg"});
+  bad_options = options;
+  bad_options.reranked_hypotheses = 0;
+  test::ExpectError([&] { Survey(bad_options, w.source, camera, {image}, prior); },
+                    {"SurveyOptions.reranked_hypotheses"});
 }
 
 // Rows without their times (which differ from run to run).
