@@ -88,6 +88,55 @@ std::vector<double> Residuals(const Pool& pool, const std::vector<char>& mask,
   return r;
 }
 
+// The correction refitted with one part held at the initial guess: hold_rotation -> [I | t]
+// (only the camera centre moves), else [R | 0] (only the orientation turns about the guess's
+// centre). Gauss-Newton on the inliers' reprojection residuals, numeric Jacobian, from `start`'s
+// free part.
+Eigen::Isometry3d RefitWithHeldPart(const Pool& pool, const std::vector<char>& mask,
+                                    const Eigen::Isometry3d& start, bool hold_rotation) {
+  auto pose_of = [&](const Eigen::Vector3d& x) {
+    Eigen::Isometry3d c = Eigen::Isometry3d::Identity();
+    if (hold_rotation) {
+      c.translation() = x;
+    } else if (x.norm() > 0.0) {
+      c.linear() = Eigen::AngleAxisd(x.norm(), x.normalized()).toRotationMatrix();
+    }
+    return c;
+  };
+  auto residuals = [&](const Eigen::Vector3d& x) {
+    const Eigen::Isometry3d c = pose_of(x);
+    Eigen::VectorXd r(2 * static_cast<Eigen::Index>(pool.uv.size()));
+    Eigen::Index n = 0;
+    for (std::size_t i = 0; i < pool.uv.size(); ++i) {
+      if (!mask[i]) continue;
+      Eigen::Vector2d uv;
+      if (!pool.camera.Project(c * pool.p[i], &uv)) uv = pool.uv[i] + Eigen::Vector2d(1e3, 1e3);
+      r.segment<2>(n) = uv - pool.uv[i];
+      n += 2;
+    }
+    return Eigen::VectorXd(r.head(n));
+  };
+  Eigen::Vector3d x = hold_rotation ? Eigen::Vector3d(start.translation())
+                                    : Eigen::Vector3d(Eigen::AngleAxisd(start.linear()).angle() *
+                                                      Eigen::AngleAxisd(start.linear()).axis());
+  for (int it = 0; it < 15; ++it) {
+    const Eigen::VectorXd r0 = residuals(x);
+    if (r0.size() < 6) break;
+    Eigen::MatrixXd J(r0.size(), 3);
+    const double h = hold_rotation ? 1e-4 : 1e-6;
+    for (int k = 0; k < 3; ++k) {
+      Eigen::Vector3d d = Eigen::Vector3d::Zero();
+      d[k] = h;
+      J.col(k) = (residuals(x + d) - residuals(x - d)) / (2.0 * h);
+    }
+    const Eigen::Vector3d step = (J.transpose() * J).ldlt().solve(-J.transpose() * r0);
+    if (!step.allFinite()) break;
+    x += step;
+    if (step.norm() < (hold_rotation ? 1e-6 : 1e-9)) break;
+  }
+  return pose_of(x);
+}
+
 // Robust outlier limit: max(floor, factor * 1.4826 * MAD) over the values.
 double OutlierLimit(const std::vector<double>& values, double floor, double factor) {
   const double med = Median(values);
@@ -303,14 +352,32 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
   const std::string bounds = Num(options.unchanged_sigmas, 1) + " sigma (" +
                              Num(options.unchanged_sigmas * sr) + " deg, " +
                              Num(options.unchanged_sigmas * st) + " m)";
-  if (out.correction_deg <= options.unchanged_sigmas * sr &&
-      out.correction_m <= options.unchanged_sigmas * st)
+  const bool rotation_significant = out.correction_deg > options.unchanged_sigmas * sr;
+  const bool translation_significant = out.correction_m > options.unchanged_sigmas * st;
+  if (!rotation_significant && !translation_significant)
     return finish(CalibrationVerdict::kUnchanged,
                   "the initial guess lies within " + bounds + " of the estimate (correction " +
                       Num(out.correction_deg) + " deg, " + Num(out.correction_m) + " m)");
-  return finish(CalibrationVerdict::kImproved, "the estimate differs from the initial guess by " +
-                                                   Num(out.correction_deg) + " deg, " +
-                                                   Num(out.correction_m) + " m, beyond " + bounds);
+  std::string held;
+  if (rotation_significant != translation_significant && options.hold_insignificant_part) {
+    // Only one part of the correction is beyond its bound: the other is noise, and applying it
+    // made estimates worse than a good guess there (measured on real KITTI frames: a guess 0.55
+    // deg / 1 m off became 0.6-1.1 deg / 0.16 m). Hold that part at the guess, refit the other.
+    const bool hold_rotation = !rotation_significant;
+    held = hold_rotation ? "; its rotation (" + Num(out.correction_deg) +
+                               " deg) lies within the bound and is kept from the guess"
+                         : "; its translation (" + Num(out.correction_m) +
+                               " m) lies within the bound and is kept from the guess";
+    out.correction = RefitWithHeldPart(pool, joint.inlier_mask, joint.cam_from_map, hold_rotation);
+    out.cam_from_lidar = out.correction * first.cam_from_lidar_init;
+    Size(out.correction, &out.correction_deg, &out.correction_m);
+    const std::vector<double> at_refit = Residuals(pool, joint.inlier_mask, out.correction);
+    out.rms_px = Rms(at_refit);
+    out.median_px = Median(at_refit);
+  }
+  return finish(CalibrationVerdict::kImproved,
+                "the estimate differs from the initial guess by " + Num(out.correction_deg) +
+                    " deg, " + Num(out.correction_m) + " m, beyond " + bounds + held);
 }
 
 CalibrationResult Calibrate(const CalibrationOptions& options,

@@ -69,6 +69,9 @@ struct CalibrationOptions {
   double max_sigma_rotation_deg = 0.3;  // larger (unfloored) bounds: unreliable
   double max_sigma_translation_m = 0.15;
   double unchanged_sigmas = 3.0;  // the guess within this many sigmas: unchanged
+  // When only one part of the correction (rotation or translation) lies beyond its bound, that
+  // part alone is estimated and the other is held at the initial guess.
+  bool hold_insignificant_part = true;
   // Decalibration check: a correction beyond these (and beyond the uncertainty) is decalibration.
   double check_rotation_deg = 0.5;
   double check_translation_m = 0.05;
@@ -83,15 +86,15 @@ struct FrameCalibration {
   // Verified correspondences of the final round (full-resolution pixels, LiDAR-frame points).
   std::vector<Eigen::Vector2d> uv;
   std::vector<Eigen::Vector3d> p_in_lidar;
-  double inlier_threshold_px = 0.0;  // at full resolution
-  bool used = false;                 // its correspondences are in the joint estimate
-  bool outlier = false;              // rejected: inconsistent with the joint estimate
+  double inlier_threshold_px = 0.0;             // at full resolution
+  bool used = false;                            // its correspondences are in the joint estimate
+  bool outlier = false;                         // rejected: inconsistent with the joint estimate
   double to_joint_deg = NAN, to_joint_m = NAN;  // own estimate vs the joint one
 };
 
 struct CalibrationResult {
   CalibrationVerdict verdict = CalibrationVerdict::kUnreliable;
-  std::string reason;  // why this verdict (always set)
+  std::string reason;         // why this verdict (always set)
   bool has_estimate = false;  // false: no joint pose at all (correction is the identity)
   // The estimate (also when unreliable, then only for diagnosis): cam_from_lidar of the first
   // frame and the camera-frame correction to the initial guesses.

@@ -153,8 +153,12 @@ CalibrationEvalSummary SummarizeCalibrationTrials(int beams,
       a01 += Within(f.error, 0.1, 0.02);
       if (f.verdict == CalibrationVerdict::kImproved) {
         ++s.improved;
-        right += f.error.rotation_deg < f.init_error.rotation_deg &&
-                 f.error.center_m < f.init_error.center_m;
+        // Right: no farther from the truth in rotation or translation (a part held at the guess
+        // keeps its error), and closer in one.
+        const bool no_worse = f.error.rotation_deg <= f.init_error.rotation_deg + 1e-9 &&
+                              f.error.center_m <= f.init_error.center_m + 1e-9;
+        right += no_worse && (f.error.rotation_deg < f.init_error.rotation_deg - 1e-9 ||
+                              f.error.center_m < f.init_error.center_m - 1e-9);
       }
     }
     ++s.joint_trials;
