@@ -79,6 +79,23 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->callback([args, &global] { Run(*args, global); });
 }
 
+namespace {
+
+// Reads every shard, merges them, writes `path` (its folder created) and prints the one-line
+// summary.
+template <typename Run, typename Read, typename Merge, typename Write, typename Line>
+void MergeInto(const std::vector<std::string>& inputs, const std::string& path, Read read,
+               Merge merge, Write write, Line line) {
+  std::vector<Run> shards;
+  for (const std::string& input : inputs) shards.push_back(read(input));
+  const Run merged = merge(shards);
+  std::filesystem::create_directories(std::filesystem::path(path).parent_path());
+  write(merged, path);
+  std::cout << line(merged) << std::endl;
+}
+
+}  // namespace
+
 void AddMergeCommand(CLI::App& app, const GlobalOptions&) {
   struct MergeArgs {
     std::vector<std::string> inputs;
@@ -87,39 +104,31 @@ void AddMergeCommand(CLI::App& app, const GlobalOptions&) {
   auto args = std::make_shared<MergeArgs>();
   CLI::App* cmd = app.add_subcommand(
       "merge",
-      "Join the summary.json files of `eval --shard I/N` runs (or the survey_eval.json files of "
-      "`survey --trials --shard I/N` runs) into the run's summary");
-  cmd->add_option("inputs", args->inputs, "summary.json (or survey_eval.json) of every shard")
+      "Join the summary.json files of `eval --shard I/N` runs (the localize_list.json files of "
+      "`localize --frames/--all-frames --shard I/N`, the survey_eval.json files of "
+      "`survey --trials --shard I/N`) into the run's");
+  cmd->add_option("inputs", args->inputs,
+                  "summary.json (localize_list.json, survey_eval.json) of every shard")
       ->required();
   cmd->add_option("--out", args->out,
-                  "Output directory (summary.json, summary.md; or survey_eval.json)")
+                  "Output directory (summary.json and summary.md; or localize_list.json; or "
+                  "survey_eval.json)")
       ->required();
   cmd->callback([args] {
     std::set<std::string> kinds;
-    for (const std::string& path : args->inputs)
-      kinds.insert(IsSurveyEvalFile(path)     ? "survey_eval"
-                   : IsLocalizeListFile(path) ? "localize_list"
-                                              : "eval");
+    for (const std::string& path : args->inputs) kinds.insert(ResultFileKind(path));
     if (kinds.size() > 1)
       throw std::invalid_argument(
           "merge: the inputs are of different kinds (eval summary.json, survey_eval.json, "
           "localize_list.json)");
     if (*kinds.begin() == "survey_eval") {
-      std::vector<SurveyEval> shards;
-      for (const std::string& path : args->inputs) shards.push_back(ReadSurveyEval(path));
-      const SurveyEval merged = MergeSurveyEvals(shards);
-      std::filesystem::create_directories(args->out);
-      WriteSurveyEval(merged, args->out + "/survey_eval.json");
-      std::cout << SurveyEvalLine(merged) << std::endl;
+      MergeInto<SurveyEval>(args->inputs, args->out + "/survey_eval.json", ReadSurveyEval,
+                            MergeSurveyEvals, WriteSurveyEval, SurveyEvalLine);
       return;
     }
     if (*kinds.begin() == "localize_list") {
-      std::vector<LocalizeList> shards;
-      for (const std::string& path : args->inputs) shards.push_back(ReadLocalizeList(path));
-      const LocalizeList merged = MergeLocalizeLists(shards);
-      std::filesystem::create_directories(args->out);
-      WriteLocalizeList(merged, args->out + "/localize_list.json");
-      std::cout << LocalizeListLine(merged) << std::endl;
+      MergeInto<LocalizeList>(args->inputs, args->out + "/localize_list.json", ReadLocalizeList,
+                              MergeLocalizeLists, WriteLocalizeList, LocalizeListLine);
       return;
     }
     std::vector<EvalReport> shards;

@@ -8,6 +8,7 @@
 #include <optional>
 #include <set>
 
+#include "apps/build_info.h"
 #include "apps/cli_common.h"
 #include "localize/eval/evaluation.h"
 #include "localize/eval/localize_list.h"
@@ -206,9 +207,7 @@ int RunList(const LocalizeArgs& args, const GlobalOptions& global) {
   list.matcher = args.localizer.matcher.type;
   list.list_size = static_cast<int>(frames.size());
   if (!args.shard.empty()) ParseShard(args.shard, &list.shard_index, &list.shard_count);
-  const nlohmann::json build = BuildInfoJson();
-  for (const auto& [k, v] : build.items())
-    list.software.push_back({k, v.is_string() ? v.get<std::string>() : v.dump()});
+  list.software = BuildInfo();
   std::set<std::string> names;
   for (const Frame* f : frames)
     if (!names.insert(SafeName(f->id)).second)

@@ -5,6 +5,7 @@
 #include <iostream>
 #include <opencv2/videoio.hpp>
 
+#include "apps/build_info.h"
 #include "apps/cli_common.h"
 #include "localize/eval/evaluation.h"
 #include "localize/pose_metrics.h"
@@ -217,9 +218,7 @@ int RunTrials(const SurveyArgs& args, const Frame& frame, const std::vector<cv::
   eval.frame = frame.id;
   eval.map = args.map_dir;
   eval.matcher = args.survey.localizer.matcher.type;
-  const json build = BuildInfoJson();
-  for (const auto& [k, v] : build.items())
-    eval.software.push_back({k, v.is_string() ? v.get<std::string>() : v.dump()});
+  eval.software = BuildInfo();
   Progress progress("survey", static_cast<std::size_t>(args.trials), global);
   eval.rows = RunSurveyTrials(o, source, frame.camera, images, base, truth, [&](int done, int) {
     progress.Update(static_cast<std::size_t>(done));
@@ -263,9 +262,9 @@ int Run(SurveyArgs& args, const GlobalOptions& global) {
   }
   SurveyPrior moved = prior;
   if (args.perturb_position_m != 0.0) {
-    const Eigen::Vector3d up = args.survey.up_in_map.normalized();
-    Eigen::Vector3d e1 = Eigen::Vector3d::UnitX() - up.x() * up;
-    moved.position_in_map += args.perturb_position_m * e1.normalized();
+    // Along map +x on the ground plane (the level frame's first axis).
+    moved.position_in_map +=
+        args.perturb_position_m * LevelFromMap(args.survey.up_in_map).row(0).transpose();
   }
   const SurveyResult s = Survey(args.survey, source, frame.camera, images, moved);
   std::filesystem::create_directories(args.out);

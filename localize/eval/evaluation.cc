@@ -380,6 +380,8 @@ EvalReport MergeEvalReports(const std::vector<EvalReport>& shards) {
   return merged;
 }
 
+std::string ResultFileKind(const std::string& path) { return eval_internal::ResultFileKind(path); }
+
 void ParseShard(const std::string& text, int* index, int* count) {
   const std::size_t slash = text.find('/');
   try {

@@ -103,6 +103,9 @@ EvalReport ReadEvalReport(const std::string& path);
 // belong together (another dataset, matcher, protocol, mode or shard count, a shard missing or
 // given twice, a sample in two shards).
 EvalReport MergeEvalReports(const std::vector<EvalReport>& shards);
+// The "kind" field of a JSON result file ("survey_eval", "localize_list"), "" when it has none
+// (an eval summary.json) or cannot be read: `camreloc merge` tells shard files apart by it.
+std::string ResultFileKind(const std::string& path);
 // Parses "i/N" (0 <= i < N); throws std::invalid_argument otherwise.
 void ParseShard(const std::string& text, int* index, int* count);
 

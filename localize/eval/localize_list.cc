@@ -4,7 +4,6 @@
 #include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
-#include <set>
 #include <stdexcept>
 
 #include "localize/eval/row_value.h"
@@ -129,35 +128,16 @@ LocalizeList ReadLocalizeList(const std::string& path) {
 LocalizeList MergeLocalizeLists(const std::vector<LocalizeList>& shards) {
   if (shards.empty()) throw std::invalid_argument("merge: no localize_list shards");
   const LocalizeList& first = shards.front();
-  const int count = first.shard_count;
-  if (static_cast<int>(shards.size()) != count)
-    throw std::invalid_argument("merge: " + std::to_string(shards.size()) +
-                                " localize_list files for " + std::to_string(count) + " shards");
-  std::set<int> seen;
-  std::set<std::string> warnings;
   LocalizeList merged = first;
-  merged.rows.clear();
-  merged.warnings.clear();
-  for (const LocalizeList& s : shards) {
-    if (s.dataset != first.dataset || s.map != first.map || s.matcher != first.matcher ||
-        s.list_size != first.list_size || s.shard_count != count)
-      throw std::invalid_argument("merge: shard " + std::to_string(s.shard_index) +
-                                  " is from another run (dataset, map, matcher, list size or "
-                                  "shard count differ)");
-    if (!seen.insert(s.shard_index).second)
-      throw std::invalid_argument("merge: shard " + std::to_string(s.shard_index) + " is repeated");
-    merged.rows.insert(merged.rows.end(), s.rows.begin(), s.rows.end());
-    for (const std::string& w : s.warnings)
-      if (warnings.insert(w).second) merged.warnings.push_back(w);
-  }
-  std::sort(merged.rows.begin(), merged.rows.end(),
-            [](const LocalizeListRow& a, const LocalizeListRow& b) { return a.index < b.index; });
-  for (std::size_t i = 0; i < merged.rows.size(); ++i)
-    if (merged.rows[i].index != static_cast<int>(i))
-      throw std::invalid_argument("merge: query " + std::to_string(i) + " is missing or repeated");
-  if (static_cast<int>(merged.rows.size()) != first.list_size)
-    throw std::invalid_argument("merge: " + std::to_string(merged.rows.size()) + " of " +
-                                std::to_string(first.list_size) + " queries");
+  merged.rows = eval_internal::JoinShardRows(
+      shards, "localize_list", first.shard_count, first.list_size,
+      [](const LocalizeList& s) { return s.shard_index; },
+      [&](const LocalizeList& s) {
+        return s.dataset == first.dataset && s.map == first.map && s.matcher == first.matcher &&
+               s.list_size == first.list_size && s.shard_count == first.shard_count;
+      },
+      "dataset, map, matcher, list size or shard count", &LocalizeList::rows,
+      [](const LocalizeListRow& r) { return r.index; }, "query", &merged.warnings);
   merged.shard_index = 0;
   merged.shard_count = 1;
   merged.summary = SummarizeLocalizeList(merged.rows);

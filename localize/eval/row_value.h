@@ -1,8 +1,10 @@
 // Private to camreloc's result readers (summary.json, survey_eval.json): one checked JSON value.
 #pragma once
 
+#include <algorithm>
 #include <fstream>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -65,6 +67,48 @@ inline std::string ResultFileKind(const std::string& path) {
   } catch (const std::exception&) {
     return "";
   }
+}
+
+// The rows of one run's shards (survey_eval.json, localize_list.json) joined in the run's order.
+// `shard_index(s)` is a shard's index among `count`; `same_run(s)` whether it belongs to the first
+// shard's run (`run_fields` names what must agree); `position(row)` is a row's place in the run,
+// 0 .. total - 1 (`noun` names a row). Warnings are kept once each, in shard order. Throws
+// std::invalid_argument "merge: ..." when a shard is missing, repeated or foreign, or a row is
+// missing or repeated.
+template <typename Shard, typename Row, typename ShardIndex, typename SameRun, typename Position>
+std::vector<Row> JoinShardRows(const std::vector<Shard>& shards, const std::string& kind, int count,
+                               int total, ShardIndex shard_index, SameRun same_run,
+                               const std::string& run_fields, std::vector<Row> Shard::*rows,
+                               Position position, const std::string& noun,
+                               std::vector<std::string>* warnings) {
+  if (static_cast<int>(shards.size()) != count)
+    throw std::invalid_argument("merge: " + std::to_string(shards.size()) + " " + kind +
+                                " files for " + std::to_string(count) + " shards");
+  std::set<int> seen;
+  std::set<std::string> seen_warnings;
+  std::vector<Row> joined;
+  warnings->clear();
+  for (const Shard& s : shards) {
+    if (!same_run(s))
+      throw std::invalid_argument("merge: shard " + std::to_string(shard_index(s)) +
+                                  " is from another run (" + run_fields + " differ)");
+    if (!seen.insert(shard_index(s)).second)
+      throw std::invalid_argument("merge: shard " + std::to_string(shard_index(s)) +
+                                  " is repeated");
+    joined.insert(joined.end(), (s.*rows).begin(), (s.*rows).end());
+    for (const std::string& w : s.warnings)
+      if (seen_warnings.insert(w).second) warnings->push_back(w);
+  }
+  std::sort(joined.begin(), joined.end(),
+            [&](const Row& a, const Row& b) { return position(a) < position(b); });
+  for (std::size_t i = 0; i < joined.size(); ++i)
+    if (position(joined[i]) != static_cast<int>(i))
+      throw std::invalid_argument("merge: " + noun + " " + std::to_string(i) +
+                                  " is missing or repeated");
+  if (static_cast<int>(joined.size()) != total)
+    throw std::invalid_argument("merge: " + std::to_string(joined.size()) + " of " +
+                                std::to_string(total) + " " + noun + " rows");
+  return joined;
 }
 
 }  // namespace camreloc::eval_internal

@@ -30,17 +30,15 @@ std::string Vec3Text(const Eigen::Vector3d& v) {
   return s.str();
 }
 
-// Rotation level_from_map: rows e1 (map +x on the ground plane), e2 = up x e1, up.
-Eigen::Matrix3d LevelFromMap(const Eigen::Vector3d& up_in_map) {
-  const Eigen::Vector3d up = up_in_map.normalized();
-  Eigen::Vector3d e1 = Eigen::Vector3d::UnitX() - up.x() * up;
-  if (e1.norm() < 1e-6) e1 = Eigen::Vector3d::UnitY() - up.y() * up;
-  e1.normalize();
-  Eigen::Matrix3d r;
-  r.row(0) = e1.transpose();
-  r.row(1) = up.cross(e1).transpose();
-  r.row(2) = up.transpose();
-  return r;
+// cam_from_map of a camera at `position_level` (level frame) with yaw and pitch about the level
+// frame's axes (map/camera_pose_ypr.h convention), roll 0.
+Eigen::Isometry3d CamFromLevelPose(const Eigen::Matrix3d& level_from_map,
+                                   const Eigen::Vector3d& position_level, double yaw_deg,
+                                   double pitch_deg) {
+  Eigen::Isometry3d cam_from_map =
+      CamFromMap(CameraPoseYpr{position_level, yaw_deg, pitch_deg, 0.0});
+  cam_from_map.linear() = cam_from_map.linear() * level_from_map;
+  return cam_from_map;
 }
 
 // The map's points near the prior, in the level frame (x, y on the ground plane, z up).
@@ -58,10 +56,8 @@ LevelPoints GatherPoints(const MapSource& map, const Eigen::Matrix3d& level_from
   std::vector<TilePtr> clouds;
   std::unordered_set<const PointCloud*> seen;
   auto add_view = [&](double yaw_deg, double pitch_deg) {
-    const Eigen::Isometry3d cam_from_level =
-        CamFromMap(CameraPoseYpr{center_level, yaw_deg, pitch_deg, 0.0});
-    Eigen::Isometry3d cam_from_map = cam_from_level;
-    cam_from_map.linear() = cam_from_level.linear() * level_from_map;
+    const Eigen::Isometry3d cam_from_map =
+        CamFromLevelPose(level_from_map, center_level, yaw_deg, pitch_deg);
     for (const TilePtr& t : map.clouds(wide, cam_from_map, range_m)) {
       if (t && seen.insert(t.get()).second) clouds.push_back(t);
     }
@@ -296,6 +292,18 @@ struct Scored {
 };
 
 }  // namespace
+
+Eigen::Matrix3d LevelFromMap(const Eigen::Vector3d& up_in_map) {
+  const Eigen::Vector3d up = up_in_map.normalized();
+  Eigen::Vector3d e1 = Eigen::Vector3d::UnitX() - up.x() * up;
+  if (e1.norm() < 1e-6) e1 = Eigen::Vector3d::UnitY() - up.y() * up;
+  e1.normalize();
+  Eigen::Matrix3d r;
+  r.row(0) = e1.transpose();
+  r.row(1) = up.cross(e1).transpose();
+  r.row(2) = up.transpose();
+  return r;
+}
 
 void SurveyPrior::Check() const {
   if (!position_in_map.allFinite())
@@ -534,10 +542,8 @@ SurveyResult Survey(const SurveyOptions& options, const MapSource& map, const Ca
     h.yaw_deg = yaws[s.yaw];
     h.pitch_deg = pitches[s.pitch];
     h.score = s.score;
-    const Eigen::Isometry3d cam_from_level =
-        CamFromMap(CameraPoseYpr{positions[s.position], h.yaw_deg, h.pitch_deg, 0.0});
-    h.cam_from_map = cam_from_level;
-    h.cam_from_map.linear() = cam_from_level.linear() * level_from_map;
+    h.cam_from_map =
+        CamFromLevelPose(level_from_map, positions[s.position], h.yaw_deg, h.pitch_deg);
     candidates.push_back(h);
   }
   if (options.rerank_scale > 0.0) {

@@ -94,6 +94,10 @@ struct SurveyResult {
   SurveyTimings timings;
 };
 
+// Rotation level_from_map of the survey's level frame: rows e1 (map +x projected on the ground
+// plane; map +y when up is along x), e2 = up x e1, up (normalized).
+Eigen::Matrix3d LevelFromMap(const Eigen::Vector3d& up_in_map);
+
 // Pixel-wise median of same-size images (converted to 8-bit gray). One image is returned as its
 // gray copy. Throws std::invalid_argument when `images` is empty or the sizes differ.
 cv::Mat TemporalMedian(const std::vector<cv::Mat>& images);

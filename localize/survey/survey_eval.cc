@@ -6,7 +6,6 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <random>
-#include <set>
 #include <stdexcept>
 
 #include "localize/eval/row_value.h"
@@ -59,11 +58,9 @@ SurveyPrior SurveyTrialPrior(const SurveyEvalOptions& options, const SurveyPrior
                     static_cast<std::uint32_t>(trial)};
   std::mt19937_64 rng(seq);
   std::uniform_real_distribution<double> u(0.0, 1.0);
-  const Eigen::Vector3d up = up_in_map.normalized();
-  Eigen::Vector3d e1 = Eigen::Vector3d::UnitX() - up.x() * up;
-  if (e1.norm() < 1e-6) e1 = Eigen::Vector3d::UnitY() - up.y() * up;
-  e1.normalize();
-  const Eigen::Vector3d e2 = up.cross(e1);
+  const Eigen::Matrix3d level_from_map = LevelFromMap(up_in_map);
+  const Eigen::Vector3d e1 = level_from_map.row(0).transpose();
+  const Eigen::Vector3d e2 = level_from_map.row(1).transpose();
   const double rho = options.max_offset_m * std::sqrt(u(rng)), phi = 2.0 * M_PI * u(rng);
   SurveyPrior prior = base;
   prior.position_in_map += rho * (std::cos(phi) * e1 + std::sin(phi) * e2);
@@ -233,39 +230,19 @@ SurveyEval ReadSurveyEval(const std::string& path) {
 SurveyEval MergeSurveyEvals(const std::vector<SurveyEval>& shards) {
   if (shards.empty()) throw std::invalid_argument("merge: no survey_eval shards");
   const SurveyEval& first = shards.front();
-  const int count = first.options.shard_count;
-  if (static_cast<int>(shards.size()) != count)
-    throw std::invalid_argument("merge: " + std::to_string(shards.size()) +
-                                " survey_eval files for " + std::to_string(count) + " shards");
-  std::set<int> seen;
+  const SurveyEvalOptions& f = first.options;
   SurveyEval merged = first;
-  merged.rows.clear();
-  merged.warnings.clear();
-  std::set<std::string> warnings;
-  for (const SurveyEval& s : shards) {
-    const SurveyEvalOptions& o = s.options;
-    if (s.dataset != first.dataset || s.frame != first.frame || s.map != first.map ||
-        s.matcher != first.matcher || o.trials != first.options.trials ||
-        o.seed != first.options.seed || o.max_offset_m != first.options.max_offset_m ||
-        o.shard_count != count)
-      throw std::invalid_argument("merge: shard " + std::to_string(o.shard_index) +
-                                  " is from another run (dataset, frame, map, matcher, trials, "
-                                  "seed, offset or shard count differ)");
-    if (!seen.insert(o.shard_index).second)
-      throw std::invalid_argument("merge: shard " + std::to_string(o.shard_index) + " is repeated");
-    merged.rows.insert(merged.rows.end(), s.rows.begin(), s.rows.end());
-    for (const std::string& w : s.warnings)
-      if (warnings.insert(w).second) merged.warnings.push_back(w);
-  }
-  std::sort(merged.rows.begin(), merged.rows.end(),
-            [](const SurveyTrial& a, const SurveyTrial& b) { return a.trial < b.trial; });
-  for (std::size_t i = 0; i < merged.rows.size(); ++i) {
-    if (merged.rows[i].trial != static_cast<int>(i))
-      throw std::invalid_argument("merge: trial " + std::to_string(i) + " is missing or repeated");
-  }
-  if (static_cast<int>(merged.rows.size()) != first.options.trials)
-    throw std::invalid_argument("merge: " + std::to_string(merged.rows.size()) + " of " +
-                                std::to_string(first.options.trials) + " trials");
+  merged.rows = eval_internal::JoinShardRows(
+      shards, "survey_eval", f.shard_count, f.trials,
+      [](const SurveyEval& s) { return s.options.shard_index; },
+      [&](const SurveyEval& s) {
+        const SurveyEvalOptions& o = s.options;
+        return s.dataset == first.dataset && s.frame == first.frame && s.map == first.map &&
+               s.matcher == first.matcher && o.trials == f.trials && o.seed == f.seed &&
+               o.max_offset_m == f.max_offset_m && o.shard_count == f.shard_count;
+      },
+      "dataset, frame, map, matcher, trials, seed, offset or shard count", &SurveyEval::rows,
+      [](const SurveyTrial& r) { return r.trial; }, "trial", &merged.warnings);
   merged.options.shard_index = 0;
   merged.options.shard_count = 1;
   merged.summary = SummarizeSurveyTrials(merged.options, merged.rows);

@@ -99,11 +99,11 @@ TrackFrame Tracker::Step(const TrackInput& input, const Eigen::Isometry3d& first
   }
   // Still nothing: the wide search again from the prediction turned about the up axis (the
   // motion model misses turns that began after the last good pose).
+  const Eigen::Vector3d up = options_.relocalization.up_in_map.norm() > 0.5
+                                 ? options_.relocalization.up_in_map.normalized()
+                                 : Eigen::Vector3d(-f.prior.linear().row(1).transpose());
   for (std::size_t k = 0; !f.result.success && k < options_.relocalization_yaw_turns_deg.size();
        ++k) {
-    const Eigen::Vector3d up = options_.relocalization.up_in_map.norm() > 0.5
-                                   ? options_.relocalization.up_in_map.normalized()
-                                   : Eigen::Vector3d(-f.prior.linear().row(1).transpose());
     const Eigen::Isometry3d turned =
         OffsetPrior(f.prior, options_.relocalization_yaw_turns_deg[k], 0.0, up);
     LocalizationResult r = relocalization_.Localize(map_, input.camera, input.image, turned);
