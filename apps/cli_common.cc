@@ -86,8 +86,28 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
       "--finish-verdict",
       [options, verdict](const std::string& v) { options->finish_verdict = verdict(v); },
       "Same, for the finishing matcher's estimate");
+  cmd->add_option("--judge-first", options->judge_first_when_finish_fails,
+                  "Cascade: when the finishing matcher verifies no pose or its estimate is "
+                  "rejected, judge the first matcher's own estimate by its verdict (1) or fail (0)")
+      ->capture_default_str();
   cmd->add_option("--finish-scale", options->finish_scale,
                   "Image scale of the finishing rounds (1 = full resolution)")
+      ->capture_default_str();
+  cmd->add_option("--refine-radius", options->refine_search_radius_px,
+                  "Matcher window (full-resolution px) of the re-render rounds after the first")
+      ->capture_default_str();
+  cmd->add_option("--iterations", options->max_iterations,
+                  "Re-render + re-match rounds per refined hypothesis (fewer when converged)")
+      ->capture_default_str();
+  cmd->add_option("--finish-iterations", options->finish_iterations,
+                  "Cascade: rounds of the finishing matcher")
+      ->capture_default_str();
+  cmd->add_option("--surface-spacing", options->render.surface_spacing_m,
+                  "Render: point spacing (m) that sets the splat size (about the map's voxel size "
+                  "or a scan's point spacing at 1 m)")
+      ->capture_default_str();
+  cmd->add_option("--max-splat", options->render.max_splat_radius_px,
+                  "Render: largest splat half-size (full-resolution px)")
       ->capture_default_str();
   cmd->add_option("--fallback-hypotheses", options->fallback_hypotheses,
                   "Hypotheses refined when the winner's pose has support but is rejected")

@@ -359,16 +359,14 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
                   "the initial guess lies within " + bounds + " of the estimate (correction " +
                       Num(out.correction_deg) + " deg, " + Num(out.correction_m) + " m)");
   std::string held;
-  if (rotation_significant != translation_significant && options.hold_insignificant_part) {
-    // Only one part of the correction is beyond its bound: the other is noise, and applying it
-    // made estimates worse than a good guess there (measured on real KITTI frames: a guess 0.55
-    // deg / 1 m off became 0.6-1.1 deg / 0.16 m). Hold that part at the guess, refit the other.
-    const bool hold_rotation = !rotation_significant;
-    held = hold_rotation ? "; its rotation (" + Num(out.correction_deg) +
-                               " deg) lies within the bound and is kept from the guess"
-                         : "; its translation (" + Num(out.correction_m) +
-                               " m) lies within the bound and is kept from the guess";
-    out.correction = RefitWithHeldPart(pool, joint.inlier_mask, joint.cam_from_map, hold_rotation);
+  if (translation_significant && !rotation_significant && options.hold_insignificant_rotation) {
+    // Only the translation is beyond its bound: the rotation part is noise, and applying it made
+    // estimates worse than a good guess there (measured on real KITTI frames: a guess 0.55 deg /
+    // 1 m off became 0.6-1.1 deg / 0.16 m). Hold the rotation at the guess, refit the translation.
+    held = "; its rotation (" + Num(out.correction_deg) +
+           " deg) lies within the bound and is kept from the guess";
+    out.correction = RefitWithHeldPart(pool, joint.inlier_mask, joint.cam_from_map,
+                                       /*hold_rotation=*/true);
     out.cam_from_lidar = out.correction * first.cam_from_lidar_init;
     Size(out.correction, &out.correction_deg, &out.correction_m);
     const std::vector<double> at_refit = Residuals(pool, joint.inlier_mask, out.correction);

@@ -60,18 +60,26 @@ struct CalibrationOptions {
   double outlier_mad_factor = 3.0;
   int max_outlier_rounds = 2;
   // Verdict. The 1-sigma bounds of the covariance, floored: the covariance of reprojection
-  // residuals misses the matcher's correlated errors (on the held-out KITTI drive 0009, learned
-  // single-frame estimates end a median 0.37 deg / 10.6 cm from the truth while their covariance
-  // claims under 0.1 deg / 2 cm). sigma = max(covariance bound, floor / sqrt(frames used)): the
-  // floors are per frame, and independent frames average.
-  double sigma_floor_deg = 0.2;
-  double sigma_floor_m = 0.06;
+  // residuals misses the matcher's correlated errors (started 0.01 deg / 1 cm from the truth on a
+  // real KITTI frame, dense ends 0.4 deg / 0.2 m away with a covariance bound of 0.05 deg / 1 cm).
+  // sigma = max(covariance bound, floor / sqrt(frames used)): the floors are per frame, and
+  // independent frames average. The floors are the root mean square error of the accepted
+  // single-frame estimates (learned + dense finish, 64 beams, paper protocol) on 6 frames x 2
+  // perturbations of the held-out KITTI drive 0009 (README "Calibration": 0.61 deg / 16.6 cm;
+  // 0.2 deg / 6 cm before, which put 3 of 9 real "improved" verdicts on corrections that were
+  // noise in rotation).
+  double sigma_floor_deg = 0.6;
+  double sigma_floor_m = 0.17;
   double max_sigma_rotation_deg = 0.3;  // larger (unfloored) bounds: unreliable
   double max_sigma_translation_m = 0.15;
   double unchanged_sigmas = 3.0;  // the guess within this many sigmas: unchanged
-  // When only one part of the correction (rotation or translation) lies beyond its bound, that
-  // part alone is estimated and the other is held at the initial guess.
-  bool hold_insignificant_part = true;
+  // When the translation part of the correction lies beyond its bound and the rotation part does
+  // not, the translation alone is estimated and the rotation is held at the initial guess. The
+  // other way round is not done: with the translation held at a guess that is off (by less than
+  // its floored bound), the rotation absorbs the offset (measured on the synthetic rig: 4 deg /
+  // 0.4 m off, the estimate ended 1.9 deg off with the translation held, 0.2 deg with both
+  // estimated).
+  bool hold_insignificant_rotation = true;
   // Decalibration check: a correction beyond these (and beyond the uncertainty) is decalibration.
   double check_rotation_deg = 0.5;
   double check_translation_m = 0.05;

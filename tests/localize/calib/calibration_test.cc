@@ -79,9 +79,10 @@ TEST_F(CalibrationTest, SingleFrameRecoversAPerturbedExtrinsic) {
   EXPECT_NEAR(c.correction_deg, r.correction_deg, 1e-12);
 }
 
-TEST_F(CalibrationTest, APartWithinItsBoundIsHeldAtTheGuess) {
-  // Only moved: the rotation part of the correction is noise, held at the (exact) guess.
-  const Eigen::Isometry3d moved = Decalibrated(0.0, 0.5);
+TEST_F(CalibrationTest, ARotationWithinItsBoundIsHeldAtTheGuess) {
+  // Only moved (beyond the translation's 3-sigma floor of 0.51 m): the rotation part of the
+  // correction is noise, held at the (exact) guess.
+  const Eigen::Isometry3d moved = Decalibrated(0.0, 0.8);
   const CalibrationResult t = Calibrate(Options(), {Frame(2, moved)});
   ASSERT_EQ(t.verdict, CalibrationVerdict::kImproved) << t.reason;
   EXPECT_NE(t.reason.find("its rotation"), std::string::npos) << t.reason;
@@ -90,17 +91,17 @@ TEST_F(CalibrationTest, APartWithinItsBoundIsHeldAtTheGuess) {
   EXPECT_LT(et.rotation_deg, 1e-6);  // the guess's rotation, exactly
   EXPECT_LT(et.center_m, 0.12);
   EXPECT_LT(t.rms_px, t.rms_init_px);
-  // Only turned about the camera centre: the translation part is held.
+  // Only turned about the camera centre: the translation is estimated too (never held).
   const Eigen::Isometry3d turned = Decalibrated(3.0, 0.0);
   const CalibrationResult r = Calibrate(Options(), {Frame(2, turned)});
   ASSERT_EQ(r.verdict, CalibrationVerdict::kImproved) << r.reason;
-  EXPECT_NE(r.reason.find("its translation"), std::string::npos) << r.reason;
+  EXPECT_EQ(r.reason.find("kept from the guess"), std::string::npos) << r.reason;
   const PoseError er = ComputePoseError(r.cam_from_lidar, Truth());
   EXPECT_LT(er.rotation_deg, 0.5);
-  EXPECT_LT(er.center_m, ComputePoseError(turned, Truth()).center_m + 1e-6);
+  EXPECT_LT(er.center_m, 0.12);
   // Off: the joint estimate as it is.
   CalibrationOptions o = Options();
-  o.hold_insignificant_part = false;
+  o.hold_insignificant_rotation = false;
   const CalibrationResult free = Calibrate(o, {Frame(2, moved)});
   EXPECT_EQ(free.reason.find("kept from the guess"), std::string::npos) << free.reason;
 }
