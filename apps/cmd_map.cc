@@ -1,8 +1,12 @@
 // camreloc map build | map info
+#include <algorithm>
+#include <filesystem>
 #include <nlohmann/json.hpp>
+#include <set>
 
 #include "apps/cli_common.h"
 #include "map/io/frames_io.h"
+#include "map/store/pose_refinement.h"
 #include "map/store/posed_scans.h"
 #include "map/store/tiled_map.h"
 
@@ -44,6 +48,57 @@ void RunBuild(const BuildArgs& args, const GlobalOptions& global) {
   Progress progress("map build", source.size, global);
   const MapBuildStats stats = BuildTiledMap(options, source, args.out, progress.Callback());
   nlohmann::json j = ToJson(stats, args.out);
+  j["warnings"] = warnings.Json();
+  WriteJson(j, args.json_out);
+}
+
+struct RefineArgs {
+  std::string dataset, out, json_out;
+  PoseRefinementOptions options;
+};
+
+void RunRefine(const RefineArgs& args, const GlobalOptions& global) {
+  args.options.Check();
+  Warnings warnings;
+  const std::vector<Frame> frames = LoadFrames(args.dataset, warnings.Sink());
+  PoseRefinementResult result;
+  std::set<std::string> scans;
+  for (const Frame& f : frames) scans.insert(f.scan_path);
+  Progress progress("refine poses", scans.size(), global);
+  const std::vector<Frame> refined =
+      RefineFramePoses(args.options, frames, &result, progress.Callback());
+  nlohmann::json steps = nlohmann::json::array();
+  std::vector<double> deg, m;
+  for (std::size_t k = 0; k < result.steps.size(); ++k) {
+    const ScanPoseStep& s = result.steps[k];
+    nlohmann::json row = {{"frame", result.frame_ids[k]}, {"registered", s.registered}};
+    if (k > 0) {
+      row["change_deg"] = s.change_deg;
+      row["change_m"] = s.change_m;
+      row["fitness_m2"] = s.fitness_m2;
+    }
+    if (!s.reason.empty()) {
+      row["reason"] = s.reason;
+      warnings.Sink()(result.frame_ids[k] + ": kept the given relative motion: " + s.reason);
+    }
+    if (s.registered) {
+      deg.push_back(s.change_deg);
+      m.push_back(s.change_m);
+    }
+    steps.push_back(row);
+  }
+  const std::filesystem::path parent = std::filesystem::path(args.out).parent_path();
+  if (!parent.empty()) std::filesystem::create_directories(parent);
+  WriteFramesJson(args.out, refined);
+  const auto max_of = [](const std::vector<double>& v) {
+    return v.empty() ? 0.0 : *std::max_element(v.begin(), v.end());
+  };
+  nlohmann::json j = {{"frames", args.out},
+                      {"scans", result.steps.size()},
+                      {"registered", result.registered},
+                      {"max_change_deg", max_of(deg)},
+                      {"max_change_m", max_of(m)},
+                      {"steps", steps}};
   j["warnings"] = warnings.Json();
   WriteJson(j, args.json_out);
 }
@@ -103,6 +158,28 @@ void AddMapCommands(CLI::App& app, const GlobalOptions& global) {
   build->add_option("--exclude", args->exclude, "Frame ids whose scans stay out of the map");
   build->add_option("--json", args->json_out, "Write the summary JSON here (default stdout)");
   build->callback([args, &global] { RunBuild(*args, global); });
+
+  auto refine = std::make_shared<RefineArgs>();
+  CLI::App* poses = map->add_subcommand(
+      "refine-poses",
+      "Make a sequence's scan poses consistent with its scans (each registered to the one before "
+      "it): writes a frames JSON to build the map and evaluate with");
+  poses
+      ->add_option(
+          "--dataset", refine->dataset,
+          "Posed scans in sequence order: KITTI odometry sequence, DGP scene or frames JSON")
+      ->required();
+  poses->add_option("--out", refine->out, "Frames JSON to write (the poses refined)")->required();
+  poses->add_option("--voxel", refine->options.voxel_size_m, "Registration voxel size (m)")
+      ->capture_default_str();
+  poses
+      ->add_option("--max-change-deg", refine->options.max_change_deg,
+                   "A step's registration may change the given relative motion by this much")
+      ->capture_default_str();
+  poses->add_option("--max-change-m", refine->options.max_change_m, "Same, in metres")
+      ->capture_default_str();
+  poses->add_option("--json", refine->json_out, "Write the summary JSON here (default stdout)");
+  poses->callback([refine, &global] { RunRefine(*refine, global); });
 
   auto info_dir = std::make_shared<std::string>();
   auto info_json = std::make_shared<std::string>();

@@ -30,6 +30,7 @@ camreloc_add_test(map/io/frames_io map/io/frames_io_test.cc opencv_imgcodecs ope
 camreloc_add_test(map/io/fuzz_regressions map/io/fuzz_regressions_test.cc opencv_imgcodecs)
 camreloc_add_test(map/store/georeference map/store/georeference_test.cc)
 camreloc_add_test(map/store/tiled_map map/store/tiled_map_test.cc)
+camreloc_add_test(map/store/pose_refinement map/store/pose_refinement_test.cc)
 camreloc_add_test(map/synthetic/synthetic map/synthetic/synthetic_test.cc opencv_imgcodecs opencv_imgproc)
 camreloc_add_test(localize/eval/pose_perturbation localize/eval/pose_perturbation_test.cc)
 camreloc_add_test(localize/pnp localize/pnp_test.cc)

@@ -133,6 +133,46 @@ TEST(Cli, BuildInfoRenderRoundTrip) {
   EXPECT_GT(nlohmann::json::parse(render.output)["measured_pixel_fraction"].get<double>(), 0.9);
 }
 
+TEST(Cli, RefinePosesWritesAFramesFileToBuildWith) {
+  const std::string dir = TempDir("refine_poses");
+  const std::string frames = WriteTinyDataset(dir, 160);
+  const std::string out = dir + "/refined/frames.json";
+  const RunResult r = RunCli("map refine-poses --dataset " + frames + " --out " + out);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const nlohmann::json j = nlohmann::json::parse(r.output);
+  EXPECT_EQ(j["scans"], 2);
+  ASSERT_EQ(j["steps"].size(), 2u);
+  EXPECT_EQ(j["steps"][0]["frame"], "f0");
+  EXPECT_EQ(j["steps"][0]["registered"], false);
+  EXPECT_TRUE(j["steps"][1].contains("change_m"));
+  const std::vector<Frame> given = ReadFramesJson(frames);
+  const std::vector<Frame> refined = ReadFramesJson(out);
+  ASSERT_EQ(refined.size(), given.size());
+  for (std::size_t k = 0; k < refined.size(); ++k) {
+    EXPECT_EQ(refined[k].id, given[k].id);
+    ASSERT_TRUE(refined[k].map_from_lidar.has_value());
+    EXPECT_TRUE(refined[k].cam_from_lidar.isApprox(given[k].cam_from_lidar));
+  }
+  // The first scan anchors the sequence; the second stays within the change limit of its given
+  // pose (0.5 m apart in the data).
+  EXPECT_TRUE(refined[0].map_from_lidar->isApprox(*given[0].map_from_lidar));
+  EXPECT_LE(
+      (refined[1].map_from_lidar->translation() - given[1].map_from_lidar->translation()).norm(),
+      0.5 + 1e-9);
+  // The refined file builds a map.
+  EXPECT_EQ(RunCli("map build --dataset " + out + " --out " + dir + "/map").exit_code, 0);
+
+  // Scans without poses: an error naming the frame, nothing written.
+  std::vector<Frame> unposed = given;
+  for (Frame& f : unposed) f.map_from_lidar.reset();
+  WriteFramesJson(dir + "/unposed.json", unposed);
+  const RunResult bad = RunCli("map refine-poses --dataset " + dir + "/unposed.json --out " + dir +
+                               "/bad/frames.json");
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.output.find("frame 'f0'"), std::string::npos) << bad.output;
+  EXPECT_FALSE(fs::exists(dir + "/bad"));
+}
+
 TEST(Cli, WrongImageSizeIsAnError) {
   const std::string dir = TempDir("wrongsize");
   const std::string frames = WriteTinyDataset(dir, 200);
