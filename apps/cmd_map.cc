@@ -162,7 +162,7 @@ void AddMapCommands(CLI::App& app, const GlobalOptions& global) {
   auto refine = std::make_shared<RefineArgs>();
   CLI::App* poses = map->add_subcommand(
       "refine-poses",
-      "Make a sequence's scan poses consistent with its scans (each registered to the one before "
+      "Make a sequence's scan poses consistent with its scans (each registered to the scans before "
       "it): writes a frames JSON to build the map and evaluate with");
   poses
       ->add_option(
@@ -171,6 +171,10 @@ void AddMapCommands(CLI::App& app, const GlobalOptions& global) {
       ->required();
   poses->add_option("--out", refine->out, "Frames JSON to write (the poses refined)")->required();
   poses->add_option("--voxel", refine->options.voxel_size_m, "Registration voxel size (m)")
+      ->capture_default_str();
+  poses
+      ->add_option("--local-map", refine->options.local_map_scans,
+                   "Each scan is registered to this many scans before it, merged")
       ->capture_default_str();
   poses
       ->add_option("--max-change-deg", refine->options.max_change_deg,

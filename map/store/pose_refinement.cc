@@ -7,6 +7,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <deque>
 #include <stdexcept>
 #include <unordered_map>
 
@@ -58,6 +59,8 @@ void PoseRefinementOptions::Check() const {
     throw std::invalid_argument("PoseRefinementOptions.min_range_m must be in [0, max_range_m)");
   if (max_iterations < 1)
     throw std::invalid_argument("PoseRefinementOptions.max_iterations must be >= 1");
+  if (local_map_scans < 1)
+    throw std::invalid_argument("PoseRefinementOptions.local_map_scans must be >= 1");
 }
 
 PoseRefinementResult RefineScanPoses(const PoseRefinementOptions& options, const ScanSource& scans,
@@ -65,7 +68,7 @@ PoseRefinementResult RefineScanPoses(const PoseRefinementOptions& options, const
   options.Check();
   if (scans.size == 0) throw std::invalid_argument("RefineScanPoses: no scans");
   PoseRefinementResult out;
-  Cloud::Ptr previous;
+  std::deque<Cloud::Ptr> recent;  // thinned clouds of the last local_map_scans scans
   Eigen::Isometry3d previous_given = Eigen::Isometry3d::Identity();
   for (std::size_t k = 0; k < scans.size; ++k) {
     Eigen::Isometry3d given;
@@ -80,12 +83,25 @@ PoseRefinementResult RefineScanPoses(const PoseRefinementOptions& options, const
     } else {
       const Eigen::Isometry3d given_motion = previous_given.inverse() * given;
       Eigen::Isometry3d motion = given_motion;
-      if (current->size() < 100 || previous->size() < 100) {
+      // The recent scans in the frame of the previous one, at their refined poses.
+      Cloud::Ptr target(new Cloud);
+      const std::size_t n = recent.size();
+      const Eigen::Isometry3d previous_from_map = out.map_from_lidar[k - 1].inverse();
+      for (std::size_t i = 0; i < n; ++i) {
+        const Eigen::Isometry3d previous_from_scan =
+            previous_from_map * out.map_from_lidar[k - n + i];
+        for (const pcl::PointXYZ& p : *recent[i]) {
+          const Eigen::Vector3f q =
+              (previous_from_scan * p.getVector3fMap().cast<double>()).cast<float>();
+          target->push_back(pcl::PointXYZ(q.x(), q.y(), q.z()));
+        }
+      }
+      if (current->size() < 100 || target->size() < 100) {
         step.reason = "too few points to register";
       } else {
         pcl::GeneralizedIterativeClosestPoint<pcl::PointXYZ, pcl::PointXYZ> gicp;
         gicp.setInputSource(current);
-        gicp.setInputTarget(previous);
+        gicp.setInputTarget(target);
         gicp.setMaxCorrespondenceDistance(options.max_correspondence_m);
         gicp.setMaximumIterations(options.max_iterations);
         Cloud aligned;
@@ -117,7 +133,8 @@ PoseRefinementResult RefineScanPoses(const PoseRefinementOptions& options, const
       out.map_from_lidar.push_back(out.map_from_lidar.back() * motion);
     }
     out.steps.push_back(step);
-    previous = current;
+    recent.push_back(current);
+    if (static_cast<int>(recent.size()) > options.local_map_scans) recent.pop_front();
     previous_given = given;
     if (progress) progress(k + 1, scans.size);
   }

@@ -1,5 +1,5 @@
 // Scan poses of a sequence made consistent with the scans themselves: each scan is registered to
-// the one before it (PCL's generalized ICP), starting from the given relative motion, and the
+// the scans before it (PCL's generalized ICP), starting from the given relative motion, and the
 // registered motions are chained from the first scan's given pose. For maps whose poses come from
 // GNSS/INS: on KITTI raw drive 0009 the OXTS poses put the direction of travel 1.4-2.3 deg away
 // from the scans' own motion (about 7 cm sideways per 2.2 m), so a map of 25 scans blurs and a
@@ -20,6 +20,9 @@ struct PoseRefinementOptions {
   double voxel_size_m = 0.15;  // each scan is thinned to one point per voxel before registration
   double min_range_m = 3.0;    // points nearer the sensor (ego vehicle) or farther are left out
   double max_range_m = 60.0;
+  // Each scan is registered to the previous `local_map_scans` scans merged at their refined poses
+  // (1: the previous scan alone; more reduce the chain's drift).
+  int local_map_scans = 3;
   double max_correspondence_m = 1.0;
   int max_iterations = 50;
   // A registration that moves the relative motion farther than this from the given one, fails to

@@ -93,9 +93,17 @@ TEST(PoseRefinement, AStepThatCannotBeRegisteredKeepsTheGivenMotion) {
   ASSERT_EQ(r.steps.size(), 3u);
   EXPECT_FALSE(r.steps[1].registered);
   EXPECT_NE(r.steps[1].reason.find("too few points"), std::string::npos) << r.steps[1].reason;
-  EXPECT_FALSE(r.steps[2].registered);  // its previous scan is the empty one
   // Kept: the given poses (exact truth here) come through unchanged.
-  for (int k = 0; k < 3; ++k) EXPECT_TRUE(r.map_from_lidar[k].isApprox(given[k], 1e-9)) << k;
+  for (int k = 0; k < 2; ++k) EXPECT_TRUE(r.map_from_lidar[k].isApprox(given[k], 1e-9)) << k;
+  // The next scan registers to the local map (scan 0; scan 1 is empty).
+  EXPECT_TRUE(r.steps[2].registered) << r.steps[2].reason;
+  const Eigen::Isometry3d err2 = given[2].inverse() * r.map_from_lidar[2];
+  EXPECT_LT(AngleDeg(err2), 0.05);
+  EXPECT_LT(err2.translation().norm(), 0.02);
+  // With the previous scan alone as the target, it cannot register.
+  PoseRefinementOptions alone;
+  alone.local_map_scans = 1;
+  EXPECT_FALSE(RefineScanPoses(alone, source).steps[2].registered);
   // A limit on the change refuses a registration that moves a step too far.
   std::vector<Eigen::Isometry3d> biased;
   const ScanSource far = BiasedSource(world, Bias(0.0, 0.3), &biased);
@@ -114,6 +122,9 @@ TEST(PoseRefinement, BadInputIsRefused) {
   bad = PoseRefinementOptions{};
   bad.min_range_m = 80.0;
   test::ExpectError([&] { bad.Check(); }, {"PoseRefinementOptions.min_range_m"});
+  bad = PoseRefinementOptions{};
+  bad.local_map_scans = 0;
+  test::ExpectError([&] { bad.Check(); }, {"PoseRefinementOptions.local_map_scans"});
   test::ExpectError([] { RefineScanPoses(PoseRefinementOptions{}, ScanSource{}); },
                     {"RefineScanPoses", "no scans"});
   ScanSource nan;
