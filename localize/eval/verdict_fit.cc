@@ -24,11 +24,11 @@ struct Knob {
 
 std::vector<double> Candidates(const std::vector<VerdictSample>& samples,
                                const std::function<double(const VerdictFeatures&)>& feature,
-                               double open) {
+                               double open, double cap) {
   std::set<double> values{open};
   for (const VerdictSample& s : samples) {
     const double v = feature(s.features);
-    if (s.eligible && std::isfinite(v)) values.insert(v);
+    if (s.eligible && std::isfinite(v) && v <= cap) values.insert(v);
   }
   std::vector<double> out(values.begin(), values.end());
   // Open first: ties keep the loosest setting.
@@ -36,12 +36,22 @@ std::vector<double> Candidates(const std::vector<VerdictSample>& samples,
   return out;
 }
 
-std::vector<Knob> Knobs(const std::vector<VerdictSample>& samples) {
+// The reproduction's rotation tolerance is capped at what counts as correct: when re-refinements
+// from perturbed starts land farther from the estimate than that, it cannot be known to be correct
+// (measured, learned + dense finish on real KITTI: the 2 wrong estimates of 39 accepted by an
+// open-tolerance verdict on kitti_raw_0009 and odometry 05 reproduced to 3.1 and 4.1 deg, and a
+// map-mode estimate 5 deg off to 2.9 deg). Its translation is not capped: the starts are shifted
+// along the weak direction (sideways with the yaw), and there correct estimates (within 0.5 m)
+// reproduced to up to 1.6 m (8 of 25 on kitti_raw_0009 beyond 0.5 m), so it does not tell them
+// apart.
+std::vector<Knob> Knobs(const std::vector<VerdictSample>& samples,
+                        const VerdictFitOptions& options) {
   using F = VerdictFeatures;
   std::vector<Knob> knobs;
+  // cap: the loosest value a max_* knob may take (its open value then).
   const auto add = [&](std::function<double(const F&)> feature, double open,
-                       std::function<void(VerdictOptions*, double)> set) {
-    knobs.push_back({Candidates(samples, feature, open), std::move(set)});
+                       std::function<void(VerdictOptions*, double)> set, double cap = kOpen) {
+    knobs.push_back({Candidates(samples, feature, open, cap), std::move(set)});
   };
   add([](const F& f) { return f.inliers; }, 4,
       [](VerdictOptions* o, double v) { o->min_inliers = std::max(4, static_cast<int>(v)); });
@@ -57,8 +67,8 @@ std::vector<Knob> Knobs(const std::vector<VerdictSample>& samples) {
       [](VerdictOptions* o, double v) { o->max_step_deg = v; });
   add([](const F& f) { return f.step_m; }, kOpen,
       [](VerdictOptions* o, double v) { o->max_step_m = v; });
-  add([](const F& f) { return f.reproduction_deg; }, kOpen,
-      [](VerdictOptions* o, double v) { o->verify_tolerance_deg = v; });
+  add([](const F& f) { return f.reproduction_deg; }, options.correct_deg,
+      [](VerdictOptions* o, double v) { o->verify_tolerance_deg = v; }, options.correct_deg);
   add([](const F& f) { return f.reproduction_m; }, kOpen,
       [](VerdictOptions* o, double v) { o->verify_tolerance_m = v; });
   return knobs;
@@ -82,11 +92,12 @@ bool Better(const VerdictOperatingPoint& a, const VerdictOperatingPoint& b, doub
 }
 
 VerdictOptions FitAt(const std::vector<VerdictSample>& samples, const std::vector<Knob>& knobs,
-                     const VerdictOptions& base, double min_precision) {
+                     const VerdictFitOptions& options, double min_precision) {
   VerdictOptions best = VerdictOptions::Permissive();
   best.verify = true;
-  best.verify_yaw_deg = base.verify_yaw_deg;
-  best.verify_shift_m = base.verify_shift_m;
+  best.verify_yaw_deg = options.base.verify_yaw_deg;
+  best.verify_shift_m = options.base.verify_shift_m;
+  best.verify_tolerance_deg = options.correct_deg;  // the cap (see Knobs)
   VerdictOperatingPoint best_point = Evaluate(best, samples);
   for (int pass = 0; pass < 20; ++pass) {
     bool improved = false;
@@ -151,8 +162,8 @@ VerdictFit FitVerdict(const std::vector<VerdictSample>& samples, const VerdictFi
     fit.eligible += s.eligible;
     fit.correct += s.eligible && s.correct;
   }
-  const std::vector<Knob> knobs = Knobs(samples);
-  fit.verdict = FitAt(samples, knobs, options.base, options.min_precision);
+  const std::vector<Knob> knobs = Knobs(samples, options);
+  fit.verdict = FitAt(samples, knobs, options, options.min_precision);
   fit.point = Evaluate(fit.verdict, samples);
   fit.point.min_precision = options.min_precision;
   fit.feasible = GuardedPrecision(fit.point) >= options.min_precision;
@@ -163,7 +174,7 @@ VerdictFit FitVerdict(const std::vector<VerdictSample>& samples, const VerdictFi
     fit.point.min_precision = options.min_precision;
   }
   for (const double target : {0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 0.98, 1.0}) {
-    VerdictOperatingPoint p = Evaluate(FitAt(samples, knobs, options.base, target), samples);
+    VerdictOperatingPoint p = Evaluate(FitAt(samples, knobs, options, target), samples);
     p.min_precision = target;
     if (GuardedPrecision(p) >= target) fit.curve.push_back(p);
   }

@@ -123,6 +123,27 @@ std::vector<VerdictSample> MixedSamples(int n, std::uint32_t seed) {
   return out;
 }
 
+TEST(VerdictFit, TheReproductionToleranceNeverExceedsWhatCountsAsCorrect) {
+  // Every sample correct: nothing forces a reproduction gate, yet re-refinements that turn
+  // farther apart than the correctness tolerance cannot vouch for an estimate.
+  std::vector<VerdictSample> samples = MixedSamples(60, 5);
+  for (VerdictSample& s : samples) s.correct = true;
+  samples[0].features.reproduction_deg = 2.9;  // accepted only without the cap
+  VerdictFitOptions options;
+  const VerdictFit fit = FitVerdict(samples, options);
+  ASSERT_TRUE(fit.feasible);
+  EXPECT_LE(fit.verdict.verify_tolerance_deg, options.correct_deg);
+  EXPECT_TRUE(std::isinf(fit.verdict.verify_tolerance_m));  // not capped (see Knobs)
+  EXPECT_FALSE(Accepts(fit.verdict, samples[0].features));
+  int reproduced = 0;  // within the cap: all of them accepted (every sample is correct)
+  for (const VerdictSample& s : samples) reproduced += s.features.reproduction_deg <= 2.0;
+  EXPECT_LT(reproduced, 60);
+  EXPECT_EQ(fit.point.accepted, reproduced);
+  // A stricter notion of correct caps it lower.
+  options.correct_deg = 1.0;
+  EXPECT_LE(FitVerdict(samples, options).verdict.verify_tolerance_deg, 1.0);
+}
+
 TEST(VerdictFit, SeparatesCorrectFromWrongAtTheRequiredPrecision) {
   const std::vector<VerdictSample> samples = MixedSamples(200, 3);
   VerdictFitOptions options;
