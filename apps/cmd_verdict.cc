@@ -88,6 +88,12 @@ void AddVerdictCommands(CLI::App& app, const GlobalOptions& global) {
   CLI::App* f = verdict->add_subcommand(
       "fit", "Thresholds accepting the most correct estimates at a success precision");
   AddCommon(f, fit.get());
+  f->add_option("--verify-yaw", fit->options.base.verify_yaw_deg,
+                "The reproduction's start offsets the eval measured with (its --finish-verdict or "
+                "--verdict file's verify_yaw_deg), written into the fitted verdict")
+      ->capture_default_str();
+  f->add_option("--verify-shift", fit->options.base.verify_shift_m, "Same, verify_shift_m")
+      ->capture_default_str();
   f->add_option("--min-precision", fit->options.min_precision,
                 "Required precision, counted as if one more accepted estimate were wrong")
       ->capture_default_str();

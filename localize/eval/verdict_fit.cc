@@ -36,14 +36,12 @@ std::vector<double> Candidates(const std::vector<VerdictSample>& samples,
   return out;
 }
 
-// The reproduction's rotation tolerance is capped at what counts as correct: when re-refinements
-// from perturbed starts land farther from the estimate than that, it cannot be known to be correct
-// (measured, learned + dense finish on real KITTI: the 2 wrong estimates of 39 accepted by an
-// open-tolerance verdict on kitti_raw_0009 and odometry 05 reproduced to 3.1 and 4.1 deg, and a
-// map-mode estimate 5 deg off to 2.9 deg). Its translation is not capped: the starts are shifted
-// along the weak direction (sideways with the yaw), and there correct estimates (within 0.5 m)
-// reproduced to up to 1.6 m (8 of 25 on kitti_raw_0009 beyond 0.5 m), so it does not tell them
-// apart.
+// The reproduction tolerances are capped at what counts as correct: when re-refinements from
+// perturbed starts land farther from the estimate than that, it cannot be known to be correct.
+// Measured (learned + dense finish, real KITTI): an open tolerance accepted 2 wrong estimates of
+// 39 (reproduced to 3.1 and 4.1 deg) and a map-mode one 5 deg off (2.9 deg). With the shipped
+// verdict's starts (0.5 deg / 0.2 m, README "Cascade and the verdict's calibration") the wrong
+// estimates also stand out in metres (0.50-0.55 m) while 41 correct ones reproduce within 0.5 m.
 std::vector<Knob> Knobs(const std::vector<VerdictSample>& samples,
                         const VerdictFitOptions& options) {
   using F = VerdictFeatures;
@@ -69,8 +67,8 @@ std::vector<Knob> Knobs(const std::vector<VerdictSample>& samples,
       [](VerdictOptions* o, double v) { o->max_step_m = v; });
   add([](const F& f) { return f.reproduction_deg; }, options.correct_deg,
       [](VerdictOptions* o, double v) { o->verify_tolerance_deg = v; }, options.correct_deg);
-  add([](const F& f) { return f.reproduction_m; }, kOpen,
-      [](VerdictOptions* o, double v) { o->verify_tolerance_m = v; });
+  add([](const F& f) { return f.reproduction_m; }, options.correct_m,
+      [](VerdictOptions* o, double v) { o->verify_tolerance_m = v; }, options.correct_m);
   return knobs;
 }
 
@@ -97,7 +95,8 @@ VerdictOptions FitAt(const std::vector<VerdictSample>& samples, const std::vecto
   best.verify = true;
   best.verify_yaw_deg = options.base.verify_yaw_deg;
   best.verify_shift_m = options.base.verify_shift_m;
-  best.verify_tolerance_deg = options.correct_deg;  // the cap (see Knobs)
+  best.verify_tolerance_deg = options.correct_deg;  // the caps (see Knobs)
+  best.verify_tolerance_m = options.correct_m;
   VerdictOperatingPoint best_point = Evaluate(best, samples);
   for (int pass = 0; pass < 20; ++pass) {
     bool improved = false;

@@ -124,21 +124,29 @@ std::vector<VerdictSample> MixedSamples(int n, std::uint32_t seed) {
 }
 
 TEST(VerdictFit, TheReproductionToleranceNeverExceedsWhatCountsAsCorrect) {
-  // Every sample correct: nothing forces a reproduction gate, yet re-refinements that turn
+  // Every sample correct: nothing forces a reproduction gate, yet re-refinements that land
   // farther apart than the correctness tolerance cannot vouch for an estimate.
   std::vector<VerdictSample> samples = MixedSamples(60, 5);
   for (VerdictSample& s : samples) s.correct = true;
-  samples[0].features.reproduction_deg = 2.9;  // accepted only without the cap
+  samples[0].features.reproduction_deg = 2.9;  // accepted only without the caps
+  samples[1].features.reproduction_m = 0.8;
   VerdictFitOptions options;
+  options.base.verify_yaw_deg = 0.5;
+  options.base.verify_shift_m = 0.2;
   const VerdictFit fit = FitVerdict(samples, options);
   ASSERT_TRUE(fit.feasible);
   EXPECT_LE(fit.verdict.verify_tolerance_deg, options.correct_deg);
-  EXPECT_TRUE(std::isinf(fit.verdict.verify_tolerance_m));  // not capped (see Knobs)
+  EXPECT_LE(fit.verdict.verify_tolerance_m, options.correct_m);
   EXPECT_FALSE(Accepts(fit.verdict, samples[0].features));
-  int reproduced = 0;  // within the cap: all of them accepted (every sample is correct)
-  for (const VerdictSample& s : samples) reproduced += s.features.reproduction_deg <= 2.0;
-  EXPECT_LT(reproduced, 60);
+  EXPECT_FALSE(Accepts(fit.verdict, samples[1].features));
+  int reproduced = 0;  // within the caps: all of them accepted (every sample is correct)
+  for (const VerdictSample& s : samples)
+    reproduced += s.features.reproduction_deg <= 2.0 && s.features.reproduction_m <= 0.5;
+  EXPECT_LT(reproduced, 59);
   EXPECT_EQ(fit.point.accepted, reproduced);
+  // The start offsets the samples were measured with are the verdict's.
+  EXPECT_EQ(fit.verdict.verify_yaw_deg, 0.5);
+  EXPECT_EQ(fit.verdict.verify_shift_m, 0.2);
   // A stricter notion of correct caps it lower.
   options.correct_deg = 1.0;
   EXPECT_LE(FitVerdict(samples, options).verdict.verify_tolerance_deg, 1.0);
