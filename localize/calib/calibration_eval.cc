@@ -88,7 +88,11 @@ CalibrationEvalReport RunCalibrationEvaluation(const CalibrationEvalOptions& opt
         CalibrationEvalFrame row;
         row.id = f.id;
         row.init_error = ComputePoseError(start.cam_from_lidar_init, f.cam_from_lidar_init);
-        row.error = ComputePoseError(fc.result.cam_from_map, f.cam_from_lidar_init);
+        // Scored as `calibrate` reports this frame alone (a held rotation included), else its
+        // own last estimate.
+        row.error =
+            ComputePoseError(alone.has_estimate ? alone.cam_from_lidar : fc.result.cam_from_map,
+                             f.cam_from_lidar_init);
         row.verdict = alone.verdict;
         row.reason = alone.reason;
         row.detected = CheckDecalibration(options.calibration, alone).decalibrated;

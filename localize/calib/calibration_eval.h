@@ -22,7 +22,7 @@ struct CalibrationEvalOptions {
   // plane; cmrnet with max_xy_m = max_z_m = 0.25: +-10 deg / +-0.25 m on all axes).
   PerturbationOptions perturbation;
   int trials = 1;
-  std::uint64_t seed = 0;       // the perturbation of trial j comes from seed and j only
+  std::uint64_t seed = 0;         // the perturbation of trial j comes from seed and j only
   std::vector<int> beams = {64};  // emulated sensors (KeepBeams); >= source_beams: the scan
   int source_beams = 64;
   bool check_at_truth = true;  // also calibrate from the true extrinsic (false-alarm rate)
@@ -31,13 +31,15 @@ struct CalibrationEvalOptions {
 
 struct CalibrationEvalFrame {
   std::string id;
-  PoseError init_error, error;  // of the guess and of the frame's own estimate
+  // Of the guess, and of the frame calibrated alone (as `calibrate` reports it, a held rotation
+  // included; the frame's own last estimate when that has none).
+  PoseError init_error, error;
   CalibrationVerdict verdict = CalibrationVerdict::kUnreliable;
   std::string reason;
-  bool detected = false;      // the check at the perturbed guess says decalibrated
-  bool false_alarm = false;   // the check at the truth says decalibrated (check_at_truth)
+  bool detected = false;     // the check at the perturbed guess says decalibrated
+  bool false_alarm = false;  // the check at the truth says decalibrated (check_at_truth)
   bool truth_checked = false;
-  double time_ms = 0.0;       // the frame's estimate
+  double time_ms = 0.0;  // the frame's estimate
 };
 
 struct CalibrationEvalTrial {

@@ -106,6 +106,26 @@ TEST_F(CalibrationTest, ARotationWithinItsBoundIsHeldAtTheGuess) {
   EXPECT_EQ(free.reason.find("kept from the guess"), std::string::npos) << free.reason;
 }
 
+TEST_F(CalibrationTest, TheEvaluationScoresAFrameAsCalibrateReportsIt) {
+  // A translation-only decalibration: calibrate holds the rotation at the guess, and the
+  // evaluation's row must score that result, not the frame's own localizer estimate.
+  CalibrationEvalOptions o;
+  o.calibration = Options();
+  o.perturbation.max_yaw_deg = 0.0;
+  o.perturbation.translation_m = 0.8;
+  o.check_at_truth = false;
+  CalibrationFrame f = Frame(2, Truth());
+  const CalibrationEvalReport report = RunCalibrationEvaluation(o, {f});
+  ASSERT_EQ(report.trials.size(), 1u);
+  ASSERT_EQ(report.trials[0].frames.size(), 1u);
+  const CalibrationEvalFrame& row = report.trials[0].frames[0];
+  ASSERT_EQ(row.verdict, CalibrationVerdict::kImproved) << row.reason;
+  EXPECT_NE(row.reason.find("kept from the guess"), std::string::npos) << row.reason;
+  EXPECT_NEAR(row.error.rotation_deg, row.init_error.rotation_deg, 1e-6);
+  EXPECT_LT(row.error.center_m, 0.12);
+  EXPECT_NEAR(row.init_error.center_m, 0.8, 1e-6);
+}
+
 TEST_F(CalibrationTest, JointEstimateOfSeveralFramesRecoversTheRigExtrinsic) {
   const Eigen::Isometry3d init = Decalibrated(-3.0, -0.3);
   std::vector<CalibrationFrame> frames;
