@@ -68,7 +68,7 @@ void RunRefine(const RefineArgs& args, const GlobalOptions& global) {
   const std::vector<Frame> refined =
       RefineFramePoses(args.options, frames, &result, progress.Callback());
   nlohmann::json steps = nlohmann::json::array();
-  std::vector<double> deg, m;
+  double max_deg = 0.0, max_m = 0.0;  // over the registered steps
   for (std::size_t k = 0; k < result.steps.size(); ++k) {
     const ScanPoseStep& s = result.steps[k];
     nlohmann::json row = {{"frame", result.frame_ids[k]}, {"registered", s.registered}};
@@ -82,22 +82,19 @@ void RunRefine(const RefineArgs& args, const GlobalOptions& global) {
       warnings.Sink()(result.frame_ids[k] + ": kept the given relative motion: " + s.reason);
     }
     if (s.registered) {
-      deg.push_back(s.change_deg);
-      m.push_back(s.change_m);
+      max_deg = std::max(max_deg, s.change_deg);
+      max_m = std::max(max_m, s.change_m);
     }
     steps.push_back(row);
   }
   const std::filesystem::path parent = std::filesystem::path(args.out).parent_path();
   if (!parent.empty()) std::filesystem::create_directories(parent);
   WriteFramesJson(args.out, refined);
-  const auto max_of = [](const std::vector<double>& v) {
-    return v.empty() ? 0.0 : *std::max_element(v.begin(), v.end());
-  };
   nlohmann::json j = {{"frames", args.out},
                       {"scans", result.steps.size()},
                       {"registered", result.registered},
-                      {"max_change_deg", max_of(deg)},
-                      {"max_change_m", max_of(m)},
+                      {"max_change_deg", max_deg},
+                      {"max_change_m", max_m},
                       {"steps", steps}};
   j["warnings"] = warnings.Json();
   WriteJson(j, args.json_out);

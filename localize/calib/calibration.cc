@@ -88,23 +88,18 @@ std::vector<double> Residuals(const Pool& pool, const std::vector<char>& mask,
   return r;
 }
 
-// The correction refitted with one part held at the initial guess: hold_rotation -> [I | t]
-// (only the camera centre moves), else [R | 0] (only the orientation turns about the guess's
-// centre). Gauss-Newton on the inliers' reprojection residuals, numeric Jacobian, from `start`'s
-// free part.
-Eigen::Isometry3d RefitWithHeldPart(const Pool& pool, const std::vector<char>& mask,
-                                    const Eigen::Isometry3d& start, bool hold_rotation) {
-  auto pose_of = [&](const Eigen::Vector3d& x) {
+// The correction refitted with its rotation held at the initial guess: [I | t] (only the camera
+// centre moves). Gauss-Newton on the inliers' reprojection residuals, numeric Jacobian, from
+// `start`'s translation.
+Eigen::Isometry3d RefitTranslation(const Pool& pool, const std::vector<char>& mask,
+                                   const Eigen::Isometry3d& start) {
+  auto pose_of = [](const Eigen::Vector3d& t) {
     Eigen::Isometry3d c = Eigen::Isometry3d::Identity();
-    if (hold_rotation) {
-      c.translation() = x;
-    } else if (x.norm() > 0.0) {
-      c.linear() = Eigen::AngleAxisd(x.norm(), x.normalized()).toRotationMatrix();
-    }
+    c.translation() = t;
     return c;
   };
-  auto residuals = [&](const Eigen::Vector3d& x) {
-    const Eigen::Isometry3d c = pose_of(x);
+  auto residuals = [&](const Eigen::Vector3d& t) {
+    const Eigen::Isometry3d c = pose_of(t);
     Eigen::VectorXd r(2 * static_cast<Eigen::Index>(pool.uv.size()));
     Eigen::Index n = 0;
     for (std::size_t i = 0; i < pool.uv.size(); ++i) {
@@ -116,25 +111,23 @@ Eigen::Isometry3d RefitWithHeldPart(const Pool& pool, const std::vector<char>& m
     }
     return Eigen::VectorXd(r.head(n));
   };
-  Eigen::Vector3d x = hold_rotation ? Eigen::Vector3d(start.translation())
-                                    : Eigen::Vector3d(Eigen::AngleAxisd(start.linear()).angle() *
-                                                      Eigen::AngleAxisd(start.linear()).axis());
+  Eigen::Vector3d t = start.translation();
   for (int it = 0; it < 15; ++it) {
-    const Eigen::VectorXd r0 = residuals(x);
+    const Eigen::VectorXd r0 = residuals(t);
     if (r0.size() < 6) break;
     Eigen::MatrixXd J(r0.size(), 3);
-    const double h = hold_rotation ? 1e-4 : 1e-6;
+    constexpr double h = 1e-4;
     for (int k = 0; k < 3; ++k) {
       Eigen::Vector3d d = Eigen::Vector3d::Zero();
       d[k] = h;
-      J.col(k) = (residuals(x + d) - residuals(x - d)) / (2.0 * h);
+      J.col(k) = (residuals(t + d) - residuals(t - d)) / (2.0 * h);
     }
     const Eigen::Vector3d step = (J.transpose() * J).ldlt().solve(-J.transpose() * r0);
     if (!step.allFinite()) break;
-    x += step;
-    if (step.norm() < (hold_rotation ? 1e-6 : 1e-9)) break;
+    t += step;
+    if (step.norm() < 1e-6) break;
   }
-  return pose_of(x);
+  return pose_of(t);
 }
 
 // Robust outlier limit: max(floor, factor * 1.4826 * MAD) over the values.
@@ -365,8 +358,7 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
     // 1 m off became 0.6-1.1 deg / 0.16 m). Hold the rotation at the guess, refit the translation.
     held = "; its rotation (" + Num(out.correction_deg) +
            " deg) lies within the bound and is kept from the guess";
-    out.correction = RefitWithHeldPart(pool, joint.inlier_mask, joint.cam_from_map,
-                                       /*hold_rotation=*/true);
+    out.correction = RefitTranslation(pool, joint.inlier_mask, joint.cam_from_map);
     out.cam_from_lidar = out.correction * first.cam_from_lidar_init;
     Size(out.correction, &out.correction_deg, &out.correction_m);
     const std::vector<double> at_refit = Residuals(pool, joint.inlier_mask, out.correction);

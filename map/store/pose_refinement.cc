@@ -11,7 +11,7 @@
 #include <stdexcept>
 #include <unordered_map>
 
-#include "map/io/scan_io.h"
+#include "map/store/posed_scans.h"
 
 namespace camreloc {
 namespace {
@@ -144,22 +144,14 @@ PoseRefinementResult RefineScanPoses(const PoseRefinementOptions& options, const
 std::vector<Frame> RefineFramePoses(const PoseRefinementOptions& options,
                                     const std::vector<Frame>& frames, PoseRefinementResult* result,
                                     const PoseRefinementProgress& progress) {
-  std::vector<const Frame*> scan_frames;  // first frame of each distinct scan
+  // PosedScansFromFrames: one scan per distinct file, in order of first appearance.
   std::unordered_map<std::string, std::size_t> scan_index;
+  std::vector<std::string> first_ids;
   for (const Frame& f : frames) {
-    if (!f.map_from_lidar)
-      throw std::runtime_error("frame '" + f.id + "' (" + f.scan_path +
-                               "): no map_from_lidar pose; pose refinement needs posed scans");
-    if (scan_index.emplace(f.scan_path, scan_frames.size()).second) scan_frames.push_back(&f);
+    if (scan_index.emplace(f.scan_path, first_ids.size()).second) first_ids.push_back(f.id);
   }
-  ScanSource source;
-  source.size = scan_frames.size();
-  source.load = [&scan_frames](std::size_t i, Eigen::Isometry3d* map_from_lidar) {
-    *map_from_lidar = *scan_frames.at(i)->map_from_lidar;
-    return ReadScan(scan_frames[i]->scan_path, scan_frames[i]->scan_options);
-  };
-  PoseRefinementResult refined = RefineScanPoses(options, source, progress);
-  for (const Frame* f : scan_frames) refined.frame_ids.push_back(f->id);
+  PoseRefinementResult refined = RefineScanPoses(options, PosedScansFromFrames(frames), progress);
+  refined.frame_ids = std::move(first_ids);
   std::vector<Frame> out = frames;
   for (Frame& f : out) f.map_from_lidar = refined.map_from_lidar.at(scan_index.at(f.scan_path));
   if (result) *result = std::move(refined);
