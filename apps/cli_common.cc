@@ -53,6 +53,10 @@ void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options) {
   cmd->add_option("--coarse-threshold", learned.coarse_threshold,
                   "Learned matcher: minimum coarse confidence (negative: the weights' own)")
       ->capture_default_str();
+  cmd->add_option("--intensity-normalization", learned.intensity_normalization.enabled,
+                  "Learned matcher: map a render whose median intensity is more than 2x from "
+                  "KITTI's onto KITTI's distribution (1), or feed it as read (0)")
+      ->capture_default_str();
   cmd->add_option("--fine", learned.use_fine,
                   "Learned matcher: fine stage 1 on, 0 off, -1 as the weights recommend")
       ->check(CLI::Range(-1, 1))
@@ -108,6 +112,10 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
       ->capture_default_str();
   cmd->add_option("--max-splat", options->render.max_splat_radius_px,
                   "Render: largest splat half-size (full-resolution px)")
+      ->capture_default_str();
+  cmd->add_option("--reference-focal", options->reference_focal_px,
+                  "Focal length (px) the scales and pixel sizes refer to: a camera more than 25% "
+                  "from it is matched as if resized to it (0: each camera's own pixels)")
       ->capture_default_str();
   cmd->add_option("--fallback-hypotheses", options->fallback_hypotheses,
                   "Hypotheses refined when the winner's pose has support but is rejected")

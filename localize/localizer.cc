@@ -47,22 +47,32 @@ Eigen::Isometry3d Hypothesis(const Eigen::Isometry3d& cam_from_map, const Eigen:
 }
 
 // What one resolution of the query needs: the camera at that scale and the prepared query.
+// `scale` is the options' scale (of the camera resized to the reference focal length: pixel sizes
+// of the options times scale are pixels of this level), `image_scale` that of the camera's image.
 struct QueryLevel {
   Camera camera;
   double scale = 1.0;
+  double image_scale = 1.0;
+  double focal_factor = 1.0;
   std::shared_ptr<const PreparedQuery> prepared;
 };
 
+// The level of options scale `scale` for a camera `focal_factor` times the reference focal length
+// (FocalNormalization): image scale scale / focal_factor, never above 1 (the options' scale is
+// then lowered to match).
 QueryLevel PrepareLevel(const Matcher& matcher, const Camera& camera, const cv::Mat& gray,
-                        double scale) {
+                        double scale, double focal_factor) {
   QueryLevel level;
-  level.scale = scale;
-  if (scale == 1.0) {
+  level.focal_factor = focal_factor;
+  level.image_scale = std::min(1.0, scale / focal_factor);
+  level.scale = level.image_scale * focal_factor;
+  if (focal_factor == 1.0) level.scale = scale;  // exact, as without normalization
+  if (level.image_scale == 1.0) {
     level.camera = camera;
     level.prepared = matcher.Prepare(gray);
     return level;
   }
-  level.camera = camera.Scaled(scale);
+  level.camera = camera.Scaled(level.image_scale);
   cv::Mat small;
   cv::resize(gray, small, cv::Size(level.camera.width, level.camera.height), 0, 0, cv::INTER_AREA);
   level.prepared = matcher.Prepare(small);
@@ -129,12 +139,13 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
   MatchRequest request;
   request.search_radius_px = search_radius_px * level.scale;
   request.scale = level.scale;
+  request.focal_factor = level.focal_factor;
   const std::vector<Match> raw = matcher.FindMatchesPrepared(view, *level.prepared, request);
   timings->match_ms += MsSince(t0);
   t0 = Clock::now();
   std::vector<Eigen::Vector2d> uv;
   std::vector<Eigen::Vector3d> points;
-  const double lift_radius_px = matcher.LiftRadiusPx(view);
+  const double lift_radius_px = matcher.LiftRadiusPx(view, request);
   for (const Match& m : raw) {
     Eigen::Vector3f p;
     const int u = static_cast<int>(std::lround(m.render_px.x())),
@@ -153,10 +164,10 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
   }
   round.num_matches = static_cast<int>(round.matches.size());
   round.num_raw_matches = static_cast<int>(raw.size());
-  round.scale = level.scale;
+  round.scale = level.image_scale;
   // Matchers on a coarse grid localize a correct match less precisely than RANSAC's threshold.
   PnpOptions round_pnp = pnp;
-  const double noise_px = matcher.MatchNoisePx(view);
+  const double noise_px = matcher.MatchNoisePx(view, request);
   round_pnp.ransac_reproj_error_px = std::max(round_pnp.ransac_reproj_error_px, 2.5 * noise_px);
   round_pnp.huber_px = std::max(round_pnp.huber_px, noise_px);
   round.inlier_threshold_px = round_pnp.ransac_reproj_error_px;
@@ -386,6 +397,10 @@ void LocalizerOptions::Check() const {
   }
   if (max_iterations < 1)
     throw std::invalid_argument("LocalizerOptions.max_iterations must be >= 1");
+  if (!(reference_focal_px >= 0.0) || !std::isfinite(reference_focal_px))
+    throw std::invalid_argument("LocalizerOptions.reference_focal_px must be >= 0 (0: off)");
+  if (!(reference_focal_tolerance >= 0.0) || !std::isfinite(reference_focal_tolerance))
+    throw std::invalid_argument("LocalizerOptions.reference_focal_tolerance must be >= 0");
   if (!finish_matcher.empty() && finish_matcher != "auto" && finish_matcher != "none") {
     MatcherOptions finish = matcher;
     finish.type = finish_matcher;
@@ -443,6 +458,17 @@ Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
   }
 }
 
+double FocalNormalization(const Camera& camera, double reference_focal_px, double tolerance) {
+  if (!(reference_focal_px > 0.0)) return 1.0;
+  const double factor = 0.5 * (camera.fx + camera.fy) / reference_focal_px;
+  if (!(factor > 0.0) || !std::isfinite(factor)) return 1.0;
+  return std::abs(factor - 1.0) > tolerance ? factor : 1.0;
+}
+
+double FocalNormalization(const LocalizerOptions& options, const Camera& camera) {
+  return FocalNormalization(camera, options.reference_focal_px, options.reference_focal_tolerance);
+}
+
 LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camera,
                                        const cv::Mat& query,
                                        const Eigen::Isometry3d& prior_cam_from_map) const {
@@ -468,16 +494,20 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
       options_.up_in_map.norm() > 0.5
           ? options_.up_in_map.normalized()
           : Eigen::Vector3d(-(prior_cam_from_map.linear().transpose().col(1)));
-  const QueryLevel coarse = PrepareLevel(*matcher_, camera, gray, options_.hypothesis_scale);
-  const QueryLevel fine = options_.refine_scale == options_.hypothesis_scale
-                              ? coarse
-                              : PrepareLevel(*matcher_, camera, gray, options_.refine_scale);
+  const double focal_factor = FocalNormalization(options_, camera);
+  const QueryLevel coarse =
+      PrepareLevel(*matcher_, camera, gray, options_.hypothesis_scale, focal_factor);
+  const QueryLevel fine =
+      options_.refine_scale == options_.hypothesis_scale
+          ? coarse
+          : PrepareLevel(*matcher_, camera, gray, options_.refine_scale, focal_factor);
   // The finishing stage's rounds: its own matcher, scale, round count and first window.
   LocalizerOptions finish_options = options_;
   finish_options.max_iterations = options_.finish_iterations;
   finish_options.refine_first_search_radius_px = options_.finish_first_search_radius_px;
   const QueryLevel finish =
-      finisher_ ? PrepareLevel(*finisher_, camera, gray, options_.finish_scale) : QueryLevel{};
+      finisher_ ? PrepareLevel(*finisher_, camera, gray, options_.finish_scale, focal_factor)
+                : QueryLevel{};
   // Judges a refinement of the first matcher: the finishing matcher's estimate from its pose when
   // there is a finishing stage and it verifies a pose, else (or when that estimate is rejected)
   // the first matcher's own.

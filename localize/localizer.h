@@ -57,6 +57,16 @@ struct LocalizerOptions {
   // then refined at refine_scale. 1 = full resolution. Pixel sizes of all options refer to scale 1.
   double hypothesis_scale = 0.5;
   double refine_scale = 0.5;  // image scale of the re-render + re-match rounds
+  // Angular resolution. The matchers' sizes and the learned weights are made for KITTI's cameras
+  // (focal length about 720 px at scale 1). A camera whose focal length is more than
+  // reference_focal_tolerance (relative) away from reference_focal_px is first resized, in
+  // effect, to that focal length: every scale and pixel size above (and the finishing stage's,
+  // and the matchers' cell and patch sizes) refers to the camera resized to reference_focal_px,
+  // so a 1936 x 1216 camera with a 2000 px focal length is matched at KITTI's pixels per degree
+  // (its images are never enlarged: scales are capped at its full resolution). 0 = off (scales
+  // refer to each camera's own pixels).
+  double reference_focal_px = 720.0;
+  double reference_focal_tolerance = 0.25;
   int hypothesis_ransac_iterations = 300;
   int refine_ransac_iterations = 500;
   // Hypotheses refined at full resolution: the best, plus the runners-up whose score is at least
@@ -139,6 +149,13 @@ struct LocalizationResult {
   double inlier_threshold_px = 0.0;
   StageTimings timings;
 };
+
+// How many times the reference focal length `camera`'s is (LocalizerOptions::reference_focal_px):
+// 1 when normalization is off or the camera is within the tolerance. Scale s of the options is
+// image scale s / factor of `camera` (capped at 1).
+double FocalNormalization(const LocalizerOptions& options, const Camera& camera);
+// The same with explicit reference and tolerance (0 reference: off).
+double FocalNormalization(const Camera& camera, double reference_focal_px, double tolerance);
 
 class Localizer {
  public:

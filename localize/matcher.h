@@ -34,6 +34,11 @@ struct MatchRequest {
   // The view (and query) are the original camera resized by this factor; sizes in the matcher
   // options that set keypoint density (cell_px) refer to scale 1.
   double scale = 1.0;
+  // The camera's focal length over the reference one (LocalizerOptions::reference_focal_px);
+  // 1: a camera like the reference. `scale` and the pixel sizes then refer to the camera resized
+  // to the reference focal length; matchers with a fixed input size (learned) keep the
+  // reference's pixels per degree instead.
+  double focal_factor = 1.0;
 };
 
 // The options of a matcher: its type, and for each type the matcher's own options struct. A
@@ -103,10 +108,14 @@ class Matcher {
   // Matches whose render pixel shows no point may be lifted through the nearest point within this
   // distance (view pixels; the query pixel moves by the same offset). 0: exact pixels only.
   // Matchers on a fixed grid (learned: 1/8 cells) need this on sparse renders.
-  virtual double LiftRadiusPx(const RenderedView& view) const { return 0.0; }
+  virtual double LiftRadiusPx(const RenderedView& view, const MatchRequest& request) const {
+    return 0.0;
+  }
   // Typical position error of a correct match (1 sigma, view pixels); the pose solver's inlier
   // threshold is at least 2.5 times this. 0: as precise as the solver's options assume.
-  virtual double MatchNoisePx(const RenderedView& view) const { return 0.0; }
+  virtual double MatchNoisePx(const RenderedView& view, const MatchRequest& request) const {
+    return 0.0;
+  }
   // The verdict calibrated for this matcher's estimates (the learned weights carry theirs), or,
   // with finished_by, for its estimates refined again by that finishing matcher; if any.
   virtual std::optional<VerdictOptions> CalibratedVerdict(

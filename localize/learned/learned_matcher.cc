@@ -4,18 +4,25 @@
 
 #include <cmath>
 #include <map>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
+#include <tuple>
 
 #include "localize/learned/learned_model.h"
 #include "localize/matcher.h"
+#include "map/render/intensity_normalization.h"
 #include "map/render/renderer.h"
 
 namespace camreloc {
 namespace {
 
 int RoundTo8(double v) { return std::max(8, static_cast<int>(std::lround(v / 8.0)) * 8); }
+
+// Width (px at scale 1) of the reference camera (LocalizerOptions::reference_focal_px 720: KITTI's
+// 1242 px wide cameras), whose views the network sees at input_width.
+constexpr double kReferenceWidthPx = 1242.0;
 
 // [1, 1, H, W] float tensor of a CV_32F image (copied).
 torch::Tensor ToTensor(const cv::Mat& image32f) {
@@ -59,14 +66,14 @@ class LearnedMatcher : public Matcher {
   std::string name() const override { return "learned"; }
   // Half a coarse cell of the network input, in view pixels: a cell anchor on an empty pixel
   // lifts through the cell's nearest point.
-  double LiftRadiusPx(const RenderedView& view) const override {
-    return 4.0 * view.camera.width / RoundTo8(options_.input_width);
+  double LiftRadiusPx(const RenderedView& view, const MatchRequest& request) const override {
+    return 4.0 * view.camera.width / InputWidth(view.camera.width, request);
   }
   // In network input pixels: the fine stage ~1; the 3 x 3 expectation ~2; a bare cell anchor is
   // uniform over the 8 px cell (8 / sqrt(12)).
-  double MatchNoisePx(const RenderedView& view) const override {
+  double MatchNoisePx(const RenderedView& view, const MatchRequest& request) const override {
     const double input_px = use_fine_ ? 1.0 : options_.coarse_subcell ? 2.0 : 2.3;
-    return input_px * view.camera.width / RoundTo8(options_.input_width);
+    return input_px * view.camera.width / InputWidth(view.camera.width, request);
   }
 
   std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat& query_gray,
@@ -86,11 +93,24 @@ class LearnedMatcher : public Matcher {
  private:
   // The query's camera-branch features at the network input size.
   struct EncodedQuery : PreparedQuery {
-    int width = 0, height = 0;  // the query image's size
+    int width = 0, height = 0;              // the query image's size
+    int input_width = 0, input_height = 0;  // the network input size of `features`
     std::pair<torch::Tensor, torch::Tensor> features;
+    // Features at other input sizes (MatchRequest::focal_factor != 1), encoded on first use.
+    mutable std::mutex mutex;
+    mutable std::map<std::pair<int, int>, std::pair<torch::Tensor, torch::Tensor>> resized;
   };
-  std::pair<int, int> InputSize(int width, int height) const {
-    const int w = RoundTo8(options_.input_width);
+  // Network input width of a view `width` pixels wide: input_width for a camera like the
+  // reference (request.focal_factor 1); else the view keeps the reference camera's pixels per
+  // degree at the network input (input_width over the reference width at request.scale).
+  int InputWidth(int width, const MatchRequest& request) const {
+    if (request.focal_factor == 1.0 || !(request.scale > 0.0))
+      return RoundTo8(options_.input_width);
+    const double w = width * options_.input_width / (kReferenceWidthPx * request.scale);
+    return RoundTo8(std::clamp(w, 64.0, 4096.0));
+  }
+  std::pair<int, int> InputSize(int width, int height, const MatchRequest& request) const {
+    const int w = InputWidth(width, request);
     return {w, RoundTo8(static_cast<double>(height) * w / width)};
   }
   std::shared_ptr<const EncodedQuery> Encode(const cv::Mat& query_gray) const {
@@ -98,20 +118,34 @@ class LearnedMatcher : public Matcher {
     q->gray = query_gray;
     q->width = query_gray.cols;
     q->height = query_gray.rows;
-    const auto [w, h] = InputSize(query_gray.cols, query_gray.rows);
+    std::tie(q->input_width, q->input_height) =
+        InputSize(query_gray.cols, query_gray.rows, MatchRequest{});
     torch::NoGradGuard no_grad;
-    q->features = model_->EncodeCamera(QueryInput(query_gray, w, h));
+    q->features = model_->EncodeCamera(QueryInput(query_gray, q->input_width, q->input_height));
     return q;
+  }
+  // The query's features at input size w x h: those of Prepare, or encoded again (once per
+  // prepared query and size) when the request asks for another input size.
+  std::pair<torch::Tensor, torch::Tensor> Features(const EncodedQuery& query, int w, int h) const {
+    if (w == query.input_width && h == query.input_height) return query.features;
+    std::lock_guard<std::mutex> lock(query.mutex);
+    const auto it = query.resized.find({w, h});
+    if (it != query.resized.end()) return it->second;
+    torch::NoGradGuard no_grad;
+    auto features = model_->EncodeCamera(QueryInput(query.gray, w, h));
+    query.resized[{w, h}] = features;
+    return features;
   }
   std::vector<Match> MatchEncoded(const RenderedView& view, const EncodedQuery& query,
                                   const MatchRequest& request) const {
     if (query.width != view.camera.width || query.height != view.camera.height)
       throw std::invalid_argument("LearnedMatcher: query and view differ in size");
-    const auto [w, h] = InputSize(view.camera.width, view.camera.height);
+    const auto [w, h] = InputSize(view.camera.width, view.camera.height, request);
     const double sx = static_cast<double>(w) / view.camera.width,
                  sy = static_cast<double>(h) / view.camera.height;
     torch::NoGradGuard no_grad;
-    const CoarseOutput coarse = model_->ForwardCoarse(LidarInput(view, w, h), query.features);
+    const CoarseOutput coarse = model_->ForwardCoarse(
+        LidarInput(view, w, h, options_.intensity_normalization), Features(query, w, h));
     const CoarseMatches m = MutualNearestNeighbours(coarse.confidence, threshold_);
     torch::Tensor offset = torch::zeros({m.b.size(0), 2});
     if (use_fine_ && m.b.size(0) > 0)
@@ -120,9 +154,13 @@ class LearnedMatcher : public Matcher {
       offset = CoarseExpectation(coarse, m) / model_->FineOffsetScalePx();
     return ToMatches(m, offset, coarse.grid_w, sx, sy, request);
   }
-  static torch::Tensor LidarInput(const RenderedView& view, int w, int h) {
+  static torch::Tensor LidarInput(const RenderedView& view, int w, int h,
+                                  const IntensityNormalizationOptions& normalization) {
+    cv::Mat measured;
+    if (!view.depth.empty()) measured = view.depth > 0.0f;
     cv::Mat resized;
-    cv::resize(view.intensity, resized, cv::Size(w, h), 0, 0, cv::INTER_NEAREST);
+    cv::resize(NormalizeViewIntensity(normalization, view.intensity, measured), resized,
+               cv::Size(w, h), 0, 0, cv::INTER_NEAREST);
     return ToTensor(resized);
   }
   static torch::Tensor QueryInput(const cv::Mat& gray, int w, int h) {

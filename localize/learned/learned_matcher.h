@@ -8,6 +8,8 @@
 #include <memory>
 #include <string>
 
+#include "map/render/intensity_normalization.h"
+
 namespace camreloc {
 
 class Matcher;  // localize/matcher.h
@@ -21,6 +23,9 @@ struct LearnedMatcherOptions {
   // The view and the query are resized to input_width (and the height in proportion), both
   // rounded to multiples of 8, before the network sees them; matches come back in view pixels.
   int input_width = 640;
+  // The view's intensity is mapped onto KITTI's distribution when its median is far from it
+  // (other LiDARs read 10x darker; map/render/intensity_normalization.h).
+  IntensityNormalizationOptions intensity_normalization;
   // Sub-pixel refinement by the fine stage: 1 on, 0 off, -1 as the weights' metadata says
   // ("inference.use_fine", default on). Without it, coarse_subcell places each match at the
   // confidence-weighted mean of the 3 x 3 camera cells around the coarse match (else: the cell

@@ -9,6 +9,7 @@
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
+#include "localize/localizer.h"
 #include "map/io/frames_io.h"
 #include "map/io/scan_io.h"
 #include "map/synthetic/synthetic_dataset.h"
@@ -73,14 +74,18 @@ cv::Mat ToGray(const cv::Mat& image) {
 }
 
 TrainingPair PackPair(const PairSource& source, const RenderedView& prior_view, const cv::Mat& gray,
-                      const CoarseGroundTruth& gt) {
+                      const CoarseGroundTruth& gt,
+                      const IntensityNormalizationOptions& normalization) {
   TrainingPair p;
   p.id = source.id;
   p.source = source.source;
   p.width = prior_view.camera.width;
   p.height = prior_view.camera.height;
   p.cell_px = gt.cell_px;
-  p.lidar_intensity = ToBytes(prior_view.Intensity8U());
+  RenderedView normalized;
+  normalized.intensity =
+      NormalizeViewIntensity(normalization, prior_view.intensity, prior_view.measured_mask);
+  p.lidar_intensity = ToBytes(normalized.Intensity8U());
   p.camera_gray = ToBytes(gray);
   p.query_px.reserve(2 * gt.query_px.size());
   for (const auto& q : gt.query_px) {
@@ -109,6 +114,9 @@ void PairGeneratorOptions::Check() const {
            beams32_probability + beams16_probability <= 1.0,
        "beams32_probability/beams16_probability");
   need(ring_elevation_deg > 0.0, "ring_elevation_deg");
+  need(reference_focal_px >= 0.0 && reference_focal_tolerance >= 0.0,
+       "reference_focal_px/reference_focal_tolerance");
+  intensity_normalization.Check();
   render.Check();
   ground_truth.Check();
 }
@@ -121,7 +129,10 @@ TrainingPair MakeTrainingPair(const PairGeneratorOptions& options, const PairSou
     throw std::invalid_argument("MakeTrainingPair '" + source.id +
                                 "': needs a cloud and a CV_8U image of the camera's size");
   }
-  const Camera camera = source.camera.Scaled(options.scale);
+  const double focal_factor = FocalNormalization(source.camera, options.reference_focal_px,
+                                                 options.reference_focal_tolerance);
+  const Camera camera = source.camera.Scaled(
+      focal_factor == 1.0 ? options.scale : std::min(1.0, options.scale / focal_factor));
   cv::Mat gray;
   cv::resize(source.gray, gray, cv::Size(camera.width, camera.height), 0, 0, cv::INTER_AREA);
   std::uniform_real_distribution<double> u01(0.0, 1.0);
@@ -140,7 +151,7 @@ TrainingPair MakeTrainingPair(const PairGeneratorOptions& options, const PairSou
   const RenderedView true_view = Render(render, camera, source.cam_from_lidar, {cloud});
   const CoarseGroundTruth gt =
       ComputeCoarseGroundTruth(options.ground_truth, prior_view, true_view);
-  TrainingPair packed = PackPair(source, prior_view, gray, gt);
+  TrainingPair packed = PackPair(source, prior_view, gray, gt, options.intensity_normalization);
   packed.prior_rotation_deg = pair.prior_rotation_deg;
   packed.prior_translation_m = pair.prior_translation_m;
   return packed;

@@ -20,6 +20,7 @@
 #include "localize/learned/pair_shard.h"
 #include "map/camera.h"
 #include "map/point_cloud.h"
+#include "map/render/intensity_normalization.h"
 #include "map/render/renderer.h"
 
 namespace camreloc {
@@ -38,6 +39,14 @@ struct PairSource {
 
 struct PairGeneratorOptions {
   double scale = 0.5;  // images and camera resized by this factor (KITTI 1241 x 376 -> 620 x 188)
+  // As the localizer (LocalizerOptions::reference_focal_px): a camera whose focal length is more
+  // than the tolerance away from the reference is resized by scale / (focal / reference) instead
+  // (never enlarged), so pairs keep KITTI's pixels per degree. 0 = off.
+  double reference_focal_px = 720.0;
+  double reference_focal_tolerance = 0.25;
+  // The render's intensity mapped onto KITTI's distribution when far from it, as the learned
+  // matcher does at run time (LearnedMatcherOptions::intensity_normalization).
+  IntensityNormalizationOptions intensity_normalization;
   // Prior perturbation of each pair: a magnitude fraction f ~ U(0, 1), then yaw about the lidar up
   // axis |yaw| = lerp(min_yaw_deg, max_yaw_deg, f) with a random sign, roll and pitch
   // U(-max_roll_pitch_deg, max_roll_pitch_deg) * f, a camera-centre shift of length

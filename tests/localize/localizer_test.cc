@@ -86,6 +86,39 @@ TEST_F(LocalizerTest, RecoversPoseFromPaperPriors) {
   }
 }
 
+// Angular resolution: a camera with three times the reference focal length (and image size) is
+// matched at the reference's pixels per degree, at a third of the image scale, and localizes as
+// the reference camera does; cameras within the tolerance keep the nominal scales.
+TEST_F(LocalizerTest, AHighResolutionCameraIsMatchedAtTheReferenceFocalLength) {
+  const Camera& camera = world_->options().camera;  // KITTI's: 721.5 px
+  const LocalizerOptions options = Options();
+  EXPECT_EQ(FocalNormalization(options, camera), 1.0);
+  const Camera large = camera.Scaled(3.0);
+  EXPECT_NEAR(FocalNormalization(options, large), 3.0 * 721.5377 / 720.0, 1e-9);
+  EXPECT_NEAR(FocalNormalization(options, camera.Scaled(0.5)), 0.5 * 721.5377 / 720.0, 1e-9);
+  LocalizerOptions off = options;
+  off.reference_focal_px = 0.0;
+  EXPECT_EQ(FocalNormalization(off, large), 1.0);
+
+  const int frame = 2;
+  cv::Mat image;
+  cv::resize(world_->Image(frame).image, image, cv::Size(large.width, large.height), 0, 0,
+             cv::INTER_LINEAR);
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const Localizer localizer(options);
+  for (const double yaw_deg : {8.0, -6.0}) {
+    const LocalizationResult r =
+        localizer.Localize(map, large, image, Prior(frame, yaw_deg, 0.7, -0.5));
+    SCOPED_TRACE("prior yaw " + std::to_string(yaw_deg) + " deg: " + r.failure_reason);
+    ASSERT_TRUE(r.success);
+    const PoseError e = ComputePoseError(r.cam_from_map, CamFromMap(frame));
+    EXPECT_LT(e.rotation_deg, 0.5);
+    EXPECT_LT(e.center_m, 0.2);
+    // The final round ran at the reference camera's resolution (scale 0.5 of 1242 px).
+    EXPECT_NEAR(r.match_scale, 0.5 / FocalNormalization(options, large), 1e-9);
+  }
+}
+
 // A prior 2 m off sideways, beyond what the only primary hypothesis (no shift) recovers: its pose
 // has support but is rejected; the fallback's sideways hypotheses find the true pose, and the
 // result names the fallback hypothesis that won.
@@ -133,7 +166,9 @@ class GridMatcher : public Matcher {
                                          const MatchRequest& request) const override {
     return Snap(dense_.FindMatchesPrepared(view, query, request));
   }
-  double MatchNoisePx(const RenderedView&) const override { return kCellPx / std::sqrt(12.0); }
+  double MatchNoisePx(const RenderedView&, const MatchRequest&) const override {
+    return kCellPx / std::sqrt(12.0);
+  }
 
  private:
   static std::vector<Match> Snap(std::vector<Match> matches) {

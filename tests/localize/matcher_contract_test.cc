@@ -188,8 +188,8 @@ TEST_P(MatcherContract, MatchesAreOneToOneInsideBothImagesWithConfidenceInZeroOn
           << "two matches share the query pixel " << m.query_px.transpose();
     }
   }
-  EXPECT_GE(matcher->LiftRadiusPx(scene_->view), 0.0);
-  EXPECT_GE(matcher->MatchNoisePx(scene_->view), 0.0);
+  EXPECT_GE(matcher->LiftRadiusPx(scene_->view, MatchRequest{}), 0.0);
+  EXPECT_GE(matcher->MatchNoisePx(scene_->view, MatchRequest{}), 0.0);
 }
 
 TEST_P(MatcherContract, PreparedQueryGivesTheDirectMatches) {

@@ -331,6 +331,36 @@ TEST(PairShard, WriteReadRoundTripAndErrors) {
   std::filesystem::remove_all(dir);
 }
 
+// As the localizer: a camera three times KITTI's focal length gives pairs at the reference's
+// pixels per degree (a third of the scale), and a sensor read 20 times darker than KITTI reaches
+// the pair with KITTI-like intensities.
+TEST(PairGenerator, PairsKeepTheReferenceResolutionAndIntensities) {
+  PairSource source;
+  source.id = "dark wall";
+  const auto dark = WallWithOccluder();
+  for (float& i : dark->intensity) i *= 0.05f;  // 0.025 and 0.045
+  source.cloud = dark;
+  source.camera = Camera::Pinhole(960, 480, 2160.0, 2160.0, 480.0, 240.0);
+  source.gray = cv::Mat(480, 960, CV_8U, cv::Scalar(90));
+  PairGeneratorOptions options;
+  options.render.surface_spacing_m = 0.02;
+  options.beams16_probability = options.beams32_probability = 0.0;
+  std::mt19937_64 rng(9);
+  const TrainingPair pair = MakeTrainingPair(options, source, &rng);
+  EXPECT_EQ(pair.width, 160);  // 960 * 0.5 / 3
+  EXPECT_EQ(pair.height, 80);
+  std::vector<int> measured;
+  for (const std::uint8_t v : pair.lidar_intensity)
+    if (v > 0) measured.push_back(v);
+  ASSERT_GT(measured.size(), 1000u);
+  std::nth_element(measured.begin(), measured.begin() + measured.size() / 2, measured.end());
+  EXPECT_GT(measured[measured.size() / 2], 40);  // raw: 6 or 11 of 255
+  options.intensity_normalization.enabled = false;
+  rng.seed(9);
+  const TrainingPair raw = MakeTrainingPair(options, source, &rng);
+  EXPECT_LE(*std::max_element(raw.lidar_intensity.begin(), raw.lidar_intensity.end()), 12);
+}
+
 TEST(PairGenerator, PairsCarryConsistentGroundTruthAndShardsReadBack) {
   PairSource source;
   source.id = "wall";
@@ -344,6 +374,7 @@ TEST(PairGenerator, PairsCarryConsistentGroundTruthAndShardsReadBack) {
   PairGeneratorOptions options;
   options.render.surface_spacing_m = 0.05;
   options.beams16_probability = options.beams32_probability = 0.0;
+  options.reference_focal_px = 0.0;  // the nominal scale (a toy camera, 160 px focal length)
   std::mt19937_64 rng(9);
   const TrainingPair pair = MakeTrainingPair(options, source, &rng);
   EXPECT_EQ(pair.width, 160);
@@ -582,7 +613,7 @@ TEST(LearnedMatcher, JoinsTheMatcherFactoryOnceRegistered) {
   const auto strict = CreateMatcher(options);
   EXPECT_EQ(strict->name(), "learned");
   EXPECT_TRUE(strict->FindMatches(view, query, request).empty());
-  EXPECT_GT(strict->LiftRadiusPx(view), 0.0);
+  EXPECT_GT(strict->LiftRadiusPx(view, MatchRequest{}), 0.0);
   options.Of<LearnedMatcherOptions>().coarse_threshold =
       0.0;  // explicit option wins over the weights' value
   const auto loose = CreateMatcher(options);
@@ -730,7 +761,7 @@ TEST(ShippedWeights, MatchUnseenSyntheticFramesFarBetterThanThePrior) {
     const RenderedView view = Render(render, camera, prior, {cloud});
     MatchRequest request;
     request.search_radius_px = 1e9;
-    const double lift = matcher->LiftRadiusPx(view);
+    const double lift = matcher->LiftRadiusPx(view, MatchRequest{});
     for (const Match& m : matcher->FindMatches(view, gray, request)) {
       ++matches_total;
       // The point nearest the match's render pixel, and where it appears at the prior and truly.
