@@ -57,6 +57,10 @@ void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options) {
                   "Learned matcher: map a render whose median intensity is more than 2x from "
                   "KITTI's onto KITTI's distribution (1), or feed it as read (0)")
       ->capture_default_str();
+  cmd->add_option("--crop-to-band", learned.crop_to_band,
+                  "Learned matcher: match a view taller than KITTI's aspect on the band of rows "
+                  "(at KITTI's aspect) where its LiDAR points are (1), or whole (0)")
+      ->capture_default_str();
   cmd->add_option("--fine", learned.use_fine,
                   "Learned matcher: fine stage 1 on, 0 off, -1 as the weights recommend")
       ->check(CLI::Range(-1, 1))

@@ -23,6 +23,7 @@ int RoundTo8(double v) { return std::max(8, static_cast<int>(std::lround(v / 8.0
 // Width (px at scale 1) of the reference camera (LocalizerOptions::reference_focal_px 720: KITTI's
 // 1242 px wide cameras), whose views the network sees at input_width.
 constexpr double kReferenceWidthPx = 1242.0;
+constexpr double kReferenceAspect = 1242.0 / 375.0;  // its width / height
 
 // [1, 1, H, W] float tensor of a CV_32F image (copied).
 torch::Tensor ToTensor(const cv::Mat& image32f) {
@@ -144,15 +145,44 @@ class LearnedMatcher : public Matcher {
     const double sx = static_cast<double>(w) / view.camera.width,
                  sy = static_cast<double>(h) / view.camera.height;
     torch::NoGradGuard no_grad;
-    const CoarseOutput coarse = model_->ForwardCoarse(
-        LidarInput(view, w, h, options_.intensity_normalization), Features(query, w, h));
+    torch::Tensor lidar = LidarInput(view, w, h, options_.intensity_normalization);
+    std::pair<torch::Tensor, torch::Tensor> camera = Features(query, w, h);
+    // A view taller than the reference's aspect: the rows the LiDAR covers best, at that aspect.
+    const auto [y0, rows] = BandRows(view, w, h);
+    if (rows < h) {
+      lidar = lidar.narrow(2, y0, rows).contiguous();
+      camera = {camera.first.narrow(2, y0 / 8, rows / 8).contiguous(),
+                camera.second.narrow(2, y0 / 2, rows / 2).contiguous()};
+    }
+    const CoarseOutput coarse = model_->ForwardCoarse(lidar, camera);
     const CoarseMatches m = MutualNearestNeighbours(coarse.confidence, threshold_);
     torch::Tensor offset = torch::zeros({m.b.size(0), 2});
     if (use_fine_ && m.b.size(0) > 0)
       offset = model_->ForwardFine(coarse, m.b, m.i, m.j).offset;
     else if (options_.coarse_subcell && m.b.size(0) > 0)
       offset = CoarseExpectation(coarse, m) / model_->FineOffsetScalePx();
-    return ToMatches(m, offset, coarse.grid_w, sx, sy, request);
+    return ToMatches(m, offset, coarse.grid_w, sx, sy, y0, request);
+  }
+  // Network input rows [y0, y0 + rows) the coarse stage sees (multiples of 8): all of them for a
+  // view as wide as the reference (aspect >= kReferenceAspect); else a band of the reference's
+  // aspect placed where the view has the most measured pixels (a LiDAR that covers a band of a
+  // 4:3 image, with sky and ground the network never saw in training).
+  std::pair<int, int> BandRows(const RenderedView& view, int w, int h) const {
+    if (!options_.crop_to_band || h * kReferenceAspect <= w * 1.1 || view.depth.empty())
+      return {0, h};
+    const int rows = std::max(64, RoundTo8(w / kReferenceAspect));
+    if (rows >= h) return {0, h};
+    std::vector<double> count(h + 1, 0.0);  // prefix sums of measured pixels per input row
+    const double sy = static_cast<double>(view.depth.rows) / h;
+    for (int y = 0; y < h; ++y) {
+      const int row = std::min(view.depth.rows - 1, static_cast<int>((y + 0.5) * sy));
+      count[y + 1] = count[y] + cv::countNonZero(view.depth.row(row) > 0.0f);
+    }
+    int best = 0;
+    for (int y = 0; y + rows <= h; y += 8) {
+      if (count[y + rows] - count[y] > count[best + rows] - count[best]) best = y;
+    }
+    return {best, rows};
   }
   static torch::Tensor LidarInput(const RenderedView& view, int w, int h,
                                   const IntensityNormalizationOptions& normalization) {
@@ -203,7 +233,7 @@ class LearnedMatcher : public Matcher {
   }
 
   std::vector<Match> ToMatches(const CoarseMatches& m, const torch::Tensor& offset, int grid_w,
-                               double sx, double sy, const MatchRequest& request) const {
+                               double sx, double sy, int y0, const MatchRequest& request) const {
     const auto i = m.i.accessor<int64_t, 1>();
     const auto j = m.j.accessor<int64_t, 1>();
     const auto c = m.confidence.accessor<float, 1>();
@@ -212,9 +242,9 @@ class LearnedMatcher : public Matcher {
     std::vector<Match> matches;
     for (int64_t k = 0; k < m.i.size(0); ++k) {
       Match match;
-      match.render_px = {8.0 * (i[k] % grid_w) / sx, 8.0 * (i[k] / grid_w) / sy};
+      match.render_px = {8.0 * (i[k] % grid_w) / sx, (8.0 * (i[k] / grid_w) + y0) / sy};
       match.query_px = {(8.0 * (j[k] % grid_w) + fine_px * o[k][0]) / sx,
-                        (8.0 * (j[k] / grid_w) + fine_px * o[k][1]) / sy};
+                        (8.0 * (j[k] / grid_w) + y0 + fine_px * o[k][1]) / sy};
       match.confidence = std::clamp(static_cast<double>(c[k]), 0.0, 1.0);
       if (request.search_radius_px > 0.0 &&
           (match.query_px - match.render_px).norm() > request.search_radius_px)

@@ -26,6 +26,9 @@ struct LearnedMatcherOptions {
   // The view's intensity is mapped onto KITTI's distribution when its median is far from it
   // (other LiDARs read 10x darker; map/render/intensity_normalization.h).
   IntensityNormalizationOptions intensity_normalization;
+  // A view taller than KITTI's aspect (4:3, 16:9 cameras) is matched on the band of rows at KITTI's
+  // aspect where its LiDAR points are (the camera branch still sees the whole image).
+  bool crop_to_band = true;
   // Sub-pixel refinement by the fine stage: 1 on, 0 off, -1 as the weights' metadata says
   // ("inference.use_fine", default on). Without it, coarse_subcell places each match at the
   // confidence-weighted mean of the 3 x 3 camera cells around the coarse match (else: the cell

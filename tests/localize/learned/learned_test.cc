@@ -732,22 +732,23 @@ TEST(PretrainedStart, AlikeFeaturesFindAShiftedRealCropWhereRandomOnesDoNot) {
   EXPECT_GT(pretrained_accuracy, random_accuracy + 0.2);
 }
 
-TEST(ShippedWeights, MatchUnseenSyntheticFramesFarBetterThanThePrior) {
-  SyntheticDatasetOptions o;
-  o.seed = 7;
-  o.trajectory.num_scans = 12;
-  o.trajectory.turns = "L";
-  const SyntheticWorld world(o);
-  LearnedMatcherOptions lo;
-  lo.model_path = CAMRELOC_SHIPPED_MODEL;
-  const auto matcher = CreateLearnedMatcher(lo);
-  const Camera camera = world.options().camera.Scaled(0.5);  // the training scale
+// Match errors of `matcher` on frames 1, 4, 7, 10 of the unseen synthetic world `world` seen by
+// `camera` (the world's camera with pad_rows added above and below, resized), from priors
+// 4 deg / 0.4 m off: each match's distance (px) from where its point truly appears, the same for
+// the prior (the render pixel), and the render pixels' rows.
+struct MatchErrorStats {
+  std::vector<double> errors, prior_errors, rows;
+  int matches = 0;
+};
+MatchErrorStats MatchErrors(const Matcher& matcher, const SyntheticWorld& world,
+                            const Camera& camera, int pad_rows = 0) {
   const Eigen::Isometry3d cam_from_lidar = world.cam_from_lidar();
-  std::vector<double> errors, prior_errors;
-  int matches_total = 0;
+  MatchErrorStats out;
   for (int frame : {1, 4, 7, 10}) {
     cv::Mat gray = world.Image(frame).image;
     if (gray.channels() == 3) cv::cvtColor(gray, gray, cv::COLOR_BGR2GRAY);
+    if (pad_rows > 0)
+      cv::copyMakeBorder(gray, gray, pad_rows, pad_rows, 0, 0, cv::BORDER_REPLICATE);
     cv::resize(gray, gray, cv::Size(camera.width, camera.height), 0, 0, cv::INTER_AREA);
     const auto cloud = std::make_shared<PointCloud>(world.Scan(frame).cloud);
     Eigen::Isometry3d lidar_from_prior = cam_from_lidar.inverse();
@@ -761,9 +762,9 @@ TEST(ShippedWeights, MatchUnseenSyntheticFramesFarBetterThanThePrior) {
     const RenderedView view = Render(render, camera, prior, {cloud});
     MatchRequest request;
     request.search_radius_px = 1e9;
-    const double lift = matcher->LiftRadiusPx(view, MatchRequest{});
-    for (const Match& m : matcher->FindMatches(view, gray, request)) {
-      ++matches_total;
+    const double lift = matcher.LiftRadiusPx(view, MatchRequest{});
+    for (const Match& m : matcher.FindMatches(view, gray, request)) {
+      ++out.matches;
       // The point nearest the match's render pixel, and where it appears at the prior and truly.
       Eigen::Vector3f p = Eigen::Vector3f::Zero();
       bool found = false;
@@ -786,26 +787,68 @@ TEST(ShippedWeights, MatchUnseenSyntheticFramesFarBetterThanThePrior) {
           !camera.Project(cam_from_lidar * p.cast<double>(), &at_truth))
         continue;
       const Eigen::Vector2d target = at_truth + (m.render_px - at_prior);
-      errors.push_back((m.query_px - target).norm());
-      prior_errors.push_back((m.render_px - target).norm());
+      out.errors.push_back((m.query_px - target).norm());
+      out.prior_errors.push_back((m.render_px - target).norm());
+      out.rows.push_back(m.render_px.y());
     }
   }
-  ASSERT_GE(errors.size(), 40u) << matches_total << " matches";
-  auto median = [](std::vector<double> v) {
-    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-    return v[v.size() / 2];
-  };
+  return out;
+}
+
+double Median(std::vector<double> v) {
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
+SyntheticWorld UnseenWorld() {
+  SyntheticDatasetOptions o;
+  o.seed = 7;
+  o.trajectory.num_scans = 12;
+  o.trajectory.turns = "L";
+  return SyntheticWorld(o);
+}
+
+TEST(ShippedWeights, MatchUnseenSyntheticFramesFarBetterThanThePrior) {
+  const SyntheticWorld world = UnseenWorld();
+  LearnedMatcherOptions lo;
+  lo.model_path = CAMRELOC_SHIPPED_MODEL;
+  const auto matcher = CreateLearnedMatcher(lo);
+  const Camera camera = world.options().camera.Scaled(0.5);  // the training scale
+  const MatchErrorStats s = MatchErrors(*matcher, world, camera);
+  ASSERT_GE(s.errors.size(), 40u) << s.matches << " matches";
   const double within =
-      std::count_if(errors.begin(), errors.end(), [](double e) { return e <= 8.0; }) /
-      static_cast<double>(errors.size());
+      std::count_if(s.errors.begin(), s.errors.end(), [](double e) { return e <= 8.0; }) /
+      static_cast<double>(s.errors.size());
   // The measured figures, for the weights' documentation (ctest --verbose shows them).
-  RecordProperty("matches", static_cast<int>(errors.size()));
+  RecordProperty("matches", static_cast<int>(s.errors.size()));
   RecordProperty("within_8px_percent", static_cast<int>(std::lround(100.0 * within)));
-  RecordProperty("median_error_px_x10", static_cast<int>(std::lround(10.0 * median(errors))));
-  RecordProperty("prior_median_px_x10", static_cast<int>(std::lround(10.0 * median(prior_errors))));
-  EXPECT_GE(within, kShippedWithin8px) << "median error " << median(errors) << " px";
-  EXPECT_LT(median(errors), 0.25 * median(prior_errors))
-      << "matches " << median(errors) << " px, prior " << median(prior_errors) << " px";
+  RecordProperty("median_error_px_x10", static_cast<int>(std::lround(10.0 * Median(s.errors))));
+  RecordProperty("prior_median_px_x10",
+                 static_cast<int>(std::lround(10.0 * Median(s.prior_errors))));
+  EXPECT_GE(within, kShippedWithin8px) << "median error " << Median(s.errors) << " px";
+  EXPECT_LT(Median(s.errors), 0.25 * Median(s.prior_errors))
+      << "matches " << Median(s.errors) << " px, prior " << Median(s.prior_errors) << " px";
+}
+
+// A 4:3-like camera (KITTI's focal length, 2.5 times as tall): the LiDAR covers a band, which
+// the matcher crops at KITTI's aspect; matches land in that band and keep their accuracy (a wrong
+// row offset would put them a band's position off).
+TEST(ShippedWeights, ATallViewIsMatchedOnItsLidarBand) {
+  const SyntheticWorld world = UnseenWorld();
+  Camera tall = world.options().camera;
+  const int pad = tall.height * 3 / 4;  // rows added above and below (375 -> 937)
+  tall.height += 2 * pad;
+  tall.cy += pad;
+  const Camera camera = tall.Scaled(0.5);
+  LearnedMatcherOptions lo;
+  lo.model_path = CAMRELOC_SHIPPED_MODEL;
+  const MatchErrorStats band = MatchErrors(*CreateLearnedMatcher(lo), world, camera, pad);
+  ASSERT_GE(band.errors.size(), 40u) << band.matches << " matches";
+  EXPECT_LT(Median(band.errors), 0.25 * Median(band.prior_errors))
+      << "matches " << Median(band.errors) << " px, prior " << Median(band.prior_errors) << " px";
+  // The band is KITTI's aspect: at most 640 / 3.31 input rows (~0.3 of this view's height).
+  const auto [lo_row, hi_row] = std::minmax_element(band.rows.begin(), band.rows.end());
+  EXPECT_LT(*hi_row - *lo_row, 0.45 * camera.height);
 }
 #endif
 
