@@ -82,10 +82,10 @@ TrainingPair PackPair(const PairSource& source, const RenderedView& prior_view, 
   p.width = prior_view.camera.width;
   p.height = prior_view.camera.height;
   p.cell_px = gt.cell_px;
-  RenderedView normalized;
-  normalized.intensity =
-      NormalizeViewIntensity(normalization, prior_view.intensity, prior_view.measured_mask);
-  p.lidar_intensity = ToBytes(normalized.Intensity8U());
+  cv::Mat intensity8;  // as RenderedView::Intensity8U, of the normalized intensity
+  NormalizeViewIntensity(normalization, prior_view.intensity, prior_view.measured_mask)
+      .convertTo(intensity8, CV_8U, 255.0);
+  p.lidar_intensity = ToBytes(intensity8);
   p.camera_gray = ToBytes(gray);
   p.query_px.reserve(2 * gt.query_px.size());
   for (const auto& q : gt.query_px) {
