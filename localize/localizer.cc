@@ -64,9 +64,8 @@ QueryLevel PrepareLevel(const Matcher& matcher, const Camera& camera, const cv::
                         double scale, double focal_factor) {
   QueryLevel level;
   level.focal_factor = focal_factor;
-  level.image_scale = std::min(1.0, scale / focal_factor);
+  level.image_scale = NormalizedImageScale(scale, focal_factor);
   level.scale = level.image_scale * focal_factor;
-  if (focal_factor == 1.0) level.scale = scale;  // exact, as without normalization
   if (level.image_scale == 1.0) {
     level.camera = camera;
     level.prepared = matcher.Prepare(gray);
@@ -463,6 +462,10 @@ double FocalNormalization(const Camera& camera, double reference_focal_px, doubl
   const double factor = 0.5 * (camera.fx + camera.fy) / reference_focal_px;
   if (!(factor > 0.0) || !std::isfinite(factor)) return 1.0;
   return std::abs(factor - 1.0) > tolerance ? factor : 1.0;
+}
+
+double NormalizedImageScale(double scale, double focal_factor) {
+  return focal_factor == 1.0 ? scale : std::min(1.0, scale / focal_factor);
 }
 
 double FocalNormalization(const LocalizerOptions& options, const Camera& camera) {

@@ -156,6 +156,9 @@ struct LocalizationResult {
 double FocalNormalization(const LocalizerOptions& options, const Camera& camera);
 // The same with explicit reference and tolerance (0 reference: off).
 double FocalNormalization(const Camera& camera, double reference_focal_px, double tolerance);
+// The image scale of options scale `scale` for a camera `focal_factor` times the reference focal
+// length: `scale` itself at factor 1, else scale / focal_factor capped at 1 (never enlarged).
+double NormalizedImageScale(double scale, double focal_factor);
 
 class Localizer {
  public:

@@ -8,7 +8,6 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
-#include <tuple>
 
 #include "localize/learned/learned_model.h"
 #include "localize/matcher.h"
@@ -92,14 +91,12 @@ class LearnedMatcher : public Matcher {
   }
 
  private:
-  // The query's camera-branch features at the network input size.
+  // The query and its camera-branch features, encoded once per network input size on first use
+  // (the size follows the request: MatchRequest::focal_factor, scale).
   struct EncodedQuery : PreparedQuery {
-    int width = 0, height = 0;              // the query image's size
-    int input_width = 0, input_height = 0;  // the network input size of `features`
-    std::pair<torch::Tensor, torch::Tensor> features;
-    // Features at other input sizes (MatchRequest::focal_factor != 1), encoded on first use.
+    int width = 0, height = 0;  // the query image's size
     mutable std::mutex mutex;
-    mutable std::map<std::pair<int, int>, std::pair<torch::Tensor, torch::Tensor>> resized;
+    mutable std::map<std::pair<int, int>, std::pair<torch::Tensor, torch::Tensor>> features;
   };
   // Network input width of a view `width` pixels wide: input_width for a camera like the
   // reference (request.focal_factor 1); else the view keeps the reference camera's pixels per
@@ -114,27 +111,23 @@ class LearnedMatcher : public Matcher {
     const int w = InputWidth(width, request);
     return {w, RoundTo8(static_cast<double>(height) * w / width)};
   }
-  std::shared_ptr<const EncodedQuery> Encode(const cv::Mat& query_gray) const {
+  static std::shared_ptr<const EncodedQuery> Encode(const cv::Mat& query_gray) {
+    if (query_gray.channels() != 1)
+      throw std::invalid_argument("LearnedMatcher: query must be single channel");
     auto q = std::make_shared<EncodedQuery>();
     q->gray = query_gray;
     q->width = query_gray.cols;
     q->height = query_gray.rows;
-    std::tie(q->input_width, q->input_height) =
-        InputSize(query_gray.cols, query_gray.rows, MatchRequest{});
-    torch::NoGradGuard no_grad;
-    q->features = model_->EncodeCamera(QueryInput(query_gray, q->input_width, q->input_height));
     return q;
   }
-  // The query's features at input size w x h: those of Prepare, or encoded again (once per
-  // prepared query and size) when the request asks for another input size.
+  // The query's features at input size w x h (encoded on the first request of that size).
   std::pair<torch::Tensor, torch::Tensor> Features(const EncodedQuery& query, int w, int h) const {
-    if (w == query.input_width && h == query.input_height) return query.features;
     std::lock_guard<std::mutex> lock(query.mutex);
-    const auto it = query.resized.find({w, h});
-    if (it != query.resized.end()) return it->second;
+    const auto it = query.features.find({w, h});
+    if (it != query.features.end()) return it->second;
     torch::NoGradGuard no_grad;
     auto features = model_->EncodeCamera(QueryInput(query.gray, w, h));
-    query.resized[{w, h}] = features;
+    query.features[{w, h}] = features;
     return features;
   }
   std::vector<Match> MatchEncoded(const RenderedView& view, const EncodedQuery& query,
@@ -145,10 +138,12 @@ class LearnedMatcher : public Matcher {
     const double sx = static_cast<double>(w) / view.camera.width,
                  sy = static_cast<double>(h) / view.camera.height;
     torch::NoGradGuard no_grad;
-    torch::Tensor lidar = LidarInput(view, w, h, options_.intensity_normalization);
+    cv::Mat measured;
+    if (!view.depth.empty()) measured = view.depth > 0.0f;
+    torch::Tensor lidar = LidarInput(view, measured, w, h, options_.intensity_normalization);
     std::pair<torch::Tensor, torch::Tensor> camera = Features(query, w, h);
     // A view taller than the reference's aspect: the rows the LiDAR covers best, at that aspect.
-    const auto [y0, rows] = BandRows(view, w, h);
+    const auto [y0, rows] = BandRows(measured, w, h);
     if (rows < h) {
       lidar = lidar.narrow(2, y0, rows).contiguous();
       camera = {camera.first.narrow(2, y0 / 8, rows / 8).contiguous(),
@@ -167,16 +162,16 @@ class LearnedMatcher : public Matcher {
   // view as wide as the reference (aspect >= kReferenceAspect); else a band of the reference's
   // aspect placed where the view has the most measured pixels (a LiDAR that covers a band of a
   // 4:3 image, with sky and ground the network never saw in training).
-  std::pair<int, int> BandRows(const RenderedView& view, int w, int h) const {
-    if (!options_.crop_to_band || h * kReferenceAspect <= w * 1.1 || view.depth.empty())
+  std::pair<int, int> BandRows(const cv::Mat& measured, int w, int h) const {
+    if (!options_.crop_to_band || h * kReferenceAspect <= w * 1.1 || measured.empty())
       return {0, h};
     const int rows = std::max(64, RoundTo8(w / kReferenceAspect));
     if (rows >= h) return {0, h};
     std::vector<double> count(h + 1, 0.0);  // prefix sums of measured pixels per input row
-    const double sy = static_cast<double>(view.depth.rows) / h;
+    const double sy = static_cast<double>(measured.rows) / h;
     for (int y = 0; y < h; ++y) {
-      const int row = std::min(view.depth.rows - 1, static_cast<int>((y + 0.5) * sy));
-      count[y + 1] = count[y] + cv::countNonZero(view.depth.row(row) > 0.0f);
+      const int row = std::min(measured.rows - 1, static_cast<int>((y + 0.5) * sy));
+      count[y + 1] = count[y] + cv::countNonZero(measured.row(row));
     }
     int best = 0;
     for (int y = 0; y + rows <= h; y += 8) {
@@ -184,18 +179,15 @@ class LearnedMatcher : public Matcher {
     }
     return {best, rows};
   }
-  static torch::Tensor LidarInput(const RenderedView& view, int w, int h,
+  // measured: the view's measured pixels (CV_8U), or empty.
+  static torch::Tensor LidarInput(const RenderedView& view, const cv::Mat& measured, int w, int h,
                                   const IntensityNormalizationOptions& normalization) {
-    cv::Mat measured;
-    if (!view.depth.empty()) measured = view.depth > 0.0f;
     cv::Mat resized;
     cv::resize(NormalizeViewIntensity(normalization, view.intensity, measured), resized,
                cv::Size(w, h), 0, 0, cv::INTER_NEAREST);
     return ToTensor(resized);
   }
-  static torch::Tensor QueryInput(const cv::Mat& gray, int w, int h) {
-    if (gray.channels() != 1)
-      throw std::invalid_argument("LearnedMatcher: query must be single channel");
+  static torch::Tensor QueryInput(const cv::Mat& gray, int w, int h) {  // gray: single channel
     cv::Mat f, resized;
     gray.convertTo(f, CV_32F, gray.depth() == CV_8U ? 1.0 / 255.0 : 1.0);
     cv::resize(f, resized, cv::Size(w, h), 0, 0, cv::INTER_AREA);

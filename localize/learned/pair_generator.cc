@@ -131,8 +131,7 @@ TrainingPair MakeTrainingPair(const PairGeneratorOptions& options, const PairSou
   }
   const double focal_factor = FocalNormalization(source.camera, options.reference_focal_px,
                                                  options.reference_focal_tolerance);
-  const Camera camera = source.camera.Scaled(
-      focal_factor == 1.0 ? options.scale : std::min(1.0, options.scale / focal_factor));
+  const Camera camera = source.camera.Scaled(NormalizedImageScale(options.scale, focal_factor));
   cv::Mat gray;
   cv::resize(source.gray, gray, cv::Size(camera.width, camera.height), 0, 0, cv::INTER_AREA);
   std::uniform_real_distribution<double> u01(0.0, 1.0);
