@@ -121,6 +121,16 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
                   "Focal length (px) the scales and pixel sizes refer to: a camera more than 25% "
                   "from it is matched as if resized to it (0: each camera's own pixels)")
       ->capture_default_str();
+  cmd->add_option("--prior-tilt-sigma", options->prior_tilt_sigma_deg,
+                  "1-sigma uncertainty (deg) of the prior's roll and pitch, e.g. from an IMU: the "
+                  "estimate is kept near the prior's tilt by it (0: unknown)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--prior-height-sigma", options->prior_height_sigma_m,
+                  "1-sigma uncertainty (m) of the prior camera's height along the up axis (0: "
+                  "unknown)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   cmd->add_option("--fallback-hypotheses", options->fallback_hypotheses,
                   "Hypotheses refined when the winner's pose has support but is rejected")
       ->capture_default_str();

@@ -61,6 +61,11 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->add_option("--trials", args->options.trials, "Priors per frame")->capture_default_str();
   cmd->add_option("--seed", args->options.seed, "Seed of the priors")->capture_default_str();
   AddLocalizerOptions(cmd, &args->options.localizer);
+  cmd->add_option("--prior-from-protocol", args->options.prior_sigmas_from_protocol,
+                  "Tell the localizer how well the protocol's priors know tilt and height (paper: "
+                  "a ground vehicle's 0.1 deg / 0.025 m; cmrnet: its offsets' standard deviations) "
+                  "unless --prior-tilt-sigma / --prior-height-sigma are given; 0: no prior")
+      ->capture_default_str();
   cmd->add_option("--map", args->options.map_dir,
                   "Tiled map (map mode); default: each frame's own scan");
   cmd->add_option("--frames", args->options.frame_ids, "Only these frame ids")->delimiter(',');

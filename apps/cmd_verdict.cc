@@ -115,7 +115,9 @@ void AddVerdictCommands(CLI::App& app, const GlobalOptions& global) {
   a->add_option("--out", attach->out, "Output weights")->required();
   a->add_option("--finished-by", attach->finished_by,
                 "The verdict judges estimates this matcher finished (e.g. dense); the weights "
-                "then recommend it as the finishing matcher (--finish auto)");
+                "then recommend it as the finishing matcher (--finish auto). 'dense+prior': the "
+                "verdict for queries with known prior tilt and height (--prior-tilt-sigma, "
+                "--prior-height-sigma; eval's default)");
   a->callback([attach] { Attach(*attach); });
 #endif
 }

@@ -396,6 +396,11 @@ void LocalizerOptions::Check() const {
   }
   if (max_iterations < 1)
     throw std::invalid_argument("LocalizerOptions.max_iterations must be >= 1");
+  if (!(prior_tilt_sigma_deg >= 0.0) || !std::isfinite(prior_tilt_sigma_deg) ||
+      !(prior_height_sigma_m >= 0.0) || !std::isfinite(prior_height_sigma_m)) {
+    throw std::invalid_argument(
+        "LocalizerOptions.prior_tilt_sigma_deg / prior_height_sigma_m must be finite and >= 0");
+  }
   if (!(reference_focal_px >= 0.0) || !std::isfinite(reference_focal_px))
     throw std::invalid_argument("LocalizerOptions.reference_focal_px must be >= 0 (0: off)");
   if (!(reference_focal_tolerance >= 0.0) || !std::isfinite(reference_focal_tolerance))
@@ -451,6 +456,8 @@ Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
   verdict_ = options_.verdict.value_or(matcher_->CalibratedVerdict().value_or(VerdictOptions{}));
   if (finisher_) {
     std::optional<VerdictOptions> v = options_.finish_verdict;
+    if (!v && (options_.prior_tilt_sigma_deg > 0.0 || options_.prior_height_sigma_m > 0.0))
+      v = matcher_->CalibratedVerdict(finish_type_ + kWithPriorVerdictSuffix);
     if (!v) v = matcher_->CalibratedVerdict(finish_type_);
     if (!v) v = finisher_->CalibratedVerdict();
     finish_verdict_ = v.value_or(VerdictOptions{});
@@ -497,19 +504,23 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
       options_.up_in_map.norm() > 0.5
           ? options_.up_in_map.normalized()
           : Eigen::Vector3d(-(prior_cam_from_map.linear().transpose().col(1)));
-  const double focal_factor = FocalNormalization(options_, camera);
+  // The refinements keep the prior's tilt and height as far as the caller knows them.
+  LocalizerOptions options = options_;
+  options.pnp.prior = PnpPosePrior::Of(prior_cam_from_map, up, options_.prior_tilt_sigma_deg,
+                                       options_.prior_height_sigma_m);
+  const double focal_factor = FocalNormalization(options, camera);
   const QueryLevel coarse =
-      PrepareLevel(*matcher_, camera, gray, options_.hypothesis_scale, focal_factor);
+      PrepareLevel(*matcher_, camera, gray, options.hypothesis_scale, focal_factor);
   const QueryLevel fine =
-      options_.refine_scale == options_.hypothesis_scale
+      options.refine_scale == options.hypothesis_scale
           ? coarse
-          : PrepareLevel(*matcher_, camera, gray, options_.refine_scale, focal_factor);
+          : PrepareLevel(*matcher_, camera, gray, options.refine_scale, focal_factor);
   // The finishing stage's rounds: its own matcher, scale, round count and first window.
-  LocalizerOptions finish_options = options_;
-  finish_options.max_iterations = options_.finish_iterations;
-  finish_options.refine_first_search_radius_px = options_.finish_first_search_radius_px;
+  LocalizerOptions finish_options = options;
+  finish_options.max_iterations = options.finish_iterations;
+  finish_options.refine_first_search_radius_px = options.finish_first_search_radius_px;
   const QueryLevel finish =
-      finisher_ ? PrepareLevel(*finisher_, camera, gray, options_.finish_scale, focal_factor)
+      finisher_ ? PrepareLevel(*finisher_, camera, gray, options.finish_scale, focal_factor)
                 : QueryLevel{};
   // Judges a refinement of the first matcher: the finishing matcher's estimate from its pose when
   // there is a finishing stage and it verifies a pose, else (or when that estimate is rejected)
@@ -525,18 +536,18 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
                  finished, out);
         out->iterations += refined.iterations;
         out->final_matcher = finish_type_;
-        if (out->success || !options_.judge_first_when_finish_fails) return;
+        if (out->success || !options.judge_first_when_finish_fails) return;
         LocalizationResult own;
         own.timings = out->timings;
         own.hypothesis = out->hypothesis;
-        Conclude(options_, verdict_, *matcher_, map, fine, up, prior_cam_from_map, refined, &own);
+        Conclude(options, verdict_, *matcher_, map, fine, up, prior_cam_from_map, refined, &own);
         out->timings = own.timings;
         if (own.success) {
-          own.final_matcher = options_.matcher.type;
+          own.final_matcher = options.matcher.type;
           *out = std::move(own);
         } else {
           out->failure_reason +=
-              " (" + options_.matcher.type + "'s own estimate: " + own.failure_reason + ")";
+              " (" + options.matcher.type + "'s own estimate: " + own.failure_reason + ")";
         }
         return;
       }
@@ -544,11 +555,11 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
     // The finish verified no pose: the first matcher's estimate is reported as the last estimate,
     // and judged only when the options say so.
     const bool judged =
-        !finisher_ || !refined.last.pnp.success || options_.judge_first_when_finish_fails;
+        !finisher_ || !refined.last.pnp.success || options.judge_first_when_finish_fails;
     VerdictOptions verdict = verdict_;
     if (!judged) verdict.verify = false;  // no reproduction rounds for a verdict not given
-    Conclude(options_, verdict, *matcher_, map, fine, up, prior_cam_from_map, refined, out);
-    out->final_matcher = options_.matcher.type;
+    Conclude(options, verdict, *matcher_, map, fine, up, prior_cam_from_map, refined, out);
+    out->final_matcher = options.matcher.type;
     if (!judged) {
       out->success = false;
       out->failure_reason =
@@ -559,7 +570,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   // 1. Hypotheses: one cheap round each, ranked by geometric verification.
   std::string hypothesis_failure;
   const std::vector<Round> ranked =
-      RankHypotheses(options_, *matcher_, map, coarse, prior_cam_from_map, up, &result.timings,
+      RankHypotheses(options, *matcher_, map, coarse, prior_cam_from_map, up, &result.timings,
                      &hypothesis_failure);
   if (ranked.empty()) {
     result.failure_reason =
@@ -572,12 +583,12 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   Refinement best;
   double best_score = -1.0;
   std::size_t next = 0;  // the first hypothesis not refined yet
-  for (std::size_t k = 0;
-       k < ranked.size() && static_cast<int>(k) < options_.max_refined_hypotheses; ++k) {
-    if (k > 0 && Score(ranked[k]) < options_.refine_score_ratio * Score(ranked[0])) break;
+  for (std::size_t k = 0; k < ranked.size() && static_cast<int>(k) < options.max_refined_hypotheses;
+       ++k) {
+    if (k > 0 && Score(ranked[k]) < options.refine_score_ratio * Score(ranked[0])) break;
     next = k + 1;
     Refinement r =
-        Refine(options_, *matcher_, map, fine, ranked[k].pnp.cam_from_map, &result.timings);
+        Refine(options, *matcher_, map, fine, ranked[k].pnp.cam_from_map, &result.timings);
     const double score = Score(r.last);
     if (score > best_score || k == 0) {
       best_score = score;
@@ -594,13 +605,13 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   //    and reproduction check is reported. Poses without support skip this (more hypotheses
   //    rarely help a matcher that finds no structure, and it would only cost time).
   if (!result.success && result.num_inliers >= verdict_.min_inliers &&
-      options_.fallback_hypotheses > 0) {
+      options.fallback_hypotheses > 0) {
     std::vector<Round> candidates(ranked.begin() + next, ranked.end());
-    LocalizerOptions lateral = options_;
-    lateral.lateral_offsets_m = options_.fallback_lateral_offsets_m;
+    LocalizerOptions lateral = options;
+    lateral.lateral_offsets_m = options.fallback_lateral_offsets_m;
     std::string ignored;
     const int first_index =
-        static_cast<int>(options_.yaw_offsets_deg.size() * options_.lateral_offsets_m.size());
+        static_cast<int>(options.yaw_offsets_deg.size() * options.lateral_offsets_m.size());
     for (Round& r : RankHypotheses(lateral, *matcher_, map, coarse, prior_cam_from_map, up,
                                    &result.timings, &ignored)) {
       r.hypothesis += first_index;
@@ -609,10 +620,10 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
     std::stable_sort(candidates.begin(), candidates.end(),
                      [](const Round& a, const Round& b) { return Score(a) > Score(b); });
     for (std::size_t k = 0; !result.success && k < candidates.size() &&
-                            static_cast<int>(k) < options_.fallback_hypotheses;
+                            static_cast<int>(k) < options.fallback_hypotheses;
          ++k) {
       Refinement r =
-          Refine(options_, *matcher_, map, fine, candidates[k].pnp.cam_from_map, &result.timings);
+          Refine(options, *matcher_, map, fine, candidates[k].pnp.cam_from_map, &result.timings);
       if (!r.last.pnp.success) continue;
       LocalizationResult candidate;
       candidate.timings = result.timings;

@@ -99,13 +99,20 @@ struct LocalizerOptions {
   double finish_first_search_radius_px = 32.0;
   double converged_rotation_deg = 0.05;
   double converged_translation_m = 0.02;
+  // What the caller knows of the prior's tilt (deg: roll and pitch, where the up axis points in
+  // the camera frame) and height (m: the camera centre along the up axis), as 1-sigma values, e.g.
+  // a vehicle's IMU and the map's ground: every refinement keeps the estimate near the prior's
+  // tilt and height by these sigmas (PnpPosePrior). 0: unknown (no prior on that part).
+  double prior_tilt_sigma_deg = 0.0;
+  double prior_height_sigma_m = 0.0;
   double max_correction_deg = 30.0;  // farther from the prior: failure "diverged"
   double max_correction_m = 6.0;
   // Honest success: the thresholds of the verdict on the final estimate (localize/verdict.h).
   // Unset: the matcher's own calibration (Matcher::CalibratedVerdict: the learned weights'
   // metadata), else VerdictOptions' defaults. finish_verdict judges the finishing matcher's
-  // estimate: unset, the first matcher's calibration for estimates finished by that matcher, else
-  // the finishing matcher's own, else the defaults.
+  // estimate: unset, the first matcher's calibration for estimates finished by that matcher (for
+  // queries with prior sigmas, its "<type>+prior" calibration first), else the finishing
+  // matcher's own, else the defaults.
   std::optional<VerdictOptions> verdict;
   std::optional<VerdictOptions> finish_verdict;
   void Check() const;  // throws std::invalid_argument naming the bad field
@@ -169,6 +176,9 @@ class Localizer {
                               const Eigen::Isometry3d& prior_cam_from_map) const;
   // The finishing matcher in use (finish_matcher resolved; empty: none).
   const std::string& finish_matcher() const { return finish_type_; }
+  // The verdicts in use: of the first matcher's estimates and of the finishing matcher's.
+  const VerdictOptions& verdict() const { return verdict_; }
+  const VerdictOptions& finish_verdict() const { return finish_verdict_; }
 
  private:
   LocalizerOptions options_;

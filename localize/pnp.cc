@@ -2,9 +2,12 @@
 
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
+#include <Eigen/QR>
+#include <algorithm>
 #include <cmath>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
+#include <random>
 #include <stdexcept>
 
 namespace camreloc {
@@ -81,10 +84,167 @@ Residuals Linearize(const PnpOptions& options, const Camera& camera,
     *H += w * J.transpose() * J;
     *g += w * J.transpose() * e;
   }
+  // The prior's terms (PnpPosePrior): residuals in sigmas, weighted as huber_px pixels each.
+  const PnpPosePrior& prior = options.prior;
+  const Eigen::Vector3d up_c = T.linear() * prior.up_in_map;
+  if (prior.tilt_sigma_deg > 0.0) {
+    // Left perturbation: R' up = R up + w x (R up), so d(R up)/dw = -[R up]x.
+    const double k = std::pow(options.huber_px / (prior.tilt_sigma_deg * M_PI / 180.0), 2);
+    const Eigen::Vector3d e = up_c - prior.up_in_camera;
+    r.cost += 0.5 * k * e.squaredNorm();
+    if (H) {
+      Eigen::Matrix<double, 3, 6> J = Eigen::Matrix<double, 3, 6>::Zero();
+      J.rightCols<3>() = -Skew(up_c);
+      *H += k * J.transpose() * J;
+      *g += k * J.transpose() * e;
+    }
+  }
+  if (prior.height_sigma_m > 0.0) {
+    // Camera centre c = -R^T t; with the left perturbation c' = c - R^T v to first order.
+    const double k = std::pow(options.huber_px / prior.height_sigma_m, 2);
+    const Eigen::Vector3d center = -(T.linear().transpose() * T.translation());
+    const double e = prior.up_in_map.dot(center) - prior.height_m;
+    r.cost += 0.5 * k * e * e;
+    if (H) {
+      Vector6d J = Vector6d::Zero();
+      J.head<3>() = -up_c;
+      *H += k * J * J.transpose();
+      *g += k * J * e;
+    }
+  }
   return r;
 }
 
+// RANSAC over the poses that keep the prior's tilt (the map's up axis seen where the prior sees
+// it): a turn about the up axis and a translation, 4 degrees of freedom. With R = R0 Rot(up, theta)
+// (R0 any rotation taking up_in_map to up_in_camera), a point X lands at
+// a + cos(theta) b + sin(theta) d + t (a, b, d: R0 applied to X's parts along, across and about
+// the up axis), so each correspondence gives two equations linear in (cos, sin, t): 3 of them
+// make a hypothesis. Fills the best pose and its inliers at ransac_reproj_error_px; false when
+// none has min_inliers.
+bool UprightRansac(const PnpOptions& options, const Camera& camera,
+                   const std::vector<cv::Point2d>& ideal,
+                   const std::vector<Eigen::Vector3d>& p_in_map, Eigen::Isometry3d* best_pose,
+                   std::vector<int>* best_inliers) {
+  const Eigen::Vector3d up = options.prior.up_in_map;
+  const Eigen::Matrix3d R0 =
+      Eigen::Quaterniond::FromTwoVectors(up, options.prior.up_in_camera).toRotationMatrix();
+  const int n = static_cast<int>(ideal.size());
+  std::vector<Eigen::Vector3d> a(n), b(n), d(n);
+  std::vector<Eigen::Vector2d> ray(n);
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d& X = p_in_map[i];
+    const Eigen::Vector3d along = up.dot(X) * up;
+    a[i] = R0 * along;
+    b[i] = R0 * (X - along);
+    d[i] = R0 * up.cross(X);
+    ray[i] =
+        Eigen::Vector2d((ideal[i].x - camera.cx) / camera.fx, (ideal[i].y - camera.cy) / camera.fy);
+  }
+  // The pose of a sample (or of any index set): (cos, sin, t) by least squares, then t again with
+  // the turn normalized.
+  const auto solve = [&](const int* idx, int m, Eigen::Isometry3d* pose) {
+    Eigen::MatrixXd A(2 * m, 5);
+    Eigen::VectorXd rhs(2 * m);
+    for (int k = 0; k < m; ++k) {
+      const int i = idx[k];
+      const double u = ray[i].x(), v = ray[i].y();
+      A.row(2 * k) << u * b[i].z() - b[i].x(), u * d[i].z() - d[i].x(), -1.0, 0.0, u;
+      A.row(2 * k + 1) << v * b[i].z() - b[i].y(), v * d[i].z() - d[i].y(), 0.0, -1.0, v;
+      rhs(2 * k) = -(u * a[i].z() - a[i].x());
+      rhs(2 * k + 1) = -(v * a[i].z() - a[i].y());
+    }
+    const Eigen::VectorXd x = A.colPivHouseholderQr().solve(rhs);
+    if (!x.allFinite() || std::hypot(x(0), x(1)) < 0.2) return false;
+    const double theta = std::atan2(x(1), x(0));
+    const Eigen::Matrix3d R = R0 * Eigen::AngleAxisd(theta, up).toRotationMatrix();
+    Eigen::MatrixXd At(2 * m, 3);
+    Eigen::VectorXd rt(2 * m);
+    for (int k = 0; k < m; ++k) {
+      const int i = idx[k];
+      const double u = ray[i].x(), v = ray[i].y();
+      const Eigen::Vector3d P = R * p_in_map[i];
+      At.row(2 * k) << -1.0, 0.0, u;
+      At.row(2 * k + 1) << 0.0, -1.0, v;
+      rt(2 * k) = -(u * P.z() - P.x());
+      rt(2 * k + 1) = -(v * P.z() - P.y());
+    }
+    const Eigen::Vector3d t = At.colPivHouseholderQr().solve(rt);
+    if (!t.allFinite()) return false;
+    pose->linear() = R;
+    pose->translation() = t;
+    return true;
+  };
+  const auto inliers_of = [&](const Eigen::Isometry3d& pose, std::vector<int>* out) {
+    out->clear();
+    for (int i = 0; i < n; ++i) {
+      const Eigen::Vector3d pc = pose * p_in_map[i];
+      if (pc.z() <= 1e-6) continue;
+      const double ex = camera.fx * pc.x() / pc.z() + camera.cx - ideal[i].x;
+      const double ey = camera.fy * pc.y() / pc.z() + camera.cy - ideal[i].y;
+      if (ex * ex + ey * ey <= options.ransac_reproj_error_px * options.ransac_reproj_error_px)
+        out->push_back(i);
+    }
+  };
+  std::mt19937 rng(0x5eedu + static_cast<unsigned>(n));
+  std::uniform_int_distribution<int> pick(0, n - 1);
+  best_inliers->clear();
+  std::vector<int> inliers;
+  double needed = options.ransac_iterations;
+  for (int it = 0; it < options.ransac_iterations && it < needed; ++it) {
+    int idx[3] = {pick(rng), pick(rng), pick(rng)};
+    if (idx[0] == idx[1] || idx[0] == idx[2] || idx[1] == idx[2]) continue;
+    Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
+    if (!solve(idx, 3, &pose)) continue;
+    inliers_of(pose, &inliers);
+    if (inliers.size() <= best_inliers->size()) continue;
+    // Re-fit on the consensus (linear, all inliers) before keeping it.
+    Eigen::Isometry3d refit = pose;
+    std::vector<int> refit_inliers;
+    if (solve(inliers.data(), static_cast<int>(inliers.size()), &refit)) {
+      inliers_of(refit, &refit_inliers);
+      if (refit_inliers.size() >= inliers.size()) {
+        pose = refit;
+        inliers.swap(refit_inliers);
+      }
+    }
+    *best_pose = pose;
+    *best_inliers = inliers;
+    const double w = static_cast<double>(inliers.size()) / n;
+    const double miss = 1.0 - w * w * w;
+    needed = miss <= 0.0
+                 ? 0.0
+                 : std::log(1.0 - options.ransac_confidence) / std::log(std::max(miss, 1e-12));
+  }
+  return static_cast<int>(best_inliers->size()) >= options.min_inliers;
+}
+
+// Hypotheses keep the prior's tilt when it is known at least this well (deg); a looser prior
+// only joins the refinement.
+constexpr double kUprightMaxTiltSigmaDeg = 1.0;
+
 }  // namespace
+
+PnpPosePrior PnpPosePrior::Of(const Eigen::Isometry3d& prior_cam_from_map,
+                              const Eigen::Vector3d& up_in_map, double tilt_sigma_deg,
+                              double height_sigma_m) {
+  PnpPosePrior p;
+  p.up_in_map = up_in_map.normalized();
+  p.up_in_camera = prior_cam_from_map.linear() * p.up_in_map;
+  p.height_m = p.up_in_map.dot(prior_cam_from_map.inverse().translation());
+  p.tilt_sigma_deg = tilt_sigma_deg;
+  p.height_sigma_m = height_sigma_m;
+  return p;
+}
+
+double PnpPosePrior::TiltDeg(const Eigen::Isometry3d& cam_from_map) const {
+  const double c = std::clamp((cam_from_map.linear() * up_in_map).dot(up_in_camera), -1.0, 1.0);
+  return std::acos(c) * 180.0 / M_PI;
+}
+
+double PnpPosePrior::HeightOffsetM(const Eigen::Isometry3d& cam_from_map) const {
+  return up_in_map.dot(cam_from_map.inverse().translation()) - height_m;
+}
 
 void PnpOptions::Check() const {
   if (!(ransac_reproj_error_px > 0.0))
@@ -101,6 +261,16 @@ void PnpOptions::Check() const {
   if (refine_iterations < 0)
     throw std::invalid_argument("PnpOptions.refine_iterations must be >= 0");
   if (!(huber_px > 0.0)) throw std::invalid_argument("PnpOptions.huber_px must be > 0");
+  if (!(prior.tilt_sigma_deg >= 0.0) || !std::isfinite(prior.tilt_sigma_deg) ||
+      !(prior.height_sigma_m >= 0.0) || !std::isfinite(prior.height_sigma_m)) {
+    throw std::invalid_argument("PnpOptions.prior.*_sigma_* must be finite and >= 0 (0: off)");
+  }
+  if (prior.active() &&
+      (!prior.up_in_map.allFinite() || std::abs(prior.up_in_map.norm() - 1.0) > 1e-6 ||
+       !prior.up_in_camera.allFinite() || std::abs(prior.up_in_camera.norm() - 1.0) > 1e-6 ||
+       !std::isfinite(prior.height_m))) {
+    throw std::invalid_argument("PnpOptions.prior: up axes must be unit vectors, height finite");
+  }
 }
 
 Eigen::Isometry3d ExpSE3(const Vector6d& delta) {
@@ -180,18 +350,28 @@ PnpResult EstimatePose(const PnpOptions& options, const Camera& camera,
   for (const auto& p : p_in_map) object.emplace_back(p.x(), p.y(), p.z());
   cv::Mat K;
   cv::eigen2cv(camera.K(), K);
-  cv::Mat rvec, tvec;
   std::vector<int> inliers;
-  const bool ok = cv::solvePnPRansac(object, ideal, K, cv::noArray(), rvec, tvec, false,
-                                     options.ransac_iterations, options.ransac_reproj_error_px,
-                                     options.ransac_confidence, inliers, cv::SOLVEPNP_EPNP);
+  Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
+  bool ok = false;
+  if (options.prior.tilt_sigma_deg > 0.0 &&
+      options.prior.tilt_sigma_deg <= kUprightMaxTiltSigmaDeg) {
+    ok = UprightRansac(options, camera, ideal, p_in_map, &T, &inliers);
+  }
+  // No upright consensus (or no tilt prior): the general 6-DoF hypotheses; the refinement below
+  // still weighs the prior.
+  if (!ok) {
+    cv::Mat rvec, tvec;
+    ok = cv::solvePnPRansac(object, ideal, K, cv::noArray(), rvec, tvec, false,
+                            options.ransac_iterations, options.ransac_reproj_error_px,
+                            options.ransac_confidence, inliers, cv::SOLVEPNP_EPNP);
+    if (ok) T = FromRvecTvec(rvec, tvec);
+  }
   if (!ok || static_cast<int>(inliers.size()) < options.min_inliers) {
     result.failure_reason = "too few inliers (" + std::to_string(inliers.size()) + " of " +
                             std::to_string(uv.size()) + " matches)";
     return result;
   }
   // Refine on the RANSAC inliers, then re-select inliers at the refined pose and refine again.
-  Eigen::Isometry3d T = FromRvecTvec(rvec, tvec);
   for (int round = 0; round < 2; ++round) {
     std::vector<Eigen::Vector2d> in_uv;
     std::vector<Eigen::Vector3d> in_p;

@@ -12,6 +12,28 @@
 
 namespace camreloc {
 
+// A prior on the camera's tilt (roll and pitch: where the map's up axis points in the camera frame)
+// and height (the camera centre along that axis), e.g. from a vehicle's IMU and the map's ground.
+// (estimate - prior) / sigma joins the refinement's cost, scaled to the reprojection noise
+// (PnpOptions::huber_px): a term of the same weight as one match off by huber_px at one sigma.
+// A sigma of 0 puts no prior on that part.
+struct PnpPosePrior {
+  Eigen::Vector3d up_in_map = Eigen::Vector3d::UnitZ();     // unit
+  Eigen::Vector3d up_in_camera = Eigen::Vector3d::UnitZ();  // the prior's R * up_in_map (unit)
+  double height_m = 0.0;  // up_in_map . (the prior's camera centre in the map)
+  double tilt_sigma_deg = 0.0;
+  double height_sigma_m = 0.0;
+  bool active() const { return tilt_sigma_deg > 0.0 || height_sigma_m > 0.0; }
+  // The prior of camera pose `prior_cam_from_map` about `up_in_map` (normalized here).
+  static PnpPosePrior Of(const Eigen::Isometry3d& prior_cam_from_map,
+                         const Eigen::Vector3d& up_in_map, double tilt_sigma_deg,
+                         double height_sigma_m);
+  // Angle (deg) between the up axis seen by `cam_from_map` and by the prior; the camera centre's
+  // height over the prior's (m).
+  double TiltDeg(const Eigen::Isometry3d& cam_from_map) const;
+  double HeightOffsetM(const Eigen::Isometry3d& cam_from_map) const;
+};
+
 struct PnpOptions {
   double ransac_reproj_error_px = 4.0;  // inlier threshold of RANSAC and of the final inlier set
   int ransac_iterations = 2000;
@@ -20,6 +42,7 @@ struct PnpOptions {
   double min_inlier_ratio = 0.15;  // lower: failure "inlier ratio too low"
   int refine_iterations = 30;      // Levenberg-Marquardt steps on the inliers
   double huber_px = 2.0;           // robust loss scale of the refinement
+  PnpPosePrior prior;              // tilt / height prior of the refinement (default: none)
   void Check() const;              // throws std::invalid_argument naming the bad field
 };
 

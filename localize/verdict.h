@@ -7,6 +7,11 @@
 
 namespace camreloc {
 
+// A matcher's calibrated verdict for estimates finished by matcher type T is stored as T; the one
+// for queries whose prior tilt and height are known (LocalizerOptions::prior_*_sigma_*) as
+// T + kWithPriorVerdictSuffix ("dense+prior"), used first for such queries.
+inline constexpr const char* kWithPriorVerdictSuffix = "+prior";
+
 struct VerdictOptions {
   // The final round (a re-render at the estimate) must be backed by this many inliers, this inlier
   // ratio and image coverage (fraction of 4x4 cells with an inlier); its 1-sigma uncertainty (from

@@ -205,6 +205,14 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   report.protocol =
       options.perturbation.protocol == PerturbationProtocol::kPaper ? "paper" : "cmrnet";
   report.mode = map_mode ? "map" : "single-frame";
+  LocalizerOptions localizer_options = options.localizer;
+  if (options.prior_sigmas_from_protocol && localizer_options.prior_tilt_sigma_deg == 0.0 &&
+      localizer_options.prior_height_sigma_m == 0.0) {
+    PriorSigmasOfProtocol(options.perturbation, &localizer_options.prior_tilt_sigma_deg,
+                          &localizer_options.prior_height_sigma_m);
+  }
+  report.prior_tilt_sigma_deg = localizer_options.prior_tilt_sigma_deg;
+  report.prior_height_sigma_m = localizer_options.prior_height_sigma_m;
   report.shard_index = options.shard_index;
   report.shard_count = options.shard_count;
   const auto in_shard = [&](std::size_t k, int trial) {
@@ -222,7 +230,7 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
     const Query q = PrepareQuery(frame, map_mode);
     const cv::Mat image = cv::imread(frame.image_path, cv::IMREAD_GRAYSCALE);
     if (image.empty()) throw std::runtime_error(frame.image_path + ": cannot read image");
-    LocalizerOptions lo = options.localizer;
+    LocalizerOptions lo = localizer_options;
     lo.up_in_map = q.up_in_map;
     const Localizer localizer(lo);
     if (k == 0 && !localizer.finish_matcher().empty())
@@ -287,6 +295,12 @@ EvalReport ReadEvalReport(const std::string& path) {
   r.matcher = RowValue<std::string>(j, "matcher", path);
   r.protocol = RowValue<std::string>(j, "protocol", path);
   r.mode = RowValue<std::string>(j, "mode", path);
+  if (j.contains("prior_sigmas")) {  // older summaries: none given
+    r.prior_tilt_sigma_deg =
+        RowValue<double>(j["prior_sigmas"], "tilt_deg", path + ": prior_sigmas");
+    r.prior_height_sigma_m =
+        RowValue<double>(j["prior_sigmas"], "height_m", path + ": prior_sigmas");
+  }
   if (j.contains("shard")) {
     r.shard_index = RowValue<int>(j["shard"], "index", path + ": shard");
     r.shard_count = RowValue<int>(j["shard"], "count", path + ": shard");
@@ -352,10 +366,12 @@ EvalReport MergeEvalReports(const std::vector<EvalReport>& shards) {
                               std::to_string(r.shard_count) + " (input " + std::to_string(s + 1) +
                               ")";
     if (r.dataset != first.dataset || r.matcher != first.matcher || r.protocol != first.protocol ||
-        r.mode != first.mode || r.shard_count != count)
+        r.mode != first.mode || r.shard_count != count ||
+        r.prior_tilt_sigma_deg != first.prior_tilt_sigma_deg ||
+        r.prior_height_sigma_m != first.prior_height_sigma_m)
       throw std::invalid_argument(which +
-                                  ": another run (dataset, matcher, protocol, mode or "
-                                  "shard count differ from the first input's)");
+                                  ": another run (dataset, matcher, protocol, mode, prior sigmas "
+                                  "or shard count differ from the first input's)");
     if (!seen_shards.insert(r.shard_index).second)
       throw std::invalid_argument(which + ": given twice");
     for (const EvalSample& x : r.samples) {
@@ -405,6 +421,8 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["matcher"] = report.matcher;
   j["protocol"] = report.protocol;
   j["mode"] = report.mode;
+  j["prior_sigmas"] = {{"tilt_deg", report.prior_tilt_sigma_deg},
+                       {"height_m", report.prior_height_sigma_m}};
   j["shard"] = {{"index", report.shard_index}, {"count", report.shard_count}};
   std::set<std::string> verdicts;
   for (const EvalSample& x : report.samples) {
@@ -500,8 +518,12 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   write("summary.md", md.str());
   std::ostringstream line;
   line.precision(3);
-  line << std::fixed << "eval " << report.matcher << " " << report.protocol << " " << report.mode
-       << ": n=" << s.n << " success=" << s.success_rate
+  line << std::fixed << "eval " << report.matcher << " " << report.protocol << " " << report.mode;
+  if (report.prior_tilt_sigma_deg > 0.0 || report.prior_height_sigma_m > 0.0) {
+    line << " prior-sigmas=" << report.prior_tilt_sigma_deg << "deg/" << report.prior_height_sigma_m
+         << "m";
+  }
+  line << ": n=" << s.n << " success=" << s.success_rate
        << " precision=" << num(s.success_precision_2deg_0p5m) << " Acc(5/2)=" << s.acc_5deg_2m
        << " Acc(2/0.5)=" << s.acc_2deg_0p5m << " Acc(1/0.25)=" << s.acc_1deg_0p25m
        << " estimates(2/0.5)=" << s.estimate_acc_2deg_0p5m << " e_r_med=" << num(s.e_r_median_deg)

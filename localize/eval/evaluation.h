@@ -28,6 +28,9 @@ struct EvalOptions {
   // shards are disjoint, deterministic and together the whole run (MergeEvalReports).
   int shard_index = 0, shard_count = 1;
   LocalizerOptions localizer;
+  // The localizer is told how well the priors know tilt and height (PriorSigmasOfProtocol), unless
+  // localizer.prior_tilt_sigma_deg / prior_height_sigma_m are set (either non-zero) or this is off.
+  bool prior_sigmas_from_protocol = true;
   void Check() const;
 };
 
@@ -75,6 +78,8 @@ struct EvalSummary {
 
 struct EvalReport {
   std::string dataset, matcher, protocol, mode;
+  // The prior sigmas the localizer was given (0: none; summary.json "prior_sigmas").
+  double prior_tilt_sigma_deg = 0.0, prior_height_sigma_m = 0.0;
   int shard_index = 0, shard_count = 1;  // of the run that made it (merged: 0 of 1)
   // Written as summary.json "camreloc": {key: value, ...} (the CLI's version and build).
   std::vector<std::pair<std::string, std::string>> software;

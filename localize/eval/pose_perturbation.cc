@@ -1,5 +1,6 @@
 #include "localize/eval/pose_perturbation.h"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -53,6 +54,19 @@ void PerturbationOptions::Check() const {
   non_negative(max_roll_pitch_deg, "max_roll_pitch_deg");
   if (!(up_in_map.norm() > 0.5))
     throw std::invalid_argument("PerturbationOptions.up_in_map must be a unit vector");
+}
+
+void PriorSigmasOfProtocol(const PerturbationOptions& options, double* tilt_sigma_deg,
+                           double* height_sigma_m) {
+  options.Check();
+  if (options.protocol == PerturbationProtocol::kPaper) {
+    *tilt_sigma_deg = kVehicleTiltSigmaDeg;
+    *height_sigma_m = kVehicleHeightSigmaM;
+    return;
+  }
+  // Uniform on [-a, a]: standard deviation a / sqrt(3); never below a vehicle's.
+  *tilt_sigma_deg = std::max(kVehicleTiltSigmaDeg, options.max_roll_pitch_deg / std::sqrt(3.0));
+  *height_sigma_m = std::max(kVehicleHeightSigmaM, options.max_z_m / std::sqrt(3.0));
 }
 
 Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,

@@ -35,6 +35,16 @@ struct PerturbationOptions {
 Eigen::Isometry3d OffsetPrior(const Eigen::Isometry3d& cam_from_map, double yaw_deg, double right_m,
                               const Eigen::Vector3d& up_in_map);
 
+// How well a prior of this protocol knows the camera's tilt and height, as the localizer's prior
+// sigmas (LocalizerOptions::prior_tilt_sigma_deg / prior_height_sigma_m): the paper's priors are
+// off in yaw and on the ground plane only, so their tilt and height are known as well as a ground
+// vehicle's IMU and the road under it give them (kVehicleTiltSigmaDeg, kVehicleHeightSigmaM);
+// cmrnet's are off on every axis: the standard deviations of its uniform tilt and height offsets.
+constexpr double kVehicleTiltSigmaDeg = 0.1;
+constexpr double kVehicleHeightSigmaM = 0.025;
+void PriorSigmasOfProtocol(const PerturbationOptions& options, double* tilt_sigma_deg,
+                           double* height_sigma_m);
+
 Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
                               const Eigen::Isometry3d& cam_from_map, std::mt19937_64* rng);
 

@@ -318,10 +318,18 @@ void AttachVerdict(const std::string& weights_in, const std::string& verdict_jso
   if (finished_by.empty()) {
     meta["verdict"] = verdict;
   } else {
+    // "dense+prior": the verdict for dense-finished estimates of queries whose prior tilt and
+    // height are known (LocalizerOptions::prior_*_sigma_*); the weights recommend dense.
+    const std::size_t plus = finished_by.find('+');
+    if (plus != std::string::npos && finished_by.substr(plus) != kWithPriorVerdictSuffix) {
+      throw std::runtime_error(verdict_origin + ": finished_by '" + finished_by +
+                               "': expected a matcher type, optionally with '" +
+                               kWithPriorVerdictSuffix + "'");
+    }
     meta["finish_verdicts"][finished_by] = verdict;
     if (!meta.contains("inference") || !meta["inference"].is_object())
       meta["inference"] = nlohmann::json::object();
-    meta["inference"]["finish_matcher"] = finished_by;
+    meta["inference"]["finish_matcher"] = finished_by.substr(0, plus);
   }
   SaveLearnedWeights(weights_out, model, meta.dump());
 }

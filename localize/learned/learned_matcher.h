@@ -54,7 +54,10 @@ void RegisterLearnedMatcher();
 // (Matcher::CalibratedVerdict). With finished_by (a matcher type, e.g. "dense"), the verdict is
 // for the estimates that matcher finishes (metadata "finish_verdicts.<type>"), and the weights
 // recommend that finishing matcher ("inference.finish_matcher": LocalizerOptions::finish_matcher
-// "auto"). Throws std::runtime_error naming the file on bad input.
+// "auto"). finished_by "<type>+prior" (kWithPriorVerdictSuffix) stores the verdict the localizer
+// uses instead for queries whose prior tilt and height it is told (LocalizerOptions::
+// prior_tilt_sigma_deg / prior_height_sigma_m). Throws std::runtime_error naming the file on bad
+// input.
 void AttachVerdict(const std::string& weights_in, const std::string& verdict_json,
                    const std::string& verdict_origin, const std::string& weights_out,
                    const std::string& finished_by = "");

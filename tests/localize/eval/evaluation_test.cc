@@ -86,9 +86,15 @@ TEST(EvalReport, PriorsRoundTrip) {
     s.prior = prior;
     report.samples.push_back(s);
   }
+  report.prior_tilt_sigma_deg = 0.1;
+  report.prior_height_sigma_m = 0.025;
   report.summary = Summarize(report.samples);
   const std::string line = WriteEvalReport(report, dir);
   EXPECT_NE(line.find("n=3"), std::string::npos);
+  EXPECT_NE(line.find("prior-sigmas=0.100deg/0.025m"), std::string::npos) << line;
+  const EvalReport back = ReadEvalReport(dir + "/summary.json");
+  EXPECT_DOUBLE_EQ(back.prior_tilt_sigma_deg, 0.1);
+  EXPECT_DOUBLE_EQ(back.prior_height_sigma_m, 0.025);
   EXPECT_TRUE(std::filesystem::exists(dir + "/summary.md"));
   const auto priors = ReadEvalPriors(dir + "/summary.json");
   ASSERT_EQ(priors.size(), 3u);

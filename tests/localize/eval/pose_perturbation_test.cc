@@ -4,6 +4,8 @@
 
 #include <cmath>
 
+#include "localize/pnp.h"
+
 namespace camreloc {
 namespace {
 
@@ -64,6 +66,35 @@ TEST(SamplePrior, PaperProtocolIsYawAboutUpAndOneMetreOnTheGround) {
     EXPECT_NEAR(ComputePoseError(prior, gt).rotation_deg, angle_deg, 1e-6);
   }
   EXPECT_GT(max_yaw, 9.0);  // the range is used
+}
+
+TEST(PriorSigmasOfProtocol, PaperPriorsKeepTiltAndHeightCmrNetsDoNot) {
+  // What the localizer is told (PriorSigmasOfProtocol) must hold for the priors drawn: the paper's
+  // keep the camera's tilt and height exactly; cmrnet's move both, by about its sigmas.
+  const Eigen::Isometry3d gt = SomePose();
+  PerturbationOptions paper, cmrnet;
+  cmrnet.protocol = PerturbationProtocol::kCmrNet;
+  double tilt = 0, height = 0;
+  PriorSigmasOfProtocol(paper, &tilt, &height);
+  EXPECT_DOUBLE_EQ(tilt, kVehicleTiltSigmaDeg);
+  EXPECT_DOUBLE_EQ(height, kVehicleHeightSigmaM);
+  PriorSigmasOfProtocol(cmrnet, &tilt, &height);
+  EXPECT_NEAR(tilt, 10.0 / std::sqrt(3.0), 1e-12);
+  EXPECT_NEAR(height, 1.0 / std::sqrt(3.0), 1e-12);
+  const PnpPosePrior at_truth = PnpPosePrior::Of(gt, Eigen::Vector3d::UnitZ(), 1.0, 1.0);
+  std::mt19937_64 rng(5);
+  double cmr_tilt_sq = 0, cmr_height_sq = 0;
+  for (int i = 0; i < 400; ++i) {
+    const Eigen::Isometry3d p = SamplePrior(paper, gt, &rng);
+    EXPECT_LT(at_truth.TiltDeg(p), 1e-6);
+    EXPECT_LT(std::abs(at_truth.HeightOffsetM(p)), 1e-9);
+    const Eigen::Isometry3d c = SamplePrior(cmrnet, gt, &rng);
+    cmr_tilt_sq += std::pow(at_truth.TiltDeg(c), 2) / 400;
+    cmr_height_sq += std::pow(at_truth.HeightOffsetM(c), 2) / 400;
+  }
+  // Two tilt axes of sigma 10 / sqrt(3) each: RMS tilt about 8.2 deg; height RMS 0.58 m.
+  EXPECT_NEAR(std::sqrt(cmr_tilt_sq), std::sqrt(2.0) * 10.0 / std::sqrt(3.0), 1.5);
+  EXPECT_NEAR(std::sqrt(cmr_height_sq), 1.0 / std::sqrt(3.0), 0.1);
 }
 
 TEST(SamplePrior, CmrNetBoundsAndDeterminism) {

@@ -581,6 +581,31 @@ TEST(LearnedMatcher, VerdictCalibrationRoundTripsThroughTheWeightsFile) {
   LocalizerOptions localizer;
   localizer.matcher = options;
   EXPECT_EQ(Localizer(localizer).finish_matcher(), "dense");
+  // A second dense verdict for queries with known prior tilt and height: used for those only.
+  const std::string with_prior = TempPath("verdict_with_prior.weights");
+  VerdictOptions prior_verdict = verdict;
+  prior_verdict.min_inliers = 23;
+  AttachVerdict(cascade, VerdictToJson(prior_verdict), "fit_prior.json", with_prior, "dense+prior");
+  localizer.matcher.Of<LearnedMatcherOptions>().model_path = with_prior;
+  EXPECT_EQ(Localizer(localizer).finish_matcher(), "dense");
+  EXPECT_EQ(Localizer(localizer).finish_verdict().min_inliers, 41);
+  localizer.prior_tilt_sigma_deg = 0.1;
+  EXPECT_EQ(Localizer(localizer).finish_verdict().min_inliers, 23);
+  EXPECT_NE(Localizer(localizer).finish_verdict().source.find("dense+prior"), std::string::npos);
+  localizer.prior_tilt_sigma_deg = 0.0;
+  localizer.prior_height_sigma_m = 0.05;
+  EXPECT_EQ(Localizer(localizer).finish_verdict().min_inliers, 23);
+  localizer.matcher.Of<LearnedMatcherOptions>().model_path = cascade;  // no "+prior" verdict
+  EXPECT_EQ(Localizer(localizer).finish_verdict().min_inliers, 41);
+  localizer.prior_height_sigma_m = 0.0;
+  const std::string bad_key = TempPath("verdict_bad_key.weights");
+  test::ExpectError(
+      [&] {
+        AttachVerdict(cascade, VerdictToJson(prior_verdict), "fit_x.json", bad_key, "dense+imu");
+      },
+      {"fit_x.json", "dense+imu"});
+  EXPECT_FALSE(std::filesystem::exists(bad_key));
+  std::filesystem::remove(with_prior);
   localizer.finish_matcher = "none";
   EXPECT_EQ(Localizer(localizer).finish_matcher(), "");
   EXPECT_EQ(CreateMatcher(MatcherOptions{})->RecommendedFinish(), "");  // dense: no finish
