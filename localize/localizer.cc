@@ -456,7 +456,9 @@ Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
   verdict_ = options_.verdict.value_or(matcher_->CalibratedVerdict().value_or(VerdictOptions{}));
   if (finisher_) {
     std::optional<VerdictOptions> v = options_.finish_verdict;
-    if (!v && (options_.prior_tilt_sigma_deg > 0.0 || options_.prior_height_sigma_m > 0.0))
+    PnpPosePrior prior;
+    prior.tilt_sigma_deg = options_.prior_tilt_sigma_deg;
+    if (!v && prior.KnowsTilt())
       v = matcher_->CalibratedVerdict(finish_type_ + kWithPriorVerdictSuffix);
     if (!v) v = matcher_->CalibratedVerdict(finish_type_);
     if (!v) v = finisher_->CalibratedVerdict();

@@ -110,9 +110,9 @@ struct LocalizerOptions {
   // Honest success: the thresholds of the verdict on the final estimate (localize/verdict.h).
   // Unset: the matcher's own calibration (Matcher::CalibratedVerdict: the learned weights'
   // metadata), else VerdictOptions' defaults. finish_verdict judges the finishing matcher's
-  // estimate: unset, the first matcher's calibration for estimates finished by that matcher (for
-  // queries with prior sigmas, its "<type>+prior" calibration first), else the finishing
-  // matcher's own, else the defaults.
+  // estimate: unset, the first matcher's calibration for estimates finished by that matcher (when
+  // the prior's tilt is known, PnpPosePrior::KnowsTilt, its "<type>+prior" calibration first),
+  // else the finishing matcher's own, else the defaults.
   std::optional<VerdictOptions> verdict;
   std::optional<VerdictOptions> finish_verdict;
   void Check() const;  // throws std::invalid_argument naming the bad field

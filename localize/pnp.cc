@@ -219,10 +219,6 @@ bool UprightRansac(const PnpOptions& options, const Camera& camera,
   return static_cast<int>(best_inliers->size()) >= options.min_inliers;
 }
 
-// Hypotheses keep the prior's tilt when it is known at least this well (deg); a looser prior
-// only joins the refinement.
-constexpr double kUprightMaxTiltSigmaDeg = 1.0;
-
 }  // namespace
 
 PnpPosePrior PnpPosePrior::Of(const Eigen::Isometry3d& prior_cam_from_map,
@@ -353,8 +349,7 @@ PnpResult EstimatePose(const PnpOptions& options, const Camera& camera,
   std::vector<int> inliers;
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
   bool ok = false;
-  if (options.prior.tilt_sigma_deg > 0.0 &&
-      options.prior.tilt_sigma_deg <= kUprightMaxTiltSigmaDeg) {
+  if (options.prior.KnowsTilt()) {
     ok = UprightRansac(options, camera, ideal, p_in_map, &T, &inliers);
   }
   // No upright consensus (or no tilt prior): the general 6-DoF hypotheses; the refinement below

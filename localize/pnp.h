@@ -24,6 +24,12 @@ struct PnpPosePrior {
   double tilt_sigma_deg = 0.0;
   double height_sigma_m = 0.0;
   bool active() const { return tilt_sigma_deg > 0.0 || height_sigma_m > 0.0; }
+  // Tilt known within kUprightMaxTiltSigmaDeg: RANSAC hypotheses keep the prior's tilt (a looser
+  // prior only joins the refinement).
+  static constexpr double kUprightMaxTiltSigmaDeg = 1.0;
+  bool KnowsTilt() const {
+    return tilt_sigma_deg > 0.0 && tilt_sigma_deg <= kUprightMaxTiltSigmaDeg;
+  }
   // The prior of camera pose `prior_cam_from_map` about `up_in_map` (normalized here).
   static PnpPosePrior Of(const Eigen::Isometry3d& prior_cam_from_map,
                          const Eigen::Vector3d& up_in_map, double tilt_sigma_deg,

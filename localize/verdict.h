@@ -8,8 +8,9 @@
 namespace camreloc {
 
 // A matcher's calibrated verdict for estimates finished by matcher type T is stored as T; the one
-// for queries whose prior tilt and height are known (LocalizerOptions::prior_*_sigma_*) as
-// T + kWithPriorVerdictSuffix ("dense+prior"), used first for such queries.
+// for queries whose prior tilt is known (LocalizerOptions::prior_tilt_sigma_deg within
+// PnpPosePrior::kUprightMaxTiltSigmaDeg) as T + kWithPriorVerdictSuffix ("dense+prior"), used
+// first for such queries.
 inline constexpr const char* kWithPriorVerdictSuffix = "+prior";
 
 struct VerdictOptions {

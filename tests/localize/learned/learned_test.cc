@@ -592,11 +592,13 @@ TEST(LearnedMatcher, VerdictCalibrationRoundTripsThroughTheWeightsFile) {
   localizer.prior_tilt_sigma_deg = 0.1;
   EXPECT_EQ(Localizer(localizer).finish_verdict().min_inliers, 23);
   EXPECT_NE(Localizer(localizer).finish_verdict().source.find("dense+prior"), std::string::npos);
-  localizer.prior_tilt_sigma_deg = 0.0;
-  localizer.prior_height_sigma_m = 0.05;
-  EXPECT_EQ(Localizer(localizer).finish_verdict().min_inliers, 23);
+  localizer.prior_tilt_sigma_deg = 5.0;  // a loose tilt (cmrnet's priors): the plain verdict
+  localizer.prior_height_sigma_m = 0.5;
+  EXPECT_EQ(Localizer(localizer).finish_verdict().min_inliers, 41);
+  localizer.prior_tilt_sigma_deg = 0.1;
   localizer.matcher.Of<LearnedMatcherOptions>().model_path = cascade;  // no "+prior" verdict
   EXPECT_EQ(Localizer(localizer).finish_verdict().min_inliers, 41);
+  localizer.prior_tilt_sigma_deg = 0.0;
   localizer.prior_height_sigma_m = 0.0;
   const std::string bad_key = TempPath("verdict_bad_key.weights");
   test::ExpectError(
