@@ -63,7 +63,7 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
   AddLocalizerOptions(cmd, &args->options.localizer);
   cmd->add_option("--prior-from-protocol", args->options.prior_sigmas_from_protocol,
                   "Tell the localizer how well the protocol's priors know tilt and height (paper: "
-                  "a ground vehicle's 0.1 deg / 0.025 m; cmrnet: its offsets' standard deviations) "
+                  "a ground vehicle's 0.1 deg / 0.025 m; cmrnet: none, it moves both) "
                   "unless --prior-tilt-sigma / --prior-height-sigma are given; 0: no prior")
       ->capture_default_str();
   cmd->add_option("--map", args->options.map_dir,

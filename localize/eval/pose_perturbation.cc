@@ -1,6 +1,5 @@
 #include "localize/eval/pose_perturbation.h"
 
-#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -64,9 +63,11 @@ void PriorSigmasOfProtocol(const PerturbationOptions& options, double* tilt_sigm
     *height_sigma_m = kVehicleHeightSigmaM;
     return;
   }
-  // Uniform on [-a, a]: standard deviation a / sqrt(3); never below a vehicle's.
-  *tilt_sigma_deg = std::max(kVehicleTiltSigmaDeg, options.max_roll_pitch_deg / std::sqrt(3.0));
-  *height_sigma_m = std::max(kVehicleHeightSigmaM, options.max_z_m / std::sqrt(3.0));
+  // cmrnet moves tilt and height as far as yaw and position: the prior knows nothing the
+  // estimate could lean on (measured: its offsets' standard deviations as sigmas, 5.8 deg /
+  // 0.58 m, only reshuffled which map-mode queries succeed), so none is given.
+  *tilt_sigma_deg = 0.0;
+  *height_sigma_m = 0.0;
 }
 
 Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,

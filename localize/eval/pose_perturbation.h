@@ -39,7 +39,7 @@ Eigen::Isometry3d OffsetPrior(const Eigen::Isometry3d& cam_from_map, double yaw_
 // sigmas (LocalizerOptions::prior_tilt_sigma_deg / prior_height_sigma_m): the paper's priors are
 // off in yaw and on the ground plane only, so their tilt and height are known as well as a ground
 // vehicle's IMU and the road under it give them (kVehicleTiltSigmaDeg, kVehicleHeightSigmaM);
-// cmrnet's are off on every axis: the standard deviations of its uniform tilt and height offsets.
+// cmrnet's are off on every axis by as much as in yaw and position: none (0, 0).
 constexpr double kVehicleTiltSigmaDeg = 0.1;
 constexpr double kVehicleHeightSigmaM = 0.025;
 void PriorSigmasOfProtocol(const PerturbationOptions& options, double* tilt_sigma_deg,

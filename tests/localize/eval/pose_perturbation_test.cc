@@ -70,7 +70,7 @@ TEST(SamplePrior, PaperProtocolIsYawAboutUpAndOneMetreOnTheGround) {
 
 TEST(PriorSigmasOfProtocol, PaperPriorsKeepTiltAndHeightCmrNetsDoNot) {
   // What the localizer is told (PriorSigmasOfProtocol) must hold for the priors drawn: the paper's
-  // keep the camera's tilt and height exactly; cmrnet's move both, by about its sigmas.
+  // keep the camera's tilt and height exactly; cmrnet's move both (so it is told nothing).
   const Eigen::Isometry3d gt = SomePose();
   PerturbationOptions paper, cmrnet;
   cmrnet.protocol = PerturbationProtocol::kCmrNet;
@@ -79,8 +79,8 @@ TEST(PriorSigmasOfProtocol, PaperPriorsKeepTiltAndHeightCmrNetsDoNot) {
   EXPECT_DOUBLE_EQ(tilt, kVehicleTiltSigmaDeg);
   EXPECT_DOUBLE_EQ(height, kVehicleHeightSigmaM);
   PriorSigmasOfProtocol(cmrnet, &tilt, &height);
-  EXPECT_NEAR(tilt, 10.0 / std::sqrt(3.0), 1e-12);
-  EXPECT_NEAR(height, 1.0 / std::sqrt(3.0), 1e-12);
+  EXPECT_EQ(tilt, 0.0);
+  EXPECT_EQ(height, 0.0);
   const PnpPosePrior at_truth = PnpPosePrior::Of(gt, Eigen::Vector3d::UnitZ(), 1.0, 1.0);
   std::mt19937_64 rng(5);
   double cmr_tilt_sq = 0, cmr_height_sq = 0;
