@@ -367,33 +367,41 @@ PnpResult EstimatePose(const PnpOptions& options, const Camera& camera,
     return result;
   }
   // Refine on the RANSAC inliers, then re-select inliers at the refined pose and refine again.
-  for (int round = 0; round < 2; ++round) {
-    std::vector<Eigen::Vector2d> in_uv;
-    std::vector<Eigen::Vector3d> in_p;
-    if (round == 0) {
-      for (int i : inliers) {
-        in_uv.push_back(uv[i]);
-        in_p.push_back(p_in_map[i]);
-      }
-    } else {
+  const auto refine_consensus = [&](const PnpOptions& o, Eigen::Isometry3d T) {
+    for (int round = 0; round < 2; ++round) {
+      std::vector<Eigen::Vector2d> in_uv;
+      std::vector<Eigen::Vector3d> in_p;
       for (std::size_t i = 0; i < uv.size(); ++i) {
-        if (!result.inlier_mask[i]) continue;
+        const bool take =
+            round == 0 ? std::binary_search(inliers.begin(), inliers.end(), static_cast<int>(i))
+                       : static_cast<bool>(result.inlier_mask[i]);
+        if (!take) continue;
         in_uv.push_back(uv[i]);
         in_p.push_back(p_in_map[i]);
       }
+      if (static_cast<int>(in_uv.size()) < o.min_inliers) break;
+      RefinePose(o, camera, in_uv, in_p, T, &result);
+      T = result.cam_from_map;
+      result.num_inliers = 0;
+      for (std::size_t i = 0; i < uv.size(); ++i) {
+        const Eigen::Vector3d pc = T * p_in_map[i];
+        Eigen::Vector2d proj;
+        const bool in =
+            camera.Project(pc, &proj) && (proj - uv[i]).norm() <= o.ransac_reproj_error_px;
+        result.inlier_mask[i] = in;
+        result.num_inliers += in;
+      }
     }
-    if (static_cast<int>(in_uv.size()) < options.min_inliers) break;
-    RefinePose(options, camera, in_uv, in_p, T, &result);
-    T = result.cam_from_map;
+  };
+  std::sort(inliers.begin(), inliers.end());
+  refine_consensus(options, T);
+  // The prior pulled the consensus apart (too few inliers left): the matches alone decide.
+  if (options.prior.active() && result.num_inliers < options.min_inliers) {
+    PnpOptions free = options;
+    free.prior = PnpPosePrior{};
+    result.inlier_mask.assign(uv.size(), 0);
     result.num_inliers = 0;
-    for (std::size_t i = 0; i < uv.size(); ++i) {
-      const Eigen::Vector3d pc = T * p_in_map[i];
-      Eigen::Vector2d proj;
-      const bool in =
-          camera.Project(pc, &proj) && (proj - uv[i]).norm() <= options.ransac_reproj_error_px;
-      result.inlier_mask[i] = in;
-      result.num_inliers += in;
-    }
+    refine_consensus(free, T);
   }
   const double ratio = static_cast<double>(result.num_inliers) / uv.size();
   if (result.num_inliers < options.min_inliers) {

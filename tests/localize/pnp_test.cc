@@ -226,6 +226,25 @@ TEST(Pnp, APriorDoesNotOverrideStrongData) {
   EXPECT_THROW(bad.Check(), std::invalid_argument);
 }
 
+TEST(Pnp, MatchesDecideWhenAConfidentPriorIsWrong) {
+  // A prior 1 m off in height claiming 1 cm: refined under it, the consensus keeps too few
+  // inliers, so it is refined by the matches alone and the true pose comes back.
+  std::mt19937_64 rng(24);
+  std::vector<Eigen::Vector2d> uv;
+  std::vector<Eigen::Vector3d> p;
+  MakeCorrespondences(KittiLike(), TruePose(), 200, 0.3, 0.2, &rng, &uv, &p);
+  Eigen::Isometry3d map_from_wrong = TruePose().inverse();
+  map_from_wrong.translation() += Eigen::Vector3d(0, 0, 1.0);
+  PnpOptions options;
+  options.prior = PnpPosePrior::Of(map_from_wrong.inverse(), Eigen::Vector3d::UnitZ(), 0.0, 0.01);
+  const PnpResult r = EstimatePose(options, KittiLike(), uv, p);
+  ASSERT_TRUE(r.success) << r.failure_reason;
+  const PoseError e = ComputePoseError(r.cam_from_map, TruePose());
+  EXPECT_LT(e.rotation_deg, 0.05);
+  EXPECT_LT(e.center_m, 0.03);
+  EXPECT_GT(r.num_inliers, 140);
+}
+
 TEST(Pnp, ExpSE3SmallAngleIsFirstOrder) {
   Eigen::Matrix<double, 6, 1> d;
   d << 0.01, -0.02, 0.03, 1e-4, -2e-4, 3e-4;
