@@ -456,9 +456,7 @@ Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
   verdict_ = options_.verdict.value_or(matcher_->CalibratedVerdict().value_or(VerdictOptions{}));
   if (finisher_) {
     std::optional<VerdictOptions> v = options_.finish_verdict;
-    PnpPosePrior prior;
-    prior.tilt_sigma_deg = options_.prior_tilt_sigma_deg;
-    if (!v && prior.KnowsTilt())
+    if (!v && PnpPosePrior::KnowsTilt(options_.prior_tilt_sigma_deg))
       v = matcher_->CalibratedVerdict(finish_type_ + kWithPriorVerdictSuffix);
     if (!v) v = matcher_->CalibratedVerdict(finish_type_);
     if (!v) v = finisher_->CalibratedVerdict();

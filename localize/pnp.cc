@@ -341,11 +341,6 @@ PnpResult EstimatePose(const PnpOptions& options, const Camera& camera,
     return result;
   }
   const std::vector<cv::Point2d> ideal = IdealPixels(camera, uv);
-  std::vector<cv::Point3d> object;
-  object.reserve(p_in_map.size());
-  for (const auto& p : p_in_map) object.emplace_back(p.x(), p.y(), p.z());
-  cv::Mat K;
-  cv::eigen2cv(camera.K(), K);
   std::vector<int> inliers;
   Eigen::Isometry3d T = Eigen::Isometry3d::Identity();
   bool ok = false;
@@ -355,6 +350,11 @@ PnpResult EstimatePose(const PnpOptions& options, const Camera& camera,
   // No upright consensus (or no tilt prior): the general 6-DoF hypotheses; the refinement below
   // still weighs the prior.
   if (!ok) {
+    std::vector<cv::Point3d> object;
+    object.reserve(p_in_map.size());
+    for (const auto& p : p_in_map) object.emplace_back(p.x(), p.y(), p.z());
+    cv::Mat K;
+    cv::eigen2cv(camera.K(), K);
     cv::Mat rvec, tvec;
     ok = cv::solvePnPRansac(object, ideal, K, cv::noArray(), rvec, tvec, false,
                             options.ransac_iterations, options.ransac_reproj_error_px,
@@ -368,14 +368,13 @@ PnpResult EstimatePose(const PnpOptions& options, const Camera& camera,
   }
   // Refine on the RANSAC inliers, then re-select inliers at the refined pose and refine again.
   const auto refine_consensus = [&](const PnpOptions& o, Eigen::Isometry3d T) {
+    result.inlier_mask.assign(uv.size(), 0);
+    for (const int i : inliers) result.inlier_mask[i] = 1;
     for (int round = 0; round < 2; ++round) {
       std::vector<Eigen::Vector2d> in_uv;
       std::vector<Eigen::Vector3d> in_p;
       for (std::size_t i = 0; i < uv.size(); ++i) {
-        const bool take =
-            round == 0 ? std::binary_search(inliers.begin(), inliers.end(), static_cast<int>(i))
-                       : static_cast<bool>(result.inlier_mask[i]);
-        if (!take) continue;
+        if (!result.inlier_mask[i]) continue;
         in_uv.push_back(uv[i]);
         in_p.push_back(p_in_map[i]);
       }
@@ -393,14 +392,11 @@ PnpResult EstimatePose(const PnpOptions& options, const Camera& camera,
       }
     }
   };
-  std::sort(inliers.begin(), inliers.end());
   refine_consensus(options, T);
   // The prior pulled the consensus apart (too few inliers left): the matches alone decide.
   if (options.prior.active() && result.num_inliers < options.min_inliers) {
     PnpOptions free = options;
     free.prior = PnpPosePrior{};
-    result.inlier_mask.assign(uv.size(), 0);
-    result.num_inliers = 0;
     refine_consensus(free, T);
   }
   const double ratio = static_cast<double>(result.num_inliers) / uv.size();

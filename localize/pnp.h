@@ -27,9 +27,10 @@ struct PnpPosePrior {
   // Tilt known within kUprightMaxTiltSigmaDeg: RANSAC hypotheses keep the prior's tilt (a looser
   // prior only joins the refinement).
   static constexpr double kUprightMaxTiltSigmaDeg = 1.0;
-  bool KnowsTilt() const {
+  static bool KnowsTilt(double tilt_sigma_deg) {
     return tilt_sigma_deg > 0.0 && tilt_sigma_deg <= kUprightMaxTiltSigmaDeg;
   }
+  bool KnowsTilt() const { return KnowsTilt(tilt_sigma_deg); }
   // The prior of camera pose `prior_cam_from_map` about `up_in_map` (normalized here).
   static PnpPosePrior Of(const Eigen::Isometry3d& prior_cam_from_map,
                          const Eigen::Vector3d& up_in_map, double tilt_sigma_deg,
