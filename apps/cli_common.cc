@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -107,6 +108,30 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
   cmd->add_option("--iterations", options->max_iterations,
                   "Re-render + re-match rounds per refined hypothesis (fewer when converged)")
       ->capture_default_str();
+  cmd->add_option_function<std::vector<std::string>>(
+         "--finish-forward",
+         [options](const std::vector<std::string>& values) {
+           options->finish_forward_offsets_m.clear();
+           if (values.size() == 1 && values[0] == "none") return;
+           for (const std::string& v : values) {
+             std::size_t end = 0;
+             double x = NAN;
+             try {
+               x = std::stod(v, &end);
+             } catch (const std::exception&) {
+               end = 0;
+             }
+             if (end != v.size() || !std::isfinite(x) || x == 0.0)
+               throw CLI::ValidationError("--finish-forward",
+                                          "'" + v + "' is not a finite, non-zero offset (m)");
+             options->finish_forward_offsets_m.push_back(x);
+           }
+         },
+         "Cascade: when the finishing matcher verifies no pose, start it again from the "
+         "estimate moved by each of these offsets (m) along its viewing direction on the "
+         "ground, and judge the best-supported start; none: no further starts (default "
+         "-3,-2,-1,1,2,3)")
+      ->delimiter(',');
   cmd->add_option("--finish-iterations", options->finish_iterations,
                   "Cascade: rounds of the finishing matcher")
       ->capture_default_str();

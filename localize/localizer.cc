@@ -180,6 +180,19 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
 // Ranking of verified hypotheses: inliers, weighted by how much of the image they cover.
 double Score(const Round& r) { return r.pnp.success ? r.pnp.num_inliers * (0.5 + r.spread) : -1.0; }
 
+// `cam_from_map` with its centre moved by `offset_m` along its viewing direction on the ground
+// (the camera z axis less its component along `up`), rotation unchanged.
+Eigen::Isometry3d AlongViewOnGround(const Eigen::Isometry3d& cam_from_map,
+                                    const Eigen::Vector3d& up, double offset_m) {
+  const Eigen::Vector3d view = cam_from_map.linear().row(2).transpose();  // camera z in the map
+  Eigen::Vector3d ground = view - view.dot(up) * up;
+  if (ground.norm() < 1e-6) return cam_from_map;  // looking straight up or down
+  ground.normalize();
+  Eigen::Isometry3d moved = cam_from_map;
+  moved.translation() -= cam_from_map.linear() * (offset_m * ground);
+  return moved;
+}
+
 // Re-render + re-match rounds at `level` from `pose` until the update is small.
 struct Refinement {
   Round last;           // the last verified round (pnp.success false if none)
@@ -420,6 +433,11 @@ void LocalizerOptions::Check() const {
     throw std::invalid_argument("LocalizerOptions.finish_iterations must be >= 1");
   if (!(finish_first_search_radius_px > 0))
     throw std::invalid_argument("LocalizerOptions.finish_first_search_radius_px must be > 0");
+  for (const double x : finish_forward_offsets_m) {
+    if (!std::isfinite(x) || x == 0.0)
+      throw std::invalid_argument(
+          "LocalizerOptions.finish_forward_offsets_m must be finite and non-zero");
+  }
   if (!(hypothesis_scale > 0.1 && hypothesis_scale <= 1.0))
     throw std::invalid_argument("LocalizerOptions.hypothesis_scale must be in (0.1, 1]");
   if (!(refine_scale > 0.1 && refine_scale <= 1.0))
@@ -528,9 +546,19 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   const auto judge = [&](const Refinement& refined, LocalizationResult* out) {
     std::string finish_failure;
     if (finisher_ && refined.last.pnp.success) {
-      const Refinement finished = Refine(finish_options, *finisher_, map, finish,
-                                         refined.last.pnp.cam_from_map, &out->timings);
+      Refinement finished = Refine(finish_options, *finisher_, map, finish,
+                                   refined.last.pnp.cam_from_map, &out->timings);
       finish_failure = finished.last.pnp.failure_reason;
+      if (!finished.last.pnp.success) {
+        // Further starts along the estimate's weakly constrained viewing direction; the one with
+        // the most support is judged.
+        for (const double offset : options.finish_forward_offsets_m) {
+          Refinement r =
+              Refine(finish_options, *finisher_, map, finish,
+                     AlongViewOnGround(refined.last.pnp.cam_from_map, up, offset), &out->timings);
+          if (r.last.pnp.success && Score(r.last) > Score(finished.last)) finished = std::move(r);
+        }
+      }
       if (finished.last.pnp.success) {
         Conclude(finish_options, finish_verdict_, *finisher_, map, finish, up, prior_cam_from_map,
                  finished, out);

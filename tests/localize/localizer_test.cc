@@ -179,6 +179,14 @@ class GridMatcher : public Matcher {
   DenseMatcher dense_{DenseMatcherOptions{}};
 };
 
+// A failed localization whose finishing matcher `finisher` verified no pose.
+void ExpectFinishVerifiedNoPose(const LocalizationResult& r, const std::string& finisher) {
+  EXPECT_FALSE(r.success);
+  EXPECT_NE(r.failure_reason.find("finishing matcher (" + finisher + ") verified no pose"),
+            std::string::npos)
+      << r.failure_reason;
+}
+
 // The cascade: a grid matcher brings the pose into range, the dense matcher finishes it at full
 // resolution; the verdict judges the finishing matcher's estimate, which is closer to the truth.
 TEST_F(LocalizerTest, FinishingMatcherRefinesACoarseGridEstimate) {
@@ -229,10 +237,7 @@ TEST_F(LocalizerTest, FinishingMatcherRefinesACoarseGridEstimate) {
   options.finish_matcher = "test_blind";
   const Eigen::Isometry3d prior = Prior(frame, 4.0, 0.5, 0.0);
   const LocalizationResult blind = Localizer(options).Localize(map, camera, image, prior);
-  EXPECT_FALSE(blind.success);
-  EXPECT_NE(blind.failure_reason.find("finishing matcher (test_blind) verified no pose"),
-            std::string::npos)
-      << blind.failure_reason;
+  ExpectFinishVerifiedNoPose(blind, "test_blind");
   EXPECT_EQ(blind.final_matcher, "test_grid");
   EXPECT_GT(blind.num_inliers, 0);
   options.judge_first_when_finish_fails = true;
@@ -250,6 +255,83 @@ TEST_F(LocalizerTest, FinishingMatcherRefinesACoarseGridEstimate) {
   }
   bad = options;
   bad.finish_scale = 0.0;
+  EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+}
+
+// An oracle matcher: each rendered point's pixel in the view, paired with its projection in a
+// camera at `target` (cam_from_map); the PnP of its matches gives `target` wherever the view is.
+// `capture_m` > 0: it finds nothing in views rendered farther than that from `target` (a matcher
+// with a short capture range).
+class OracleMatcher : public Matcher {
+ public:
+  OracleMatcher(std::string name, const Eigen::Isometry3d& target, double capture_m)
+      : name_(std::move(name)), target_(target), capture_m_(capture_m) {}
+  std::string name() const override { return name_; }
+  std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat&,
+                                 const MatchRequest&) const override {
+    std::vector<Match> out;
+    if (capture_m_ > 0.0 && ComputePoseError(view.cam_from_map, target_).center_m > capture_m_)
+      return out;
+    for (int v = 4; v < view.camera.height; v += 12) {
+      for (int u = 4; u < view.camera.width; u += 12) {
+        Eigen::Vector3f p;
+        if (!view.PointAt(u, v, false, &p, nullptr)) continue;
+        Eigen::Vector2d uv;
+        if (!view.camera.Project(target_ * p.cast<double>(), &uv) || !view.camera.InImage(uv))
+          continue;
+        out.push_back(Match{Eigen::Vector2d(u, v), uv, 1.0});
+      }
+    }
+    return out;
+  }
+
+ private:
+  std::string name_;
+  Eigen::Isometry3d target_;
+  double capture_m_;
+};
+
+// The cascade when the first matcher's estimate drifted along the camera's viewing direction
+// (the part of the pose distant points constrain least) out of the finishing matcher's capture
+// range: the finish verifies no pose there, and with finish_forward_offsets_m it starts again
+// along that direction and finds the truth.
+TEST_F(LocalizerTest, FinishStartsAgainAlongTheViewingDirection) {
+  const int frame = 2;
+  const Eigen::Isometry3d truth = CamFromMap(frame);
+  const Eigen::Isometry3d drifted = Prior(frame, 0.0, 0.0, 2.3);  // 2.3 m ahead of the truth
+  RegisterMatcherType("test_drifted", [drifted](const MatcherOptions&) {
+    return std::unique_ptr<Matcher>(new OracleMatcher("test_drifted", drifted, 0.0));
+  });
+  RegisterMatcherType("test_short_range", [truth](const MatcherOptions&) {
+    return std::unique_ptr<Matcher>(new OracleMatcher("test_short_range", truth, 0.6));
+  });
+  LocalizerOptions options = Options();
+  options.finish_forward_offsets_m.clear();
+  options.matcher.type = "test_drifted";
+  options.finish_matcher = "test_short_range";
+  options.verdict = VerdictOptions{};
+  options.finish_verdict = VerdictOptions{};
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const cv::Mat image = world_->Image(frame).image;
+  const Camera& camera = world_->options().camera;
+  const Eigen::Isometry3d prior = Prior(frame, 5.0, 0.5, 0.5);
+  const LocalizationResult stuck = Localizer(options).Localize(map, camera, image, prior);
+  ExpectFinishVerifiedNoPose(stuck, "test_short_range");
+  EXPECT_LT(ComputePoseError(stuck.cam_from_map, drifted).center_m, 0.05);
+  options.finish_forward_offsets_m = {-3.0, -2.0, -1.0, 1.0, 2.0, 3.0};
+  const LocalizationResult found = Localizer(options).Localize(map, camera, image, prior);
+  ASSERT_TRUE(found.success) << found.failure_reason;
+  EXPECT_EQ(found.final_matcher, "test_short_range");
+  const PoseError e = ComputePoseError(found.cam_from_map, truth);
+  EXPECT_LT(e.rotation_deg, 0.1);  // the view's pixels hold the splatted points: some noise
+  EXPECT_LT(e.center_m, 0.05);
+  // Offsets that never come within the capture range: no pose, as without them.
+  options.finish_forward_offsets_m = {1.0, 2.0};
+  EXPECT_FALSE(Localizer(options).Localize(map, camera, image, prior).success);
+  LocalizerOptions bad = options;
+  bad.finish_forward_offsets_m = {1.0, 0.0};
+  EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+  bad.finish_forward_offsets_m = {std::numeric_limits<double>::quiet_NaN()};
   EXPECT_THROW(Localizer{bad}, std::invalid_argument);
 }
 
