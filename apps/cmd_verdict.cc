@@ -117,7 +117,8 @@ void AddVerdictCommands(CLI::App& app, const GlobalOptions& global) {
                 "The verdict judges estimates this matcher finished (e.g. dense); the weights "
                 "then recommend it as the finishing matcher (--finish auto). 'dense+prior': the "
                 "verdict for queries with known prior tilt and height (--prior-tilt-sigma, "
-                "--prior-height-sigma; eval's default)");
+                "--prior-height-sigma; eval's default); '+map' last (dense+map, "
+                "dense+prior+map): for queries in a map built from other scans (--map)");
   a->callback([attach] { Attach(*attach); });
 #endif
 }

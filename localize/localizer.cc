@@ -372,6 +372,7 @@ MapSource MapSourceFromTiledMap(TiledMap* map) {
     return map->Tiles(map->TilesInFrustum(camera, cam_from_map, range_m));
   };
   source.contains = [map](const Eigen::Vector3d& c) { return map->Contains(c); };
+  source.from_other_scans = true;
   return source;
 }
 
@@ -473,12 +474,19 @@ Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
   }
   verdict_ = options_.verdict.value_or(matcher_->CalibratedVerdict().value_or(VerdictOptions{}));
   if (finisher_) {
+    const bool knows_tilt = PnpPosePrior::KnowsTilt(options_.prior_tilt_sigma_deg);
     std::optional<VerdictOptions> v = options_.finish_verdict;
-    if (!v && PnpPosePrior::KnowsTilt(options_.prior_tilt_sigma_deg))
-      v = matcher_->CalibratedVerdict(finish_type_ + kWithPriorVerdictSuffix);
+    if (!v && knows_tilt) v = matcher_->CalibratedVerdict(finish_type_ + kWithPriorVerdictSuffix);
     if (!v) v = matcher_->CalibratedVerdict(finish_type_);
     if (!v) v = finisher_->CalibratedVerdict();
     finish_verdict_ = v.value_or(VerdictOptions{});
+    std::optional<VerdictOptions> m = options_.finish_verdict;
+    if (!m && knows_tilt) {
+      m = matcher_->CalibratedVerdict(finish_type_ + kWithPriorVerdictSuffix +
+                                      kFromOtherScansVerdictSuffix);
+    }
+    if (!m) m = matcher_->CalibratedVerdict(finish_type_ + kFromOtherScansVerdictSuffix);
+    map_finish_verdict_ = m.value_or(finish_verdict_);
   }
 }
 
@@ -560,8 +568,8 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
         }
       }
       if (finished.last.pnp.success) {
-        Conclude(finish_options, finish_verdict_, *finisher_, map, finish, up, prior_cam_from_map,
-                 finished, out);
+        Conclude(finish_options, finish_verdict(map.from_other_scans), *finisher_, map, finish, up,
+                 prior_cam_from_map, finished, out);
         out->iterations += refined.iterations;
         out->final_matcher = finish_type_;
         if (out->success || !options.judge_first_when_finish_fails) return;

@@ -29,6 +29,10 @@ struct MapSource {
                                      double range_m)>
       clouds;
   std::function<bool(const Eigen::Vector3d& center_in_map)> contains;
+  // Built from scans other than the query's own (a tiled map: map mode), not the scan taken with
+  // the query image (single-frame mode): the finishing verdict for such maps applies
+  // (kFromOtherScansVerdictSuffix).
+  bool from_other_scans = false;
 };
 MapSource MapSourceFromTiledMap(TiledMap* map);  // the map must outlive the source
 // Fixed clouds (e.g. a single scan: the paper's single-frame protocol); `contains` accepts camera
@@ -121,7 +125,9 @@ struct LocalizerOptions {
   // metadata), else VerdictOptions' defaults. finish_verdict judges the finishing matcher's
   // estimate: unset, the first matcher's calibration for estimates finished by that matcher (when
   // the prior's tilt is known, PnpPosePrior::KnowsTilt, its "<type>+prior" calibration first),
-  // else the finishing matcher's own, else the defaults.
+  // else the finishing matcher's own, else the defaults; in maps from other scans
+  // (MapSource::from_other_scans), "<type>+prior+map" (tilt known) or "<type>+map" first, when
+  // the matcher carries them.
   std::optional<VerdictOptions> verdict;
   std::optional<VerdictOptions> finish_verdict;
   void Check() const;  // throws std::invalid_argument naming the bad field
@@ -187,7 +193,9 @@ class Localizer {
   const std::string& finish_matcher() const { return finish_type_; }
   // The verdicts in use: of the first matcher's estimates and of the finishing matcher's.
   const VerdictOptions& verdict() const { return verdict_; }
-  const VerdictOptions& finish_verdict() const { return finish_verdict_; }
+  const VerdictOptions& finish_verdict(bool from_other_scans = false) const {
+    return from_other_scans ? map_finish_verdict_ : finish_verdict_;
+  }
 
  private:
   LocalizerOptions options_;
@@ -195,6 +203,7 @@ class Localizer {
   std::unique_ptr<Matcher> finisher_;        // null: no finishing stage
   std::string finish_type_;                  // finish_matcher resolved
   VerdictOptions verdict_, finish_verdict_;  // resolved (options, the matcher's, the defaults)
+  VerdictOptions map_finish_verdict_;        // for maps from other scans (else finish_verdict_)
 };
 
 }  // namespace camreloc

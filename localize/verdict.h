@@ -12,6 +12,10 @@ namespace camreloc {
 // PnpPosePrior::kUprightMaxTiltSigmaDeg) as T + kWithPriorVerdictSuffix ("dense+prior"), used
 // first for such queries.
 inline constexpr const char* kWithPriorVerdictSuffix = "+prior";
+// The one for queries in a map built from other scans than the query's own (map mode: MapSource::
+// from_other_scans) gets kFromOtherScansVerdictSuffix last ("dense+map", "dense+prior+map"); used
+// first for such queries, where the render shows another time and the scans' registration.
+inline constexpr const char* kFromOtherScansVerdictSuffix = "+map";
 
 struct VerdictOptions {
   // The final round (a re-render at the estimate) must be backed by this many inliers, this inlier

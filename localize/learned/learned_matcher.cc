@@ -319,12 +319,16 @@ void AttachVerdict(const std::string& weights_in, const std::string& verdict_jso
     meta["verdict"] = verdict;
   } else {
     // "dense+prior": the verdict for dense-finished estimates of queries whose prior tilt and
-    // height are known (LocalizerOptions::prior_*_sigma_*); the weights recommend dense.
+    // height are known (LocalizerOptions::prior_*_sigma_*); "+map" last: of queries in maps from
+    // other scans (MapSource::from_other_scans). The weights recommend dense.
     const std::size_t plus = finished_by.find('+');
-    if (plus != std::string::npos && finished_by.substr(plus) != kWithPriorVerdictSuffix) {
+    const std::string suffix = plus == std::string::npos ? "" : finished_by.substr(plus);
+    const std::string with_prior = kWithPriorVerdictSuffix, from_map = kFromOtherScansVerdictSuffix;
+    if (plus == 0 || (!suffix.empty() && suffix != with_prior && suffix != from_map &&
+                      suffix != with_prior + from_map)) {
       throw std::runtime_error(verdict_origin + ": finished_by '" + finished_by +
-                               "': expected a matcher type, optionally with '" +
-                               kWithPriorVerdictSuffix + "'");
+                               "': expected a matcher type, optionally with '" + with_prior +
+                               "', '" + from_map + "' or '" + with_prior + from_map + "'");
     }
     meta["finish_verdicts"][finished_by] = verdict;
     if (!meta.contains("inference") || !meta["inference"].is_object())

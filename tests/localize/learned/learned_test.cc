@@ -607,6 +607,36 @@ TEST(LearnedMatcher, VerdictCalibrationRoundTripsThroughTheWeightsFile) {
       },
       {"fit_x.json", "dense+imu"});
   EXPECT_FALSE(std::filesystem::exists(bad_key));
+  test::ExpectError(
+      [&] {
+        AttachVerdict(cascade, VerdictToJson(prior_verdict), "fit_x.json", bad_key,
+                      "dense+map+prior");
+      },
+      {"fit_x.json", "dense+map+prior"});
+  EXPECT_FALSE(std::filesystem::exists(bad_key));
+  // A third one for queries in maps from other scans (map mode) with known tilt: used for those
+  // only; without tilt (no "dense+map" attached) they get the plain one.
+  const std::string with_map = TempPath("verdict_with_map.weights");
+  VerdictOptions map_verdict = verdict;
+  map_verdict.min_inliers = 29;
+  AttachVerdict(with_prior, VerdictToJson(map_verdict), "fit_map.json", with_map,
+                "dense+prior+map");
+  localizer.matcher.Of<LearnedMatcherOptions>().model_path = with_map;
+  localizer.prior_tilt_sigma_deg = 0.1;
+  EXPECT_EQ(Localizer(localizer).finish_verdict().min_inliers, 23);
+  EXPECT_EQ(Localizer(localizer).finish_verdict(/*from_other_scans=*/true).min_inliers, 29);
+  EXPECT_NE(Localizer(localizer).finish_verdict(true).source.find("dense+prior+map"),
+            std::string::npos);
+  localizer.prior_tilt_sigma_deg = 0.0;
+  EXPECT_EQ(Localizer(localizer).finish_verdict(true).min_inliers, 41);
+  localizer.finish_verdict = VerdictOptions{};  // an explicit verdict judges both kinds of map
+  localizer.finish_verdict->min_inliers = 11;
+  localizer.prior_tilt_sigma_deg = 0.1;
+  EXPECT_EQ(Localizer(localizer).finish_verdict(true).min_inliers, 11);
+  localizer.finish_verdict.reset();
+  localizer.prior_tilt_sigma_deg = 0.0;
+  localizer.matcher.Of<LearnedMatcherOptions>().model_path = cascade;
+  std::filesystem::remove(with_map);
   std::filesystem::remove(with_prior);
   localizer.finish_matcher = "none";
   EXPECT_EQ(Localizer(localizer).finish_matcher(), "");
