@@ -68,6 +68,10 @@ void VerdictOptions::Check() const {
 
 std::string SupportFailure(const VerdictOptions& o, const VerdictFeatures& f) {
   const double ratio = f.matches > 0 ? static_cast<double>(f.inliers) / f.matches : 0.0;
+  if (o.min_inliers == std::numeric_limits<int>::max()) {  // verdict fit: no feasible setting
+    return "this verdict accepts no estimate (its calibration found no setting at the required "
+           "precision)";
+  }
   if (f.inliers < o.min_inliers) return "too few inliers (" + std::to_string(f.inliers) + ")";
   if (ratio < o.min_inlier_ratio) return "inlier ratio too low (" + Num(ratio) + ")";
   if (f.spread < o.min_spread)

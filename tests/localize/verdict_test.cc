@@ -192,6 +192,9 @@ TEST(VerdictFit, RejectsEverythingWhenNoSettingIsPreciseEnough) {
   EXPECT_FALSE(fit.feasible);
   EXPECT_EQ(fit.point.accepted, 0);
   for (const VerdictSample& s : samples) EXPECT_FALSE(Accepts(fit.verdict, s.features));
+  // Its reason says so (not "too few inliers" for an estimate with plenty).
+  EXPECT_NE(SupportFailure(fit.verdict, Good()).find("accepts no estimate"), std::string::npos)
+      << SupportFailure(fit.verdict, Good());
   EXPECT_THROW(FitVerdict({}, VerdictFitOptions{}), std::invalid_argument);
 }
 
