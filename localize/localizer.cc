@@ -558,13 +558,29 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
                                    refined.last.pnp.cam_from_map, &out->timings);
       finish_failure = finished.last.pnp.failure_reason;
       if (!finished.last.pnp.success) {
-        // Further starts along the estimate's weakly constrained viewing direction; the one with
-        // the most support is judged.
+        // Further starts along the estimate's weakly constrained viewing direction, one round
+        // each; the kFullStarts with the most support get the full rounds, and the best of those
+        // is judged.
+        constexpr std::size_t kFullStarts = 2;
+        LocalizerOptions screen = finish_options;
+        screen.max_iterations = 1;
+        std::vector<Refinement> starts;
         for (const double offset : options.finish_forward_offsets_m) {
           Refinement r =
-              Refine(finish_options, *finisher_, map, finish,
+              Refine(screen, *finisher_, map, finish,
                      AlongViewOnGround(refined.last.pnp.cam_from_map, up, offset), &out->timings);
-          if (r.last.pnp.success && Score(r.last) > Score(finished.last)) finished = std::move(r);
+          if (r.last.pnp.success) starts.push_back(std::move(r));
+        }
+        std::stable_sort(
+            starts.begin(), starts.end(),
+            [](const Refinement& a, const Refinement& b) { return Score(a.last) > Score(b.last); });
+        for (std::size_t k = 0; k < starts.size() && k < kFullStarts; ++k) {
+          Refinement r = Refine(finish_options, *finisher_, map, finish,
+                                starts[k].last.pnp.cam_from_map, &out->timings);
+          if (r.last.pnp.success && Score(r.last) > Score(finished.last)) {
+            r.iterations += starts[k].iterations;
+            finished = std::move(r);
+          }
         }
       }
       if (finished.last.pnp.success) {

@@ -103,12 +103,12 @@ struct LocalizerOptions {
   double finish_first_search_radius_px = 32.0;
   // When the finishing rounds verify no pose from the first matcher's estimate: they start again
   // from that estimate moved along its viewing direction on the ground (the camera z axis less its
-  // up component; +: forward) by each of these offsets (m), and the start whose final round has
-  // the most support is judged. A forward-looking camera's distance along its own axis is the
-  // part of the pose that distant points constrain least: a grid matcher's estimate can drift
-  // metres along it while its rotation is right, out of the finishing matcher's capture range.
-  // Empty: no further starts. Measured on held-out KITTI places (README "Cascade"): 57 -> 62
-  // correct estimates of 122, none wrong.
+  // up component; +: forward) by each of these offsets (m), one round each; the two starts with
+  // the most support get the full rounds, and the better of them is judged. A forward-looking
+  // camera's distance along its own axis is the part of the pose that distant points constrain
+  // least: a grid matcher's estimate can drift metres along it while its rotation is right, out
+  // of the finishing matcher's capture range. Empty: no further starts. Measured on held-out KITTI
+  // places (README "Cascade"): 57 -> 60 correct estimates of 122, none wrong.
   std::vector<double> finish_forward_offsets_m = {-3.0, -2.0, -1.0, 1.0, 2.0, 3.0};
   double converged_rotation_deg = 0.05;
   double converged_translation_m = 0.02;
