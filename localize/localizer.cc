@@ -35,15 +35,25 @@ cv::Mat ToGray(const cv::Mat& image) {
   return gray;
 }
 
+// Camera axes, as moves on the ground (MovedOnGround).
+enum class GroundAxis { kSideways = 0, kAlongView = 2 };
+
+// `map_from_cam` with its centre moved by `offset_m` along camera axis `axis` projected on the
+// ground (less its component along `up`), rotation unchanged; unmoved when that axis is `up`.
+Eigen::Isometry3d MovedOnGround(Eigen::Isometry3d map_from_cam, const Eigen::Vector3d& up,
+                                GroundAxis axis, double offset_m) {
+  Eigen::Vector3d direction = map_from_cam.linear().col(static_cast<int>(axis));
+  direction -= direction.dot(up) * up;
+  if (direction.norm() > 1e-6) map_from_cam.translation() += offset_m * direction.normalized();
+  return map_from_cam;
+}
+
 // The camera turned about `up` through its centre by yaw, then shifted sideways on the ground.
 Eigen::Isometry3d Hypothesis(const Eigen::Isometry3d& cam_from_map, const Eigen::Vector3d& up,
                              double yaw_deg, double lateral_m) {
   Eigen::Isometry3d map_from_cam = cam_from_map.inverse();
   map_from_cam.linear() = Eigen::AngleAxisd(yaw_deg * kDegToRad, up) * map_from_cam.linear();
-  Eigen::Vector3d side = map_from_cam.linear().col(0);
-  side -= side.dot(up) * up;
-  if (side.norm() > 1e-6) map_from_cam.translation() += lateral_m * side.normalized();
-  return map_from_cam.inverse();
+  return MovedOnGround(map_from_cam, up, GroundAxis::kSideways, lateral_m).inverse();
 }
 
 // What one resolution of the query needs: the camera at that scale and the prepared query.
@@ -180,19 +190,6 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
 // Ranking of verified hypotheses: inliers, weighted by how much of the image they cover.
 double Score(const Round& r) { return r.pnp.success ? r.pnp.num_inliers * (0.5 + r.spread) : -1.0; }
 
-// `cam_from_map` with its centre moved by `offset_m` along its viewing direction on the ground
-// (the camera z axis less its component along `up`), rotation unchanged.
-Eigen::Isometry3d AlongViewOnGround(const Eigen::Isometry3d& cam_from_map,
-                                    const Eigen::Vector3d& up, double offset_m) {
-  const Eigen::Vector3d view = cam_from_map.linear().row(2).transpose();  // camera z in the map
-  Eigen::Vector3d ground = view - view.dot(up) * up;
-  if (ground.norm() < 1e-6) return cam_from_map;  // looking straight up or down
-  ground.normalize();
-  Eigen::Isometry3d moved = cam_from_map;
-  moved.translation() -= cam_from_map.linear() * (offset_m * ground);
-  return moved;
-}
-
 // Re-render + re-match rounds at `level` from `pose` until the update is small.
 struct Refinement {
   Round last;           // the last verified round (pnp.success false if none)
@@ -232,6 +229,39 @@ Refinement Refine(const LocalizerOptions& options, const Matcher& matcher, const
     }
   }
   return out;
+}
+
+// The finishing rounds started again from `estimate` moved along its viewing direction on the
+// ground by each of options.finish_forward_offsets_m (`options`: the finishing stage's): one round
+// each, then the full rounds for the kFullStarts with the most support; returns the best of those
+// (last.pnp.success false when none verified a pose).
+Refinement RefineAlongView(const LocalizerOptions& options, const Matcher& matcher,
+                           const MapSource& map, const QueryLevel& level,
+                           const Eigen::Isometry3d& estimate, const Eigen::Vector3d& up,
+                           StageTimings* timings) {
+  constexpr std::size_t kFullStarts = 2;
+  LocalizerOptions screen = options;
+  screen.max_iterations = 1;
+  const Eigen::Isometry3d map_from_estimate = estimate.inverse();
+  std::vector<Refinement> starts;
+  for (const double offset : options.finish_forward_offsets_m) {
+    const Eigen::Isometry3d start =
+        MovedOnGround(map_from_estimate, up, GroundAxis::kAlongView, offset).inverse();
+    Refinement r = Refine(screen, matcher, map, level, start, timings);
+    if (r.last.pnp.success) starts.push_back(std::move(r));
+  }
+  std::stable_sort(starts.begin(), starts.end(), [](const Refinement& a, const Refinement& b) {
+    return Score(a.last) > Score(b.last);
+  });
+  Refinement best;
+  for (std::size_t k = 0; k < starts.size() && k < kFullStarts; ++k) {
+    Refinement r = Refine(options, matcher, map, level, starts[k].last.pnp.cam_from_map, timings);
+    if (r.last.pnp.success && Score(r.last) > Score(best.last)) {
+      r.iterations += starts[k].iterations;
+      best = std::move(r);
+    }
+  }
+  return best;
 }
 
 // Hypotheses around the prior, one cheap round each; returns the verified ones, best first.
@@ -474,19 +504,19 @@ Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
   }
   verdict_ = options_.verdict.value_or(matcher_->CalibratedVerdict().value_or(VerdictOptions{}));
   if (finisher_) {
+    // The first matcher's calibration for estimates the finisher ends, with `suffix`: the one for
+    // a known tilt ("+prior") first.
     const bool knows_tilt = PnpPosePrior::KnowsTilt(options_.prior_tilt_sigma_deg);
-    std::optional<VerdictOptions> v = options_.finish_verdict;
-    if (!v && knows_tilt) v = matcher_->CalibratedVerdict(finish_type_ + kWithPriorVerdictSuffix);
-    if (!v) v = matcher_->CalibratedVerdict(finish_type_);
-    if (!v) v = finisher_->CalibratedVerdict();
-    finish_verdict_ = v.value_or(VerdictOptions{});
-    std::optional<VerdictOptions> m = options_.finish_verdict;
-    if (!m && knows_tilt) {
-      m = matcher_->CalibratedVerdict(finish_type_ + kWithPriorVerdictSuffix +
-                                      kFromOtherScansVerdictSuffix);
-    }
-    if (!m) m = matcher_->CalibratedVerdict(finish_type_ + kFromOtherScansVerdictSuffix);
-    map_finish_verdict_ = m.value_or(finish_verdict_);
+    const auto calibrated = [&](const std::string& suffix) {
+      std::optional<VerdictOptions> v = options_.finish_verdict;
+      if (!v && knows_tilt)
+        v = matcher_->CalibratedVerdict(finish_type_ + kWithPriorVerdictSuffix + suffix);
+      if (!v) v = matcher_->CalibratedVerdict(finish_type_ + suffix);
+      return v;
+    };
+    finish_verdict_ =
+        calibrated("").value_or(finisher_->CalibratedVerdict().value_or(VerdictOptions{}));
+    map_finish_verdict_ = calibrated(kFromOtherScansVerdictSuffix).value_or(finish_verdict_);
   }
 }
 
@@ -558,30 +588,10 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
                                    refined.last.pnp.cam_from_map, &out->timings);
       finish_failure = finished.last.pnp.failure_reason;
       if (!finished.last.pnp.success) {
-        // Further starts along the estimate's weakly constrained viewing direction, one round
-        // each; the kFullStarts with the most support get the full rounds, and the best of those
-        // is judged.
-        constexpr std::size_t kFullStarts = 2;
-        LocalizerOptions screen = finish_options;
-        screen.max_iterations = 1;
-        std::vector<Refinement> starts;
-        for (const double offset : options.finish_forward_offsets_m) {
-          Refinement r =
-              Refine(screen, *finisher_, map, finish,
-                     AlongViewOnGround(refined.last.pnp.cam_from_map, up, offset), &out->timings);
-          if (r.last.pnp.success) starts.push_back(std::move(r));
-        }
-        std::stable_sort(
-            starts.begin(), starts.end(),
-            [](const Refinement& a, const Refinement& b) { return Score(a.last) > Score(b.last); });
-        for (std::size_t k = 0; k < starts.size() && k < kFullStarts; ++k) {
-          Refinement r = Refine(finish_options, *finisher_, map, finish,
-                                starts[k].last.pnp.cam_from_map, &out->timings);
-          if (r.last.pnp.success && Score(r.last) > Score(finished.last)) {
-            r.iterations += starts[k].iterations;
-            finished = std::move(r);
-          }
-        }
+        // Further starts along the estimate's weakly constrained viewing direction.
+        Refinement along = RefineAlongView(finish_options, *finisher_, map, finish,
+                                           refined.last.pnp.cam_from_map, up, &out->timings);
+        if (along.last.pnp.success) finished = std::move(along);
       }
       if (finished.last.pnp.success) {
         Conclude(finish_options, finish_verdict(map.from_other_scans), *finisher_, map, finish, up,

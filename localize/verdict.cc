@@ -68,7 +68,7 @@ void VerdictOptions::Check() const {
 
 std::string SupportFailure(const VerdictOptions& o, const VerdictFeatures& f) {
   const double ratio = f.matches > 0 ? static_cast<double>(f.inliers) / f.matches : 0.0;
-  if (o.min_inliers == std::numeric_limits<int>::max()) {  // verdict fit: no feasible setting
+  if (o.min_inliers == VerdictOptions::kAcceptsNothing) {
     return "this verdict accepts no estimate (its calibration found no setting at the required "
            "precision)";
   }

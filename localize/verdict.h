@@ -3,6 +3,7 @@
 // and travel with the matcher (the learned weights' metadata, a verdict file for the others).
 #pragma once
 
+#include <limits>
 #include <string>
 
 namespace camreloc {
@@ -21,8 +22,9 @@ struct VerdictOptions {
   // The final round (a re-render at the estimate) must be backed by this many inliers, this inlier
   // ratio and image coverage (fraction of 4x4 cells with an inlier); its 1-sigma uncertainty (from
   // the covariance) must stay below the bounds, and its update over the pose it was rendered at
-  // must be small (the estimate re-renders onto itself). min_inliers = INT_MAX: accepts nothing
-  // (what `verdict fit` writes when no setting reaches the required precision).
+  // must be small (the estimate re-renders onto itself). min_inliers = kAcceptsNothing: no
+  // estimate passes (what `verdict fit` writes when no setting reaches the required precision).
+  static constexpr int kAcceptsNothing = std::numeric_limits<int>::max();
   int min_inliers = 35;
   double min_inlier_ratio = 0.4;
   double min_spread = 0.3;

@@ -168,7 +168,7 @@ VerdictFit FitVerdict(const std::vector<VerdictSample>& samples, const VerdictFi
   fit.feasible = GuardedPrecision(fit.point) >= options.min_precision;
   if (!fit.feasible) {
     // Nothing reaches the target: a verdict that accepts nothing (no inlier count is that high).
-    fit.verdict.min_inliers = std::numeric_limits<int>::max();
+    fit.verdict.min_inliers = VerdictOptions::kAcceptsNothing;
     fit.point = Evaluate(fit.verdict, samples);
     fit.point.min_precision = options.min_precision;
   }

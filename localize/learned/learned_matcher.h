@@ -56,8 +56,9 @@ void RegisterLearnedMatcher();
 // recommend that finishing matcher ("inference.finish_matcher": LocalizerOptions::finish_matcher
 // "auto"). finished_by "<type>+prior" (kWithPriorVerdictSuffix) stores the verdict the localizer
 // uses instead for queries whose prior tilt and height it is told (LocalizerOptions::
-// prior_tilt_sigma_deg / prior_height_sigma_m). Throws std::runtime_error naming the file on bad
-// input.
+// prior_tilt_sigma_deg / prior_height_sigma_m); kFromOtherScansVerdictSuffix last ("<type>+map",
+// "<type>+prior+map") the one for queries in maps built from other scans (MapSource::
+// from_other_scans). Throws std::runtime_error naming the file on bad input.
 void AttachVerdict(const std::string& weights_in, const std::string& verdict_json,
                    const std::string& verdict_origin, const std::string& weights_out,
                    const std::string& finished_by = "");
