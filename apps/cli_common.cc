@@ -54,6 +54,11 @@ void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options) {
   cmd->add_option("--coarse-threshold", learned.coarse_threshold,
                   "Learned matcher: minimum coarse confidence (negative: the weights' own)")
       ->capture_default_str();
+  cmd->add_option("--min-coarse-matches", learned.min_coarse_matches,
+                  "Learned matcher: keep at least this many coarse matches per view, the most "
+                  "confident below the threshold when fewer reach it (0: the threshold alone)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   cmd->add_option("--intensity-normalization", learned.intensity_normalization.enabled,
                   "Learned matcher: map a render whose median intensity is more than 2x from "
                   "KITTI's onto KITTI's distribution (1), or feed it as read (0)")

@@ -150,13 +150,43 @@ class LearnedMatcher : public Matcher {
                 camera.second.narrow(2, y0 / 2, rows / 2).contiguous()};
     }
     const CoarseOutput coarse = model_->ForwardCoarse(lidar, camera);
-    const CoarseMatches m = MutualNearestNeighbours(coarse.confidence, threshold_);
+    const CoarseMatches m =
+        SelectMatches(MutualNearestNeighbours(coarse.confidence,
+                                              options_.min_coarse_matches > 0 ? 0.0 : threshold_),
+                      coarse.grid_w, sx, sy, y0, request);
     torch::Tensor offset = torch::zeros({m.b.size(0), 2});
     if (use_fine_ && m.b.size(0) > 0)
       offset = model_->ForwardFine(coarse, m.b, m.i, m.j).offset;
     else if (options_.coarse_subcell && m.b.size(0) > 0)
       offset = CoarseExpectation(coarse, m) / model_->FineOffsetScalePx();
     return ToMatches(m, offset, coarse.grid_w, sx, sy, y0, request);
+  }
+  // The mutual nearest neighbours `all` (of any confidence) whose cells lie within the request's
+  // window (one cell of slack) and reach theta_c; when fewer than min_coarse_matches do, the
+  // min_coarse_matches most confident ones in the window (positive confidence).
+  CoarseMatches SelectMatches(const CoarseMatches& all, int grid_w, double sx, double sy, int y0,
+                              const MatchRequest& request) const {
+    const auto i = all.i.accessor<int64_t, 1>();
+    const auto j = all.j.accessor<int64_t, 1>();
+    std::vector<int64_t> in_window;  // indices into `all`
+    const double slack = 8.0 / std::min(sx, sy);
+    for (int64_t k = 0; k < all.i.size(0); ++k) {
+      const Eigen::Vector2d render(8.0 * (i[k] % grid_w) / sx, (8.0 * (i[k] / grid_w) + y0) / sy);
+      const Eigen::Vector2d query(8.0 * (j[k] % grid_w) / sx, (8.0 * (j[k] / grid_w) + y0) / sy);
+      if (request.search_radius_px > 0.0 &&
+          (query - render).norm() > request.search_radius_px + slack)
+        continue;
+      in_window.push_back(k);
+    }
+    const std::vector<int64_t> kept =
+        SelectByConfidence(all.confidence, in_window, threshold_, options_.min_coarse_matches);
+    const torch::Tensor index = torch::tensor(kept, torch::kInt64);
+    CoarseMatches out;
+    out.b = all.b.index_select(0, index);
+    out.i = all.i.index_select(0, index);
+    out.j = all.j.index_select(0, index);
+    out.confidence = all.confidence.index_select(0, index);
+    return out;
   }
   // Network input rows [y0, y0 + rows) the coarse stage sees (multiples of 8): all of them for a
   // view as wide as the reference (aspect >= kReferenceAspect); else a band of the reference's
@@ -292,6 +322,8 @@ void LearnedMatcherOptions::Check() const {
     throw std::invalid_argument(
         "LearnedMatcherOptions.coarse_threshold: must be <= 1 (negative: the weights' own)");
   }
+  if (min_coarse_matches < 0)
+    throw std::invalid_argument("LearnedMatcherOptions.min_coarse_matches: must be >= 0");
   if (input_width < 64 || input_width > 4096)
     throw std::invalid_argument("LearnedMatcherOptions.input_width: must be in [64, 4096]");
 }

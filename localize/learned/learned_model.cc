@@ -1,5 +1,6 @@
 #include "localize/learned/learned_model.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -439,6 +440,26 @@ CoarseMatches MutualNearestNeighbours(const torch::Tensor& confidence, double th
   m.j = idx.select(1, 2);
   m.confidence = confidence.index({m.b, m.i, m.j});
   return m;
+}
+
+std::vector<int64_t> SelectByConfidence(const torch::Tensor& confidence,
+                                        std::vector<int64_t> candidates, double threshold,
+                                        int min_count) {
+  const auto c = confidence.accessor<float, 1>();
+  candidates.erase(
+      std::remove_if(candidates.begin(), candidates.end(),
+                     [&](int64_t k) { return !(c[k] > 0.0f) && !(c[k] >= threshold); }),
+      candidates.end());
+  std::stable_sort(candidates.begin(), candidates.end(),
+                   [&](int64_t a, int64_t b) { return c[a] > c[b]; });
+  std::size_t keep = 0;
+  while (keep < candidates.size() && c[candidates[keep]] >= threshold) ++keep;
+  std::size_t floor = 0;  // positive confidence only below the threshold
+  while (floor < candidates.size() && c[candidates[floor]] > 0.0f) ++floor;
+  keep = std::max(keep, std::min(floor, static_cast<std::size_t>(std::max(min_count, 0))));
+  candidates.resize(keep);
+  std::sort(candidates.begin(), candidates.end());
+  return candidates;
 }
 
 FineOutput SoftArgmaxWithVariance(const torch::Tensor& logits) {

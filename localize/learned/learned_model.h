@@ -221,6 +221,13 @@ torch::Tensor DualSoftmax(const torch::Tensor& similarity);
 torch::Tensor ScaleByRepeatability(const torch::Tensor& p_c, const torch::Tensor& repeatability);
 // Eq. 4: (i, j) with S(i, j) the maximum of its row and of its column and S(i, j) >= threshold.
 CoarseMatches MutualNearestNeighbours(const torch::Tensor& confidence, double threshold);
+// Of the candidates (indices into `confidence`, float [M]), those with confidence >= threshold;
+// when fewer than min_count reach it, the min_count most confident candidates of positive
+// confidence (a render unlike the training data, e.g. of a sparser or another LiDAR, scores
+// lower everywhere, and a fixed threshold then leaves no match at all). Ascending indices.
+std::vector<int64_t> SelectByConfidence(const torch::Tensor& confidence,
+                                        std::vector<int64_t> candidates, double threshold,
+                                        int min_count);
 // Soft-argmax of heatmap logits [M, w, w] over the grid [-1, 1]^2: offset (x, y) and the summed
 // variance var_x + var_y.
 FineOutput SoftArgmaxWithVariance(const torch::Tensor& logits);

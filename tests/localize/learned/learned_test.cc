@@ -116,6 +116,20 @@ TEST(LearnedModel, MutualNearestNeighboursAndThreshold) {
   EXPECT_EQ(m.j[0].item<int64_t>(), 0);
 }
 
+TEST(LearnedModel, SelectByConfidenceKeepsAMinimumBelowTheThreshold) {
+  const torch::Tensor c = torch::tensor({0.30, 0.002, 0.0, 0.05, 0.004, 0.25}, torch::kFloat32);
+  const std::vector<int64_t> all{0, 1, 2, 3, 4, 5};
+  // Enough reach the threshold: those alone, in index order.
+  EXPECT_EQ(SelectByConfidence(c, all, 0.1, 2), (std::vector<int64_t>{0, 5}));
+  EXPECT_EQ(SelectByConfidence(c, all, 0.1, 0), (std::vector<int64_t>{0, 5}));
+  // Too few: the most confident ones below it make up the count.
+  EXPECT_EQ(SelectByConfidence(c, all, 0.1, 4), (std::vector<int64_t>{0, 3, 4, 5}));
+  // Never one of zero confidence, and only candidates.
+  EXPECT_EQ(SelectByConfidence(c, all, 0.1, 10), (std::vector<int64_t>{0, 1, 3, 4, 5}));
+  EXPECT_EQ(SelectByConfidence(c, {1, 2, 4}, 0.1, 2), (std::vector<int64_t>{1, 4}));
+  EXPECT_TRUE(SelectByConfidence(c, {}, 0.1, 3).empty());
+}
+
 TEST(LearnedModel, SoftArgmaxRecoversSubPixelPeak) {
   // Two equal peaks at x = -1 and x = 1 (row y = 0.5): mean 0, variance 1 in x, 0 in y.
   torch::Tensor logits = torch::full({1, 5, 5}, -1e4);
