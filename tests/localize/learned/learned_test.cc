@@ -2,6 +2,7 @@
 // file, geometric ground truth, pair shards, a few training steps, the Matcher wrapper.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -681,6 +682,7 @@ TEST(LearnedMatcher, JoinsTheMatcherFactoryOnceRegistered) {
   const auto [view, query] = RandomViewAndQuery();
   MatchRequest request;
   request.search_radius_px = 1e9;
+  options.Of<LearnedMatcherOptions>().min_coarse_matches = 0;  // the threshold alone
   const auto strict = CreateMatcher(options);
   EXPECT_EQ(strict->name(), "learned");
   EXPECT_TRUE(strict->FindMatches(view, query, request).empty());
@@ -689,7 +691,17 @@ TEST(LearnedMatcher, JoinsTheMatcherFactoryOnceRegistered) {
       0.0;  // explicit option wins over the weights' value
   const auto loose = CreateMatcher(options);
   const std::vector<Match> direct = loose->FindMatches(view, query, request);
-  EXPECT_FALSE(direct.empty());
+  ASSERT_GE(direct.size(), 3u);
+  // With a minimum, the most confident matches below the unreachable threshold make up the count.
+  options.Of<LearnedMatcherOptions>().coarse_threshold = -1.0;
+  options.Of<LearnedMatcherOptions>().min_coarse_matches = 3;
+  const std::vector<Match> topped = CreateMatcher(options)->FindMatches(view, query, request);
+  ASSERT_EQ(topped.size(), 3u);
+  std::vector<double> confidences;
+  for (const Match& m : direct) confidences.push_back(m.confidence);
+  std::sort(confidences.rbegin(), confidences.rend());
+  for (const Match& m : topped) EXPECT_GE(m.confidence, confidences[2] - 1e-6);
+  options.Of<LearnedMatcherOptions>().coarse_threshold = 0.0;
   // A prepared query (camera branch run once) gives the same matches.
   const std::vector<Match> prepared =
       loose->FindMatchesPrepared(view, *loose->Prepare(query), request);
