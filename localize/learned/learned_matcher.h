@@ -20,8 +20,9 @@ struct LearnedMatcherOptions {
   // theta_c: minimum S(i, j) of a coarse match (Eq. 4). Negative: the value the weights file
   // recommends (metadata "inference.coarse_threshold", chosen on validation pairs), else 0.2.
   double coarse_threshold = -1.0;
-  // At least this many coarse matches per view (MutualNearestNeighbours' min_count): the most
-  // confident mutual nearest neighbours below theta_c when fewer reach it. 0: theta_c alone.
+  // At least this many coarse matches per view (SelectByConfidence in learned_model.h): the most
+  // confident mutual nearest neighbours inside the search window, below theta_c when fewer than
+  // this reach it. 0: theta_c alone.
   int min_coarse_matches = 50;
   // The view and the query are resized to input_width (and the height in proportion), both
   // rounded to multiples of 8, before the network sees them; matches come back in view pixels.
