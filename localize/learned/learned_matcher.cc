@@ -161,6 +161,10 @@ class LearnedMatcher : public Matcher {
       offset = CoarseExpectation(coarse, m) / model_->FineOffsetScalePx();
     return ToMatches(m, offset, coarse.grid_w, sx, sy, y0, request);
   }
+  // View pixel of the anchor of coarse cell `cell` (input rows from y0, input scale sx, sy).
+  static Eigen::Vector2d CellAnchor(int64_t cell, int grid_w, double sx, double sy, int y0) {
+    return {8.0 * (cell % grid_w) / sx, (8.0 * (cell / grid_w) + y0) / sy};
+  }
   // The mutual nearest neighbours `all` (of any confidence) whose cells lie within the request's
   // window (one cell of slack) and reach theta_c; when fewer than min_coarse_matches do, the
   // min_coarse_matches most confident ones in the window (positive confidence).
@@ -171,10 +175,9 @@ class LearnedMatcher : public Matcher {
     std::vector<int64_t> in_window;  // indices into `all`
     const double slack = 8.0 / std::min(sx, sy);
     for (int64_t k = 0; k < all.i.size(0); ++k) {
-      const Eigen::Vector2d render(8.0 * (i[k] % grid_w) / sx, (8.0 * (i[k] / grid_w) + y0) / sy);
-      const Eigen::Vector2d query(8.0 * (j[k] % grid_w) / sx, (8.0 * (j[k] / grid_w) + y0) / sy);
       if (request.search_radius_px > 0.0 &&
-          (query - render).norm() > request.search_radius_px + slack)
+          (CellAnchor(j[k], grid_w, sx, sy, y0) - CellAnchor(i[k], grid_w, sx, sy, y0)).norm() >
+              request.search_radius_px + slack)
         continue;
       in_window.push_back(k);
     }
@@ -264,9 +267,9 @@ class LearnedMatcher : public Matcher {
     std::vector<Match> matches;
     for (int64_t k = 0; k < m.i.size(0); ++k) {
       Match match;
-      match.render_px = {8.0 * (i[k] % grid_w) / sx, (8.0 * (i[k] / grid_w) + y0) / sy};
-      match.query_px = {(8.0 * (j[k] % grid_w) + fine_px * o[k][0]) / sx,
-                        (8.0 * (j[k] / grid_w) + y0 + fine_px * o[k][1]) / sy};
+      match.render_px = CellAnchor(i[k], grid_w, sx, sy, y0);
+      match.query_px = CellAnchor(j[k], grid_w, sx, sy, y0) +
+                       Eigen::Vector2d(fine_px * o[k][0] / sx, fine_px * o[k][1] / sy);
       match.confidence = std::clamp(static_cast<double>(c[k]), 0.0, 1.0);
       if (request.search_radius_px > 0.0 &&
           (match.query_px - match.render_px).norm() > request.search_radius_px)
