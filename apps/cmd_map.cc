@@ -144,8 +144,8 @@ void AddMapCommands(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   build->add_option("--max-range", args->options.max_range_m, "Drop points farther (m)")
       ->capture_default_str();
-  build->add_flag("--carve-dynamic", args->options.carve_dynamic,
-                  "Remove points in space that later rays pass through (OctoMap)");
+  build->add_flag("--carve-dynamic,!--no-carve-dynamic", args->options.carve_dynamic,
+                  "Remove points in space other scans' rays pass through (OctoMap; default on)");
   build->add_option("--projector", args->projector, "Georeference of the map frame")
       ->check(CLI::IsMember({"Local", "LocalCartesian", "LocalCartesianUTM"}))
       ->capture_default_str();

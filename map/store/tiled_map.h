@@ -30,7 +30,10 @@ struct MapBuildOptions {
   double voxel_size_m = 0.1;  // voxel merge: one point per voxel, position and intensity averaged
   double min_range_m = 1.0;  // scan points closer than this to the sensor are dropped (ego vehicle)
   double max_range_m = 120.0;  // and farther than this
-  bool carve_dynamic = false;  // OctoMap free-space carving of points later rays pass through
+  // OctoMap free-space carving of points that the rays of other scans pass through: moving cars
+  // and people leave no ghosts. On by default: on real KITTI maps it doubles to quadruples the
+  // map-mode estimates within 2 deg / 0.5 m (README "Map directory").
+  bool carve_dynamic = true;
   double carve_resolution_m = 0.2;
   int carve_min_free_hits = 2;  // a voxel is carved once this many later rays passed through it
   ProjectorInfo projector;

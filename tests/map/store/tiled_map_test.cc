@@ -143,6 +143,8 @@ MapBuildOptions SmallOptions() {
   options.voxel_size_m = 0.5;
   options.min_range_m = 1.0;
   options.max_range_m = 40.0;
+  // Random points in a volume see through each other: the voxel-merge oracles need them all.
+  options.carve_dynamic = false;
   return options;
 }
 
@@ -452,7 +454,8 @@ TEST(TiledMap, ConcurrentReadersSeeEqualTiles) {
           const int i = (k + r + pass) % int(originals.size());
           const TilePtr t = map.Tile(i);
           ++loaded[r];
-          mismatches[r] += t->points != originals[i]->points || t->intensity != originals[i]->intensity;
+          mismatches[r] +=
+              t->points != originals[i]->points || t->intensity != originals[i]->intensity;
         }
       }
     });
@@ -516,6 +519,11 @@ TEST(MapBuildOptions, CheckNamesField) {
   o = MapBuildOptions{};
   o.carve_min_free_hits = 0;
   test::ExpectError([&] { o.Check(); }, {"carve_min_free_hits"});
+}
+
+TEST(MapBuildOptions, CarvesDynamicObjectsByDefault) {
+  // Maps of real streets hold moving cars; without carving they leave ghosts in every render.
+  EXPECT_TRUE(MapBuildOptions{}.carve_dynamic);
 }
 
 // ------------------------------------------------------------------ malformed input
