@@ -177,7 +177,8 @@ std::vector<PairSource> PairSourcesFromFrames(const std::vector<Frame>& frames) 
 }
 
 std::vector<PairSource> MapModePairSourcesFromFrames(const std::vector<Frame>& frames,
-                                                     int neighbours) {
+                                                     int neighbours,
+                                                     const MapBuildOptions& map_build) {
   if (neighbours < 1)
     throw std::invalid_argument("MapModePairSourcesFromFrames: neighbours must be >= 1");
   const auto sequence_of = [](const std::string& id) {
@@ -199,13 +200,21 @@ std::vector<PairSource> MapModePairSourcesFromFrames(const std::vector<Frame>& f
     for (int a = 0; a < n; ++a) {
       const Frame& frame = frames[members[a]];
       const Eigen::Isometry3d lidar_from_map = frame.map_from_lidar->inverse();
-      auto map = std::make_shared<PointCloud>();
+      std::vector<std::size_t> others;
       for (int b = std::max(0, a - neighbours); b <= std::min(n - 1, a + neighbours); ++b) {
-        if (b == a) continue;
-        const Frame& other = frames[members[b]];
-        map->Append(*own[members[b]].cloud, lidar_from_map * *other.map_from_lidar);
+        if (b != a) others.push_back(members[b]);
       }
-      if (map->size() == 0) continue;  // a sequence of one frame
+      if (others.empty()) continue;  // a sequence of one frame
+      // The map as `map build` makes it (voxel-merged, moving objects carved), in frame a's
+      // LiDAR frame, so the pairs show what map-mode queries see.
+      ScanSource source;
+      source.size = others.size();
+      source.load = [&](std::size_t i, Eigen::Isometry3d* map_from_lidar) {
+        *map_from_lidar = lidar_from_map * *frames[others[i]].map_from_lidar;
+        return *own[others[i]].cloud;
+      };
+      auto map = std::make_shared<PointCloud>(MergeScans(map_build, source));
+      if (map->size() == 0) continue;
       PairSource s = own[members[a]];
       s.id = frame.id + "@map";
       s.cloud = map;

@@ -22,6 +22,7 @@
 #include "map/point_cloud.h"
 #include "map/render/intensity_normalization.h"
 #include "map/render/renderer.h"
+#include "map/store/tiled_map.h"
 
 namespace camreloc {
 
@@ -81,8 +82,10 @@ std::vector<PairSource> PairSourcesFromFrames(const std::vector<Frame>& frames);
 // was taken at other times, as in use), expressed in the frame's LiDAR frame. A sequence is the
 // frames whose ids share the part before the last '/', in the given order; frames need
 // map_from_lidar (std::invalid_argument naming the frame otherwise). Source ids end in "@map".
+// The map is merged as `map build` merges it (`map_build`: voxel merge, moving objects carved).
 std::vector<PairSource> MapModePairSourcesFromFrames(const std::vector<Frame>& frames,
-                                                     int neighbours);
+                                                     int neighbours,
+                                                     const MapBuildOptions& map_build = {});
 // Sources from the frames of a synthetic world (scan + camera image of each trajectory sample).
 std::vector<PairSource> PairSourcesFromSynthetic(const SyntheticWorld& world);
 

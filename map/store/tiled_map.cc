@@ -111,6 +111,30 @@ PointCloud LoadScanChecked(const ScanSource& source, std::size_t i,
   return scan;
 }
 
+// Every scan of `source` merged into voxels, with the carver (when options.carve_dynamic) fed
+// each scan's rays; counts scans and input points into `stats`.
+TileVoxels AccumulateScans(const MapBuildOptions& options, const ScanSource& source,
+                           const std::function<void(std::size_t, std::size_t)>& progress,
+                           std::unique_ptr<FreeSpaceCarver>* carver, MapBuildStats* stats) {
+  if (options.carve_dynamic) {
+    *carver = std::make_unique<FreeSpaceCarver>(FreeSpaceCarverOptions{
+        options.carve_resolution_m, options.max_range_m, options.carve_min_free_hits});
+  }
+  TileVoxels tiles;
+  std::vector<Eigen::Vector3d> carve_points;
+  for (std::size_t i = 0; i < source.size; ++i) {
+    Eigen::Isometry3d map_from_lidar;
+    const PointCloud scan = LoadScanChecked(source, i, &map_from_lidar);
+    carve_points.clear();
+    AccumulateScan(options, scan, map_from_lidar, &tiles, *carver ? &carve_points : nullptr);
+    if (*carver) (*carver)->InsertScan(map_from_lidar.translation(), carve_points);
+    ++stats->num_scans;
+    stats->num_points_in += scan.size();
+    if (progress) progress(i + 1, source.size);
+  }
+  return tiles;
+}
+
 // Averages each voxel into one point; drops voxels the carver classifies as free.
 PointCloud TileCloud(const VoxelMap& voxels, const FreeSpaceCarver* carver,
                      std::size_t* num_carved) {
@@ -455,23 +479,8 @@ MapBuildStats BuildTiledMap(const MapBuildOptions& options, const ScanSource& so
   CheckReplaceable(names.parent / names.name);
 
   std::unique_ptr<FreeSpaceCarver> carver;
-  if (options.carve_dynamic) {
-    carver = std::make_unique<FreeSpaceCarver>(FreeSpaceCarverOptions{
-        options.carve_resolution_m, options.max_range_m, options.carve_min_free_hits});
-  }
   MapBuildStats stats;
-  TileVoxels tiles;
-  std::vector<Eigen::Vector3d> carve_points;
-  for (std::size_t i = 0; i < source.size; ++i) {
-    Eigen::Isometry3d map_from_lidar;
-    const PointCloud scan = LoadScanChecked(source, i, &map_from_lidar);
-    carve_points.clear();
-    AccumulateScan(options, scan, map_from_lidar, &tiles, carver ? &carve_points : nullptr);
-    if (carver) carver->InsertScan(map_from_lidar.translation(), carve_points);
-    ++stats.num_scans;
-    stats.num_points_in += scan.size();
-    if (progress) progress(i + 1, source.size);
-  }
+  const TileVoxels tiles = AccumulateScans(options, source, progress, &carver, &stats);
 
   const fs::path staging = MakeStagingDir(names);
   try {
@@ -483,6 +492,26 @@ MapBuildStats BuildTiledMap(const MapBuildOptions& options, const ScanSource& so
     throw;
   }
   return stats;
+}
+
+PointCloud MergeScans(const MapBuildOptions& options, const ScanSource& source,
+                      MapBuildStats* stats) {
+  options.Check();
+  if (!source.load) throw std::invalid_argument("MergeScans: ScanSource.load is empty");
+  std::unique_ptr<FreeSpaceCarver> carver;
+  MapBuildStats local;
+  MapBuildStats* out = stats ? stats : &local;
+  *out = MapBuildStats{};
+  const TileVoxels tiles = AccumulateScans(options, source, {}, &carver, out);
+  PointCloud merged;
+  for (const auto& [grid, voxels] : tiles) {
+    const PointCloud cloud = TileCloud(voxels, carver.get(), &out->num_points_carved);
+    if (cloud.empty()) continue;
+    merged.Append(cloud, Eigen::Isometry3d::Identity());
+    ++out->num_tiles;
+  }
+  out->num_points_out = merged.size();
+  return merged;
 }
 
 // ------------------------------------------------------------------ TiledMap

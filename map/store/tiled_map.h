@@ -61,6 +61,13 @@ MapBuildStats BuildTiledMap(const MapBuildOptions& options, const ScanSource& so
                             const std::string& dir,
                             const std::function<void(std::size_t, std::size_t)>& progress = {});
 
+// The points BuildTiledMap would write, in memory and in one cloud (the source's map frame): the
+// scans voxel-merged and, with options.carve_dynamic, carved the same way. For maps that live
+// only as long as a computation (map-mode training pairs). `stats` (optional) as BuildTiledMap's,
+// num_tiles counting the tiles the points would fill.
+PointCloud MergeScans(const MapBuildOptions& options, const ScanSource& source,
+                      MapBuildStats* stats = nullptr);
+
 struct TileInfo {
   std::string file;    // file name inside the map directory
   int ix = 0, iy = 0;  // tile indices: x_min = ix * tile_size_m

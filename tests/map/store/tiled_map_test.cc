@@ -708,6 +708,35 @@ TEST(BuildTiledMap, CarvingRemovesTheParkedCarAndKeepsStaticSurfaces) {
             BuildCarScene(false).stats.num_points_out);
 }
 
+TEST(MergeScans, HoldsThePointsBuildTiledMapWrites) {
+  std::vector<std::vector<Label>> labels;
+  const std::vector<PosedScan> scans = CarScene(&labels);
+  MapBuildOptions options;
+  options.voxel_size_m = 0.1;
+  options.max_range_m = 40.0;
+  const std::string dir = TestDir("merge_scans");
+  const MapBuildStats built = BuildTiledMap(options, SourceOf(scans), dir);
+  TiledMap map(dir);
+  MapBuildStats merged_stats;
+  const PointCloud merged = MergeScans(options, SourceOf(scans), &merged_stats);
+  EXPECT_GT(merged_stats.num_points_carved, 0u);  // the car
+  EXPECT_EQ(merged_stats.num_points_carved, built.num_points_carved);
+  EXPECT_EQ(merged_stats.num_points_out, built.num_points_out);
+  EXPECT_EQ(merged_stats.num_tiles, built.num_tiles);
+  EXPECT_EQ(merged_stats.num_points_in, built.num_points_in);
+  const auto sorted = [](std::vector<Eigen::Vector3f> v) {
+    std::sort(v.begin(), v.end(), [](const Eigen::Vector3f& a, const Eigen::Vector3f& b) {
+      return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
+    });
+    return v;
+  };
+  const std::vector<Eigen::Vector3f> a = sorted(AllPoints(map));
+  const std::vector<Eigen::Vector3f> b = sorted(merged.points);
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t i = 0; i < a.size(); ++i) ASSERT_EQ(a[i], b[i]) << i;
+  EXPECT_EQ(merged.intensity.size(), merged.points.size());
+}
+
 TEST(BuildTiledMap, WithoutCarvingTheCarStays) {
   const CarveResult plain = BuildCarScene(false);
   EXPECT_EQ(plain.car_removed, 0.0);
