@@ -31,8 +31,8 @@ struct MapBuildOptions {
   double min_range_m = 1.0;  // scan points closer than this to the sensor are dropped (ego vehicle)
   double max_range_m = 120.0;  // and farther than this
   // OctoMap free-space carving of points that the rays of other scans pass through: moving cars
-  // and people leave no ghosts. On by default: on real KITTI maps it doubles to quadruples the
-  // map-mode estimates within 2 deg / 0.5 m (README "Map directory").
+  // and people leave no ghosts. On by default: on two real KITTI sequences it took the map-mode
+  // estimates within 2 deg / 0.5 m from 3 to 12 and from 6 to 9 of 26 (README "Map directory").
   bool carve_dynamic = true;
   double carve_resolution_m = 0.2;
   int carve_min_free_hits = 2;  // a voxel is carved once this many later rays passed through it
