@@ -913,6 +913,26 @@ TEST(ShippedWeights, MatchUnseenSyntheticFramesFarBetterThanThePrior) {
       << "matches " << Median(s.errors) << " px, prior " << Median(s.prior_errors) << " px";
 }
 
+// The shipped weights judge each kind of query by the verdict file committed for it: map mode
+// with the tilt known by data/models/verdict_learned_dense_prior_map.json, which accepts
+// estimates (refitted on carved maps), single frame by verdict_learned_dense_prior.json.
+TEST(ShippedWeights, JudgeEachKindOfQueryByItsCommittedVerdictFile) {
+  RegisterLearnedMatcher();
+  LocalizerOptions localizer;
+  localizer.matcher.type = "learned";
+  localizer.matcher.Of<LearnedMatcherOptions>().model_path = CAMRELOC_SHIPPED_MODEL;
+  localizer.prior_tilt_sigma_deg = 0.1;
+  localizer.prior_height_sigma_m = 0.025;
+  const std::string models = std::string(CAMRELOC_SOURCE_DIR) + "/data/models/";
+  const Localizer shipped(localizer);
+  const VerdictOptions map_mode = shipped.finish_verdict(/*from_other_scans=*/true);
+  EXPECT_EQ(VerdictToJson(map_mode),
+            VerdictToJson(ReadVerdictFile(models + "verdict_learned_dense_prior_map.json")));
+  EXPECT_LT(map_mode.min_inliers, 100);  // not the verdict that accepts nothing
+  EXPECT_EQ(VerdictToJson(shipped.finish_verdict(false)),
+            VerdictToJson(ReadVerdictFile(models + "verdict_learned_dense_prior.json")));
+}
+
 // A 4:3-like camera (KITTI's focal length, 2.5 times as tall): the LiDAR covers a band, which
 // the matcher crops at KITTI's aspect; matches land in that band and keep their accuracy (a wrong
 // row offset would put them a band's position off).
