@@ -111,28 +111,34 @@ PointCloud LoadScanChecked(const ScanSource& source, std::size_t i,
   return scan;
 }
 
-// Every scan of `source` merged into voxels, with the carver (when options.carve_dynamic) fed
-// each scan's rays; counts scans and input points into `stats`.
-TileVoxels AccumulateScans(const MapBuildOptions& options, const ScanSource& source,
-                           const std::function<void(std::size_t, std::size_t)>& progress,
-                           std::unique_ptr<FreeSpaceCarver>* carver, MapBuildStats* stats) {
+// Every scan of a source merged into voxels, and the carver (when options.carve_dynamic, else
+// null) fed each scan's rays.
+struct AccumulatedScans {
+  TileVoxels tiles;
+  std::unique_ptr<FreeSpaceCarver> carver;
+};
+
+// Counts scans and input points into `stats`.
+AccumulatedScans AccumulateScans(const MapBuildOptions& options, const ScanSource& source,
+                                 const std::function<void(std::size_t, std::size_t)>& progress,
+                                 MapBuildStats* stats) {
+  AccumulatedScans out;
   if (options.carve_dynamic) {
-    *carver = std::make_unique<FreeSpaceCarver>(FreeSpaceCarverOptions{
+    out.carver = std::make_unique<FreeSpaceCarver>(FreeSpaceCarverOptions{
         options.carve_resolution_m, options.max_range_m, options.carve_min_free_hits});
   }
-  TileVoxels tiles;
   std::vector<Eigen::Vector3d> carve_points;
   for (std::size_t i = 0; i < source.size; ++i) {
     Eigen::Isometry3d map_from_lidar;
     const PointCloud scan = LoadScanChecked(source, i, &map_from_lidar);
     carve_points.clear();
-    AccumulateScan(options, scan, map_from_lidar, &tiles, *carver ? &carve_points : nullptr);
-    if (*carver) (*carver)->InsertScan(map_from_lidar.translation(), carve_points);
+    AccumulateScan(options, scan, map_from_lidar, &out.tiles, out.carver ? &carve_points : nullptr);
+    if (out.carver) out.carver->InsertScan(map_from_lidar.translation(), carve_points);
     ++stats->num_scans;
     stats->num_points_in += scan.size();
     if (progress) progress(i + 1, source.size);
   }
-  return tiles;
+  return out;
 }
 
 // Averages each voxel into one point; drops voxels the carver classifies as free.
@@ -478,13 +484,12 @@ MapBuildStats BuildTiledMap(const MapBuildOptions& options, const ScanSource& so
   CleanLeftovers(names);
   CheckReplaceable(names.parent / names.name);
 
-  std::unique_ptr<FreeSpaceCarver> carver;
   MapBuildStats stats;
-  const TileVoxels tiles = AccumulateScans(options, source, progress, &carver, &stats);
+  const AccumulatedScans merged = AccumulateScans(options, source, progress, &stats);
 
   const fs::path staging = MakeStagingDir(names);
   try {
-    WriteMap(options, tiles, carver.get(), staging, &stats);
+    WriteMap(options, merged.tiles, merged.carver.get(), staging, &stats);
     SwapIn(staging, names);
   } catch (...) {
     std::error_code ec;
@@ -498,14 +503,13 @@ PointCloud MergeScans(const MapBuildOptions& options, const ScanSource& source,
                       MapBuildStats* stats) {
   options.Check();
   if (!source.load) throw std::invalid_argument("MergeScans: ScanSource.load is empty");
-  std::unique_ptr<FreeSpaceCarver> carver;
   MapBuildStats local;
   MapBuildStats* out = stats ? stats : &local;
   *out = MapBuildStats{};
-  const TileVoxels tiles = AccumulateScans(options, source, {}, &carver, out);
+  const AccumulatedScans accumulated = AccumulateScans(options, source, {}, out);
   PointCloud merged;
-  for (const auto& [grid, voxels] : tiles) {
-    const PointCloud cloud = TileCloud(voxels, carver.get(), &out->num_points_carved);
+  for (const auto& [grid, voxels] : accumulated.tiles) {
+    const PointCloud cloud = TileCloud(voxels, accumulated.carver.get(), &out->num_points_carved);
     if (cloud.empty()) continue;
     merged.Append(cloud, Eigen::Isometry3d::Identity());
     ++out->num_tiles;
