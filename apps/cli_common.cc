@@ -144,6 +144,10 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
                   "Render: point spacing (m) that sets the splat size (about the map's voxel size "
                   "or a scan's point spacing at 1 m)")
       ->capture_default_str();
+  cmd->add_option("--finish-surface-spacing", options->finish_surface_spacing_m,
+                  "Cascade: --surface-spacing of the finishing rounds' renders (0: the same)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   cmd->add_option("--max-splat", options->render.max_splat_radius_px,
                   "Render: largest splat half-size (full-resolution px)")
       ->capture_default_str();

@@ -460,6 +460,9 @@ void LocalizerOptions::Check() const {
   }
   if (!(finish_scale > 0.1 && finish_scale <= 1.0))
     throw std::invalid_argument("LocalizerOptions.finish_scale must be in (0.1, 1]");
+  if (!(finish_surface_spacing_m >= 0.0 && std::isfinite(finish_surface_spacing_m)))
+    throw std::invalid_argument(
+        "LocalizerOptions.finish_surface_spacing_m must be >= 0 and finite");
   if (finish_iterations < 1)
     throw std::invalid_argument("LocalizerOptions.finish_iterations must be >= 1");
   if (!(finish_first_search_radius_px > 0))
@@ -575,6 +578,8 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   LocalizerOptions finish_options = options;
   finish_options.max_iterations = options.finish_iterations;
   finish_options.refine_first_search_radius_px = options.finish_first_search_radius_px;
+  if (options.finish_surface_spacing_m > 0.0)
+    finish_options.render.surface_spacing_m = options.finish_surface_spacing_m;
   const QueryLevel finish =
       finisher_ ? PrepareLevel(*finisher_, camera, gray, options.finish_scale, focal_factor)
                 : QueryLevel{};

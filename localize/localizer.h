@@ -99,6 +99,13 @@ struct LocalizerOptions {
   // matcher's own estimates did not reach the required precision, see README "Cascade").
   bool judge_first_when_finish_fails = false;
   double finish_scale = 1.0;
+  // Splat spacing of the finishing rounds' renders (their RenderOptions::surface_spacing_m; 0: the
+  // first matcher's, render.surface_spacing_m). Half the first matcher's: the dense matcher finds
+  // the edges of lane markings and kerbs in the smaller splats, the learned network keeps the
+  // splats it was trained on. Measured on real KITTI places with refitted verdicts (README
+  // "Cascade"): single frame 60 -> 68 correct acceptances of 122 (1 wrong), map mode with the
+  // maps' 0.05 m voxels 19 -> 34 of 104 (2 wrong).
+  double finish_surface_spacing_m = 0.05;
   int finish_iterations = 3;
   double finish_first_search_radius_px = 32.0;
   // When the finishing rounds verify no pose from the first matcher's estimate: they start again

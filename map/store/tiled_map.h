@@ -27,7 +27,9 @@ using TilePtr = std::shared_ptr<const PointCloud>;
 
 struct MapBuildOptions {
   double tile_size_m = 20.0;  // square tiles in the map x/y plane
-  double voxel_size_m = 0.1;  // voxel merge: one point per voxel, position and intensity averaged
+  // Voxel merge: one point per voxel, position and intensity averaged. 0.05 m keeps the edges of
+  // lane markings that the dense finish matches (README "Map directory"; 0.1 m blurred them).
+  double voxel_size_m = 0.05;
   double min_range_m = 1.0;  // scan points closer than this to the sensor are dropped (ego vehicle)
   double max_range_m = 120.0;  // and farther than this
   // OctoMap free-space carving of points that the rays of other scans pass through: moving cars

@@ -258,6 +258,65 @@ TEST_F(LocalizerTest, FinishingMatcherRefinesACoarseGridEstimate) {
   EXPECT_THROW(Localizer{bad}, std::invalid_argument);
 }
 
+// The finishing rounds render with their own splat spacing (finish_surface_spacing_m: smaller
+// splats cover fewer pixels); 0 keeps the first matcher's render.surface_spacing_m.
+TEST_F(LocalizerTest, FinishingRoundsRenderWithTheirOwnSplatSpacing) {
+  RegisterMatcherType("test_grid", [](const MatcherOptions&) -> std::unique_ptr<Matcher> {
+    return std::make_unique<GridMatcher>();
+  });
+  // The dense matcher, counting the rendered pixels of every view it is given.
+  class CountingDense : public Matcher {
+   public:
+    explicit CountingDense(std::vector<int>* pixels) : pixels_(pixels) {}
+    std::string name() const override { return "test_counting_dense"; }
+    std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat& query_gray,
+                                   const MatchRequest& request) const override {
+      pixels_->push_back(cv::countNonZero(view.depth > 0.0f));
+      return dense_.FindMatches(view, query_gray, request);
+    }
+
+   private:
+    std::vector<int>* pixels_;
+    DenseMatcher dense_{DenseMatcherOptions{}};
+  };
+  std::vector<int> pixels;
+  RegisterMatcherType("test_counting_dense",
+                      [&pixels](const MatcherOptions&) -> std::unique_ptr<Matcher> {
+                        return std::make_unique<CountingDense>(&pixels);
+                      });
+  LocalizerOptions options = Options();
+  options.matcher.type = "test_grid";
+  options.finish_matcher = "test_counting_dense";
+  options.verdict = VerdictOptions{};
+  options.verdict->verify = false;
+  options.finish_verdict = options.verdict;
+  options.render.surface_spacing_m = 0.1;
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const int frame = 2;
+  const Eigen::Isometry3d prior = Prior(frame, 3.0, 0.3, 0.0);
+  const auto mean_pixels = [&](double finish_spacing_m) {
+    pixels.clear();
+    options.finish_surface_spacing_m = finish_spacing_m;
+    const LocalizationResult r = Localizer(options).Localize(map, world_->options().camera,
+                                                             world_->Image(frame).image, prior);
+    EXPECT_TRUE(r.success) << r.failure_reason;
+    EXPECT_EQ(r.final_matcher, "test_counting_dense");
+    EXPECT_FALSE(pixels.empty());
+    double sum = 0.0;
+    for (const int n : pixels) sum += n;
+    return pixels.empty() ? 0.0 : sum / static_cast<double>(pixels.size());
+  };
+  const double same = mean_pixels(0.0), finer = mean_pixels(0.05);
+  EXPECT_GT(same, 0.0);
+  EXPECT_LT(finer, 0.95 * same) << "finishing renders with 0.05 m splats cover " << finer
+                                << " pixels, with the first matcher's 0.1 m " << same;
+  LocalizerOptions bad = options;
+  bad.finish_surface_spacing_m = -0.1;
+  test::ExpectError([&] { Localizer{bad}; }, {"finish_surface_spacing_m"});
+  bad.finish_surface_spacing_m = NAN;
+  test::ExpectError([&] { Localizer{bad}; }, {"finish_surface_spacing_m"});
+}
+
 // An oracle matcher: each rendered point's pixel in the view, paired with its projection in a
 // camera at `target` (cam_from_map); the PnP of its matches gives `target` wherever the view is.
 // `capture_m` > 0: it finds nothing in views rendered farther than that from `target` (a matcher
