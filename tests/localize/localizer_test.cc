@@ -267,7 +267,7 @@ TEST_F(LocalizerTest, FinishingRoundsRenderWithTheirOwnSplatSpacing) {
   // The dense matcher, counting the rendered pixels of every view it is given.
   class CountingDense : public Matcher {
    public:
-    explicit CountingDense(std::vector<int>* pixels) : pixels_(pixels) {}
+    explicit CountingDense(std::shared_ptr<std::vector<int>> pixels) : pixels_(std::move(pixels)) {}
     std::string name() const override { return "test_counting_dense"; }
     std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat& query_gray,
                                    const MatchRequest& request) const override {
@@ -276,13 +276,13 @@ TEST_F(LocalizerTest, FinishingRoundsRenderWithTheirOwnSplatSpacing) {
     }
 
    private:
-    std::vector<int>* pixels_;
+    std::shared_ptr<std::vector<int>> pixels_;
     DenseMatcher dense_{DenseMatcherOptions{}};
   };
-  std::vector<int> pixels;
+  const auto pixels = std::make_shared<std::vector<int>>();  // outlives the test in the registry
   RegisterMatcherType("test_counting_dense",
-                      [&pixels](const MatcherOptions&) -> std::unique_ptr<Matcher> {
-                        return std::make_unique<CountingDense>(&pixels);
+                      [pixels](const MatcherOptions&) -> std::unique_ptr<Matcher> {
+                        return std::make_unique<CountingDense>(pixels);
                       });
   LocalizerOptions options = Options();
   options.matcher.type = "test_grid";
@@ -295,16 +295,16 @@ TEST_F(LocalizerTest, FinishingRoundsRenderWithTheirOwnSplatSpacing) {
   const int frame = 2;
   const Eigen::Isometry3d prior = Prior(frame, 3.0, 0.3, 0.0);
   const auto mean_pixels = [&](double finish_spacing_m) {
-    pixels.clear();
+    pixels->clear();
     options.finish_surface_spacing_m = finish_spacing_m;
     const LocalizationResult r = Localizer(options).Localize(map, world_->options().camera,
                                                              world_->Image(frame).image, prior);
     EXPECT_TRUE(r.success) << r.failure_reason;
     EXPECT_EQ(r.final_matcher, "test_counting_dense");
-    EXPECT_FALSE(pixels.empty());
+    EXPECT_FALSE(pixels->empty());
     double sum = 0.0;
-    for (const int n : pixels) sum += n;
-    return pixels.empty() ? 0.0 : sum / static_cast<double>(pixels.size());
+    for (const int n : *pixels) sum += n;
+    return pixels->empty() ? 0.0 : sum / static_cast<double>(pixels->size());
   };
   const double same = mean_pixels(0.0), finer = mean_pixels(0.05);
   EXPECT_GT(same, 0.0);
