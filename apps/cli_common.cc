@@ -14,6 +14,7 @@
 #include "apps/build_info.h"
 #include "localize/learned/learned_matcher.h"
 #include "localize/matcher.h"
+#include "localize/matchers/dense_matcher.h"
 #include "map/camera_pose_ypr.h"
 #include "map/io/atomic_file.h"
 #include "map/rigid_transform.h"
@@ -70,6 +71,21 @@ void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options) {
   cmd->add_option("--fine", learned.use_fine,
                   "Learned matcher: fine stage 1 on, 0 off, -1 as the weights recommend")
       ->check(CLI::Range(-1, 1))
+      ->capture_default_str();
+  DenseMatcherOptions& dense = options->Of<DenseMatcherOptions>();
+  cmd->add_option("--dense-cell", dense.cell_px,
+                  "Dense matcher (also as the finish): one keypoint per cell of this many "
+                  "full-resolution pixels of the rendered view")
+      ->check(CLI::Range(4, 200))
+      ->capture_default_str();
+  cmd->add_option("--dense-min-cornerness", dense.min_cornerness,
+                  "Dense matcher: smallest / largest structure-tensor eigenvalue a keypoint's "
+                  "patch needs (0: straight edges too)")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
+  cmd->add_option("--dense-min-score", dense.min_score,
+                  "Dense matcher: minimum normalized correlation of a match")
+      ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
 }
 
@@ -137,6 +153,15 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
          "ground, and judge the best-supported start; none: no further starts (default "
          "-3,-2,-1,1,2,3)")
       ->delimiter(',');
+  cmd->add_option("--finish-forward-when-rejected", options->finish_forward_when_rejected,
+                  "Cascade: the same starts along the view when the finishing matcher verifies a "
+                  "pose that the verdict rejects (1), or only when it verifies none (0)")
+      ->capture_default_str();
+  cmd->add_option("--finish-keypoint-spacing", options->finish_keypoint_spacing,
+                  "Cascade: keypoint spacing of the finishing rounds as a factor of the finishing "
+                  "matcher's own (dense: --dense-cell); 0.7 = twice the keypoints")
+      ->check(CLI::Range(0.1, 4.0))
+      ->capture_default_str();
   cmd->add_option("--finish-iterations", options->finish_iterations,
                   "Cascade: rounds of the finishing matcher")
       ->capture_default_str();

@@ -148,6 +148,7 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
   MatchRequest request;
   request.search_radius_px = search_radius_px * level.scale;
   request.scale = level.scale;
+  request.keypoint_spacing = options.keypoint_spacing;
   request.focal_factor = level.focal_factor;
   const std::vector<Match> raw = matcher.FindMatchesPrepared(view, *level.prepared, request);
   timings->match_ms += MsSince(t0);
@@ -463,6 +464,10 @@ void LocalizerOptions::Check() const {
   if (!(finish_surface_spacing_m >= 0.0 && std::isfinite(finish_surface_spacing_m)))
     throw std::invalid_argument(
         "LocalizerOptions.finish_surface_spacing_m must be >= 0 and finite");
+  if (!(keypoint_spacing > 0.0 && std::isfinite(keypoint_spacing)))
+    throw std::invalid_argument("LocalizerOptions.keypoint_spacing must be > 0 and finite");
+  if (!(finish_keypoint_spacing > 0.0 && std::isfinite(finish_keypoint_spacing)))
+    throw std::invalid_argument("LocalizerOptions.finish_keypoint_spacing must be > 0 and finite");
   if (finish_iterations < 1)
     throw std::invalid_argument("LocalizerOptions.finish_iterations must be >= 1");
   if (!(finish_first_search_radius_px > 0))
@@ -580,6 +585,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   finish_options.refine_first_search_radius_px = options.finish_first_search_radius_px;
   if (options.finish_surface_spacing_m > 0.0)
     finish_options.render.surface_spacing_m = options.finish_surface_spacing_m;
+  finish_options.keypoint_spacing = options.finish_keypoint_spacing;
   const QueryLevel finish =
       finisher_ ? PrepareLevel(*finisher_, camera, gray, options.finish_scale, focal_factor)
                 : QueryLevel{};
@@ -592,15 +598,36 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
       Refinement finished = Refine(finish_options, *finisher_, map, finish,
                                    refined.last.pnp.cam_from_map, &out->timings);
       finish_failure = finished.last.pnp.failure_reason;
+      bool tried_along = false;
       if (!finished.last.pnp.success) {
         // Further starts along the estimate's weakly constrained viewing direction.
         Refinement along = RefineAlongView(finish_options, *finisher_, map, finish,
                                            refined.last.pnp.cam_from_map, up, &out->timings);
+        tried_along = true;
         if (along.last.pnp.success) finished = std::move(along);
       }
       if (finished.last.pnp.success) {
-        Conclude(finish_options, finish_verdict(map.from_other_scans), *finisher_, map, finish, up,
-                 prior_cam_from_map, finished, out);
+        const VerdictOptions& verdict = finish_verdict(map.from_other_scans);
+        Conclude(finish_options, verdict, *finisher_, map, finish, up, prior_cam_from_map, finished,
+                 out);
+        if (!out->success && !tried_along && options.finish_forward_when_rejected) {
+          // A verified but rejected finish: often a competing optimum metres along the view.
+          // The starts along the view, judged by the same verdict; the first estimate's failure
+          // stays when none passes.
+          Refinement along = RefineAlongView(finish_options, *finisher_, map, finish,
+                                             refined.last.pnp.cam_from_map, up, &out->timings);
+          if (along.last.pnp.success &&
+              ComputePoseError(along.last.pnp.cam_from_map, finished.last.pnp.cam_from_map)
+                      .center_m > options.converged_translation_m) {
+            LocalizationResult other;
+            other.timings = out->timings;
+            other.hypothesis = out->hypothesis;
+            Conclude(finish_options, verdict, *finisher_, map, finish, up, prior_cam_from_map,
+                     along, &other);
+            out->timings = other.timings;
+            if (other.success) *out = std::move(other);
+          }
+        }
         out->iterations += refined.iterations;
         out->final_matcher = finish_type_;
         if (out->success || !options.judge_first_when_finish_fails) return;

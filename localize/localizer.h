@@ -106,6 +106,14 @@ struct LocalizerOptions {
   // "Cascade"): single frame 60 -> 68 correct acceptances of 122 (1 wrong), map mode with the
   // maps' 0.05 m voxels 19 -> 34 of 104 (2 wrong).
   double finish_surface_spacing_m = 0.05;
+  // Keypoint spacing of the first matcher's rounds and of the finishing rounds, as factors of the
+  // matcher's own (MatchRequest::keypoint_spacing; the dense matcher's cell_px, 20 px). The finish
+  // takes 0.7 (14 px cells, twice the keypoints): in map mode its estimates have few inliers
+  // (15-50), and the reproduction check's perturbed starts often verified no pose. Measured on
+  // held-out real KITTI places with every verdict gate open (README "Cascade"): dense-finished
+  // estimates within 2 deg / 0.5 m 85 -> 94 of 122 single frame, 23 -> 31 of 52 in map mode.
+  double keypoint_spacing = 1.0;
+  double finish_keypoint_spacing = 0.7;
   int finish_iterations = 3;
   double finish_first_search_radius_px = 32.0;
   // When the finishing rounds verify no pose from the first matcher's estimate: they start again
@@ -117,6 +125,10 @@ struct LocalizerOptions {
   // of the finishing matcher's capture range. Empty: no further starts. Measured on held-out KITTI
   // places (README "Cascade"): 57 -> 60 correct estimates of 122, none wrong.
   std::vector<double> finish_forward_offsets_m = {-3.0, -2.0, -1.0, 1.0, 2.0, 3.0};
+  // The same starts when the finishing rounds verify a pose that the verdict rejects (a competing
+  // optimum along the view); the better of them is judged by the same verdict and reported when
+  // it passes. false: only when the finishing rounds verify no pose.
+  bool finish_forward_when_rejected = true;
   double converged_rotation_deg = 0.05;
   double converged_translation_m = 0.02;
   // What the caller knows of the prior's tilt (deg: roll and pitch, where the up axis points in

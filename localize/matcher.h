@@ -39,6 +39,9 @@ struct MatchRequest {
   // to the reference focal length; matchers with a fixed input size (learned) keep the
   // reference's pixels per degree instead.
   double focal_factor = 1.0;
+  // Multiplies the matcher's keypoint spacing (DenseMatcherOptions::cell_px): 0.5 = four times
+  // the keypoints. Matchers on a fixed grid (learned) ignore it.
+  double keypoint_spacing = 1.0;
 };
 
 // The options of a matcher: its type, and for each type the matcher's own options struct. A

@@ -384,9 +384,11 @@ std::vector<Match> DenseMatcher::FindMatchesPrepared(const RenderedView& view,
         std::to_string(query_field.rows) + " differs from the rendered view " +
         std::to_string(view.camera.width) + "x" + std::to_string(view.camera.height));
   }
-  if (!(request.scale > 0) || !(request.search_radius_px > 0))
+  if (!(request.scale > 0) || !(request.search_radius_px > 0) || !(request.keypoint_spacing > 0))
     throw std::invalid_argument("DenseMatcher: bad MatchRequest");
-  const DenseMatcherOptions o = AtScale(options_, request.scale);
+  DenseMatcherOptions o = AtScale(options_, request.scale);
+  o.cell_px = std::max(4, static_cast<int>(std::lround(options_.cell_px * request.scale *
+                                                       request.keypoint_spacing)));
   const RenderFeatures f = ComputeRenderFeatures(o, view, request.scale);
   const int level = CoarseLevel(o, request.search_radius_px);
   const cv::Mat render_coarse = Downsample(f.field, level);

@@ -436,6 +436,14 @@ TEST_F(LocalizerTest, MalformedInputsThrow) {
   bad = Options();
   bad.fallback_lateral_offsets_m = {std::numeric_limits<double>::quiet_NaN()};
   EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+  for (const double spacing : {0.0, -0.5, std::numeric_limits<double>::quiet_NaN()}) {
+    bad = Options();
+    bad.keypoint_spacing = spacing;
+    test::ExpectError([&] { Localizer{bad}; }, {"LocalizerOptions.keypoint_spacing"});
+    bad = Options();
+    bad.finish_keypoint_spacing = spacing;
+    test::ExpectError([&] { Localizer{bad}; }, {"LocalizerOptions.finish_keypoint_spacing"});
+  }
   bad = Options();
   bad.matcher.type = "nope";
   EXPECT_THROW(Localizer{bad}, std::invalid_argument);

@@ -224,6 +224,38 @@ INSTANTIATE_TEST_SUITE_P(EveryMatcher, MatcherContract, ::testing::ValuesIn(Cont
                            return info.param;
                          });
 
+// MatchRequest::keypoint_spacing scales the dense matcher's keypoint cells (the cascade's finish
+// asks for 0.7 of them): closer keypoints give more matches of the same quality on the shifted
+// render, and a spacing that is not positive is refused.
+TEST(DenseMatcher, KeypointSpacingSetsTheMatchDensity) {
+  const Scene scene = MakeScene();
+  const DenseMatcher matcher{DenseMatcherOptions{}};
+  MatchRequest request;
+  request.search_radius_px = 24.0;
+  request.scale = 0.5;
+  std::vector<std::size_t> counts;
+  for (const double spacing : {1.0, 0.7, 0.5}) {
+    request.keypoint_spacing = spacing;
+    const std::vector<Match> matches = matcher.FindMatches(scene.view, scene.shifted_gray, request);
+    // The shifted render's matches all lie 8 px right and down of their render pixel.
+    std::size_t exact = 0;
+    for (const Match& m : matches) {
+      if ((m.query_px - m.render_px - Eigen::Vector2d(8.0, 8.0)).norm() < 1.5) ++exact;
+    }
+    SCOPED_TRACE("spacing " + std::to_string(spacing));
+    ASSERT_GE(matches.size(), 20u);
+    EXPECT_GE(static_cast<double>(exact), 0.9 * static_cast<double>(matches.size()));
+    counts.push_back(matches.size());
+  }
+  EXPECT_GT(static_cast<double>(counts[1]), 1.4 * static_cast<double>(counts[0]));
+  EXPECT_GT(counts[2], counts[1]);
+  for (const double bad : {0.0, -1.0, static_cast<double>(NAN)}) {
+    request.keypoint_spacing = bad;
+    EXPECT_THROW(matcher.FindMatches(scene.view, scene.shifted_gray, request),
+                 std::invalid_argument);
+  }
+}
+
 TEST(MatcherContractSuite, CoversEveryRegisteredMatcher) {
 #ifdef CAMRELOC_HAVE_LEARNED
   RegisterLearnedMatcher();
