@@ -612,11 +612,11 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
                  out);
         if (!out->success && !tried_along && options.finish_forward_when_rejected) {
           // A verified but rejected finish: often a competing optimum metres along the view.
-          // The starts along the view, judged by the same verdict; the first estimate's failure
-          // stays when none passes.
+          // The starts along the view, when their best has more support than the rejected
+          // estimate, judged by the same verdict; the first estimate's failure stays otherwise.
           Refinement along = RefineAlongView(finish_options, *finisher_, map, finish,
                                              refined.last.pnp.cam_from_map, up, &out->timings);
-          if (along.last.pnp.success &&
+          if (along.last.pnp.success && Score(along.last) > Score(finished.last) &&
               ComputePoseError(along.last.pnp.cam_from_map, finished.last.pnp.cam_from_map)
                       .center_m > options.converged_translation_m) {
             LocalizationResult other;
