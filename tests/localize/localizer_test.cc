@@ -394,6 +394,80 @@ TEST_F(LocalizerTest, FinishStartsAgainAlongTheViewingDirection) {
   EXPECT_THROW(Localizer{bad}, std::invalid_argument);
 }
 
+// A matcher with two basins: views within `capture_m` of `target` give a dense grid of matches to
+// it; every other view gives a sparse grid of matches to `decoy` (a competing optimum with little
+// support).
+class TwoBasinMatcher : public Matcher {
+ public:
+  TwoBasinMatcher(const Eigen::Isometry3d& target, double capture_m, const Eigen::Isometry3d& decoy)
+      : near_("test_near", target, 0.0),
+        far_("test_far", decoy, 0.0),
+        target_(target),
+        capture_m_(capture_m) {}
+  std::string name() const override { return "test_two_basins"; }
+  std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat& query,
+                                 const MatchRequest& request) const override {
+    if (ComputePoseError(view.cam_from_map, target_).center_m <= capture_m_)
+      return near_.FindMatches(view, query, request);
+    std::vector<Match> sparse;
+    const std::vector<Match> all = far_.FindMatches(view, query, request);
+    for (std::size_t i = 0; i < all.size(); i += 8) sparse.push_back(all[i]);
+    return sparse;
+  }
+
+ private:
+  OracleMatcher near_, far_;
+  Eigen::Isometry3d target_;
+  double capture_m_;
+};
+
+// The finish verifies a pose 2.3 m ahead of the truth, with too little support for the verdict:
+// with finish_forward_when_rejected the starts along the view find the better-supported truth,
+// which the same verdict accepts; without, the rejection stands.
+TEST_F(LocalizerTest, RejectedFinishStartsAgainAlongTheViewingDirection) {
+  const int frame = 2;
+  const Eigen::Isometry3d truth = CamFromMap(frame);
+  const Eigen::Isometry3d drifted = Prior(frame, 0.0, 0.0, 2.3);
+  RegisterMatcherType("test_drifted", [drifted](const MatcherOptions&) {
+    return std::unique_ptr<Matcher>(new OracleMatcher("test_drifted", drifted, 0.0));
+  });
+  RegisterMatcherType("test_two_basins", [truth, drifted](const MatcherOptions&) {
+    return std::unique_ptr<Matcher>(new TwoBasinMatcher(truth, 0.6, drifted));
+  });
+  LocalizerOptions options = Options();
+  options.matcher.type = "test_drifted";
+  options.finish_matcher = "test_two_basins";
+  options.fallback_hypotheses = 0;
+  options.verdict = VerdictOptions{};
+  VerdictOptions strict;
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const cv::Mat image = world_->Image(frame).image;
+  const Camera& camera = world_->options().camera;
+  const Eigen::Isometry3d prior = Prior(frame, 5.0, 0.5, 0.5);
+  // The decoy's support, and a verdict that needs more than it.
+  options.finish_forward_when_rejected = false;
+  options.finish_verdict = VerdictOptions{};
+  options.finish_verdict->min_inliers = 4;
+  const LocalizationResult decoy = Localizer(options).Localize(map, camera, image, prior);
+  ASSERT_EQ(decoy.final_matcher, "test_two_basins");
+  EXPECT_LT(ComputePoseError(decoy.cam_from_map, drifted).center_m, 0.05);
+  ASSERT_GE(decoy.num_inliers, 15);
+  strict.min_inliers = 4 * decoy.num_inliers;
+  options.finish_verdict = strict;
+  const LocalizationResult rejected = Localizer(options).Localize(map, camera, image, prior);
+  EXPECT_FALSE(rejected.success);
+  EXPECT_NE(rejected.failure_reason.find("too few inliers"), std::string::npos)
+      << rejected.failure_reason;
+  options.finish_forward_when_rejected = true;
+  const LocalizationResult found = Localizer(options).Localize(map, camera, image, prior);
+  ASSERT_TRUE(found.success) << found.failure_reason;
+  EXPECT_EQ(found.final_matcher, "test_two_basins");
+  EXPECT_GE(found.num_inliers, strict.min_inliers);
+  const PoseError e = ComputePoseError(found.cam_from_map, truth);
+  EXPECT_LT(e.rotation_deg, 0.1);
+  EXPECT_LT(e.center_m, 0.05);
+}
+
 TEST_F(LocalizerTest, PlaceOutsideTheMapFails) {
   const Localizer localizer(Options());
   const MapSource map = MapSourceFromClouds(*clouds_);
