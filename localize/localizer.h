@@ -110,8 +110,8 @@ struct LocalizerOptions {
   // matcher's own (MatchRequest::keypoint_spacing; the dense matcher's cell_px, 20 px). The finish
   // takes 0.7 (14 px cells, twice the keypoints): in map mode its estimates have few inliers
   // (15-50), and the reproduction check's perturbed starts often verified no pose. Measured on
-  // held-out real KITTI places with every verdict gate open (README "Cascade"): dense-finished
-  // estimates within 2 deg / 0.5 m 85 -> 94 of 122 single frame, 23 -> 31 of 52 in map mode.
+  // held-out real KITTI places with every verdict gate open (README "Cascade"): final estimates
+  // within 2 deg / 0.5 m 85 -> 94 of 122 single frame, 23 -> 31 of 52 in map mode.
   double keypoint_spacing = 1.0;
   double finish_keypoint_spacing = 0.7;
   int finish_iterations = 3;
@@ -126,8 +126,10 @@ struct LocalizerOptions {
   // places (README "Cascade"): 57 -> 60 correct estimates of 122, none wrong.
   std::vector<double> finish_forward_offsets_m = {-3.0, -2.0, -1.0, 1.0, 2.0, 3.0};
   // The same starts when the finishing rounds verify a pose that the verdict rejects (a competing
-  // optimum along the view); the better of them is judged by the same verdict and reported when
-  // it passes. false: only when the finishing rounds verify no pose.
+  // optimum along the view); the better of them, when it has more support than the rejected
+  // estimate, is judged by the same verdict and reported when it passes. false: only when the
+  // finishing rounds verify no pose. Measured as users run it (README "Cascade"): single frame
+  // 81 -> 92 correct of 122, map mode 45 -> 55 correct of 104 (0 -> 2 wrong).
   bool finish_forward_when_rejected = true;
   double converged_rotation_deg = 0.05;
   double converged_translation_m = 0.02;
