@@ -384,7 +384,8 @@ std::vector<Match> DenseMatcher::FindMatchesPrepared(const RenderedView& view,
         std::to_string(query_field.rows) + " differs from the rendered view " +
         std::to_string(view.camera.width) + "x" + std::to_string(view.camera.height));
   }
-  if (!(request.scale > 0) || !(request.search_radius_px > 0) || !(request.keypoint_spacing > 0))
+  if (!(request.scale > 0) || !(request.search_radius_px > 0) ||
+      !(request.keypoint_spacing > 0 && std::isfinite(request.keypoint_spacing)))
     throw std::invalid_argument("DenseMatcher: bad MatchRequest");
   DenseMatcherOptions o = AtScale(options_, request.scale);
   o.cell_px = std::max(4, static_cast<int>(std::lround(options_.cell_px * request.scale *

@@ -249,7 +249,7 @@ TEST(DenseMatcher, KeypointSpacingSetsTheMatchDensity) {
   }
   EXPECT_GT(static_cast<double>(counts[1]), 1.4 * static_cast<double>(counts[0]));
   EXPECT_GT(counts[2], counts[1]);
-  for (const double bad : {0.0, -1.0, static_cast<double>(NAN)}) {
+  for (const double bad : {0.0, -1.0, static_cast<double>(NAN), static_cast<double>(INFINITY)}) {
     request.keypoint_spacing = bad;
     EXPECT_THROW(matcher.FindMatches(scene.view, scene.shifted_gray, request),
                  std::invalid_argument);
