@@ -598,24 +598,25 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
       Refinement finished = Refine(finish_options, *finisher_, map, finish,
                                    refined.last.pnp.cam_from_map, &out->timings);
       finish_failure = finished.last.pnp.failure_reason;
-      bool tried_along = false;
-      if (!finished.last.pnp.success) {
-        // Further starts along the estimate's weakly constrained viewing direction.
-        Refinement along = RefineAlongView(finish_options, *finisher_, map, finish,
-                                           refined.last.pnp.cam_from_map, up, &out->timings);
-        tried_along = true;
+      // Further starts along the estimate's weakly constrained viewing direction.
+      const auto along_view = [&] {
+        return RefineAlongView(finish_options, *finisher_, map, finish,
+                               refined.last.pnp.cam_from_map, up, &out->timings);
+      };
+      const bool finish_verified = finished.last.pnp.success;
+      if (!finish_verified) {
+        Refinement along = along_view();
         if (along.last.pnp.success) finished = std::move(along);
       }
       if (finished.last.pnp.success) {
         const VerdictOptions& verdict = finish_verdict(map.from_other_scans);
         Conclude(finish_options, verdict, *finisher_, map, finish, up, prior_cam_from_map, finished,
                  out);
-        if (!out->success && !tried_along && options.finish_forward_when_rejected) {
+        if (!out->success && finish_verified && options.finish_forward_when_rejected) {
           // A verified but rejected finish: often a competing optimum metres along the view.
           // The starts along the view, when their best has more support than the rejected
           // estimate, judged by the same verdict; the first estimate's failure stays otherwise.
-          Refinement along = RefineAlongView(finish_options, *finisher_, map, finish,
-                                             refined.last.pnp.cam_from_map, up, &out->timings);
+          const Refinement along = along_view();
           if (along.last.pnp.success && Score(along.last) > Score(finished.last) &&
               ComputePoseError(along.last.pnp.cam_from_map, finished.last.pnp.cam_from_map)
                       .center_m > options.converged_translation_m) {

@@ -167,11 +167,12 @@ int OddScaled(int px, double scale) {
   return std::max(5, 2 * static_cast<int>(std::lround(0.5 * (px * scale - 1))) + 1);
 }
 
-// The options at the view's scale: template sizes follow the image.
-DenseMatcherOptions AtScale(DenseMatcherOptions o, double scale) {
+// The options at the view's scale: template sizes follow the image, the keypoint cells also the
+// request's keypoint spacing.
+DenseMatcherOptions AtScale(DenseMatcherOptions o, double scale, double keypoint_spacing) {
   o.coarse_patch_px = OddScaled(o.coarse_patch_px, scale);
   o.fine_patch_px = OddScaled(o.fine_patch_px, scale);
-  o.cell_px = std::max(4, static_cast<int>(std::lround(o.cell_px * scale)));
+  o.cell_px = std::max(4, static_cast<int>(std::lround(o.cell_px * scale * keypoint_spacing)));
   return o;
 }
 
@@ -387,9 +388,7 @@ std::vector<Match> DenseMatcher::FindMatchesPrepared(const RenderedView& view,
   if (!(request.scale > 0) || !(request.search_radius_px > 0) ||
       !(request.keypoint_spacing > 0 && std::isfinite(request.keypoint_spacing)))
     throw std::invalid_argument("DenseMatcher: bad MatchRequest");
-  DenseMatcherOptions o = AtScale(options_, request.scale);
-  o.cell_px = std::max(4, static_cast<int>(std::lround(options_.cell_px * request.scale *
-                                                       request.keypoint_spacing)));
+  const DenseMatcherOptions o = AtScale(options_, request.scale, request.keypoint_spacing);
   const RenderFeatures f = ComputeRenderFeatures(o, view, request.scale);
   const int level = CoarseLevel(o, request.search_radius_px);
   const cv::Mat render_coarse = Downsample(f.field, level);

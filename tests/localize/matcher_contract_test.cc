@@ -227,12 +227,10 @@ INSTANTIATE_TEST_SUITE_P(EveryMatcher, MatcherContract, ::testing::ValuesIn(Cont
 // MatchRequest::keypoint_spacing scales the dense matcher's keypoint cells (the cascade's finish
 // asks for 0.7 of them): closer keypoints give more matches of the same quality on the shifted
 // render, and a spacing that is not positive is refused.
-TEST(DenseMatcher, KeypointSpacingSetsTheMatchDensity) {
-  const Scene scene = MakeScene();
+TEST_F(MatcherContract, DenseKeypointSpacingSetsTheMatchDensity) {
+  const Scene& scene = *scene_;
   const DenseMatcher matcher{DenseMatcherOptions{}};
-  MatchRequest request;
-  request.search_radius_px = 24.0;
-  request.scale = 0.5;
+  MatchRequest request = Request();
   std::vector<std::size_t> counts;
   for (const double spacing : {1.0, 0.7, 0.5}) {
     request.keypoint_spacing = spacing;
