@@ -2,6 +2,7 @@
 # camreloc::localize, whose matcher registry seeds itself with them (builtin_matchers.h, private).
 add_library(camreloc_matchers OBJECT
   dense_matcher.cc
+  template_correlation.cc
   sift_matcher.cc
   builtin_matchers.cc
 )

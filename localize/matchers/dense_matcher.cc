@@ -5,6 +5,7 @@
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
+#include "localize/matchers/template_correlation.h"
 #include "map/render/renderer.h"
 
 namespace camreloc {
@@ -117,8 +118,7 @@ struct Peak {
 // Best placement of `templ` in `image` (CV_32FC2), with a quadratic sub-pixel fit.
 Peak BestPlacement(const cv::Mat& image, const cv::Mat& templ) {
   cv::Mat result;
-  cv::matchTemplate(image, templ, result, cv::TM_CCOEFF_NORMED);
-  cv::patchNaNs(result, -1.0);
+  CorrelationCoefficientNormed(image, templ, &result);
   Peak peak;
   cv::Point best;
   double max_val;

@@ -1,4 +1,5 @@
 find_package(benchmark REQUIRED)
 add_executable(camreloc_bench camreloc_bench.cc)
 camreloc_configure_target(camreloc_bench)
-target_link_libraries(camreloc_bench PRIVATE camreloc_map benchmark::benchmark)
+target_link_libraries(camreloc_bench PRIVATE camreloc_localize camreloc_map opencv_imgproc
+  benchmark::benchmark)

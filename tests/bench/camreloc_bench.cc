@@ -1,4 +1,5 @@
-// camreloc_bench: renderer and map-store speed (Google Benchmark). Run single-threaded:
+// camreloc_bench: renderer, map-store and dense-correlation speed (Google Benchmark). Run
+// single-threaded:
 //   build/tests/bench/camreloc_bench --benchmark_counters_tabular=true
 // BM_ProjectBare is the floor the renderer is compared with: the same points through transform,
 // pinhole projection and a one-pixel z-buffer, nothing else.
@@ -10,8 +11,10 @@
 #include <fstream>
 #include <functional>
 #include <limits>
+#include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "localize/matchers/template_correlation.h"
 #include "map/io/scan_io.h"
 #include "map/render/renderer.h"
 #include "map/store/tiled_map.h"
@@ -229,6 +232,44 @@ void BM_TileQueryRenderWarm(benchmark::State& state) {
   state.counters["points_in_view"] = static_cast<double>(view.num_points_in_view);
 }
 BENCHMARK(BM_TileQueryRenderWarm)->Unit(benchmark::kMillisecond);
+
+// The dense matcher's correlations: a 2-channel template of state.range(0) px over a window
+// state.range(1) px wider (coarse: 21 over 33; fine: 41 over 49), OpenCV's DFT-based
+// TM_CCOEFF_NORMED against the direct sum the matcher uses.
+void CorrelationInputs(const benchmark::State& state, cv::Mat* image, cv::Mat* templ) {
+  const int t = static_cast<int>(state.range(0)), w = t + static_cast<int>(state.range(1));
+  cv::RNG rng(1);
+  *image = cv::Mat(w, w, CV_32FC2);
+  *templ = cv::Mat(t, t, CV_32FC2);
+  rng.fill(*image, cv::RNG::UNIFORM, -1.0, 1.0);
+  rng.fill(*templ, cv::RNG::UNIFORM, -1.0, 1.0);
+}
+
+void BM_TemplateCorrelationOpenCv(benchmark::State& state) {
+  cv::Mat image, templ, result;
+  CorrelationInputs(state, &image, &templ);
+  for (auto _ : state) {
+    cv::matchTemplate(image, templ, result, cv::TM_CCOEFF_NORMED);
+    benchmark::DoNotOptimize(result.data);
+  }
+}
+BENCHMARK(BM_TemplateCorrelationOpenCv)
+    ->Args({21, 12})
+    ->Args({41, 8})
+    ->Unit(benchmark::kMicrosecond);
+
+void BM_TemplateCorrelationDirect(benchmark::State& state) {
+  cv::Mat image, templ, result;
+  CorrelationInputs(state, &image, &templ);
+  for (auto _ : state) {
+    CorrelationCoefficientNormed(image, templ, &result);
+    benchmark::DoNotOptimize(result.data);
+  }
+}
+BENCHMARK(BM_TemplateCorrelationDirect)
+    ->Args({21, 12})
+    ->Args({41, 8})
+    ->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 }  // namespace camreloc

@@ -1,0 +1,22 @@
+// Normalized correlation of a small template over a small image, computed directly.
+//
+// The score is OpenCV's cv::TM_CCOEFF_NORMED: the template and each window have their means
+// removed per channel, the products are summed over the channels, and the sum is divided by the
+// product of the two norms. Where a window has no variance the score is 0 (OpenCV's convention).
+// The dense matcher correlates ~1000 keypoints per round, each over a few dozen placements of a
+// 21 or 41 px template; at those sizes OpenCV's DFT-based correlation spends most of its time on
+// transforms and buffers, and this direct sum (vectorized, one pass of window statistics) is
+// several times faster (tests/bench: BM_TemplateCorrelation*).
+#pragma once
+
+#include <opencv2/core.hpp>
+
+namespace camreloc {
+
+// `image` and `templ`: CV_32F with the same number of channels (1 to 4), `templ` no larger than
+// `image` (either may be a view into a larger matrix). `result`: CV_32F, (image.rows - templ.rows
+// + 1) x (image.cols - templ.cols + 1); result(v, u) scores `templ` with its top-left corner at
+// image pixel (u, v). Throws std::invalid_argument on other types or sizes.
+void CorrelationCoefficientNormed(const cv::Mat& image, const cv::Mat& templ, cv::Mat* result);
+
+}  // namespace camreloc
