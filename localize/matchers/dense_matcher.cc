@@ -25,9 +25,10 @@ cv::Mat ToFloatGray(const cv::Mat& image) {
   return out;
 }
 
-// The query side: orientation field and its pyramid (level k = 1/2^k resolution).
+// The query side: orientation field and its pyramid (level k = 1/2^k resolution), prepared for
+// correlation.
 struct DenseQuery : PreparedQuery {
-  std::vector<cv::Mat> pyramid;
+  std::vector<CorrelationImage> pyramid;
 };
 
 // The render side: descriptor field, validity, and per-pixel keypoint scores.
@@ -78,7 +79,10 @@ void StructureEigenvalues(const cv::Mat& field, double sigma, cv::Mat* lambda_mi
     jxy += gx.mul(gy);
     jyy += gy.mul(gy);
   }
-  for (cv::Mat* j : {&jxx, &jxy, &jyy}) cv::GaussianBlur(*j, *j, cv::Size(), sigma);
+  // The widest blurs of a round (sigma ~10 px at full resolution), independent: one per thread.
+  cv::Mat* const tensor[3] = {&jxx, &jxy, &jyy};
+#pragma omp parallel for schedule(static, 1)
+  for (int i = 0; i < 3; ++i) cv::GaussianBlur(*tensor[i], *tensor[i], cv::Size(), sigma);
   cv::Mat half_trace = 0.5 * (jxx + jyy), diff = 0.5 * (jxx - jyy), root;
   cv::sqrt(diff.mul(diff) + jxy.mul(jxy), root);
   *lambda_min = half_trace - root;
@@ -94,13 +98,25 @@ RenderFeatures ComputeRenderFeatures(const DenseMatcherOptions& o, const Rendere
   const int max_gap = std::max(1, static_cast<int>(std::lround(o.max_ring_gap_px * scale)));
   ColumnFill(values[1].clone(), 0.1, max_gap, &values, &valid);
   RenderFeatures f;
-  cv::Mat unused;
   const double fill_sigma = std::max(0.5, o.render_fill_sigma_px * scale);
-  const cv::Mat intensity = VerticalBlur(FillSparse(values[0], valid, fill_sigma, &f.weight),
-                                         o.ring_blur_sigma_px * scale);
-  const cv::Mat depth = FillSparse(values[1], valid, fill_sigma, &unused);
-  f.field = OrientationField(intensity, o.render_blur_sigma_px, o.gradient_floor);
-  f.field += o.depth_edge_weight * DepthEdgeField(depth, o.depth_edge_threshold / scale);
+  // The intensity and the depth fields are independent: one per thread.
+  cv::Mat depth_field;
+#pragma omp parallel sections
+  {
+#pragma omp section
+    {
+      const cv::Mat intensity = VerticalBlur(FillSparse(values[0], valid, fill_sigma, &f.weight),
+                                             o.ring_blur_sigma_px * scale);
+      f.field = OrientationField(intensity, o.render_blur_sigma_px, o.gradient_floor);
+    }
+#pragma omp section
+    {
+      cv::Mat unused;
+      const cv::Mat depth = FillSparse(values[1], valid, fill_sigma, &unused);
+      depth_field = DepthEdgeField(depth, o.depth_edge_threshold / scale);
+    }
+  }
+  f.field += o.depth_edge_weight * depth_field;
   std::vector<cv::Mat> ch;
   cv::split(f.field, ch);
   for (auto& c : ch) c = c.mul(f.weight);
@@ -115,10 +131,10 @@ struct Peak {
   double second = -1.0;  // best score outside the peak's neighbourhood
 };
 
-// Best placement of `templ` in `image` (CV_32FC2), with a quadratic sub-pixel fit.
-Peak BestPlacement(const cv::Mat& image, const cv::Mat& templ) {
+// Best placement of `templ` in `window` of `image` (CV_32FC2), with a quadratic sub-pixel fit.
+Peak BestPlacement(const CorrelationImage& image, const cv::Rect& window, const cv::Mat& templ) {
   cv::Mat result;
-  CorrelationCoefficientNormed(image, templ, &result);
+  CorrelationCoefficientNormed(image, window, templ, &result);
   Peak peak;
   cv::Point best;
   double max_val;
@@ -150,15 +166,25 @@ Peak BestPlacement(const cv::Mat& image, const cv::Mat& templ) {
 
 // Search for the patch of `from` centred at `center` (half size h) inside `to` within radius r
 // around `guess`. Returns false when the windows leave the images.
-bool Search(const cv::Mat& from, const cv::Mat& to, cv::Point center, int h, cv::Point guess, int r,
-            Peak* peak, cv::Point2d* matched_center) {
+// `to` is either prepared for correlation as a whole (the query's pyramid, once per query) or
+// not (a render, whose windows are prepared one at a time: a round searches a fraction of it).
+struct SearchImage {
+  const cv::Mat& image;
+  const CorrelationImage* prepared = nullptr;
+};
+
+bool Search(const cv::Mat& from, const SearchImage& to, cv::Point center, int h, cv::Point guess,
+            int r, Peak* peak, cv::Point2d* matched_center) {
   const cv::Rect templ_rect(center.x - h, center.y - h, 2 * h + 1, 2 * h + 1);
   if ((templ_rect & cv::Rect(0, 0, from.cols, from.rows)) != templ_rect) return false;
   cv::Rect search_rect(guess.x - h - r, guess.y - h - r, 2 * (h + r) + 1, 2 * (h + r) + 1);
-  search_rect &= cv::Rect(0, 0, to.cols, to.rows);
+  search_rect &= cv::Rect(0, 0, to.image.cols, to.image.rows);
   if (search_rect.width < templ_rect.width + 2 || search_rect.height < templ_rect.height + 2)
     return false;
-  *peak = BestPlacement(to(search_rect), from(templ_rect));
+  *peak = to.prepared ? BestPlacement(*to.prepared, search_rect, from(templ_rect))
+                      : BestPlacement(CorrelationImage(to.image(search_rect)),
+                                      cv::Rect(0, 0, search_rect.width, search_rect.height),
+                                      from(templ_rect));
   *matched_center = {search_rect.x + peak->location.x + h, search_rect.y + peak->location.y + h};
   return true;
 }
@@ -233,23 +259,25 @@ int CoarseLevel(const DenseMatcherOptions& o, double radius_px) {
 
 // One keypoint: coarse search, coarse mutual check, sub-pixel refinement at the view's resolution.
 bool MatchKeypoint(const DenseMatcherOptions& o, const cv::Mat& render_coarse,
-                   const cv::Mat& query_coarse, const cv::Mat& render_fine,
-                   const cv::Mat& query_fine, cv::Point kp, int level, int radius_coarse,
+                   const CorrelationImage& query_coarse, const cv::Mat& render_fine,
+                   const CorrelationImage& query_fine, cv::Point kp, int level, int radius_coarse,
                    Match* match) {
   const int scale = 1 << level, hc = o.coarse_patch_px / 2, hf = o.fine_patch_px / 2;
   const cv::Point kc(kp.x / scale, kp.y / scale);
   Peak coarse, back, fine;
   cv::Point2d qc, rc_back, qf;
-  if (!Search(render_coarse, query_coarse, kc, hc, kc, radius_coarse, &coarse, &qc)) return false;
+  const SearchImage query_c{query_coarse.image(), &query_coarse}, render_c{render_coarse};
+  if (!Search(render_coarse, query_c, kc, hc, kc, radius_coarse, &coarse, &qc)) return false;
   if (coarse.score < o.min_score || coarse.score < o.min_peak_ratio * coarse.second) return false;
   const cv::Point qci(static_cast<int>(std::lround(qc.x)), static_cast<int>(std::lround(qc.y)));
-  if (!Search(query_coarse, render_coarse, qci, hc, kc, radius_coarse, &back, &rc_back))
+  if (!Search(query_coarse.image(), render_c, qci, hc, kc, radius_coarse, &back, &rc_back))
     return false;
   if (std::hypot(rc_back.x - kc.x, rc_back.y - kc.y) > o.mutual_tolerance_px) return false;
   // Pixel centres scale by (x + 0.5) * s - 0.5.
   const cv::Point guess(static_cast<int>(std::lround((qc.x + 0.5) * scale - 0.5)),
                         static_cast<int>(std::lround((qc.y + 0.5) * scale - 0.5)));
-  if (!Search(render_fine, query_fine, kp, hf, guess, o.fine_search_px + scale / 2, &fine, &qf))
+  if (!Search(render_fine, SearchImage{query_fine.image(), &query_fine}, kp, hf, guess,
+              o.fine_search_px + scale / 2, &fine, &qf))
     return false;
   if (fine.score < o.min_score) return false;
   match->render_px = Eigen::Vector2d(kp.x, kp.y);
@@ -360,10 +388,13 @@ DenseMatcher::DenseMatcher(const DenseMatcherOptions& options) : options_(option
 std::shared_ptr<const PreparedQuery> DenseMatcher::Prepare(const cv::Mat& query_gray) const {
   auto prepared = std::make_shared<DenseQuery>();
   prepared->gray = query_gray;
-  prepared->pyramid.push_back(OrientationField(
-      ToFloatGray(query_gray), options_.query_blur_sigma_px, options_.gradient_floor));
-  for (int level = 1; level <= options_.coarse_level; ++level)
-    prepared->pyramid.push_back(Downsample(prepared->pyramid.back(), 1));
+  cv::Mat field = OrientationField(ToFloatGray(query_gray), options_.query_blur_sigma_px,
+                                   options_.gradient_floor);
+  prepared->pyramid.emplace_back(field);
+  for (int level = 1; level <= options_.coarse_level; ++level) {
+    field = Downsample(field, 1);
+    prepared->pyramid.emplace_back(field);
+  }
   return prepared;
 }
 
@@ -378,7 +409,7 @@ std::vector<Match> DenseMatcher::FindMatchesPrepared(const RenderedView& view,
   const auto* prepared = dynamic_cast<const DenseQuery*>(&query);
   if (!prepared)
     throw std::invalid_argument("DenseMatcher: the query was not prepared by a DenseMatcher");
-  const cv::Mat& query_field = prepared->pyramid[0];
+  const cv::Mat& query_field = prepared->pyramid[0].image();
   if (query_field.cols != view.camera.width || query_field.rows != view.camera.height) {
     throw std::invalid_argument(
         "DenseMatcher: query image " + std::to_string(query_field.cols) + "x" +
@@ -392,7 +423,7 @@ std::vector<Match> DenseMatcher::FindMatchesPrepared(const RenderedView& view,
   const RenderFeatures f = ComputeRenderFeatures(o, view, request.scale);
   const int level = CoarseLevel(o, request.search_radius_px);
   const cv::Mat render_coarse = Downsample(f.field, level);
-  const cv::Mat& query_coarse = prepared->pyramid[level];
+  const CorrelationImage& query_coarse = prepared->pyramid[level];
   const int radius_coarse =
       std::max(1, static_cast<int>(std::ceil(request.search_radius_px / (1 << level))));
   const std::vector<cv::Point> keypoints =
@@ -402,8 +433,8 @@ std::vector<Match> DenseMatcher::FindMatchesPrepared(const RenderedView& view,
   std::vector<char> ok(keypoints.size(), 0);
 #pragma omp parallel for schedule(dynamic, 4)
   for (int i = 0; i < static_cast<int>(keypoints.size()); ++i) {
-    ok[i] = MatchKeypoint(o, render_coarse, query_coarse, f.field, query_field, keypoints[i], level,
-                          radius_coarse, &found[i]);
+    ok[i] = MatchKeypoint(o, render_coarse, query_coarse, f.field, prepared->pyramid[0],
+                          keypoints[i], level, radius_coarse, &found[i]);
   }
   std::vector<Match> matches;
   for (std::size_t i = 0; i < found.size(); ++i) {

@@ -122,25 +122,50 @@ void CorrelateRows(const float* t, int t_rows, int row_len, const float* image,
 
 }  // namespace
 
-void CorrelationCoefficientNormed(const cv::Mat& image, const cv::Mat& templ, cv::Mat* result) {
-  const int channels = image.channels();
-  if (image.depth() != CV_32F || templ.type() != image.type() || channels > 4)
+CorrelationImage::CorrelationImage(const cv::Mat& image) {
+  if (image.depth() != CV_32F || image.channels() > 4 || image.empty())
     throw std::invalid_argument(
-        "CorrelationCoefficientNormed: image and template must be CV_32F with 1-4 channels, of "
-        "the same type");
-  if (templ.empty() || templ.rows > image.rows || templ.cols > image.cols)
+        "CorrelationImage: the image must be a non-empty CV_32F matrix with 1-4 channels");
+  // One spare row: the kernel reads up to 7 floats past a window's last row (times the
+  // template's zero padding).
+  cv::Mat padded(image.rows + 1, image.cols, image.type(), cv::Scalar::all(0.0));
+  image_ = padded.rowRange(0, image.rows);
+  const int row_floats = image.cols * image.channels();
+  for (int y = 0; y < image.rows; ++y) {
+    const float* src = image.ptr<float>(y);
+    float* dst = image_.ptr<float>(y);
+    for (int k = 0; k < row_floats; ++k) dst[k] = std::isfinite(src[k]) ? src[k] : 0.0f;
+  }
+  cv::integral(image_, sum_, sq_sum_, CV_64F, CV_64F);
+}
+
+void CorrelationCoefficientNormed(const CorrelationImage& image, const cv::Rect& window,
+                                  const cv::Mat& templ, cv::Mat* result) {
+  const cv::Mat& full = image.image();
+  const int channels = full.channels();
+  if (templ.type() != full.type())
+    throw std::invalid_argument(
+        "CorrelationCoefficientNormed: the template's type differs from the image's");
+  if ((window & cv::Rect(0, 0, full.cols, full.rows)) != window)
+    throw std::invalid_argument("CorrelationCoefficientNormed: the window leaves the image");
+  if (templ.empty() || templ.rows > window.height || templ.cols > window.width)
     throw std::invalid_argument("CorrelationCoefficientNormed: template " +
                                 std::to_string(templ.cols) + "x" + std::to_string(templ.rows) +
-                                " does not fit the image " + std::to_string(image.cols) + "x" +
-                                std::to_string(image.rows));
+                                " does not fit the image " + std::to_string(window.width) + "x" +
+                                std::to_string(window.height));
   const int th = templ.rows, tw = templ.cols, row_len = tw * channels;
   const int padded_len = (row_len + 7) / 8 * 8;
-  const int out_rows = image.rows - th + 1, out_cols = image.cols - tw + 1;
+  const int out_rows = window.height - th + 1, out_cols = window.width - tw + 1;
   result->create(out_rows, out_cols, CV_32F);
 
-  // The template with its per-channel means removed: the window means then drop out of the
-  // numerator.
-  const cv::Scalar mean = cv::mean(templ);
+  // The template with its per-channel means removed (the window means then drop out of the
+  // numerator), each row zero-padded to padded_len.
+  double mean[4] = {0.0, 0.0, 0.0, 0.0};
+  for (int y = 0; y < th; ++y) {
+    const float* row = templ.ptr<float>(y);
+    for (int k = 0; k < row_len; ++k) mean[k % channels] += row[k];
+  }
+  for (int c = 0; c < channels; ++c) mean[c] /= static_cast<double>(th) * tw;
   std::vector<float> t(static_cast<std::size_t>(th) * padded_len, 0.0f);
   double templ_sq = 0.0;
   for (int y = 0; y < th; ++y) {
@@ -152,32 +177,22 @@ void CorrelationCoefficientNormed(const cv::Mat& image, const cv::Mat& templ, cv
     }
   }
   const double templ_norm = std::sqrt(templ_sq);
-  if (templ_norm < DBL_EPSILON) {  // OpenCV's convention for a constant template
+  if (!(templ_norm >= DBL_EPSILON)) {  // OpenCV's convention for a constant template
     result->setTo(1.0);
     return;
   }
-  // The image, each row followed by the template's padding (zeros), non-finite values zeroed.
-  const std::size_t image_step =
-      static_cast<std::size_t>(image.cols) * channels + (padded_len - row_len);
-  std::vector<float> padded(image_step * image.rows, 0.0f);
-  for (int y = 0; y < image.rows; ++y) {
-    const float* row = image.ptr<float>(y);
-    float* dst = padded.data() + y * image_step;
-    for (int k = 0; k < image.cols * channels; ++k) dst[k] = std::isfinite(row[k]) ? row[k] : 0.0f;
-  }
-  CorrelateRows(t.data(), th, padded_len, padded.data(), image_step, channels, out_rows, out_cols,
-                result->ptr<float>(), result->step1());
+  CorrelateRows(t.data(), th, padded_len, full.ptr<float>(window.y) + window.x * channels,
+                full.step1(), channels, out_rows, out_cols, result->ptr<float>(), result->step1());
 
-  cv::Mat sum, sq_sum;
-  cv::integral(image, sum, sq_sum, CV_64F, CV_64F);
   const double n = static_cast<double>(th) * tw;
   for (int v = 0; v < out_rows; ++v) {
     float* out = result->ptr<float>(v);
     for (int u = 0; u < out_cols; ++u) {
       double variance = 0.0;  // the window's, summed over channels, times n
       for (int c = 0; c < channels; ++c) {
-        const double s = BoxSum(sum, channels, c, v, u, th, tw);
-        variance += BoxSum(sq_sum, channels, c, v, u, th, tw) - s * s / n;
+        const int y = window.y + v, x = window.x + u;
+        const double s = BoxSum(image.sum(), channels, c, y, x, th, tw);
+        variance += BoxSum(image.sq_sum(), channels, c, y, x, th, tw) - s * s / n;
       }
       const double num = out[u], denom = std::sqrt(std::max(variance, 0.0)) * templ_norm;
       // OpenCV's guard against windows without variance (rounding can put |num| above denom).
@@ -189,6 +204,20 @@ void CorrelationCoefficientNormed(const cv::Mat& image, const cv::Mat& templ, cv
         out[u] = 0.0f;
     }
   }
+}
+
+void CorrelationCoefficientNormed(const cv::Mat& image, const cv::Mat& templ, cv::Mat* result) {
+  if (image.depth() != CV_32F || templ.type() != image.type() || image.channels() > 4)
+    throw std::invalid_argument(
+        "CorrelationCoefficientNormed: image and template must be CV_32F with 1-4 channels, of "
+        "the same type");
+  if (templ.empty() || templ.rows > image.rows || templ.cols > image.cols)
+    throw std::invalid_argument("CorrelationCoefficientNormed: template " +
+                                std::to_string(templ.cols) + "x" + std::to_string(templ.rows) +
+                                " does not fit the image " + std::to_string(image.cols) + "x" +
+                                std::to_string(image.rows));
+  CorrelationCoefficientNormed(CorrelationImage(image), cv::Rect(0, 0, image.cols, image.rows),
+                               templ, result);
 }
 
 }  // namespace camreloc

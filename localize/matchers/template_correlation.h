@@ -13,10 +13,31 @@
 
 namespace camreloc {
 
+// An image prepared for many correlations over windows of it: a copy with non-finite values set
+// to 0, and its integral images (window sums and sums of squares).
+class CorrelationImage {
+ public:
+  // `image`: CV_32F, 1 to 4 channels. Throws std::invalid_argument otherwise.
+  explicit CorrelationImage(const cv::Mat& image);
+  const cv::Mat& image() const { return image_; }
+  const cv::Mat& sum() const { return sum_; }        // CV_64F integral
+  const cv::Mat& sq_sum() const { return sq_sum_; }  // CV_64F integral of the squares
+
+ private:
+  cv::Mat image_, sum_, sq_sum_;
+};
+
+// `templ` over `window` of `image` (result(v, u): the template's top-left corner at window pixel
+// (u, v)). Throws std::invalid_argument when the types differ, the window leaves the image or
+// the template does not fit it.
+void CorrelationCoefficientNormed(const CorrelationImage& image, const cv::Rect& window,
+                                  const cv::Mat& templ, cv::Mat* result);
+
 // `image` and `templ`: CV_32F with the same number of channels (1 to 4), `templ` no larger than
 // `image` (either may be a view into a larger matrix). `result`: CV_32F, (image.rows - templ.rows
 // + 1) x (image.cols - templ.cols + 1); result(v, u) scores `templ` with its top-left corner at
-// image pixel (u, v). Throws std::invalid_argument on other types or sizes.
+// image pixel (u, v); non-finite image values read as 0. Throws std::invalid_argument on other
+// types or sizes.
 void CorrelationCoefficientNormed(const cv::Mat& image, const cv::Mat& templ, cv::Mat* result);
 
 }  // namespace camreloc

@@ -1,4 +1,4 @@
-// camreloc_bench: renderer, map-store and dense-correlation speed (Google Benchmark). Run
+// camreloc_bench: renderer, map-store and dense-matcher speed (Google Benchmark). Run
 // single-threaded:
 //   build/tests/bench/camreloc_bench --benchmark_counters_tabular=true
 // BM_ProjectBare is the floor the renderer is compared with: the same points through transform,
@@ -11,10 +11,13 @@
 #include <fstream>
 #include <functional>
 #include <limits>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "localize/matchers/dense_matcher.h"
 #include "localize/matchers/template_correlation.h"
+#include "map/io/frames_io.h"
 #include "map/io/scan_io.h"
 #include "map/render/renderer.h"
 #include "map/store/tiled_map.h"
@@ -270,6 +273,32 @@ BENCHMARK(BM_TemplateCorrelationDirect)
     ->Args({21, 12})
     ->Args({41, 8})
     ->Unit(benchmark::kMicrosecond);
+
+// One dense finishing round as the localizer runs it (full resolution, 14 px cells, 12 px window)
+// on a real KITTI frame rendered at its true pose: the render's features, keypoints and
+// correlations. Skips when ../shared is absent.
+void BM_DenseMatchKitti(benchmark::State& state) {
+  const std::string dataset = std::string(CAMRELOC_SHARED_DIR) + "/data/real/kitti_object_kuixu3";
+  if (!std::filesystem::exists(dataset)) {
+    state.SkipWithError(("no " + dataset).c_str());
+    return;
+  }
+  const Frame frame = LoadFrames(dataset).front();
+  const auto cloud = std::make_shared<PointCloud>(ReadScan(frame.scan_path, frame.scan_options));
+  const cv::Mat query = cv::imread(frame.image_path, cv::IMREAD_GRAYSCALE);
+  RenderOptions render;
+  render.surface_spacing_m = 0.05;
+  const RenderedView view = Render(render, frame.camera, frame.cam_from_lidar, {cloud});
+  const DenseMatcher matcher{DenseMatcherOptions{}};
+  const auto prepared = matcher.Prepare(query);
+  MatchRequest request;
+  request.search_radius_px = 12.0;
+  request.keypoint_spacing = 0.7;
+  std::size_t matches = 0;
+  for (auto _ : state) matches = matcher.FindMatchesPrepared(view, *prepared, request).size();
+  state.counters["matches"] = static_cast<double>(matches);
+}
+BENCHMARK(BM_DenseMatchKitti)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 }  // namespace camreloc

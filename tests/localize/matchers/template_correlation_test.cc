@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <limits>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
@@ -32,6 +33,39 @@ TEST(CorrelationCoefficientNormed, AgreesWithOpenCv) {
       EXPECT_LT(cv::norm(got, expected, cv::NORM_INF), 1e-4) << channels << " " << t;
     }
   }
+}
+
+// A prepared image, correlated over windows (as the dense matcher searches the query): the same
+// scores as OpenCV on the window cut out, up to its right and bottom borders; non-finite values
+// read as 0.
+TEST(CorrelationCoefficientNormed, WindowsOfAPreparedImageAgreeWithOpenCv) {
+  cv::Mat field = RandomField(60, 70, 2, 21);
+  const CorrelationImage prepared(field);
+  const cv::Mat templ = RandomField(21, 21, 2, 22);
+  for (const cv::Rect window : {cv::Rect(0, 0, 33, 33), cv::Rect(37, 27, 33, 33),
+                                cv::Rect(10, 5, 40, 30), cv::Rect(0, 0, 70, 60)}) {
+    cv::Mat expected, got;
+    cv::matchTemplate(field(window), templ, expected, cv::TM_CCOEFF_NORMED);
+    CorrelationCoefficientNormed(prepared, window, templ, &got);
+    ASSERT_EQ(got.size(), expected.size());
+    EXPECT_LT(cv::norm(got, expected, cv::NORM_INF), 1e-4) << window;
+  }
+  cv::Mat result;
+  EXPECT_THROW(CorrelationCoefficientNormed(prepared, cv::Rect(50, 40, 21, 21), templ, &result),
+               std::invalid_argument);
+  EXPECT_THROW(CorrelationCoefficientNormed(prepared, cv::Rect(0, 0, 20, 33), templ, &result),
+               std::invalid_argument);
+
+  cv::Mat with_nan = field.clone();
+  with_nan.at<cv::Vec2f>(3, 4)[1] = std::numeric_limits<float>::quiet_NaN();
+  with_nan.at<cv::Vec2f>(8, 9)[0] = std::numeric_limits<float>::infinity();
+  cv::Mat zeroed = field.clone();
+  zeroed.at<cv::Vec2f>(3, 4)[1] = 0.0f;
+  zeroed.at<cv::Vec2f>(8, 9)[0] = 0.0f;
+  cv::Mat expected, got;
+  cv::matchTemplate(zeroed, templ, expected, cv::TM_CCOEFF_NORMED);
+  CorrelationCoefficientNormed(with_nan, templ, &got);
+  EXPECT_LT(cv::norm(got, expected, cv::NORM_INF), 1e-4);
 }
 
 // The template cut from the image scores 1 at its own place and below 1 elsewhere.
