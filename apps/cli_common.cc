@@ -89,12 +89,41 @@ void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options) {
       ->capture_default_str();
 }
 
+// A comma-separated list of finite, non-zero offsets (in `unit`), or "none": the empty list.
+std::vector<double> OffsetList(const std::string& flag, const std::vector<std::string>& values,
+                               const std::string& unit) {
+  std::vector<double> offsets;
+  if (values.size() == 1 && values[0] == "none") return offsets;
+  for (const std::string& v : values) {
+    std::size_t end = 0;
+    double x = NAN;
+    try {
+      x = std::stod(v, &end);
+    } catch (const std::exception&) {
+      end = 0;
+    }
+    if (end != v.size() || !std::isfinite(x) || x == 0.0)
+      throw CLI::ValidationError(flag,
+                                 "'" + v + "' is not a finite, non-zero offset (" + unit + ")");
+    offsets.push_back(x);
+  }
+  return offsets;
+}
+
 void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
   AddMatcherOptions(cmd, &options->matcher);
   cmd->add_option("--yaw-hypotheses", options->yaw_offsets_deg,
                   "Yaw offsets (deg) about the up axis tried around the prior")
       ->delimiter(',')
       ->capture_default_str();
+  cmd->add_option_function<std::vector<std::string>>(
+         "--tilt-hypotheses",
+         [options](const std::vector<std::string>& values) {
+           options->tilt_offsets_deg = OffsetList("--tilt-hypotheses", values, "deg");
+         },
+         "When the prior's tilt is unknown: each hypothesis also pitched and rolled by each of "
+         "these offsets (deg), e.g. -6,6; none: no tilt hypotheses (default)")
+      ->delimiter(',');
   cmd->add_option("--lateral-hypotheses", options->lateral_offsets_m,
                   "Sideways offsets (m) tried around the prior, with each yaw offset")
       ->delimiter(',')
@@ -132,21 +161,7 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
   cmd->add_option_function<std::vector<std::string>>(
          "--finish-forward",
          [options](const std::vector<std::string>& values) {
-           options->finish_forward_offsets_m.clear();
-           if (values.size() == 1 && values[0] == "none") return;
-           for (const std::string& v : values) {
-             std::size_t end = 0;
-             double x = NAN;
-             try {
-               x = std::stod(v, &end);
-             } catch (const std::exception&) {
-               end = 0;
-             }
-             if (end != v.size() || !std::isfinite(x) || x == 0.0)
-               throw CLI::ValidationError("--finish-forward",
-                                          "'" + v + "' is not a finite, non-zero offset (m)");
-             options->finish_forward_offsets_m.push_back(x);
-           }
+           options->finish_forward_offsets_m = OffsetList("--finish-forward", values, "m");
          },
          "Cascade: when the finishing matcher verifies no pose, start it again from the "
          "estimate moved by each of these offsets (m) along its viewing direction on the "

@@ -77,6 +77,15 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->add_option("--shift", args->options.perturbation.translation_m,
                   "Paper protocol: ground shift of the priors (m)")
       ->capture_default_str();
+  cmd->add_option("--max-tilt", args->options.perturbation.max_roll_pitch_deg,
+                  "cmrnet protocol: roll and pitch range of the priors (deg)")
+      ->capture_default_str();
+  cmd->add_option("--max-xy", args->options.perturbation.max_xy_m,
+                  "cmrnet protocol: range of the priors on each ground axis (m)")
+      ->capture_default_str();
+  cmd->add_option("--max-z", args->options.perturbation.max_z_m,
+                  "cmrnet protocol: height range of the priors (m)")
+      ->capture_default_str();
   cmd->add_option("--shard", args->shard,
                   "I/N: only shard I of N (sample g = frame * trials + trial belongs to shard "
                   "g % N); `camreloc merge` joins the shards' summary.json files");

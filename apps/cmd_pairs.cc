@@ -97,7 +97,13 @@ void AddPairsCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->add_option("--scale", args->options.scale, "Image scale")->capture_default_str();
   cmd->add_option("--max-yaw", args->options.max_yaw_deg, "Largest prior yaw (deg)")
       ->capture_default_str();
-  cmd->add_option("--max-shift", args->options.max_translation_m, "Largest prior shift (m)")
+  cmd->add_option("--max-shift", args->options.max_translation_m,
+                  "Largest prior shift on the ground (m)")
+      ->capture_default_str();
+  cmd->add_option("--max-tilt", args->options.max_roll_pitch_deg,
+                  "Largest prior roll and pitch (deg)")
+      ->capture_default_str();
+  cmd->add_option("--max-z", args->options.max_z_m, "Largest prior height offset (m)")
       ->capture_default_str();
   cmd->callback([args, &global] { Run(*args, global); });
 }

@@ -265,6 +265,20 @@ Refinement RefineAlongView(const LocalizerOptions& options, const Matcher& match
   return best;
 }
 
+// The tilts (rotations in the camera frame, about its centre) each hypothesis is tried with: none,
+// and where the prior's tilt is unknown each pitch and each roll offset.
+std::vector<Eigen::Matrix3d> TiltOffsets(const LocalizerOptions& options) {
+  std::vector<Eigen::Matrix3d> tilts = {Eigen::Matrix3d::Identity()};
+  if (PnpPosePrior::KnowsTilt(options.prior_tilt_sigma_deg)) return tilts;
+  for (const double deg : options.tilt_offsets_deg)
+    tilts.push_back(
+        Eigen::AngleAxisd(deg * kDegToRad, Eigen::Vector3d::UnitX()).toRotationMatrix());
+  for (const double deg : options.tilt_offsets_deg)
+    tilts.push_back(
+        Eigen::AngleAxisd(deg * kDegToRad, Eigen::Vector3d::UnitZ()).toRotationMatrix());
+  return tilts;
+}
+
 // Hypotheses around the prior, one cheap round each; returns the verified ones, best first.
 std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher& matcher,
                                   const MapSource& map, const QueryLevel& level,
@@ -276,13 +290,18 @@ std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher
   int index = 0;
   for (double yaw : options.yaw_offsets_deg) {
     for (double lateral : options.lateral_offsets_m) {
-      Round r = RunRound(options, pnp, matcher, map, level, Hypothesis(prior, up, yaw, lateral),
-                         options.first_search_radius_px, timings);
-      r.hypothesis = index++;
-      if (r.pnp.success) {
-        verified.push_back(std::move(r));
-      } else if (failure->empty()) {
-        *failure = r.pnp.failure_reason;
+      for (const Eigen::Matrix3d& tilt : TiltOffsets(options)) {
+        Eigen::Isometry3d hypothesis = Hypothesis(prior, up, yaw, lateral);
+        hypothesis.linear() = tilt * hypothesis.linear();
+        hypothesis.translation() = tilt * hypothesis.translation();
+        Round r = RunRound(options, pnp, matcher, map, level, hypothesis,
+                           options.first_search_radius_px, timings);
+        r.hypothesis = index++;
+        if (r.pnp.success) {
+          verified.push_back(std::move(r));
+        } else if (failure->empty()) {
+          *failure = r.pnp.failure_reason;
+        }
       }
     }
   }
@@ -434,6 +453,11 @@ void LocalizerOptions::Check() const {
     throw std::invalid_argument("LocalizerOptions.yaw_offsets_deg must not be empty");
   if (lateral_offsets_m.empty())
     throw std::invalid_argument("LocalizerOptions.lateral_offsets_m must not be empty");
+  for (const double deg : tilt_offsets_deg) {
+    if (!std::isfinite(deg) || std::abs(deg) > 45.0)
+      throw std::invalid_argument(
+          "LocalizerOptions.tilt_offsets_deg must be finite, within 45 deg");
+  }
   if (!up_in_map.allFinite())
     throw std::invalid_argument("LocalizerOptions.up_in_map must be finite");
   if (!(first_search_radius_px > 0) || !(refine_search_radius_px > 0)) {
@@ -704,9 +728,11 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
     std::vector<Round> candidates(ranked.begin() + next, ranked.end());
     LocalizerOptions lateral = options;
     lateral.lateral_offsets_m = options.fallback_lateral_offsets_m;
+    lateral.tilt_offsets_deg.clear();  // the tilts, where unknown, were tried around the prior
     std::string ignored;
     const int first_index =
-        static_cast<int>(options.yaw_offsets_deg.size() * options.lateral_offsets_m.size());
+        static_cast<int>(options.yaw_offsets_deg.size() * options.lateral_offsets_m.size() *
+                         TiltOffsets(options).size());
     for (Round& r : RankHypotheses(lateral, *matcher_, map, coarse, prior_cam_from_map, up,
                                    &result.timings, &ignored)) {
       r.hypothesis += first_index;

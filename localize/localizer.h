@@ -51,6 +51,13 @@ struct LocalizerOptions {
   // offset and shifted sideways (camera x axis projected on the ground) by each lateral offset.
   std::vector<double> yaw_offsets_deg = {0.0, -7.0, 7.0};
   std::vector<double> lateral_offsets_m = {0.0};
+  // When the prior's tilt is unknown (prior_tilt_sigma_deg 0, or too loose for
+  // PnpPosePrior::KnowsTilt): with each yaw and lateral offset, the prior also pitched (about the
+  // camera's x axis) by each of these offsets, and rolled (about its z axis) by each. A learned
+  // grid matcher finds few matches in a render tilted 10 deg away from the image, and no later
+  // round can recover a hypothesis that verified nothing. Empty (default): no tilt hypotheses;
+  // e.g. {-6, 6}: five tilts per hypothesis, five times the hypotheses' time.
+  std::vector<double> tilt_offsets_deg;
   // Map up axis; zero = the prior camera's -y axis (cameras are mounted roughly level).
   Eigen::Vector3d up_in_map = Eigen::Vector3d::Zero();
   double first_search_radius_px = 64.0;  // matcher window at a hypothesis (full-resolution px)

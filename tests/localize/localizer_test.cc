@@ -320,17 +320,19 @@ TEST_F(LocalizerTest, FinishingRoundsRenderWithTheirOwnSplatSpacing) {
 // An oracle matcher: each rendered point's pixel in the view, paired with its projection in a
 // camera at `target` (cam_from_map); the PnP of its matches gives `target` wherever the view is.
 // `capture_m` > 0: it finds nothing in views rendered farther than that from `target` (a matcher
-// with a short capture range).
+// with a short capture range); `capture_deg` > 0: nor in views turned farther than that from it.
 class OracleMatcher : public Matcher {
  public:
-  OracleMatcher(std::string name, const Eigen::Isometry3d& target, double capture_m)
-      : name_(std::move(name)), target_(target), capture_m_(capture_m) {}
+  OracleMatcher(std::string name, const Eigen::Isometry3d& target, double capture_m,
+                double capture_deg = 0.0)
+      : name_(std::move(name)), target_(target), capture_m_(capture_m), capture_deg_(capture_deg) {}
   std::string name() const override { return name_; }
   std::vector<Match> FindMatches(const RenderedView& view, const cv::Mat&,
                                  const MatchRequest&) const override {
     std::vector<Match> out;
-    if (capture_m_ > 0.0 && ComputePoseError(view.cam_from_map, target_).center_m > capture_m_)
-      return out;
+    const PoseError from_target = ComputePoseError(view.cam_from_map, target_);
+    if (capture_m_ > 0.0 && from_target.center_m > capture_m_) return out;
+    if (capture_deg_ > 0.0 && from_target.rotation_deg > capture_deg_) return out;
     for (int v = 4; v < view.camera.height; v += 12) {
       for (int u = 4; u < view.camera.width; u += 12) {
         Eigen::Vector3f p;
@@ -347,8 +349,49 @@ class OracleMatcher : public Matcher {
  private:
   std::string name_;
   Eigen::Isometry3d target_;
-  double capture_m_;
+  double capture_m_, capture_deg_;
 };
+
+// A prior pitched 7 deg down, beyond a matcher that finds nothing in views turned more than 4 deg
+// from the truth: no yaw hypothesis verifies anything; with the tilt unknown, the pitched
+// hypotheses do. With the tilt known (a vehicle's), none are tried.
+TEST_F(LocalizerTest, TiltHypothesesCoverAnUnknownTilt) {
+  const int frame = 2;
+  const Eigen::Isometry3d truth = CamFromMap(frame);
+  RegisterMatcherType("test_narrow", [truth](const MatcherOptions&) {
+    return std::unique_ptr<Matcher>(new OracleMatcher("test_narrow", truth, 0.0, 4.0));
+  });
+  LocalizerOptions options = Options();
+  options.matcher.type = "test_narrow";
+  options.finish_matcher = "none";
+  options.verdict = VerdictOptions{};
+  Eigen::Isometry3d prior = Prior(frame, 2.0, 0.3, 0.0);
+  prior.linear() = Eigen::AngleAxisd(7.0 * kDegToRad, Eigen::Vector3d::UnitX()) * prior.linear();
+  prior.translation() =
+      Eigen::AngleAxisd(7.0 * kDegToRad, Eigen::Vector3d::UnitX()) * prior.translation();
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const cv::Mat image = world_->Image(frame).image;
+  const Camera& camera = world_->options().camera;
+  const LocalizationResult without = Localizer(options).Localize(map, camera, image, prior);
+  EXPECT_FALSE(without.success);
+  EXPECT_NE(without.failure_reason.find("no hypothesis verified"), std::string::npos)
+      << without.failure_reason;
+  options.tilt_offsets_deg = {-6.0, 6.0};
+  const LocalizationResult with = Localizer(options).Localize(map, camera, image, prior);
+  ASSERT_TRUE(with.success) << with.failure_reason;
+  const PoseError e = ComputePoseError(with.cam_from_map, truth);
+  EXPECT_LT(e.rotation_deg, 0.1);
+  EXPECT_LT(e.center_m, 0.05);
+  // Yaw-major, then the tilts: none, pitch -6, pitch +6, roll -6, roll +6.
+  EXPECT_EQ(with.hypothesis % 5, 1) << with.hypothesis;
+  options.prior_tilt_sigma_deg = 0.1;  // known: no tilt hypotheses
+  EXPECT_FALSE(Localizer(options).Localize(map, camera, image, prior).success);
+  LocalizerOptions bad = Options();
+  bad.tilt_offsets_deg = {std::numeric_limits<double>::quiet_NaN()};
+  EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+  bad.tilt_offsets_deg = {50.0};
+  EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+}
 
 // The cascade when the first matcher's estimate drifted along the camera's viewing direction
 // (the part of the pose distant points constrain least) out of the finishing matcher's capture
