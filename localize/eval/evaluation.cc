@@ -211,6 +211,10 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
     PriorSigmasOfProtocol(options.perturbation, &localizer_options.prior_tilt_sigma_deg,
                           &localizer_options.prior_height_sigma_m);
   }
+  if (options.prior_sigmas_from_protocol && localizer_options.tilt_offsets_deg.empty())
+    localizer_options.tilt_offsets_deg = TiltOffsetsOfProtocol(options.perturbation);
+  if (!PnpPosePrior::KnowsTilt(localizer_options.prior_tilt_sigma_deg))
+    report.tilt_offsets_deg = localizer_options.tilt_offsets_deg;
   report.prior_tilt_sigma_deg = localizer_options.prior_tilt_sigma_deg;
   report.prior_height_sigma_m = localizer_options.prior_height_sigma_m;
   report.shard_index = options.shard_index;
@@ -301,6 +305,8 @@ EvalReport ReadEvalReport(const std::string& path) {
     r.prior_height_sigma_m =
         RowValue<double>(j["prior_sigmas"], "height_m", path + ": prior_sigmas");
   }
+  if (j.contains("tilt_hypotheses_deg"))  // older summaries: none
+    r.tilt_offsets_deg = RowValue<std::vector<double>>(j, "tilt_hypotheses_deg", path);
   if (j.contains("shard")) {
     r.shard_index = RowValue<int>(j["shard"], "index", path + ": shard");
     r.shard_count = RowValue<int>(j["shard"], "count", path + ": shard");
@@ -368,10 +374,11 @@ EvalReport MergeEvalReports(const std::vector<EvalReport>& shards) {
     if (r.dataset != first.dataset || r.matcher != first.matcher || r.protocol != first.protocol ||
         r.mode != first.mode || r.shard_count != count ||
         r.prior_tilt_sigma_deg != first.prior_tilt_sigma_deg ||
-        r.prior_height_sigma_m != first.prior_height_sigma_m)
+        r.prior_height_sigma_m != first.prior_height_sigma_m ||
+        r.tilt_offsets_deg != first.tilt_offsets_deg)
       throw std::invalid_argument(which +
-                                  ": another run (dataset, matcher, protocol, mode, prior sigmas "
-                                  "or shard count differ from the first input's)");
+                                  ": another run (dataset, matcher, protocol, mode, prior sigmas, "
+                                  "tilt hypotheses or shard count differ from the first input's)");
     if (!seen_shards.insert(r.shard_index).second)
       throw std::invalid_argument(which + ": given twice");
     for (const EvalSample& x : r.samples) {
@@ -423,6 +430,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["mode"] = report.mode;
   j["prior_sigmas"] = {{"tilt_deg", report.prior_tilt_sigma_deg},
                        {"height_m", report.prior_height_sigma_m}};
+  j["tilt_hypotheses_deg"] = report.tilt_offsets_deg;
   j["shard"] = {{"index", report.shard_index}, {"count", report.shard_count}};
   std::set<std::string> verdicts;
   for (const EvalSample& x : report.samples) {
@@ -522,6 +530,11 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   if (report.prior_tilt_sigma_deg > 0.0 || report.prior_height_sigma_m > 0.0) {
     line << " prior-sigmas=" << report.prior_tilt_sigma_deg << "deg/" << report.prior_height_sigma_m
          << "m";
+  }
+  if (!report.tilt_offsets_deg.empty()) {
+    line << " tilt-hypotheses=";
+    for (std::size_t k = 0; k < report.tilt_offsets_deg.size(); ++k)
+      line << (k ? "," : "") << report.tilt_offsets_deg[k];
   }
   line << ": n=" << s.n << " success=" << s.success_rate
        << " precision=" << num(s.success_precision_2deg_0p5m) << " Acc(5/2)=" << s.acc_5deg_2m

@@ -29,7 +29,9 @@ struct EvalOptions {
   int shard_index = 0, shard_count = 1;
   LocalizerOptions localizer;
   // The localizer is told how well the priors know tilt and height (PriorSigmasOfProtocol), unless
-  // localizer.prior_tilt_sigma_deg / prior_height_sigma_m are set (either non-zero) or this is off.
+  // localizer.prior_tilt_sigma_deg / prior_height_sigma_m are set (either non-zero) or this is off;
+  // and, when localizer.tilt_offsets_deg is empty, given the protocol's tilt hypotheses
+  // (TiltOffsetsOfProtocol) unless this is off.
   bool prior_sigmas_from_protocol = true;
   void Check() const;
 };
@@ -80,6 +82,9 @@ struct EvalReport {
   std::string dataset, matcher, protocol, mode;
   // The prior sigmas the localizer was given (0: none; summary.json "prior_sigmas").
   double prior_tilt_sigma_deg = 0.0, prior_height_sigma_m = 0.0;
+  // The localizer's tilt hypotheses where the tilt was unknown (summary.json
+  // "tilt_hypotheses_deg").
+  std::vector<double> tilt_offsets_deg;
   int shard_index = 0, shard_count = 1;  // of the run that made it (merged: 0 of 1)
   // Written as summary.json "camreloc": {key: value, ...} (the CLI's version and build).
   std::vector<std::pair<std::string, std::string>> software;

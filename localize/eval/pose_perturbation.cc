@@ -70,6 +70,12 @@ void PriorSigmasOfProtocol(const PerturbationOptions& options, double* tilt_sigm
   *height_sigma_m = 0.0;
 }
 
+std::vector<double> TiltOffsetsOfProtocol(const PerturbationOptions& options) {
+  options.Check();
+  if (options.protocol == PerturbationProtocol::kPaper) return {};
+  return {-6.0, 6.0};
+}
+
 Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
                               const Eigen::Isometry3d& cam_from_map, std::mt19937_64* rng) {
   options.Check();

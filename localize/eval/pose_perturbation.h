@@ -4,6 +4,7 @@
 #include <Eigen/Geometry>
 #include <random>
 #include <string>
+#include <vector>
 
 #include "localize/pose_metrics.h"
 
@@ -44,6 +45,12 @@ constexpr double kVehicleTiltSigmaDeg = 0.1;
 constexpr double kVehicleHeightSigmaM = 0.025;
 void PriorSigmasOfProtocol(const PerturbationOptions& options, double* tilt_sigma_deg,
                            double* height_sigma_m);
+
+// The tilt hypotheses (LocalizerOptions::tilt_offsets_deg) for priors of this protocol: none for
+// the paper's (their tilt is known), -6 and +6 deg for cmrnet's (off by up to 10 deg in roll and
+// pitch). Measured single frame on held-out KITTI places, cmrnet protocol (README "Cascade",
+// session 29): 8 -> 13 correct of 28.
+std::vector<double> TiltOffsetsOfProtocol(const PerturbationOptions& options);
 
 Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
                               const Eigen::Isometry3d& cam_from_map, std::mt19937_64* rng);

@@ -88,13 +88,32 @@ TEST(EvalReport, PriorsRoundTrip) {
   }
   report.prior_tilt_sigma_deg = 0.1;
   report.prior_height_sigma_m = 0.025;
+  report.tilt_offsets_deg = {-6.0, 6.0};
   report.summary = Summarize(report.samples);
   const std::string line = WriteEvalReport(report, dir);
   EXPECT_NE(line.find("n=3"), std::string::npos);
   EXPECT_NE(line.find("prior-sigmas=0.100deg/0.025m"), std::string::npos) << line;
+  EXPECT_NE(line.find("tilt-hypotheses=-6.000,6.000"), std::string::npos) << line;
   const EvalReport back = ReadEvalReport(dir + "/summary.json");
   EXPECT_DOUBLE_EQ(back.prior_tilt_sigma_deg, 0.1);
   EXPECT_DOUBLE_EQ(back.prior_height_sigma_m, 0.025);
+  EXPECT_EQ(back.tilt_offsets_deg, report.tilt_offsets_deg);
+  // Shards of runs with other tilt hypotheses are not one run.
+  EvalReport first = back, second = back;  // samples 0, 2 and sample 1 as shards 0 and 1 of 2
+  first.shard_count = second.shard_count = 2;
+  second.shard_index = 1;
+  first.samples = {back.samples[0], back.samples[2]};
+  second.samples = {back.samples[1]};
+  first.samples[1].index = 2;
+  second.samples[0].index = 1;
+  EXPECT_EQ(MergeEvalReports({first, second}).tilt_offsets_deg, report.tilt_offsets_deg);
+  second.tilt_offsets_deg.clear();
+  try {
+    MergeEvalReports({first, second});
+    ADD_FAILURE() << "merged shards with other tilt hypotheses";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("tilt hypotheses"), std::string::npos) << e.what();
+  }
   EXPECT_TRUE(std::filesystem::exists(dir + "/summary.md"));
   const auto priors = ReadEvalPriors(dir + "/summary.json");
   ASSERT_EQ(priors.size(), 3u);

@@ -81,6 +81,9 @@ TEST(PriorSigmasOfProtocol, PaperPriorsKeepTiltAndHeightCmrNetsDoNot) {
   PriorSigmasOfProtocol(cmrnet, &tilt, &height);
   EXPECT_EQ(tilt, 0.0);
   EXPECT_EQ(height, 0.0);
+  // Tilt hypotheses only where the tilt is unknown, inside the +-10 deg the priors span.
+  EXPECT_TRUE(TiltOffsetsOfProtocol(paper).empty());
+  EXPECT_EQ(TiltOffsetsOfProtocol(cmrnet), (std::vector<double>{-6.0, 6.0}));
   const PnpPosePrior at_truth = PnpPosePrior::Of(gt, Eigen::Vector3d::UnitZ(), 1.0, 1.0);
   std::mt19937_64 rng(5);
   double cmr_tilt_sq = 0, cmr_height_sq = 0;
