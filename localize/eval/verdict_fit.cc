@@ -162,7 +162,23 @@ VerdictFit FitVerdict(const std::vector<VerdictSample>& samples, const VerdictFi
     fit.correct += s.eligible && s.correct;
   }
   const std::vector<Knob> knobs = Knobs(samples, options);
+  // The coordinate search depends on its target (it climbs towards that precision first, then
+  // towards support), and a search at a lower target can end at a verdict that reaches a higher
+  // one: every target's search is a start, the best of them at the required precision the fit.
+  // (Measured: cmrnet map-mode samples, session 29: 0 accepted from the 0.95 search, 20 of 20
+  // from the 0.9 one.)
+  const std::vector<double> targets = {0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 0.98, 1.0};
+  std::vector<VerdictOptions> starts;
+  for (const double target : targets) starts.push_back(FitAt(samples, knobs, options, target));
   fit.verdict = FitAt(samples, knobs, options, options.min_precision);
+  VerdictOperatingPoint best = Evaluate(fit.verdict, samples);
+  for (const VerdictOptions& start : starts) {
+    const VerdictOperatingPoint p = Evaluate(start, samples);
+    if (Better(p, best, options.min_precision)) {
+      fit.verdict = start;
+      best = p;
+    }
+  }
   fit.point = Evaluate(fit.verdict, samples);
   fit.point.min_precision = options.min_precision;
   fit.feasible = GuardedPrecision(fit.point) >= options.min_precision;
@@ -172,10 +188,10 @@ VerdictFit FitVerdict(const std::vector<VerdictSample>& samples, const VerdictFi
     fit.point = Evaluate(fit.verdict, samples);
     fit.point.min_precision = options.min_precision;
   }
-  for (const double target : {0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 0.98, 1.0}) {
-    VerdictOperatingPoint p = Evaluate(FitAt(samples, knobs, options, target), samples);
-    p.min_precision = target;
-    if (GuardedPrecision(p) >= target) fit.curve.push_back(p);
+  for (std::size_t k = 0; k < targets.size(); ++k) {
+    VerdictOperatingPoint p = Evaluate(starts[k], samples);
+    p.min_precision = targets[k];
+    if (GuardedPrecision(p) >= targets[k]) fit.curve.push_back(p);
   }
   return fit;
 }

@@ -178,6 +178,24 @@ TEST(VerdictFit, SeparatesCorrectFromWrongAtTheRequiredPrecision) {
   EXPECT_EQ(nlohmann::json::parse(json)["fit"]["eligible"], 200);
 }
 
+// The fit is the best verdict the search finds for the required precision, from whichever
+// target's search found it: no point of the curve that reaches the required precision (as
+// guarded) accepts more correct estimates.
+TEST(VerdictFit, NoCurvePointAtTheRequiredPrecisionBeatsTheFit) {
+  for (const std::uint32_t seed : {3u, 7u, 11u, 19u, 23u}) {
+    for (const int n : {30, 80, 200}) {
+      const std::vector<VerdictSample> samples = MixedSamples(n, seed);
+      const VerdictFit fit = FitVerdict(samples, VerdictFitOptions{});
+      for (const VerdictOperatingPoint& p : fit.curve) {
+        if (static_cast<double>(p.correct_accepted) / (p.accepted + 1) < 0.95) continue;
+        EXPECT_TRUE(fit.feasible) << "seed " << seed << " n " << n;
+        EXPECT_GE(fit.point.correct_accepted, p.correct_accepted)
+            << "seed " << seed << " n " << n << " target " << p.min_precision;
+      }
+    }
+  }
+}
+
 TEST(VerdictFit, RejectsEverythingWhenNoSettingIsPreciseEnough) {
   // Correct and wrong estimates with identical features: nothing separates them.
   std::vector<VerdictSample> samples;
