@@ -291,9 +291,8 @@ std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher
   for (double yaw : options.yaw_offsets_deg) {
     for (double lateral : options.lateral_offsets_m) {
       for (const Eigen::Matrix3d& tilt : TiltOffsets(options)) {
-        Eigen::Isometry3d hypothesis = Hypothesis(prior, up, yaw, lateral);
-        hypothesis.linear() = tilt * hypothesis.linear();
-        hypothesis.translation() = tilt * hypothesis.translation();
+        const Eigen::Isometry3d hypothesis =
+            Eigen::Isometry3d(tilt) * Hypothesis(prior, up, yaw, lateral);
         Round r = RunRound(options, pnp, matcher, map, level, hypothesis,
                            options.first_search_radius_px, timings);
         r.hypothesis = index++;

@@ -176,8 +176,10 @@ struct LocalizationResult {
   double rms_reproj_error_px = 0.0;
   std::vector<Match> matches;     // of the final round (render pixel = exact point projection)
   std::vector<char> inlier_mask;  // per match
-  int hypothesis = -1;  // winning hypothesis: yaw-major index; fallback lateral ones follow
-  int iterations = 0;   // refinement rounds on the winning hypothesis (finishing rounds included)
+  // Winning hypothesis: yaw-major index (then lateral offset, then tilt: none, each pitch, each
+  // roll offset); the fallback's lateral ones follow.
+  int hypothesis = -1;
+  int iterations = 0;  // refinement rounds on the winning hypothesis (finishing rounds included)
   // The matcher whose final round gives the estimate: options.matcher.type, or
   // options.finish_matcher when the finishing stage verified a pose.
   std::string final_matcher;

@@ -164,15 +164,15 @@ Peak BestPlacement(const CorrelationImage& image, const cv::Rect& window, const 
   return peak;
 }
 
-// Search for the patch of `from` centred at `center` (half size h) inside `to` within radius r
-// around `guess`. Returns false when the windows leave the images.
-// `to` is either prepared for correlation as a whole (the query's pyramid, once per query) or
-// not (a render, whose windows are prepared one at a time: a round searches a fraction of it).
+// An image to search: prepared for correlation as a whole (the query's pyramid, once per query)
+// or not (a render, whose windows are prepared one at a time: a round searches a fraction of it).
 struct SearchImage {
   const cv::Mat& image;
   const CorrelationImage* prepared = nullptr;
 };
 
+// Search for the patch of `from` centred at `center` (half size h) inside `to` within radius r
+// around `guess`. Returns false when the windows leave the images.
 bool Search(const cv::Mat& from, const SearchImage& to, cv::Point center, int h, cv::Point guess,
             int r, Peak* peak, cv::Point2d* matched_center) {
   const cv::Rect templ_rect(center.x - h, center.y - h, 2 * h + 1, 2 * h + 1);
