@@ -129,6 +129,8 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/camrelocConfig.cmake
   DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/camreloc)
 
 # ---------------------------------------------------------------- tests and benchmarks
+# Tests and benchmarks that read ../shared/data/real skip with a message when it is absent.
+get_filename_component(CAMRELOC_SHARED_DIR "${PROJECT_SOURCE_DIR}/../shared" ABSOLUTE)
 if(CAMRELOC_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

@@ -266,16 +266,15 @@ Refinement RefineAlongView(const LocalizerOptions& options, const Matcher& match
 }
 
 // The tilts (rotations in the camera frame, about its centre) each hypothesis is tried with: none,
-// and where the prior's tilt is unknown each pitch and each roll offset.
+// then each pitch and each roll offset of TiltHypothesesDeg.
 std::vector<Eigen::Matrix3d> TiltOffsets(const LocalizerOptions& options) {
   std::vector<Eigen::Matrix3d> tilts = {Eigen::Matrix3d::Identity()};
-  if (PnpPosePrior::KnowsTilt(options.prior_tilt_sigma_deg)) return tilts;
-  for (const double deg : options.tilt_offsets_deg)
-    tilts.push_back(
-        Eigen::AngleAxisd(deg * kDegToRad, Eigen::Vector3d::UnitX()).toRotationMatrix());
-  for (const double deg : options.tilt_offsets_deg)
-    tilts.push_back(
-        Eigen::AngleAxisd(deg * kDegToRad, Eigen::Vector3d::UnitZ()).toRotationMatrix());
+  const std::vector<double> offsets = TiltHypothesesDeg(options);
+  const Eigen::Vector3d pitch_axis = Eigen::Vector3d::UnitX(), roll_axis = Eigen::Vector3d::UnitZ();
+  for (const Eigen::Vector3d* axis : {&pitch_axis, &roll_axis}) {
+    for (const double deg : offsets)
+      tilts.push_back(Eigen::AngleAxisd(deg * kDegToRad, *axis).toRotationMatrix());
+  }
   return tilts;
 }
 
@@ -288,9 +287,10 @@ std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher
   pnp.ransac_iterations = options.hypothesis_ransac_iterations;
   std::vector<Round> verified;
   int index = 0;
+  const std::vector<Eigen::Matrix3d> tilts = TiltOffsets(options);
   for (double yaw : options.yaw_offsets_deg) {
     for (double lateral : options.lateral_offsets_m) {
-      for (const Eigen::Matrix3d& tilt : TiltOffsets(options)) {
+      for (const Eigen::Matrix3d& tilt : tilts) {
         const Eigen::Isometry3d hypothesis =
             Eigen::Isometry3d(tilt) * Hypothesis(prior, up, yaw, lateral);
         Round r = RunRound(options, pnp, matcher, map, level, hypothesis,
@@ -560,6 +560,11 @@ double FocalNormalization(const Camera& camera, double reference_focal_px, doubl
 
 double NormalizedImageScale(double scale, double focal_factor) {
   return focal_factor == 1.0 ? scale : std::min(1.0, scale / focal_factor);
+}
+
+std::vector<double> TiltHypothesesDeg(const LocalizerOptions& options) {
+  if (PnpPosePrior::KnowsTilt(options.prior_tilt_sigma_deg)) return {};
+  return options.tilt_offsets_deg;
 }
 
 double FocalNormalization(const LocalizerOptions& options, const Camera& camera) {

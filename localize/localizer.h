@@ -208,6 +208,9 @@ struct LocalizationResult {
 double FocalNormalization(const LocalizerOptions& options, const Camera& camera);
 // The same with explicit reference and tolerance (0 reference: off).
 double FocalNormalization(const Camera& camera, double reference_focal_px, double tolerance);
+// The tilt offsets the hypotheses are tried with: options.tilt_offsets_deg where the prior's tilt
+// is unknown (not PnpPosePrior::KnowsTilt(options.prior_tilt_sigma_deg)), else none.
+std::vector<double> TiltHypothesesDeg(const LocalizerOptions& options);
 // The image scale of options scale `scale` for a camera `focal_factor` times the reference focal
 // length: `scale` itself at factor 1, else scale / focal_factor capped at 1 (never enlarged).
 double NormalizedImageScale(double scale, double focal_factor);

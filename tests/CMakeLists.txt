@@ -1,8 +1,5 @@
 find_package(GTest REQUIRED)
 
-# Tests that read ../shared/data/real skip with a message when it is absent.
-get_filename_component(CAMRELOC_SHARED_DIR "${PROJECT_SOURCE_DIR}/../shared" ABSOLUTE)
-
 add_library(camreloc_test_support INTERFACE)
 target_compile_definitions(camreloc_test_support INTERFACE
   CAMRELOC_SHARED_DIR="${CAMRELOC_SHARED_DIR}"

@@ -213,8 +213,7 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   }
   if (options.prior_sigmas_from_protocol && localizer_options.tilt_offsets_deg.empty())
     localizer_options.tilt_offsets_deg = TiltOffsetsOfProtocol(options.perturbation);
-  if (!PnpPosePrior::KnowsTilt(localizer_options.prior_tilt_sigma_deg))
-    report.tilt_offsets_deg = localizer_options.tilt_offsets_deg;
+  report.tilt_offsets_deg = TiltHypothesesDeg(localizer_options);
   report.prior_tilt_sigma_deg = localizer_options.prior_tilt_sigma_deg;
   report.prior_height_sigma_m = localizer_options.prior_height_sigma_m;
   report.shard_index = options.shard_index;

@@ -167,10 +167,14 @@ VerdictFit FitVerdict(const std::vector<VerdictSample>& samples, const VerdictFi
   // one: every target's search is a start, the best of them at the required precision the fit.
   // (Measured: cmrnet map-mode samples, session 29: 0 accepted from the 0.95 search, 20 of 20
   // from the 0.9 one.)
-  const std::vector<double> targets = {0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 0.98, 1.0};
+  std::vector<double> targets = {0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95, 0.98, 1.0};
+  const std::size_t curve_size = targets.size();
+  const auto required = std::find(targets.begin(), targets.end(), options.min_precision);
+  const std::size_t first = required - targets.begin();  // the required target's own search
+  if (required == targets.end()) targets.push_back(options.min_precision);
   std::vector<VerdictOptions> starts;
   for (const double target : targets) starts.push_back(FitAt(samples, knobs, options, target));
-  fit.verdict = FitAt(samples, knobs, options, options.min_precision);
+  fit.verdict = starts[first];
   VerdictOperatingPoint best = Evaluate(fit.verdict, samples);
   for (const VerdictOptions& start : starts) {
     const VerdictOperatingPoint p = Evaluate(start, samples);
@@ -188,7 +192,7 @@ VerdictFit FitVerdict(const std::vector<VerdictSample>& samples, const VerdictFi
     fit.point = Evaluate(fit.verdict, samples);
     fit.point.min_precision = options.min_precision;
   }
-  for (std::size_t k = 0; k < targets.size(); ++k) {
+  for (std::size_t k = 0; k < curve_size; ++k) {
     VerdictOperatingPoint p = Evaluate(starts[k], samples);
     p.min_precision = targets[k];
     if (GuardedPrecision(p) >= targets[k]) fit.curve.push_back(p);

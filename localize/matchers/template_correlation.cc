@@ -207,15 +207,7 @@ void CorrelationCoefficientNormed(const CorrelationImage& image, const cv::Rect&
 }
 
 void CorrelationCoefficientNormed(const cv::Mat& image, const cv::Mat& templ, cv::Mat* result) {
-  if (image.depth() != CV_32F || templ.type() != image.type() || image.channels() > 4)
-    throw std::invalid_argument(
-        "CorrelationCoefficientNormed: image and template must be CV_32F with 1-4 channels, of "
-        "the same type");
-  if (templ.empty() || templ.rows > image.rows || templ.cols > image.cols)
-    throw std::invalid_argument("CorrelationCoefficientNormed: template " +
-                                std::to_string(templ.cols) + "x" + std::to_string(templ.rows) +
-                                " does not fit the image " + std::to_string(image.cols) + "x" +
-                                std::to_string(image.rows));
+  // CorrelationImage checks the image, the windowed call the template against it.
   CorrelationCoefficientNormed(CorrelationImage(image), cv::Rect(0, 0, image.cols, image.rows),
                                templ, result);
 }

@@ -248,28 +248,42 @@ void CorrelationInputs(const benchmark::State& state, cv::Mat* image, cv::Mat* t
   rng.fill(*templ, cv::RNG::UNIFORM, -1.0, 1.0);
 }
 
-void BM_TemplateCorrelationOpenCv(benchmark::State& state) {
+using Correlation = void (*)(const cv::Mat& image, const cv::Mat& templ, cv::Mat* result);
+
+void OpenCvCorrelation(const cv::Mat& image, const cv::Mat& templ, cv::Mat* result) {
+  cv::matchTemplate(image, templ, *result, cv::TM_CCOEFF_NORMED);
+}
+
+void BM_TemplateCorrelation(benchmark::State& state, Correlation correlate) {
   cv::Mat image, templ, result;
   CorrelationInputs(state, &image, &templ);
   for (auto _ : state) {
-    cv::matchTemplate(image, templ, result, cv::TM_CCOEFF_NORMED);
+    correlate(image, templ, &result);
     benchmark::DoNotOptimize(result.data);
   }
 }
-BENCHMARK(BM_TemplateCorrelationOpenCv)
+BENCHMARK_CAPTURE(BM_TemplateCorrelation, OpenCv, &OpenCvCorrelation)
+    ->Args({21, 12})
+    ->Args({41, 8})
+    ->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_TemplateCorrelation, Direct,
+                  static_cast<Correlation>(&CorrelationCoefficientNormed))
     ->Args({21, 12})
     ->Args({41, 8})
     ->Unit(benchmark::kMicrosecond);
 
-void BM_TemplateCorrelationDirect(benchmark::State& state) {
+// The matcher's searches of the query: the image prepared once (CorrelationImage), each call a
+// window of it.
+void BM_TemplateCorrelationPrepared(benchmark::State& state) {
   cv::Mat image, templ, result;
   CorrelationInputs(state, &image, &templ);
+  const CorrelationImage prepared(image);
   for (auto _ : state) {
-    CorrelationCoefficientNormed(image, templ, &result);
+    CorrelationCoefficientNormed(prepared, cv::Rect(0, 0, image.cols, image.rows), templ, &result);
     benchmark::DoNotOptimize(result.data);
   }
 }
-BENCHMARK(BM_TemplateCorrelationDirect)
+BENCHMARK(BM_TemplateCorrelationPrepared)
     ->Args({21, 12})
     ->Args({41, 8})
     ->Unit(benchmark::kMicrosecond);
