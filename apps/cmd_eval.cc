@@ -86,6 +86,14 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->add_option("--max-z", args->options.perturbation.max_z_m,
                   "cmrnet protocol: height range of the priors (m)")
       ->capture_default_str();
+  cmd->add_option("--beams", args->options.beams,
+                  "Single-frame mode: emulate a sparser LiDAR, every (source/beams)-th ring of "
+                  "each scan kept (e.g. 32, 16); 0: the scans as read")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--source-beams", args->options.source_beams, "--beams: the dataset's LiDAR")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   cmd->add_option("--shard", args->shard,
                   "I/N: only shard I of N (sample g = frame * trials + trial belongs to shard "
                   "g % N); `camreloc merge` joins the shards' summary.json files");

@@ -21,6 +21,7 @@ endfunction()
 
 camreloc_add_test(map/camera map/camera_test.cc)
 camreloc_add_test(map/camera_pose_ypr map/camera_pose_ypr_test.cc)
+camreloc_add_test(map/lidar_beams map/lidar_beams_test.cc)
 camreloc_add_test(map/render/renderer map/render/renderer_test.cc opencv_imgcodecs)
 camreloc_add_test(map/render/intensity_normalization map/render/intensity_normalization_test.cc)
 camreloc_add_test(map/io/scan_io map/io/scan_io_test.cc)

@@ -150,15 +150,4 @@ struct DecalibrationCheck {
 DecalibrationCheck CheckDecalibration(const CalibrationOptions& options,
                                       const CalibrationResult& result);
 
-// ---- Sparse LiDARs (evaluation): ring index per point and beam dropout.
-
-// Ring (beam) index of each point, 0 = top: from the scan order when the points are stored ring
-// by ring (KITTI: each backward azimuth jump starts a ring) and that yields between
-// source_beams / 2 and 2 * source_beams rings; otherwise by elevation, source_beams bins of
-// equal point count.
-std::vector<int> EstimateRings(const PointCloud& scan, int source_beams);
-// The points of every (source_beams / keep_beams)-th ring, as a sensor with keep_beams beams
-// would see them. keep_beams >= source_beams: the scan itself.
-PointCloud KeepBeams(const PointCloud& scan, int source_beams, int keep_beams);
-
 }  // namespace camreloc

@@ -9,6 +9,7 @@
 
 #include "localize/statistics.h"
 #include "map/io/atomic_file.h"
+#include "map/lidar_beams.h"
 
 namespace camreloc {
 namespace {

@@ -16,6 +16,8 @@
 #include "localize/eval/row_value.h"
 #include "localize/statistics.h"
 #include "map/io/atomic_file.h"
+#include "map/io/scan_io.h"
+#include "map/lidar_beams.h"
 #include "map/render/frame_view.h"
 #include "map/rigid_transform.h"
 
@@ -115,6 +117,11 @@ void EvalOptions::Check() const {
   if (trials < 1) throw std::invalid_argument("EvalOptions.trials must be >= 1");
   if (shard_count < 1 || shard_index < 0 || shard_index >= shard_count)
     throw std::invalid_argument("EvalOptions.shard_index / shard_count: need 0 <= index < count");
+  if (beams < 0)
+    throw std::invalid_argument("EvalOptions.beams must be >= 0 (0: the scan as read)");
+  if (source_beams < 1) throw std::invalid_argument("EvalOptions.source_beams must be >= 1");
+  if (beams > 0 && !map_dir.empty())
+    throw std::invalid_argument("EvalOptions.beams applies to single-frame mode only, not a map");
 }
 
 EvalSummary Summarize(const std::vector<EvalSample>& samples) {
@@ -218,6 +225,7 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   report.prior_height_sigma_m = localizer_options.prior_height_sigma_m;
   report.shard_index = options.shard_index;
   report.shard_count = options.shard_count;
+  report.beams = options.beams;
   const auto in_shard = [&](std::size_t k, int trial) {
     return static_cast<int>((k * options.trials + trial) % options.shard_count) ==
            options.shard_index;
@@ -238,7 +246,11 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
     const Localizer localizer(lo);
     if (k == 0 && !localizer.finish_matcher().empty())
       report.matcher += "+" + localizer.finish_matcher();
-    const MapSource source = MapSourceForFrame(frame, map.get());
+    const MapSource source = options.beams > 0
+                                 ? MapSourceFromClouds({std::make_shared<PointCloud>(
+                                       KeepBeams(ReadScan(frame.scan_path, frame.scan_options),
+                                                 options.source_beams, options.beams))})
+                                 : MapSourceForFrame(frame, map.get());
     PerturbationOptions po = options.perturbation;
     po.up_in_map = q.up_in_map;
     for (int trial = 0; trial < options.trials; ++trial) {
@@ -306,6 +318,7 @@ EvalReport ReadEvalReport(const std::string& path) {
   }
   if (j.contains("tilt_hypotheses_deg"))  // older summaries: none
     r.tilt_offsets_deg = RowValue<std::vector<double>>(j, "tilt_hypotheses_deg", path);
+  if (j.contains("beams")) r.beams = RowValue<int>(j, "beams", path);  // older summaries: 0
   if (j.contains("shard")) {
     r.shard_index = RowValue<int>(j["shard"], "index", path + ": shard");
     r.shard_count = RowValue<int>(j["shard"], "count", path + ": shard");
@@ -374,10 +387,11 @@ EvalReport MergeEvalReports(const std::vector<EvalReport>& shards) {
         r.mode != first.mode || r.shard_count != count ||
         r.prior_tilt_sigma_deg != first.prior_tilt_sigma_deg ||
         r.prior_height_sigma_m != first.prior_height_sigma_m ||
-        r.tilt_offsets_deg != first.tilt_offsets_deg)
+        r.tilt_offsets_deg != first.tilt_offsets_deg || r.beams != first.beams)
       throw std::invalid_argument(which +
                                   ": another run (dataset, matcher, protocol, mode, prior sigmas, "
-                                  "tilt hypotheses or shard count differ from the first input's)");
+                                  "tilt hypotheses, beams or shard count differ from the first "
+                                  "input's)");
     if (!seen_shards.insert(r.shard_index).second)
       throw std::invalid_argument(which + ": given twice");
     for (const EvalSample& x : r.samples) {
@@ -430,6 +444,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["prior_sigmas"] = {{"tilt_deg", report.prior_tilt_sigma_deg},
                        {"height_m", report.prior_height_sigma_m}};
   j["tilt_hypotheses_deg"] = report.tilt_offsets_deg;
+  j["beams"] = report.beams;
   j["shard"] = {{"index", report.shard_index}, {"count", report.shard_count}};
   std::set<std::string> verdicts;
   for (const EvalSample& x : report.samples) {
@@ -535,6 +550,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
     for (std::size_t k = 0; k < report.tilt_offsets_deg.size(); ++k)
       line << (k ? "," : "") << report.tilt_offsets_deg[k];
   }
+  if (report.beams > 0) line << " beams=" << report.beams;
   line << ": n=" << s.n << " success=" << s.success_rate
        << " precision=" << num(s.success_precision_2deg_0p5m) << " Acc(5/2)=" << s.acc_5deg_2m
        << " Acc(2/0.5)=" << s.acc_2deg_0p5m << " Acc(1/0.25)=" << s.acc_1deg_0p25m

@@ -23,6 +23,11 @@ struct EvalOptions {
   std::string map_dir;
   std::vector<std::string> frame_ids;  // only these frames (empty: all)
   std::string priors_file;             // rerun the samples of an earlier summary.json
+  // Single-frame mode on an emulated sparser LiDAR: each frame's scan keeps every
+  // (source_beams / beams)-th ring (KeepBeams), as a 32- or 16-beam sensor would see the scene.
+  // 0: the scan as read. Map mode refuses it (the map's scans are merged and voxelized).
+  int beams = 0;
+  int source_beams = 64;  // the dataset's LiDAR
   // Sharding (scale beyond one machine): sample g = k * trials + j (frame k of the selection,
   // trial j) belongs to shard g % shard_count; this run computes shard shard_index only. The
   // shards are disjoint, deterministic and together the whole run (MergeEvalReports).
@@ -85,6 +90,7 @@ struct EvalReport {
   // The localizer's tilt hypotheses where the tilt was unknown (summary.json
   // "tilt_hypotheses_deg").
   std::vector<double> tilt_offsets_deg;
+  int beams = 0;  // EvalOptions::beams (summary.json "beams"; 0: the scans as read)
   int shard_index = 0, shard_count = 1;  // of the run that made it (merged: 0 of 1)
   // Written as summary.json "camreloc": {key: value, ...} (the CLI's version and build).
   std::vector<std::pair<std::string, std::string>> software;

@@ -8,7 +8,6 @@
 
 #include <cmath>
 #include <filesystem>
-#include <set>
 
 #include "localize/calib/calibration_eval.h"
 #include "localize/calib/calibration_io.h"
@@ -237,35 +236,6 @@ TEST_F(CalibrationTest, BadInputGetsClearErrors) {
   CalibrationOptions bad = Options();
   bad.sigma_floor_deg = -1.0;
   test::ExpectError([&] { bad.Check(); }, {"CalibrationOptions.sigma_floor_deg"});
-}
-
-TEST_F(CalibrationTest, RingsOfASimulatedScanAndBeamDropout) {
-  const SimulatedScan scan = world_->Scan(0);
-  ASSERT_EQ(scan.beam.size(), scan.cloud.size());
-  // The simulator stores points column by column: the elevation path assigns the rings.
-  const std::vector<int> rings = EstimateRings(scan.cloud, 64);
-  std::set<std::pair<int, int>> pairs;
-  for (std::size_t i = 0; i < rings.size(); ++i) pairs.insert({scan.beam[i], rings[i]});
-  std::set<int> beams(scan.beam.begin(), scan.beam.end());
-  EXPECT_EQ(pairs.size(), beams.size());  // one ring per beam: a bijection
-  // Stored ring by ring (KITTI's order): the scan-order path gives the same rings.
-  std::vector<std::size_t> order(scan.cloud.size());
-  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::stable_sort(order.begin(), order.end(),
-                   [&](std::size_t a, std::size_t b) { return scan.beam[a] < scan.beam[b]; });
-  PointCloud by_ring;
-  std::vector<int> beam_of;
-  for (std::size_t i : order) {
-    by_ring.Add(scan.cloud.points[i], scan.cloud.intensity[i]);
-    beam_of.push_back(scan.beam[i]);
-  }
-  const std::vector<int> ordered = EstimateRings(by_ring, 64);
-  std::set<std::pair<int, int>> ordered_pairs;
-  for (std::size_t i = 0; i < ordered.size(); ++i) ordered_pairs.insert({beam_of[i], ordered[i]});
-  EXPECT_EQ(ordered_pairs.size(), beams.size());
-  const PointCloud sparse = KeepBeams(scan.cloud, 64, 16);
-  EXPECT_NEAR(static_cast<double>(sparse.size()) / scan.cloud.size(), 0.25, 0.08);
-  EXPECT_EQ(KeepBeams(scan.cloud, 64, 64).size(), scan.cloud.size());
 }
 
 TEST(CalibrationIo, EveryOutputFormatRoundTrips) {

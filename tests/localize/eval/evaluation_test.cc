@@ -89,12 +89,15 @@ TEST(EvalReport, PriorsRoundTrip) {
   report.prior_tilt_sigma_deg = 0.1;
   report.prior_height_sigma_m = 0.025;
   report.tilt_offsets_deg = {-6.0, 6.0};
+  report.beams = 32;
   report.summary = Summarize(report.samples);
   const std::string line = WriteEvalReport(report, dir);
   EXPECT_NE(line.find("n=3"), std::string::npos);
   EXPECT_NE(line.find("prior-sigmas=0.100deg/0.025m"), std::string::npos) << line;
   EXPECT_NE(line.find("tilt-hypotheses=-6.000,6.000"), std::string::npos) << line;
+  EXPECT_NE(line.find("beams=32"), std::string::npos) << line;
   const EvalReport back = ReadEvalReport(dir + "/summary.json");
+  EXPECT_EQ(back.beams, 32);
   EXPECT_DOUBLE_EQ(back.prior_tilt_sigma_deg, 0.1);
   EXPECT_DOUBLE_EQ(back.prior_height_sigma_m, 0.025);
   EXPECT_EQ(back.tilt_offsets_deg, report.tilt_offsets_deg);
@@ -114,6 +117,15 @@ TEST(EvalReport, PriorsRoundTrip) {
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("tilt hypotheses"), std::string::npos) << e.what();
   }
+  // Nor are shards of runs on other emulated sensors.
+  second.tilt_offsets_deg = first.tilt_offsets_deg;
+  second.beams = 16;
+  try {
+    MergeEvalReports({first, second});
+    ADD_FAILURE() << "merged shards with other beams";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("beams"), std::string::npos) << e.what();
+  }
   EXPECT_TRUE(std::filesystem::exists(dir + "/summary.md"));
   const auto priors = ReadEvalPriors(dir + "/summary.json");
   ASSERT_EQ(priors.size(), 3u);
@@ -126,6 +138,25 @@ TEST(EvalReport, PriorsRoundTrip) {
   EXPECT_THROW(ReadEvalPriors(dir + "/bad.json"), std::runtime_error);
   EXPECT_THROW(ReadEvalPriors(dir + "/missing.json"), std::runtime_error);
   std::filesystem::remove_all(dir);
+}
+
+TEST(EvalOptions, BeamsOnlyInSingleFrameMode) {
+  EvalOptions o;
+  o.beams = 32;
+  o.Check();  // single-frame mode: a sparser sensor emulated from each frame's scan
+  o.map_dir = "some/map";
+  try {
+    o.Check();
+    ADD_FAILURE() << "accepted beams in map mode";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("EvalOptions.beams"), std::string::npos) << e.what();
+  }
+  o.map_dir.clear();
+  o.beams = -1;
+  EXPECT_THROW(o.Check(), std::invalid_argument);
+  o.beams = 16;
+  o.source_beams = 0;
+  EXPECT_THROW(o.Check(), std::invalid_argument);
 }
 
 }  // namespace
