@@ -474,6 +474,8 @@ TEST(Cli, ReportOptionsAreChecked) {
   const std::string eval = "eval --dataset " + WriteTinyDataset(dir, 160) + " --out " + dir + "/e ";
   ExpectRefused(eval + "--report --report-samples -1", "--report-samples");
   ExpectRefused(eval + "--report-samples 3", "requires --report");
+  ExpectRefused(eval + "--beams 16 --map " + dir, "EvalOptions.beams");  // single-frame only
+  ExpectRefused(eval + "--beams -2", "--beams");
   EXPECT_FALSE(fs::exists(dir + "/e/summary.json"));  // refused before the run
   // calibrate and track take the same options.
   const std::string frames = dir + "/tiny";
