@@ -103,6 +103,14 @@ void AddPairsCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->add_option("--max-tilt", args->options.max_roll_pitch_deg,
                   "Largest prior roll and pitch (deg)")
       ->capture_default_str();
+  cmd->add_option("--beams32", args->options.beams32_probability,
+                  "Probability of a pair's scan thinned to every 2nd ring (a 32-beam sensor)")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
+  cmd->add_option("--beams16", args->options.beams16_probability,
+                  "Probability of a pair's scan thinned to every 4th ring (a 16-beam sensor)")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
   cmd->add_option("--max-z", args->options.max_z_m, "Largest prior height offset (m)")
       ->capture_default_str();
   cmd->callback([args, &global] { Run(*args, global); });
