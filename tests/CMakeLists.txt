@@ -50,7 +50,8 @@ camreloc_add_test(apps/report_browser apps/report_browser_test.cc opencv_imgcode
 add_dependencies(test_apps_report_browser camreloc)
 camreloc_add_test(localize/matchers/template_correlation localize/matchers/template_correlation_test.cc
   opencv_imgproc)
-camreloc_add_test(localize/matchers/dense_matcher localize/matchers/dense_matcher_test.cc)
+camreloc_add_test(localize/matchers/dense_matcher localize/matchers/dense_matcher_test.cc
+  opencv_imgcodecs)
 camreloc_add_test(localize/matcher_contract localize/matcher_contract_test.cc opencv_imgproc)
 if(TARGET camreloc_learned)
   target_link_libraries(test_localize_matcher_contract PRIVATE camreloc_learned torch)

@@ -371,6 +371,9 @@ void DenseMatcherOptions::Check() const {
     throw std::invalid_argument("DenseMatcherOptions.render_fill_sigma_px must be > 0");
   if (max_ring_gap_px < 0)
     throw std::invalid_argument("DenseMatcherOptions.max_ring_gap_px must be >= 0");
+  if (!(query_vertical_blur_sigma_px >= 0.0 && std::isfinite(query_vertical_blur_sigma_px)))
+    throw std::invalid_argument(
+        "DenseMatcherOptions.query_vertical_blur_sigma_px must be >= 0 and finite");
   if (!(ring_blur_sigma_px >= 0))
     throw std::invalid_argument("DenseMatcherOptions.ring_blur_sigma_px must be >= 0");
   if (!(depth_edge_threshold > 0))
@@ -388,8 +391,13 @@ DenseMatcher::DenseMatcher(const DenseMatcherOptions& options) : options_(option
 std::shared_ptr<const PreparedQuery> DenseMatcher::Prepare(const cv::Mat& query_gray) const {
   auto prepared = std::make_shared<DenseQuery>();
   prepared->gray = query_gray;
-  cv::Mat field = OrientationField(ToFloatGray(query_gray), options_.query_blur_sigma_px,
-                                   options_.gradient_floor);
+  cv::Mat gray = ToFloatGray(query_gray);  // may share the caller's pixels: blurred into a copy
+  if (options_.query_vertical_blur_sigma_px > 0.0) {
+    cv::Mat blurred;
+    cv::GaussianBlur(gray, blurred, cv::Size(1, 0), 0.0, options_.query_vertical_blur_sigma_px);
+    gray = blurred;
+  }
+  cv::Mat field = OrientationField(gray, options_.query_blur_sigma_px, options_.gradient_floor);
   prepared->pyramid.emplace_back(field);
   for (int level = 1; level <= options_.coarse_level; ++level) {
     field = Downsample(field, 1);

@@ -33,6 +33,10 @@ struct DenseMatcherOptions {
   double render_fill_sigma_px = 1.5;  // normalized convolution for the remaining (small) holes
   double render_blur_sigma_px = 2.0;  // smoothing before gradients: LiDAR intensity is speckled
   double query_blur_sigma_px = 1.0;
+  // The render's vertical resolution is its LiDAR's ring spacing, interpolated and smoothed by
+  // ring_blur_sigma_px; the query image is blurred vertically by this much too, so both fields
+  // carry the same vertical detail. 0: off.
+  double query_vertical_blur_sigma_px = 2.0;
   double gradient_floor = 3.0;  // see OrientationField: noise suppression, fraction of the mean
   // Depth discontinuities (exact in the render, image edges in the query): |d log(depth)/dpx|
   // above depth_edge_threshold starts to count, fully at twice that; weight vs intensity edges.

@@ -1,9 +1,19 @@
-// The dense matcher's render clean-up: the column fill that closes the gaps between LiDAR rings.
+// The dense matcher's treatment of the LiDAR render's low vertical resolution: the column fill
+// that closes the gaps between rings, and the query's matching vertical blur (real KITTI frames,
+// full and thinned to 32 beams).
 #include "localize/matchers/dense_matcher.h"
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
+#include <opencv2/imgcodecs.hpp>
 #include <vector>
+
+#include "map/io/frames_io.h"
+#include "map/io/scan_io.h"
+#include "map/lidar_beams.h"
+#include "map/render/renderer.h"
+#include "test_support.h"
 
 namespace camreloc {
 namespace {
@@ -30,6 +40,54 @@ TEST(ColumnFill, InterpolatesShortGapsOnOneSurface) {
   std::vector<cv::Mat> untouched{cv::Mat(31, 3, CV_32F, cv::Scalar(0))};
   ColumnFill(surface, 0.1, 9, &untouched, &sparse);
   EXPECT_EQ(cv::countNonZero(sparse), 3 * 3);
+}
+
+// Correct matches (within 3 px of their render pixel) of `options` on `frame` rendered at its
+// true pose from `scan`, as the finish matches (full resolution, 0.05 m splats, denser cells).
+int CorrectAtTruth(const DenseMatcherOptions& options, const Frame& frame, const PointCloud& scan) {
+  RenderOptions render;
+  render.surface_spacing_m = 0.05;
+  const RenderedView view =
+      Render(render, frame.camera, frame.cam_from_lidar, {std::make_shared<PointCloud>(scan)});
+  MatchRequest request;
+  request.search_radius_px = 16.0;
+  request.keypoint_spacing = 0.7;
+  const cv::Mat gray = cv::imread(frame.image_path, cv::IMREAD_GRAYSCALE);
+  int correct = 0;
+  for (const Match& m : DenseMatcher(options).FindMatches(view, gray, request))
+    correct += (m.render_px - m.query_px).norm() < 3.0;
+  return correct;
+}
+
+TEST(DenseMatcher, QueryVerticalBlurFindsMoreCorrectMatches) {
+  const std::string dir = test::RealDataDir() + "/kitti_object_kuixu3";
+  if (!std::filesystem::exists(dir)) GTEST_SKIP() << "no shared data at " << dir;
+  const std::vector<Frame> frames = LoadFrames(dir);
+  ASSERT_EQ(frames.size(), 3u);
+  DenseMatcherOptions sharp;
+  sharp.query_vertical_blur_sigma_px = 0.0;
+  for (const int beams : {64, 32}) {
+    int with = 0, without = 0;
+    for (std::size_t k = 1; k < frames.size(); ++k) {
+      const PointCloud scan =
+          KeepBeams(ReadScan(frames[k].scan_path, frames[k].scan_options), 64, beams);
+      with += CorrectAtTruth(DenseMatcherOptions{}, frames[k], scan);
+      without += CorrectAtTruth(sharp, frames[k], scan);
+    }
+    // Measured: 64 beams 84 against 57, 32 beams 36 against 17.
+    EXPECT_GT(with, 1.2 * without) << beams << " beams";
+  }
+}
+
+TEST(DenseMatcher, PrepareLeavesTheCallersImageAlone) {
+  cv::Mat gray(60, 80, CV_32F);
+  cv::randu(gray, 0.0f, 1.0f);
+  const cv::Mat before = gray.clone();
+  DenseMatcher(DenseMatcherOptions{}).Prepare(gray);
+  EXPECT_EQ(cv::norm(gray, before, cv::NORM_INF), 0.0);
+  DenseMatcherOptions bad;
+  bad.query_vertical_blur_sigma_px = -1.0;
+  test::ExpectError([&] { bad.Check(); }, {"DenseMatcherOptions.query_vertical_blur_sigma_px"});
 }
 
 }  // namespace
