@@ -35,7 +35,8 @@ struct DenseMatcherOptions {
   double query_blur_sigma_px = 1.0;
   // The render's vertical resolution is its LiDAR's ring spacing, interpolated and smoothed by
   // ring_blur_sigma_px; the query image is blurred vertically by this much too, so both fields
-  // carry the same vertical detail. 0: off.
+  // carry the same vertical detail. 0: off. Like query_blur_sigma_px, in the pixels of the image
+  // Prepare is given (not scaled: the finish matches at scale 1).
   double query_vertical_blur_sigma_px = 2.0;
   double gradient_floor = 3.0;  // see OrientationField: noise suppression, fraction of the mean
   // Depth discontinuities (exact in the render, image edges in the query): |d log(depth)/dpx|
