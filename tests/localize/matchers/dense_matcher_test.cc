@@ -42,9 +42,11 @@ TEST(ColumnFill, InterpolatesShortGapsOnOneSurface) {
   EXPECT_EQ(cv::countNonZero(sparse), 3 * 3);
 }
 
-// Correct matches (within 3 px of their render pixel) of `options` on `frame` rendered at its
-// true pose from `scan`, as the finish matches (full resolution, 0.05 m splats, denser cells).
-int CorrectAtTruth(const DenseMatcherOptions& options, const Frame& frame, const PointCloud& scan) {
+// Correct matches (within 3 px of their render pixel) of each of `options` on `gray`, matched
+// against `scan` rendered at the frame's true pose as the finish matches (full resolution, 0.05 m
+// splats, denser cells): one render for all of them.
+std::vector<int> CorrectAtTruth(const std::vector<DenseMatcherOptions>& options, const Frame& frame,
+                                const cv::Mat& gray, const PointCloud& scan) {
   RenderOptions render;
   render.surface_spacing_m = 0.05;
   const RenderedView view =
@@ -52,10 +54,12 @@ int CorrectAtTruth(const DenseMatcherOptions& options, const Frame& frame, const
   MatchRequest request;
   request.search_radius_px = 16.0;
   request.keypoint_spacing = 0.7;
-  const cv::Mat gray = cv::imread(frame.image_path, cv::IMREAD_GRAYSCALE);
-  int correct = 0;
-  for (const Match& m : DenseMatcher(options).FindMatches(view, gray, request))
-    correct += (m.render_px - m.query_px).norm() < 3.0;
+  std::vector<int> correct;
+  for (const DenseMatcherOptions& o : options) {
+    correct.push_back(0);
+    for (const Match& m : DenseMatcher(o).FindMatches(view, gray, request))
+      correct.back() += (m.render_px - m.query_px).norm() < 3.0;
+  }
   return correct;
 }
 
@@ -66,17 +70,21 @@ TEST(DenseMatcher, QueryVerticalBlurFindsMoreCorrectMatches) {
   ASSERT_EQ(frames.size(), 3u);
   DenseMatcherOptions sharp;
   sharp.query_vertical_blur_sigma_px = 0.0;
-  for (const int beams : {64, 32}) {
-    int with = 0, without = 0;
-    for (std::size_t k = 1; k < frames.size(); ++k) {
-      const PointCloud scan =
-          KeepBeams(ReadScan(frames[k].scan_path, frames[k].scan_options), 64, beams);
-      with += CorrectAtTruth(DenseMatcherOptions{}, frames[k], scan);
-      without += CorrectAtTruth(sharp, frames[k], scan);
+  const std::vector<int> beam_counts = {64, 32};
+  std::vector<int> with(beam_counts.size(), 0), without(beam_counts.size(), 0);
+  for (std::size_t k = 1; k < frames.size(); ++k) {
+    const PointCloud scan = ReadScan(frames[k].scan_path, frames[k].scan_options);
+    const cv::Mat gray = cv::imread(frames[k].image_path, cv::IMREAD_GRAYSCALE);
+    for (std::size_t b = 0; b < beam_counts.size(); ++b) {
+      const std::vector<int> c = CorrectAtTruth({DenseMatcherOptions{}, sharp}, frames[k], gray,
+                                                KeepBeams(scan, 64, beam_counts[b]));
+      with[b] += c[0];
+      without[b] += c[1];
     }
-    // Measured: 64 beams 84 against 57, 32 beams 36 against 17.
-    EXPECT_GT(with, 1.2 * without) << beams << " beams";
   }
+  // Measured: 64 beams 84 against 57, 32 beams 36 against 17.
+  for (std::size_t b = 0; b < beam_counts.size(); ++b)
+    EXPECT_GT(with[b], 1.2 * without[b]) << beam_counts[b] << " beams";
 }
 
 TEST(DenseMatcher, PrepareLeavesTheCallersImageAlone) {
