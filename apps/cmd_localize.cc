@@ -121,6 +121,7 @@ nlohmann::json ResultJson(const LocalizationResult& r, const Eigen::Isometry3d& 
                         {"total", r.timings.total_ms}}},
                       {"matcher", matcher.type},
                       {"final_matcher", r.final_matcher},
+                      {"finish_start", r.finish_start},
                       {"verdict",
                        {{"source", r.verdict_source},
                         {"spread", r.spread},

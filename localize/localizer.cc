@@ -640,6 +640,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
         const VerdictOptions& verdict = finish_verdict(map.from_other_scans);
         Conclude(finish_options, verdict, *finisher_, map, finish, up, prior_cam_from_map, finished,
                  out);
+        out->finish_start = finish_verified ? kFinishFromEstimate : kFinishAlongView;
         if (!out->success && finish_verified && options.finish_forward_when_rejected) {
           // A verified but rejected finish: often a competing optimum metres along the view.
           // The starts along the view, when their best has more support than the rejected
@@ -653,6 +654,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
             other.hypothesis = out->hypothesis;
             Conclude(finish_options, verdict, *finisher_, map, finish, up, prior_cam_from_map,
                      along, &other);
+            other.finish_start = kFinishAlongViewAfterRejection;
             out->timings = other.timings;
             if (other.success) *out = std::move(other);
           }

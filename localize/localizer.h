@@ -165,6 +165,10 @@ struct StageTimings {
   double render_ms = 0.0, match_ms = 0.0, pnp_ms = 0.0, total_ms = 0.0;
 };
 
+inline constexpr const char* kFinishFromEstimate = "estimate";
+inline constexpr const char* kFinishAlongView = "along view";
+inline constexpr const char* kFinishAlongViewAfterRejection = "along view after rejection";
+
 struct LocalizationResult {
   bool success = false;
   std::string
@@ -183,6 +187,10 @@ struct LocalizationResult {
   // The matcher whose final round gives the estimate: options.matcher.type, or
   // options.finish_matcher when the finishing stage verified a pose.
   std::string final_matcher;
+  // Where the finishing rounds that give the estimate started (empty when they do not give it):
+  // kFinishFromEstimate, kFinishAlongView (the finish verified no pose from the first matcher's
+  // estimate) or kFinishAlongViewAfterRejection (it verified one that the verdict rejected).
+  std::string finish_start;
   double spread = 0.0;            // fraction of 4x4 image cells holding an inlier (final round)
   double final_update_deg = 0.0;  // pose update of the final round over the pose it was rendered at
   double final_update_m = 0.0;

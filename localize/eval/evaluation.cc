@@ -338,6 +338,8 @@ EvalReport ReadEvalReport(const std::string& path) {
     res.failure_reason = RowValue<std::string>(row, "failure_reason", w);
     res.verdict_source = RowValue<std::string>(row, "verdict_source", w);
     res.final_matcher = RowValue<std::string>(row, "final_matcher", w);
+    if (row.contains("finish_start"))  // absent in summaries before session 31
+      res.finish_start = RowValue<std::string>(row, "finish_start", w);
     res.num_matches = RowValue<int>(row, "matches", w);
     res.num_inliers = RowValue<int>(row, "inliers", w);
     res.num_raw_matches = RowValue<int>(row, "raw_matches", w);
@@ -499,6 +501,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"inliers_at_gt", x.inliers_at_gt},
                             {"iterations", x.result.iterations},
                             {"final_matcher", x.result.final_matcher},
+                            {"finish_start", x.result.finish_start},
                             {"spread", x.result.spread},
                             {"rms_reproj_error_px", x.result.rms_reproj_error_px},
                             {"final_update_deg", x.result.final_update_deg},

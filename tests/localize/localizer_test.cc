@@ -213,6 +213,8 @@ TEST_F(LocalizerTest, FinishingMatcherRefinesACoarseGridEstimate) {
     const LocalizationResult finished = Localizer(options).Localize(map, camera, image, prior);
     ASSERT_TRUE(finished.success) << finished.failure_reason;
     EXPECT_EQ(finished.final_matcher, "dense");
+    EXPECT_EQ(finished.finish_start, kFinishFromEstimate);
+    EXPECT_TRUE(grid.finish_start.empty());
     EXPECT_GT(finished.iterations, grid.iterations);
     const PoseError e = ComputePoseError(finished.cam_from_map, CamFromMap(frame));
     EXPECT_LT(e.rotation_deg, 0.3);
@@ -424,6 +426,7 @@ TEST_F(LocalizerTest, FinishStartsAgainAlongTheViewingDirection) {
   const LocalizationResult found = Localizer(options).Localize(map, camera, image, prior);
   ASSERT_TRUE(found.success) << found.failure_reason;
   EXPECT_EQ(found.final_matcher, "test_short_range");
+  EXPECT_EQ(found.finish_start, kFinishAlongView);
   const PoseError e = ComputePoseError(found.cam_from_map, truth);
   EXPECT_LT(e.rotation_deg, 0.1);  // the view's pixels hold the splatted points: some noise
   EXPECT_LT(e.center_m, 0.05);
@@ -493,6 +496,7 @@ TEST_F(LocalizerTest, RejectedFinishStartsAgainAlongTheViewingDirection) {
   options.finish_verdict->min_inliers = 4;
   const LocalizationResult decoy = Localizer(options).Localize(map, camera, image, prior);
   ASSERT_EQ(decoy.final_matcher, "test_two_basins");
+  EXPECT_EQ(decoy.finish_start, kFinishFromEstimate);
   EXPECT_LT(ComputePoseError(decoy.cam_from_map, drifted).center_m, 0.05);
   ASSERT_GE(decoy.num_inliers, 15);
   strict.min_inliers = 4 * decoy.num_inliers;
@@ -505,6 +509,7 @@ TEST_F(LocalizerTest, RejectedFinishStartsAgainAlongTheViewingDirection) {
   const LocalizationResult found = Localizer(options).Localize(map, camera, image, prior);
   ASSERT_TRUE(found.success) << found.failure_reason;
   EXPECT_EQ(found.final_matcher, "test_two_basins");
+  EXPECT_EQ(found.finish_start, kFinishAlongViewAfterRejection);
   EXPECT_GE(found.num_inliers, strict.min_inliers);
   const PoseError e = ComputePoseError(found.cam_from_map, truth);
   EXPECT_LT(e.rotation_deg, 0.1);

@@ -84,6 +84,7 @@ TEST(EvalReport, PriorsRoundTrip) {
                          .toRotationMatrix();
     prior.translation() = Eigen::Vector3d(1.0 / 3.0 + k, -2.0, 0.123456789);
     s.prior = prior;
+    s.result.finish_start = k == 0 ? kFinishAlongViewAfterRejection : "";
     report.samples.push_back(s);
   }
   report.prior_tilt_sigma_deg = 0.1;
@@ -101,6 +102,9 @@ TEST(EvalReport, PriorsRoundTrip) {
   EXPECT_DOUBLE_EQ(back.prior_tilt_sigma_deg, 0.1);
   EXPECT_DOUBLE_EQ(back.prior_height_sigma_m, 0.025);
   EXPECT_EQ(back.tilt_offsets_deg, report.tilt_offsets_deg);
+  ASSERT_EQ(back.samples.size(), 3u);
+  EXPECT_EQ(back.samples[0].result.finish_start, kFinishAlongViewAfterRejection);
+  EXPECT_TRUE(back.samples[1].result.finish_start.empty());
   // Shards of runs with other tilt hypotheses are not one run.
   EvalReport first = back, second = back;  // samples 0, 2 and sample 1 as shards 0 and 1 of 2
   first.shard_count = second.shard_count = 2;
