@@ -172,6 +172,11 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
          "ground, and judge the best-supported start; none: no further starts (default "
          "-3,-2,-1,1,2,3)")
       ->delimiter(',');
+  cmd->add_option("--finish-forward-full-starts", options->finish_forward_full_starts,
+                  "Cascade: how many of those starts (the most supported after one round) get "
+                  "the full finishing rounds")
+      ->check(CLI::Range(1, 16))
+      ->capture_default_str();
   cmd->add_option("--finish-forward-when-rejected", options->finish_forward_when_rejected,
                   "Cascade: the same starts along the view when the finishing matcher verifies a "
                   "pose that the verdict rejects (1), or only when it verifies none (0)")

@@ -234,13 +234,14 @@ Refinement Refine(const LocalizerOptions& options, const Matcher& matcher, const
 
 // The finishing rounds started again from `estimate` moved along its viewing direction on the
 // ground by each of options.finish_forward_offsets_m (`options`: the finishing stage's): one round
-// each, then the full rounds for the kFullStarts with the most support; returns the best of those
+// each, then the full rounds for the finish_forward_full_starts with the most support; returns
+// the best of those
 // (last.pnp.success false when none verified a pose).
 Refinement RefineAlongView(const LocalizerOptions& options, const Matcher& matcher,
                            const MapSource& map, const QueryLevel& level,
                            const Eigen::Isometry3d& estimate, const Eigen::Vector3d& up,
                            StageTimings* timings) {
-  constexpr std::size_t kFullStarts = 2;
+  const std::size_t full_starts = static_cast<std::size_t>(options.finish_forward_full_starts);
   LocalizerOptions screen = options;
   screen.max_iterations = 1;
   const Eigen::Isometry3d map_from_estimate = estimate.inverse();
@@ -255,7 +256,7 @@ Refinement RefineAlongView(const LocalizerOptions& options, const Matcher& match
     return Score(a.last) > Score(b.last);
   });
   Refinement best;
-  for (std::size_t k = 0; k < starts.size() && k < kFullStarts; ++k) {
+  for (std::size_t k = 0; k < starts.size() && k < full_starts; ++k) {
     Refinement r = Refine(options, matcher, map, level, starts[k].last.pnp.cam_from_map, timings);
     if (r.last.pnp.success && Score(r.last) > Score(best.last)) {
       r.iterations += starts[k].iterations;
@@ -495,6 +496,8 @@ void LocalizerOptions::Check() const {
     throw std::invalid_argument("LocalizerOptions.finish_iterations must be >= 1");
   if (!(finish_first_search_radius_px > 0))
     throw std::invalid_argument("LocalizerOptions.finish_first_search_radius_px must be > 0");
+  if (finish_forward_full_starts < 1)
+    throw std::invalid_argument("LocalizerOptions.finish_forward_full_starts must be >= 1");
   for (const double x : finish_forward_offsets_m) {
     if (!std::isfinite(x) || x == 0.0)
       throw std::invalid_argument(
@@ -623,6 +626,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   const auto judge = [&](const Refinement& refined, LocalizationResult* out) {
     std::string finish_failure;
     if (finisher_ && refined.last.pnp.success) {
+      const auto t_finish = Clock::now();
       Refinement finished = Refine(finish_options, *finisher_, map, finish,
                                    refined.last.pnp.cam_from_map, &out->timings);
       finish_failure = finished.last.pnp.failure_reason;
@@ -659,6 +663,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
             if (other.success) *out = std::move(other);
           }
         }
+        out->timings.finish_ms += MsSince(t_finish);
         out->iterations += refined.iterations;
         out->final_matcher = finish_type_;
         if (out->success || !options.judge_first_when_finish_fails) return;
@@ -676,6 +681,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
         }
         return;
       }
+      out->timings.finish_ms += MsSince(t_finish);
     }
     // The finish verified no pose: the first matcher's estimate is reported as the last estimate,
     // and judged only when the options say so.

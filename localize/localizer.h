@@ -132,6 +132,8 @@ struct LocalizerOptions {
   // of the finishing matcher's capture range. Empty: no further starts. Measured on held-out KITTI
   // places (README "Cascade"): 57 -> 60 correct estimates of 122, none wrong.
   std::vector<double> finish_forward_offsets_m = {-3.0, -2.0, -1.0, 1.0, 2.0, 3.0};
+  // How many of those starts (the most supported after their one round) get the full rounds.
+  int finish_forward_full_starts = 2;
   // The same starts when the finishing rounds verify a pose that the verdict rejects (a competing
   // optimum along the view); the better of them, when it has more support than the rejected
   // estimate, is judged by the same verdict and reported when it passes. false: only when the
@@ -163,6 +165,9 @@ struct LocalizerOptions {
 
 struct StageTimings {
   double render_ms = 0.0, match_ms = 0.0, pnp_ms = 0.0, total_ms = 0.0;
+  // Wall time of a cascade's finishing stage within total_ms: its rounds from the first matcher's
+  // estimate, the starts along the view and its verdict's reproduction check (0: no finish ran).
+  double finish_ms = 0.0;
 };
 
 inline constexpr const char* kFinishFromEstimate = "estimate";

@@ -127,13 +127,14 @@ void EvalOptions::Check() const {
 EvalSummary Summarize(const std::vector<EvalSample>& samples) {
   EvalSummary s;
   s.n = static_cast<int>(samples.size());
-  std::vector<double> et, er, et_paper, total, render, match, pnp, at_gt, inliers;
+  std::vector<double> et, er, et_paper, total, render, match, pnp, finish, at_gt, inliers;
   int ok_precise = 0, a5 = 0, a2 = 0, a1 = 0, p5 = 0, p2 = 0, e2 = 0;
   for (const EvalSample& x : samples) {
     total.push_back(x.result.timings.total_ms);
     render.push_back(x.result.timings.render_ms);
     match.push_back(x.result.timings.match_ms);
     pnp.push_back(x.result.timings.pnp_ms);
+    finish.push_back(x.result.timings.finish_ms);
     if (x.inliers_at_gt >= 0) {
       at_gt.push_back(x.inliers_at_gt);
       inliers.push_back(x.result.num_inliers);
@@ -177,6 +178,7 @@ EvalSummary Summarize(const std::vector<EvalSample>& samples) {
   s.render_ms_median = median_or_zero(render);
   s.match_ms_median = median_or_zero(match);
   s.pnp_ms_median = median_or_zero(pnp);
+  s.finish_ms_median = median_or_zero(finish);
   s.inliers_at_gt_median = Median(at_gt);
   s.inliers_median = Median(inliers);
   return s;
@@ -356,6 +358,8 @@ EvalReport ReadEvalReport(const std::string& path) {
     res.timings.render_ms = RowNumber(row, "render_ms", w);
     res.timings.match_ms = RowNumber(row, "match_ms", w);
     res.timings.pnp_ms = RowNumber(row, "pnp_ms", w);
+    if (row.contains("finish_ms"))  // absent in summaries before session 31
+      res.timings.finish_ms = RowNumber(row, "finish_ms", w);
     x.inliers_at_gt = RowValue<int>(row, "inliers_at_gt", w);
     x.error.rotation_deg = RowNumber(row, "e_r_deg", w);
     x.error.center_m = RowNumber(row, "e_t_m", w);
@@ -474,6 +478,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["render_ms_median"] = s.render_ms_median;
   j["match_ms_median"] = s.match_ms_median;
   j["pnp_ms_median"] = s.pnp_ms_median;
+  j["finish_ms_median"] = s.finish_ms_median;
   j["inliers_at_gt_median"] = s.inliers_at_gt_median;
   j["inliers_median"] = s.inliers_median;
   j["camreloc"] = json::object();
@@ -489,6 +494,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"render_ms", x.result.timings.render_ms},
                             {"match_ms", x.result.timings.match_ms},
                             {"pnp_ms", x.result.timings.pnp_ms},
+                            {"finish_ms", x.result.timings.finish_ms},
                             {"success", x.result.success},
                             {"failure_reason", x.result.failure_reason},
                             {"e_r_deg", x.error.rotation_deg},

@@ -78,6 +78,7 @@ struct EvalSummary {
   // verdict could accept (the gap to acc_2deg_0p5m is what the verdict rejects).
   double estimate_acc_2deg_0p5m = 0.0;
   double time_ms_median = 0.0, render_ms_median = 0.0, match_ms_median = 0.0, pnp_ms_median = 0.0;
+  double finish_ms_median = 0.0;  // of StageTimings::finish_ms (a cascade's finishing stage)
   // Over samples with a final round (NaN when none): final inliers and matches the ground truth
   // explains, against the estimate's RANSAC inliers.
   double inliers_at_gt_median = 0.0, inliers_median = 0.0;

@@ -215,6 +215,9 @@ TEST_F(LocalizerTest, FinishingMatcherRefinesACoarseGridEstimate) {
     EXPECT_EQ(finished.final_matcher, "dense");
     EXPECT_EQ(finished.finish_start, kFinishFromEstimate);
     EXPECT_TRUE(grid.finish_start.empty());
+    EXPECT_EQ(grid.timings.finish_ms, 0.0);
+    EXPECT_GT(finished.timings.finish_ms, 0.0);
+    EXPECT_LT(finished.timings.finish_ms, finished.timings.total_ms);
     EXPECT_GT(finished.iterations, grid.iterations);
     const PoseError e = ComputePoseError(finished.cam_from_map, CamFromMap(frame));
     EXPECT_LT(e.rotation_deg, 0.3);
@@ -430,6 +433,12 @@ TEST_F(LocalizerTest, FinishStartsAgainAlongTheViewingDirection) {
   const PoseError e = ComputePoseError(found.cam_from_map, truth);
   EXPECT_LT(e.rotation_deg, 0.1);  // the view's pixels hold the splatted points: some noise
   EXPECT_LT(e.center_m, 0.05);
+  // Only the best-supported start refined in full: the one within the capture range.
+  options.finish_forward_full_starts = 1;
+  const LocalizationResult first = Localizer(options).Localize(map, camera, image, prior);
+  ASSERT_TRUE(first.success) << first.failure_reason;
+  EXPECT_LT(ComputePoseError(first.cam_from_map, truth).center_m, 0.05);
+  options.finish_forward_full_starts = 2;
   // Offsets that never come within the capture range: no pose, as without them.
   options.finish_forward_offsets_m = {1.0, 2.0};
   EXPECT_FALSE(Localizer(options).Localize(map, camera, image, prior).success);
@@ -437,6 +446,9 @@ TEST_F(LocalizerTest, FinishStartsAgainAlongTheViewingDirection) {
   bad.finish_forward_offsets_m = {1.0, 0.0};
   EXPECT_THROW(Localizer{bad}, std::invalid_argument);
   bad.finish_forward_offsets_m = {std::numeric_limits<double>::quiet_NaN()};
+  EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+  bad = options;
+  bad.finish_forward_full_starts = 0;
   EXPECT_THROW(Localizer{bad}, std::invalid_argument);
 }
 
