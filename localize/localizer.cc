@@ -234,13 +234,13 @@ Refinement Refine(const LocalizerOptions& options, const Matcher& matcher, const
 
 // The finishing rounds started again from `estimate` moved along its viewing direction on the
 // ground by each of options.finish_forward_offsets_m (`options`: the finishing stage's): one round
-// each, then the full rounds for the finish_forward_full_starts with the most support; returns
-// the best of those
+// each at `screen_level`, then the full rounds at `level` for the finish_forward_full_starts with
+// the most support; returns the best of those
 // (last.pnp.success false when none verified a pose).
 Refinement RefineAlongView(const LocalizerOptions& options, const Matcher& matcher,
                            const MapSource& map, const QueryLevel& level,
-                           const Eigen::Isometry3d& estimate, const Eigen::Vector3d& up,
-                           StageTimings* timings) {
+                           const QueryLevel& screen_level, const Eigen::Isometry3d& estimate,
+                           const Eigen::Vector3d& up, StageTimings* timings) {
   const std::size_t full_starts = static_cast<std::size_t>(options.finish_forward_full_starts);
   LocalizerOptions screen = options;
   screen.max_iterations = 1;
@@ -249,7 +249,7 @@ Refinement RefineAlongView(const LocalizerOptions& options, const Matcher& match
   for (const double offset : options.finish_forward_offsets_m) {
     const Eigen::Isometry3d start =
         MovedOnGround(map_from_estimate, up, GroundAxis::kAlongView, offset).inverse();
-    Refinement r = Refine(screen, matcher, map, level, start, timings);
+    Refinement r = Refine(screen, matcher, map, screen_level, start, timings);
     if (r.last.pnp.success) starts.push_back(std::move(r));
   }
   std::stable_sort(starts.begin(), starts.end(), [](const Refinement& a, const Refinement& b) {
@@ -496,6 +496,8 @@ void LocalizerOptions::Check() const {
     throw std::invalid_argument("LocalizerOptions.finish_iterations must be >= 1");
   if (!(finish_first_search_radius_px > 0))
     throw std::invalid_argument("LocalizerOptions.finish_first_search_radius_px must be > 0");
+  if (!(finish_forward_screen_scale > 0.1 && finish_forward_screen_scale <= 1.0))
+    throw std::invalid_argument("LocalizerOptions.finish_forward_screen_scale must be in (0.1, 1]");
   if (finish_forward_full_starts < 1)
     throw std::invalid_argument("LocalizerOptions.finish_forward_full_starts must be >= 1");
   for (const double x : finish_forward_offsets_m) {
@@ -620,6 +622,11 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   const QueryLevel finish =
       finisher_ ? PrepareLevel(*finisher_, camera, gray, options.finish_scale, focal_factor)
                 : QueryLevel{};
+  const QueryLevel finish_screen =
+      !finisher_ || options.finish_forward_screen_scale == options.finish_scale
+          ? finish
+          : PrepareLevel(*finisher_, camera, gray, options.finish_forward_screen_scale,
+                         focal_factor);
   // Judges a refinement of the first matcher: the finishing matcher's estimate from its pose when
   // there is a finishing stage and it verifies a pose, else (or when that estimate is rejected)
   // the first matcher's own.
@@ -632,7 +639,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
       finish_failure = finished.last.pnp.failure_reason;
       // Further starts along the estimate's weakly constrained viewing direction.
       const auto along_view = [&] {
-        return RefineAlongView(finish_options, *finisher_, map, finish,
+        return RefineAlongView(finish_options, *finisher_, map, finish, finish_screen,
                                refined.last.pnp.cam_from_map, up, &out->timings);
       };
       const bool finish_verified = finished.last.pnp.success;

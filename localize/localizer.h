@@ -134,6 +134,11 @@ struct LocalizerOptions {
   std::vector<double> finish_forward_offsets_m = {-3.0, -2.0, -1.0, 1.0, 2.0, 3.0};
   // How many of those starts (the most supported after their one round) get the full rounds.
   int finish_forward_full_starts = 2;
+  // Image scale of those starts' one round (the full rounds run at finish_scale): half
+  // resolution ranks the starts for a quarter of a full-resolution round's time. Measured as
+  // users run it (README "Cascade", session 31): odometry 05 1.71 -> 1.44 s per query (10 / 0
+  // either way); over nine sets 152 / 6 -> 148 / 3 correct / wrong accepted.
+  double finish_forward_screen_scale = 0.5;
   // The same starts when the finishing rounds verify a pose that the verdict rejects (a competing
   // optimum along the view); the better of them, when it has more support than the rejected
   // estimate, is judged by the same verdict and reported when it passes. false: only when the

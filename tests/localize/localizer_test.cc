@@ -439,6 +439,13 @@ TEST_F(LocalizerTest, FinishStartsAgainAlongTheViewingDirection) {
   ASSERT_TRUE(first.success) << first.failure_reason;
   EXPECT_LT(ComputePoseError(first.cam_from_map, truth).center_m, 0.05);
   options.finish_forward_full_starts = 2;
+  // The starts' first round at full resolution as well (the default screens at half).
+  options.finish_forward_screen_scale = 1.0;
+  const LocalizationResult screened = Localizer(options).Localize(map, camera, image, prior);
+  ASSERT_TRUE(screened.success) << screened.failure_reason;
+  EXPECT_EQ(screened.finish_start, kFinishAlongView);
+  EXPECT_LT(ComputePoseError(screened.cam_from_map, truth).center_m, 0.05);
+  options.finish_forward_screen_scale = LocalizerOptions{}.finish_forward_screen_scale;
   // Offsets that never come within the capture range: no pose, as without them.
   options.finish_forward_offsets_m = {1.0, 2.0};
   EXPECT_FALSE(Localizer(options).Localize(map, camera, image, prior).success);
@@ -450,6 +457,11 @@ TEST_F(LocalizerTest, FinishStartsAgainAlongTheViewingDirection) {
   bad = options;
   bad.finish_forward_full_starts = 0;
   EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+  bad = options;
+  for (const double screen_scale : {0.0, 1.5, std::numeric_limits<double>::quiet_NaN()}) {
+    bad.finish_forward_screen_scale = screen_scale;
+    EXPECT_THROW(Localizer{bad}, std::invalid_argument) << screen_scale;
+  }
 }
 
 // A matcher with two basins: views within `capture_m` of `target` give a dense grid of matches to
