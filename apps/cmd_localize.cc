@@ -118,6 +118,7 @@ nlohmann::json ResultJson(const LocalizationResult& r, const Eigen::Isometry3d& 
                        {{"render", r.timings.render_ms},
                         {"match", r.timings.match_ms},
                         {"pnp", r.timings.pnp_ms},
+                        {"finish", r.timings.finish_ms},
                         {"total", r.timings.total_ms}}},
                       {"matcher", matcher.type},
                       {"final_matcher", r.final_matcher},
