@@ -179,7 +179,6 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
       ->capture_default_str();
   cmd->add_option("--finish-forward-screen-scale", options->finish_forward_screen_scale,
                   "Cascade: image scale of those starts' first round (1 = full resolution)")
-      ->check(CLI::Range(0.1, 1.0))
       ->capture_default_str();
   cmd->add_option("--finish-forward-when-rejected", options->finish_forward_when_rejected,
                   "Cascade: the same starts along the view when the finishing matcher verifies a "
