@@ -137,7 +137,7 @@ struct LocalizerOptions {
   // Image scale of those starts' one round (the full rounds run at finish_scale): half
   // resolution ranks the starts for a quarter of a full-resolution round's time. Measured as
   // users run it (README "Cascade", session 31): odometry 05 1.71 -> 1.44 s per query (10 / 0
-  // either way); over 14 sets 209 / 6 -> 202 / 5 correct / wrong accepted.
+  // either way); over 16 sets 243 / 6 -> 234 / 7 correct / wrong accepted.
   double finish_forward_screen_scale = 0.5;
   // The same starts when the finishing rounds verify a pose that the verdict rejects (a competing
   // optimum along the view); the better of them, when it has more support than the rejected
