@@ -622,11 +622,16 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   const QueryLevel finish =
       finisher_ ? PrepareLevel(*finisher_, camera, gray, options.finish_scale, focal_factor)
                 : QueryLevel{};
-  const QueryLevel finish_screen =
-      !finisher_ || options.finish_forward_screen_scale == options.finish_scale
-          ? finish
-          : PrepareLevel(*finisher_, camera, gray, options.finish_forward_screen_scale,
-                         focal_factor);
+  // The screening level of the starts along the view: prepared when they first run (most
+  // queries never need it; a learned finisher's preparation is a network pass).
+  std::optional<QueryLevel> finish_screen;
+  const auto screen_level = [&]() -> const QueryLevel& {
+    if (options.finish_forward_screen_scale == options.finish_scale) return finish;
+    if (!finish_screen)
+      finish_screen =
+          PrepareLevel(*finisher_, camera, gray, options.finish_forward_screen_scale, focal_factor);
+    return *finish_screen;
+  };
   // Judges a refinement of the first matcher: the finishing matcher's estimate from its pose when
   // there is a finishing stage and it verifies a pose, else (or when that estimate is rejected)
   // the first matcher's own.
@@ -639,7 +644,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
       finish_failure = finished.last.pnp.failure_reason;
       // Further starts along the estimate's weakly constrained viewing direction.
       const auto along_view = [&] {
-        return RefineAlongView(finish_options, *finisher_, map, finish, finish_screen,
+        return RefineAlongView(finish_options, *finisher_, map, finish, screen_level(),
                                refined.last.pnp.cam_from_map, up, &out->timings);
       };
       const bool finish_verified = finished.last.pnp.success;

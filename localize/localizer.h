@@ -171,7 +171,8 @@ struct LocalizerOptions {
 struct StageTimings {
   double render_ms = 0.0, match_ms = 0.0, pnp_ms = 0.0, total_ms = 0.0;
   // Wall time of a cascade's finishing stage within total_ms: its rounds from the first matcher's
-  // estimate, the starts along the view and its verdict's reproduction check (0: no finish ran).
+  // estimate, the starts along the view (with their screening level's preparation) and its
+  // verdict's reproduction check (0: no finish ran).
   double finish_ms = 0.0;
 };
 
