@@ -179,22 +179,24 @@ std::vector<std::string> WriteExtrinsics(const std::string& out, const Calibrati
   return written;
 }
 
-int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
-  if (!args.init_file.empty() && args.init_from_dataset)
-    throw std::invalid_argument("give at most one of --init and --init-from-dataset");
-  args.report_options.Check();
-  Warnings warnings;
-  const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
-  const std::vector<const Frame*> selected = SelectFrames(all, args);
-  std::optional<ExtrinsicGuess> guess;
-  if (!args.init_file.empty()) guess = ReadExtrinsicGuess(args.init_file);
-  const std::vector<CalibrationFrame> frames =
-      LoadCalibrationFrames(selected, guess ? &*guess : nullptr, args.init_file);
-  Progress progress("calibrate", frames.size(), global);
-  const CalibrationResult r = Calibrate(args.calibration, frames, progress.Callback());
-  fs::create_directories(args.out);
+// What one camera's calibration wrote and says.
+struct CameraOutcome {
+  CalibrationResult result;
+  std::string check_status;  // --check: ok / decalibrated / unknown; else empty
+  int code = 0;              // the exit code this camera alone would give
+};
+
+// One camera's frames: CombineFrames, the check, and every output under `dir`.
+CameraOutcome WriteCamera(const std::string& dir, std::vector<FrameCalibration> per_frame,
+                          const std::vector<CalibrationFrame>& frames,
+                          const std::vector<const Frame*>& selected, const CalibrateArgs& args,
+                          const Warnings& warnings, const GlobalOptions& global) {
+  CameraOutcome o;
+  o.result = CombineFrames(args.calibration, std::move(per_frame));
+  const CalibrationResult& r = o.result;
+  fs::create_directories(dir);
   json j = ResultJson(r, frames, args);
-  int code = r.verdict == CalibrationVerdict::kUnreliable ? 3 : 0;
+  o.code = r.verdict == CalibrationVerdict::kUnreliable ? 3 : 0;
   CalibrationRecord record;
   record.dataset = args.dataset;
   record.matcher = args.calibration.localizer.matcher.type;
@@ -204,9 +206,8 @@ int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
   if (args.check) {
     const DecalibrationCheck c = CheckDecalibration(args.calibration, r);
     record.check = c;
-    j["check"] = {{"status", !c.decided       ? "unknown"
-                             : c.decalibrated ? "decalibrated"
-                                              : "ok"},
+    o.check_status = !c.decided ? "unknown" : c.decalibrated ? "decalibrated" : "ok";
+    j["check"] = {{"status", o.check_status},
                   {"reason", c.reason},
                   {"threshold_deg", args.calibration.check_rotation_deg},
                   {"threshold_m", args.calibration.check_translation_m},
@@ -215,24 +216,108 @@ int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
                   {"correction", ExtrinsicJson(c.correction)},
                   {"mahalanobis", c.mahalanobis},
                   {"confidence", c.confidence}};
-    code = !c.decided ? 3 : c.decalibrated ? 4 : 0;
-    std::cout << "check: " << j["check"]["status"].get<std::string>() << ": " << c.reason << "\n";
+    o.code = !c.decided ? 3 : c.decalibrated ? 4 : 0;
+    std::cout << "check: " << o.check_status << ": " << c.reason << "\n";
   }
-  WriteOverlays(args.out + "/overlays", r, frames, args.calibration.localizer.render);
-  j["outputs"] = WriteExtrinsics(args.out, r, frames, selected);
+  WriteOverlays(dir + "/overlays", r, frames, args.calibration.localizer.render);
+  j["outputs"] = WriteExtrinsics(dir, r, frames, selected);
   j["warnings"] = warnings.Json();
-  WriteJson(j, args.out + "/calibration.json");
+  WriteJson(j, dir + "/calibration.json");
   if (args.report) {
     record.result = r;
-    WriteReport(args.out,
+    WriteReport(dir,
                 CalibrationHtmlReport(args.report_options, ReportRunInfo(global),
                                       args.calibration.localizer.render, record, frames),
                 global);
   }
   std::cout << ToString(r.verdict) << ": " << r.reason << " (" << r.frames_used << " of "
-            << frames.size() << " frames used, " << r.frames_rejected << " rejected; " << args.out
+            << frames.size() << " frames used, " << r.frames_rejected << " rejected; " << dir
             << "/calibration.json)" << std::endl;
-  return code;
+  return o;
+}
+
+int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
+  if (!args.init_file.empty() && args.init_from_dataset)
+    throw std::invalid_argument("give at most one of --init and --init-from-dataset");
+  args.report_options.Check();
+  args.calibration.Check();
+  Warnings warnings;
+  const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
+  const std::vector<const Frame*> selected = SelectFrames(all, args);
+  std::optional<ExtrinsicGuess> guess;
+  if (!args.init_file.empty()) guess = ReadExtrinsicGuess(args.init_file);
+  const std::vector<CalibrationFrame> frames =
+      LoadCalibrationFrames(selected, guess ? &*guess : nullptr, args.init_file);
+  Progress progress("calibrate", frames.size(), global);
+  std::vector<FrameCalibration> per_frame;
+  for (std::size_t k = 0; k < frames.size(); ++k) {
+    per_frame.push_back(CalibrateFrame(args.calibration, frames[k]));
+    progress.Callback()(k + 1, frames.size());
+  }
+  const std::vector<CameraGroup> groups = GroupFramesByCamera(frames);
+  if (groups.size() == 1)
+    return WriteCamera(args.out, std::move(per_frame), frames, selected, args, warnings, global)
+        .code;
+  // Several cameras: one calibration each, under cameras/<name>/, and an index of them here.
+  fs::create_directories(args.out);
+  for (const char* n : {"extrinsic.json", "calib_kitti.txt", "lidar-to-camera-extrinsic.json",
+                        "frames.json", "report.html"})
+    fs::remove(args.out + "/" + std::string(n));  // a single-camera run's, stale now
+  json cameras = json::array();
+  int improved = 0, unchanged = 0, unreliable = 0, decalibrated = 0, unknown = 0;
+  for (const CameraGroup& g : groups) {
+    std::vector<FrameCalibration> sub_calibrations;
+    std::vector<CalibrationFrame> sub_frames;
+    std::vector<const Frame*> sub_selected;
+    json ids = json::array();
+    for (const std::size_t k : g.frames) {
+      sub_calibrations.push_back(per_frame[k]);
+      sub_frames.push_back(frames[k]);
+      sub_selected.push_back(selected[k]);
+      ids.push_back(frames[k].id);
+    }
+    const std::string rel = "cameras/" + FileStem(g.name);
+    std::cout << g.name << ": ";
+    const CameraOutcome o = WriteCamera(args.out + "/" + rel, std::move(sub_calibrations),
+                                        sub_frames, sub_selected, args, warnings, global);
+    improved += o.result.verdict == CalibrationVerdict::kImproved;
+    unchanged += o.result.verdict == CalibrationVerdict::kUnchanged;
+    unreliable += o.result.verdict == CalibrationVerdict::kUnreliable;
+    decalibrated += o.check_status == "decalibrated";
+    unknown += o.check_status == "unknown";
+    json c = {{"name", g.name},
+              {"dir", rel},
+              {"verdict", ToString(o.result.verdict)},
+              {"reason", o.result.reason},
+              {"frames", ids}};
+    if (args.check) c["check"] = o.check_status;
+    cameras.push_back(c);
+  }
+  const CalibrationVerdict overall = unreliable > 0 ? CalibrationVerdict::kUnreliable
+                                     : improved > 0 ? CalibrationVerdict::kImproved
+                                                    : CalibrationVerdict::kUnchanged;
+  const std::string reason = std::to_string(groups.size()) +
+                             " cameras, calibrated each on its own: " + std::to_string(improved) +
+                             " improved, " + std::to_string(unchanged) + " unchanged, " +
+                             std::to_string(unreliable) + " unreliable";
+  json j = {{"camreloc", BuildInfoJson()},
+            {"dataset", args.dataset},
+            {"matcher", args.calibration.localizer.matcher.type},
+            {"verdict", ToString(overall)},
+            {"reason", reason},
+            {"cameras", cameras},
+            {"warnings", warnings.Json()}};
+  if (args.check)
+    j["check"] = {{"status", decalibrated > 0 ? "decalibrated"
+                             : unknown > 0    ? "unknown"
+                                              : "ok"},
+                  {"decalibrated", decalibrated},
+                  {"unknown", unknown}};
+  WriteJson(j, args.out + "/calibration.json");
+  std::cout << ToString(overall) << ": " << reason << " (" << args.out << "/calibration.json)"
+            << std::endl;
+  if (args.check) return decalibrated > 0 ? 4 : unknown > 0 ? 3 : 0;
+  return unreliable > 0 ? 3 : 0;
 }
 
 int RunEvaluate(CalibrateArgs& args, const GlobalOptions& global) {

@@ -370,6 +370,80 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
                     " deg, " + Num(out.correction_m) + " m, beyond " + bounds + held);
 }
 
+namespace {
+
+bool SameCamera(const CalibrationFrame& a, const CalibrationFrame& b) {
+  const auto close = [](double x, double y) {
+    return std::abs(x - y) <= 0.05 * std::max(std::abs(x), std::abs(y));
+  };
+  if (!close(a.camera.width, b.camera.width) || !close(a.camera.height, b.camera.height) ||
+      !close(a.camera.fx, b.camera.fx) || !close(a.camera.fy, b.camera.fy))
+    return false;
+  const PoseError e = ComputePoseError(a.cam_from_lidar_init, b.cam_from_lidar_init);
+  return e.rotation_deg <= 5.0 && e.center_m <= 0.25;
+}
+
+std::vector<std::string> IdComponents(const std::string& id) {
+  std::vector<std::string> parts;
+  std::size_t start = 0;
+  for (std::size_t k = 0; k <= id.size(); ++k) {
+    if (k == id.size() || id[k] == '/') {
+      parts.push_back(id.substr(start, k - start));
+      start = k + 1;
+    }
+  }
+  parts.pop_back();  // the frame's own name
+  return parts;
+}
+
+std::string GroupName(const std::vector<CalibrationFrame>& frames,
+                      const std::vector<std::size_t>& members) {
+  std::vector<std::string> shared = IdComponents(frames[members.front()].id);
+  std::vector<char> keep(shared.size(), 1);
+  for (std::size_t m : members) {
+    const std::vector<std::string> parts = IdComponents(frames[m].id);
+    for (std::size_t k = 0; k < shared.size(); ++k)
+      if (k >= parts.size() || parts[k] != shared[k]) keep[k] = 0;
+  }
+  std::string name;
+  for (std::size_t k = 0; k < shared.size(); ++k) {
+    if (!keep[k] || shared[k].empty()) continue;
+    name += (name.empty() ? "" : "/") + shared[k];
+  }
+  return name;
+}
+
+}  // namespace
+
+std::vector<CameraGroup> GroupFramesByCamera(const std::vector<CalibrationFrame>& frames) {
+  std::vector<CameraGroup> groups;
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    auto it = std::find_if(groups.begin(), groups.end(), [&](const CameraGroup& g) {
+      return SameCamera(frames[g.frames.front()], frames[i]);
+    });
+    if (it == groups.end()) {
+      groups.push_back({});
+      it = groups.end() - 1;
+    }
+    it->frames.push_back(i);
+  }
+  for (std::size_t k = 0; k < groups.size(); ++k) {
+    std::string name = GroupName(frames, groups[k].frames);
+    if (name.empty()) name = "camera_" + std::to_string(k + 1);
+    const auto taken = [&](const std::string& n) {
+      return std::any_of(groups.begin(), groups.begin() + k,
+                         [&](const CameraGroup& g) { return g.name == n; });
+    };
+    if (taken(name)) {
+      int suffix = 2;
+      while (taken(name + "_" + std::to_string(suffix))) ++suffix;
+      name += "_" + std::to_string(suffix);
+    }
+    groups[k].name = name;
+  }
+  return groups;
+}
+
 CalibrationResult Calibrate(const CalibrationOptions& options,
                             const std::vector<CalibrationFrame>& frames,
                             const CalibrationProgress& progress) {

@@ -130,8 +130,25 @@ FrameCalibration CalibrateFrame(const CalibrationOptions& options, const Calibra
 // The joint estimate, consistency and verdict from per-frame estimates (one or many).
 CalibrationResult CombineFrames(const CalibrationOptions& options,
                                 std::vector<FrameCalibration> frames);
-// CalibrateFrame on every frame, then CombineFrames. Throws std::invalid_argument on bad options
-// or frames (no frames, an empty scan, an image of the wrong size, a non-finite guess).
+// The frames of each camera of a rig, for one CombineFrames each. Frames belong to one camera when
+// their image sizes and focal lengths agree within 5 % and their initial extrinsics lie within
+// 5 deg / 0.25 m of the group's first frame: the cameras of a multi-camera rig differ by tens of
+// degrees or by a baseline, and one camera's correction does not apply to another (pooled, the
+// front, left and right cameras of sustechpoints_example, started at their true extrinsics, gave a
+// joint "improved" 1.6 deg / 0.31 m away from the truth). One camera recalibrated on other days
+// (KITTI drives) stays one group. Groups are in the order of their first frames. Name: the id
+// components (split at '/', the last left out) that every frame of the group has at the same
+// position, joined by '/' ("front", "scene_02/CAMERA_01"), else "camera_<k>" (k from 1); a name
+// taken by an earlier group gets "_<k>" appended.
+struct CameraGroup {
+  std::string name;
+  std::vector<std::size_t> frames;  // indices into the frames given
+};
+std::vector<CameraGroup> GroupFramesByCamera(const std::vector<CalibrationFrame>& frames);
+
+// CalibrateFrame on every frame, then CombineFrames: frames of one camera (GroupFramesByCamera).
+// Throws std::invalid_argument on bad options or frames (no frames, an empty scan, an image of the
+// wrong size, a non-finite guess).
 CalibrationResult Calibrate(const CalibrationOptions& options,
                             const std::vector<CalibrationFrame>& frames,
                             const CalibrationProgress& progress = {});

@@ -64,6 +64,7 @@ CalibrationEvalReport RunCalibrationEvaluation(const CalibrationEvalOptions& opt
   const std::size_t per_frame = options.check_at_truth ? 2 : 1;
   const std::size_t total = options.beams.size() * options.trials * frames.size() * per_frame;
   std::size_t done = 0;
+  const std::vector<CameraGroup> groups = GroupFramesByCamera(frames);
   for (int beams : options.beams) {
     std::vector<CalibrationFrame> sparse = frames;
     for (CalibrationFrame& f : sparse)
@@ -73,57 +74,62 @@ CalibrationEvalReport RunCalibrationEvaluation(const CalibrationEvalOptions& opt
       std::seed_seq seq{static_cast<std::uint64_t>(options.seed),
                         static_cast<std::uint64_t>(trial)};
       std::mt19937_64 rng(seq);
-      const Eigen::Isometry3d truth0 = frames.front().cam_from_lidar_init;
-      const Eigen::Isometry3d perturbation = SamplePrior(po, truth0, &rng) * truth0.inverse();
-      CalibrationEvalTrial t;
-      t.beams = beams;
-      t.trial = trial;
-      t.perturbation = ComputePoseError(perturbation * truth0, truth0);
-      std::vector<FrameCalibration> perturbed, at_truth;
-      for (const CalibrationFrame& f : sparse) {
-        CalibrationFrame start = f;
-        start.cam_from_lidar_init = perturbation * f.cam_from_lidar_init;
-        FrameCalibration fc = CalibrateFrame(options.calibration, start);
-        if (progress) progress(++done, total);
-        const CalibrationResult alone = CombineFrames(options.calibration, {fc});
-        CalibrationEvalFrame row;
-        row.id = f.id;
-        row.init_error = ComputePoseError(start.cam_from_lidar_init, f.cam_from_lidar_init);
-        // Scored as `calibrate` reports this frame alone (a held rotation included), else its
-        // own last estimate.
-        row.error =
-            ComputePoseError(alone.has_estimate ? alone.cam_from_lidar : fc.result.cam_from_map,
-                             f.cam_from_lidar_init);
-        row.verdict = alone.verdict;
-        row.reason = alone.reason;
-        row.detected = CheckDecalibration(options.calibration, alone).decalibrated;
-        row.time_ms = fc.result.timings.total_ms;
-        perturbed.push_back(std::move(fc));
-        if (options.check_at_truth) {
-          FrameCalibration truth_fc = CalibrateFrame(options.calibration, f);
+      // Each camera of the rig is decalibrated by its own draw and calibrated on its own.
+      for (const CameraGroup& group : groups) {
+        const Eigen::Isometry3d truth0 = sparse[group.frames.front()].cam_from_lidar_init;
+        const Eigen::Isometry3d perturbation = SamplePrior(po, truth0, &rng) * truth0.inverse();
+        CalibrationEvalTrial t;
+        t.beams = beams;
+        t.trial = trial;
+        if (groups.size() > 1) t.camera = group.name;
+        t.perturbation = ComputePoseError(perturbation * truth0, truth0);
+        std::vector<FrameCalibration> perturbed, at_truth;
+        for (const std::size_t index : group.frames) {
+          const CalibrationFrame& f = sparse[index];
+          CalibrationFrame start = f;
+          start.cam_from_lidar_init = perturbation * f.cam_from_lidar_init;
+          FrameCalibration fc = CalibrateFrame(options.calibration, start);
           if (progress) progress(++done, total);
-          row.truth_checked = true;
-          row.false_alarm = CheckDecalibration(options.calibration,
-                                               CombineFrames(options.calibration, {truth_fc}))
-                                .decalibrated;
-          at_truth.push_back(std::move(truth_fc));
+          const CalibrationResult alone = CombineFrames(options.calibration, {fc});
+          CalibrationEvalFrame row;
+          row.id = f.id;
+          row.init_error = ComputePoseError(start.cam_from_lidar_init, f.cam_from_lidar_init);
+          // Scored as `calibrate` reports this frame alone (a held rotation included), else its
+          // own last estimate.
+          row.error =
+              ComputePoseError(alone.has_estimate ? alone.cam_from_lidar : fc.result.cam_from_map,
+                               f.cam_from_lidar_init);
+          row.verdict = alone.verdict;
+          row.reason = alone.reason;
+          row.detected = CheckDecalibration(options.calibration, alone).decalibrated;
+          row.time_ms = fc.result.timings.total_ms;
+          perturbed.push_back(std::move(fc));
+          if (options.check_at_truth) {
+            FrameCalibration truth_fc = CalibrateFrame(options.calibration, f);
+            if (progress) progress(++done, total);
+            row.truth_checked = true;
+            row.false_alarm = CheckDecalibration(options.calibration,
+                                                 CombineFrames(options.calibration, {truth_fc}))
+                                  .decalibrated;
+            at_truth.push_back(std::move(truth_fc));
+          }
+          t.frames.push_back(row);
         }
-        t.frames.push_back(row);
+        const CalibrationResult joint = CombineFrames(options.calibration, perturbed);
+        t.joint_verdict = joint.verdict;
+        t.joint_reason = joint.reason;
+        t.joint_error = ComputePoseError(joint.cam_from_lidar, truth0);
+        t.frames_used = joint.frames_used;
+        t.frames_rejected = joint.frames_rejected;
+        t.joint_detected = CheckDecalibration(options.calibration, joint).decalibrated;
+        if (options.check_at_truth) {
+          t.joint_truth_checked = true;
+          t.joint_false_alarm =
+              CheckDecalibration(options.calibration, CombineFrames(options.calibration, at_truth))
+                  .decalibrated;
+        }
+        trials.push_back(std::move(t));
       }
-      const CalibrationResult joint = CombineFrames(options.calibration, perturbed);
-      t.joint_verdict = joint.verdict;
-      t.joint_reason = joint.reason;
-      t.joint_error = ComputePoseError(joint.cam_from_lidar, truth0);
-      t.frames_used = joint.frames_used;
-      t.frames_rejected = joint.frames_rejected;
-      t.joint_detected = CheckDecalibration(options.calibration, joint).decalibrated;
-      if (options.check_at_truth) {
-        t.joint_truth_checked = true;
-        t.joint_false_alarm =
-            CheckDecalibration(options.calibration, CombineFrames(options.calibration, at_truth))
-                .decalibrated;
-      }
-      trials.push_back(std::move(t));
     }
     report.summaries.push_back(SummarizeCalibrationTrials(beams, trials));
     for (auto& t : trials) report.trials.push_back(std::move(t));
@@ -246,6 +252,7 @@ std::string WriteCalibrationEvalReport(const CalibrationEvalReport& report,
     }
     json row = {{"beams", t.beams},
                 {"trial", t.trial},
+                {"camera", t.camera},
                 {"perturbation", ErrorJson(t.perturbation)},
                 {"joint",
                  {{"error", ErrorJson(t.joint_error)},

@@ -1,8 +1,9 @@
-// The calibration benchmark behind `camreloc calibrate --evaluate`: each trial decalibrates the
-// rig by one sampled perturbation (init_k = perturbation * truth_k, the same for every frame, as a
-// bumped sensor would be), calibrates every frame alone and all frames jointly, and scores both
-// against the dataset's extrinsic. Sparse LiDARs are emulated by ring dropout. The decalibration
-// check is scored at the perturbed guesses (detection) and at the true extrinsic (false alarms).
+// The calibration benchmark behind `camreloc calibrate --evaluate`: each trial decalibrates each
+// camera of the rig by one sampled perturbation (init_k = perturbation * truth_k, the same for
+// every frame of that camera, as a bumped sensor would be), calibrates every frame alone and each
+// camera's frames jointly, and scores both against the dataset's extrinsic. Sparse LiDARs are
+// emulated by ring dropout. The decalibration check is scored at the perturbed guesses (detection)
+// and at the true extrinsic (false alarms).
 #pragma once
 
 #include <cstdint>
@@ -42,11 +43,14 @@ struct CalibrationEvalFrame {
   double time_ms = 0.0;  // the frame's estimate
 };
 
+// One perturbation of one camera: the frames of each camera of a rig (GroupFramesByCamera) get
+// their own draw of the trial's perturbation and their own joint estimate.
 struct CalibrationEvalTrial {
   int beams = 0, trial = 0;
+  std::string camera;      // the camera group's name; empty when the frames are of one camera
   PoseError perturbation;  // size of the decalibration
   std::vector<CalibrationEvalFrame> frames;
-  // The joint estimate over all frames (first frame's extrinsic against its truth).
+  // The joint estimate over the camera's frames (first frame's extrinsic against its truth).
   PoseError joint_error;
   CalibrationVerdict joint_verdict = CalibrationVerdict::kUnreliable;
   std::string joint_reason;
@@ -68,7 +72,7 @@ struct CalibrationEvalSummary {
   double improved_right = NAN;
   double detection_rate = NAN, false_alarm_rate = NAN;  // single-frame checks
   double time_ms_median = 0.0;
-  // Joint estimates (one per trial).
+  // Joint estimates (one per trial and camera).
   int joint_trials = 0, joint_accepted = 0;
   double joint_e_t_median_cm = NAN, joint_e_r_median_deg = NAN;
   double joint_detection_rate = NAN, joint_false_alarm_rate = NAN;

@@ -541,17 +541,23 @@ TEST(Cli, TrainPlotDrawsCurvesAndNamesAMissingLog) {
   EXPECT_NE(missing.output.find("absent/log.csv"), std::string::npos) << missing.output;
 }
 
+// A two-scan synthetic sequence in DIR/seq (the calibrate tests' rig); its frames.
+std::vector<Frame> SynthesizeTwoScans(const std::string& dir) {
+  test::WriteText(dir + "/scene.json",
+                  R"({"trajectory": {"num_scans": 2, "scan_spacing_m": 2.0, "turns": "S"},
+                      "lidar": {"num_beams": 64, "horizontal_resolution_deg": 0.25},
+                      "write_ground_truth": false})");
+  if (RunCli("synth --config " + dir + "/scene.json --out " + dir + "/seq").exit_code != 0)
+    return {};
+  return LoadFrames(dir + "/seq");
+}
+
 // calibrate on a two-scan synthetic sequence: a perturbed guess is improved and every output format
 // loads back to the estimate; --check flags the guess (exit 4); a gray image is unreliable (exit 3,
 // no extrinsic files); --evaluate writes one summary per beam count; conflicting options fail.
 TEST(Cli, CalibrateImprovesAPerturbedGuessAndWritesEveryFormat) {
   const std::string dir = TempDir("calibrate");
-  test::WriteText(dir + "/scene.json",
-                  R"({"trajectory": {"num_scans": 2, "scan_spacing_m": 2.0, "turns": "S"},
-                      "lidar": {"num_beams": 64, "horizontal_resolution_deg": 0.25},
-                      "write_ground_truth": false})");
-  ASSERT_EQ(RunCli("synth --config " + dir + "/scene.json --out " + dir + "/seq").exit_code, 0);
-  const std::vector<Frame> frames = LoadFrames(dir + "/seq");
+  const std::vector<Frame> frames = SynthesizeTwoScans(dir);
   ASSERT_EQ(frames.size(), 2u);
   const Eigen::Isometry3d truth = frames[1].cam_from_lidar;
   WriteExtrinsicJson(dir + "/guess.json", OffsetPrior(truth, 3.0, 0.3, Eigen::Vector3d::UnitZ()));
@@ -611,6 +617,42 @@ TEST(Cli, CalibrateImprovesAPerturbedGuessAndWritesEveryFormat) {
                                    "/absent.json --out " + dir + "/x");
   EXPECT_NE(missing.exit_code, 0);
   EXPECT_NE(missing.output.find("absent.json"), std::string::npos) << missing.output;
+}
+
+// calibrate on frames of two cameras (one image and scan seen as a front camera at its true
+// extrinsic and a side camera whose guess is 4 deg / 0.4 m off): each camera is calibrated on its
+// own under cameras/<name>/, the index names both, and --check flags only the side camera.
+TEST(Cli, CalibrateGivesEachCameraOfARigItsOwnEstimate) {
+  const std::string dir = TempDir("calibrate_rig");
+  const std::vector<Frame> frames = SynthesizeTwoScans(dir);
+  ASSERT_EQ(frames.size(), 2u);
+  Frame front = frames[1], side = frames[1];
+  front.id = "rig/front/1";
+  side.id = "rig/side/1";
+  side.cam_from_lidar = OffsetPrior(front.cam_from_lidar, 4.0, 0.4, Eigen::Vector3d::UnitZ());
+  WriteFramesJson(dir + "/rig.json", {front, side});
+  const RunResult r = RunCli("calibrate --dataset " + dir +
+                             "/rig.json --matcher dense --check --out " + dir + "/cal");
+  EXPECT_EQ(r.exit_code, 4) << r.output;  // the side camera is decalibrated
+  std::ifstream in(dir + "/cal/calibration.json");
+  ASSERT_TRUE(in) << r.output;
+  const nlohmann::json j = nlohmann::json::parse(in);
+  ASSERT_EQ(j["cameras"].size(), 2u) << j.dump(2);
+  EXPECT_EQ(j["cameras"][0]["name"], "rig/front");
+  EXPECT_EQ(j["cameras"][0]["verdict"], "unchanged") << j["cameras"][0]["reason"];
+  EXPECT_EQ(j["cameras"][0]["check"], "ok");
+  EXPECT_EQ(j["cameras"][1]["name"], "rig/side");
+  EXPECT_EQ(j["cameras"][1]["verdict"], "improved") << j["cameras"][1]["reason"];
+  EXPECT_EQ(j["cameras"][1]["check"], "decalibrated");
+  EXPECT_EQ(j["check"]["status"], "decalibrated");
+  EXPECT_EQ(j["verdict"], "improved");
+  EXPECT_FALSE(std::filesystem::exists(dir + "/cal/extrinsic.json"));  // no rig-wide extrinsic
+  const ExtrinsicGuess g = ReadExtrinsicGuess(dir + "/cal/cameras/rig_side/extrinsic.json");
+  ASSERT_TRUE(g.common);
+  EXPECT_LT(ComputePoseError(*g.common, frames[1].cam_from_lidar).rotation_deg, 0.5);
+  const std::vector<Frame> updated = LoadFrames(dir + "/cal/cameras/rig_front/frames.json");
+  ASSERT_EQ(updated.size(), 1u);
+  EXPECT_EQ(updated[0].id, "rig/front/1");
 }
 
 // eval --shard I/N: disjoint shards whose merge is the single run, metric for metric; merge

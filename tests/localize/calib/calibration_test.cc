@@ -301,6 +301,51 @@ TEST(CalibrationIo, MalformedFilesNameTheFileAndField) {
   test::ExpectError([&] { ReadExtrinsicGuess(dir + "/broken.json"); }, {"broken.json", "JSON"});
 }
 
+// Frames of a rig's cameras are grouped by camera: intrinsics and guesses that agree (a camera
+// recalibrated another day) stay together; a camera turned 60 deg or moved 0.5 m is another one.
+TEST(CalibrationGroups, FramesAreGroupedByCamera) {
+  Camera camera;
+  camera.width = 1242;
+  camera.height = 375;
+  camera.fx = camera.fy = 720.0;
+  camera.cx = 621.0;
+  camera.cy = 187.0;
+  const Eigen::Isometry3d front = Eigen::Isometry3d(Eigen::Translation3d(0.0, -0.08, -0.27));
+  const auto frame = [&](const std::string& id, const Eigen::Isometry3d& init, double fx) {
+    CalibrationFrame f;
+    f.id = id;
+    f.camera = camera;
+    f.camera.fx = f.camera.fy = fx;
+    f.cam_from_lidar_init = init;
+    return f;
+  };
+  const Eigen::Isometry3d left =
+      Eigen::Isometry3d(Eigen::AngleAxisd(60.0 * M_PI / 180.0, Eigen::Vector3d::UnitY())) * front;
+  const Eigen::Isometry3d day2 =
+      Eigen::Isometry3d(Eigen::AngleAxisd(1.0 * M_PI / 180.0, Eigen::Vector3d::UnitX())) * front;
+  const Eigen::Isometry3d moved = Eigen::Isometry3d(Eigen::Translation3d(0.5, 0.0, 0.0)) * front;
+  const std::vector<CameraGroup> groups =
+      GroupFramesByCamera({frame("front/000001", front, 720.0), frame("left/000001", left, 720.0),
+                           frame("front/000002", day2, 727.0), frame("a", moved, 720.0),
+                           frame("b", moved, 720.0), frame("front/000003", front, 900.0)});
+  ASSERT_EQ(groups.size(), 4u);
+  EXPECT_EQ(groups[0].name, "front");
+  EXPECT_EQ(groups[0].frames, (std::vector<std::size_t>{0, 2}));
+  EXPECT_EQ(groups[1].name, "left");
+  EXPECT_EQ(groups[1].frames, (std::vector<std::size_t>{1}));
+  EXPECT_EQ(groups[2].name, "camera_3");  // the ids share no component
+  EXPECT_EQ(groups[2].frames, (std::vector<std::size_t>{3, 4}));
+  EXPECT_EQ(groups[3].name, "front_2");  // another focal length: another camera, a unique name
+  EXPECT_EQ(groups[3].frames, (std::vector<std::size_t>{5}));
+
+  // Components shared at the same position name the group: the scene differs, the camera not.
+  const std::vector<CameraGroup> dgp = GroupFramesByCamera(
+      {frame("scene_01/CAMERA_01/1", front, 720.0), frame("scene_02/CAMERA_01/1", front, 720.0)});
+  ASSERT_EQ(dgp.size(), 1u);
+  EXPECT_EQ(dgp[0].name, "CAMERA_01");
+  EXPECT_TRUE(GroupFramesByCamera({}).empty());
+}
+
 // The summary's literal metrics over hand-made trials.
 TEST(CalibrationEval, SummaryOfHandMadeTrials) {
   auto frame = [](double e_r, double e_t_m, CalibrationVerdict v, bool detected, bool alarm) {
