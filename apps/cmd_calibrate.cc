@@ -214,6 +214,8 @@ CameraOutcome WriteCamera(const std::string& dir, std::vector<FrameCalibration> 
                   {"correction_deg", c.correction_deg},
                   {"correction_m", c.correction_m},
                   {"correction", ExtrinsicJson(c.correction)},
+                  {"resolution_deg", c.resolution_deg},
+                  {"resolution_m", c.resolution_m},
                   {"mahalanobis", c.mahalanobis},
                   {"confidence", c.confidence}};
     o.code = !c.decided ? 3 : c.decalibrated ? 4 : 0;
@@ -384,6 +386,32 @@ void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   cmd->add_option("--check-m", args->calibration.check_translation_m,
                   "--check: translation beyond which the extrinsic is decalibrated (m)")
+      ->capture_default_str();
+  cmd->add_option("--sigma-floor-deg", args->calibration.sigma_floor_deg,
+                  "Verdict: one frame's rotation uncertainty (deg, 1 sigma) at least")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--sigma-floor-m", args->calibration.sigma_floor_m,
+                  "Verdict: one frame's translation uncertainty (m, 1 sigma) at least")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--sigma-rig-floor-deg", args->calibration.sigma_rig_floor_deg,
+                  "Verdict: the joint estimate's rotation uncertainty (deg, 1 sigma) that more "
+                  "frames do not reduce (errors all frames of the rig share)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--sigma-rig-floor-m", args->calibration.sigma_rig_floor_m,
+                  "Verdict: the same for the translation (m)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--hold-rotation", args->calibration.hold_insignificant_rotation,
+                  "Verdict: when only the translation of the correction is significant and its "
+                  "rotation within --hold-rotation-sigmas, keep the guess's rotation and refit "
+                  "the translation (1), or apply both (0)")
+      ->capture_default_str();
+  cmd->add_option("--hold-rotation-sigmas", args->calibration.hold_rotation_sigmas,
+                  "Verdict: --hold-rotation holds rotations within this many sigmas")
+      ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   cmd->add_flag("--evaluate", args->evaluate,
                 "Evaluation: perturb the dataset's extrinsic, calibrate, score against it");

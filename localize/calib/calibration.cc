@@ -130,6 +130,14 @@ Eigen::Isometry3d RefitTranslation(const Pool& pool, const std::vector<char>& ma
   return pose_of(t);
 }
 
+// The floored 1-sigma bound of a joint estimate over `frames` frames. One frame's error (floor f)
+// is a part every frame of the rig shares (rig floor b, kept) and an independent part, which
+// averages out: sqrt(b^2 + (f^2 - b^2) / frames).
+double FloorSigma(double per_frame_floor, double rig_floor, int frames) {
+  const double b2 = std::min(rig_floor * rig_floor, per_frame_floor * per_frame_floor);
+  return std::sqrt(b2 + (per_frame_floor * per_frame_floor - b2) / std::max(1, frames));
+}
+
 // Robust outlier limit: max(floor, factor * 1.4826 * MAD) over the values.
 double OutlierLimit(const std::vector<double>& values, double floor, double factor) {
   const double med = Median(values);
@@ -183,9 +191,12 @@ void CalibrationOptions::Check() const {
                                 {outlier_mad_factor, "outlier_mad_factor"},
                                 {sigma_floor_deg, "sigma_floor_deg"},
                                 {sigma_floor_m, "sigma_floor_m"},
+                                {sigma_rig_floor_deg, "sigma_rig_floor_deg"},
+                                {sigma_rig_floor_m, "sigma_rig_floor_m"},
                                 {max_sigma_rotation_deg, "max_sigma_rotation_deg"},
                                 {max_sigma_translation_m, "max_sigma_translation_m"},
                                 {unchanged_sigmas, "unchanged_sigmas"},
+                                {hold_rotation_sigmas, "hold_rotation_sigmas"},
                                 {check_rotation_deg, "check_rotation_deg"},
                                 {check_translation_m, "check_translation_m"}})
     Require(std::isfinite(v) && v >= 0.0, name, "must be finite and >= 0");
@@ -339,9 +350,11 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
                                                        Num(out.sigma_translation_max_m) + " m)");
   int used = 0;
   for (const FrameCalibration& f : frames) used += f.used;
-  const double per_frame = 1.0 / std::sqrt(std::max(1, used));
-  const double sr = std::max(out.sigma_rotation_max_deg, options.sigma_floor_deg * per_frame);
-  const double st = std::max(out.sigma_translation_max_m, options.sigma_floor_m * per_frame);
+  const double sr =
+      std::max(out.sigma_rotation_max_deg,
+               FloorSigma(options.sigma_floor_deg, options.sigma_rig_floor_deg, used));
+  const double st = std::max(out.sigma_translation_max_m,
+                             FloorSigma(options.sigma_floor_m, options.sigma_rig_floor_m, used));
   const std::string bounds = Num(options.unchanged_sigmas, 1) + " sigma (" +
                              Num(options.unchanged_sigmas * sr) + " deg, " +
                              Num(options.unchanged_sigmas * st) + " m)";
@@ -352,12 +365,15 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
                   "the initial guess lies within " + bounds + " of the estimate (correction " +
                       Num(out.correction_deg) + " deg, " + Num(out.correction_m) + " m)");
   std::string held;
-  if (translation_significant && !rotation_significant && options.hold_insignificant_rotation) {
-    // Only the translation is beyond its bound: the rotation part is noise, and applying it made
-    // estimates worse than a good guess there (measured on real KITTI frames: a guess 0.55 deg /
-    // 1 m off became 0.6-1.1 deg / 0.16 m). Hold the rotation at the guess, refit the translation.
-    held = "; its rotation (" + Num(out.correction_deg) +
-           " deg) lies within the bound and is kept from the guess";
+  if (translation_significant && out.correction_deg <= options.hold_rotation_sigmas * sr &&
+      options.hold_insignificant_rotation) {
+    // Only the translation is beyond its bound and the rotation part is within the noise: applying
+    // it made estimates worse than a good guess there (measured on real KITTI frames: a guess
+    // 0.55 deg / 1 m off became 0.6-1.1 deg / 0.16 m). Hold the rotation at the guess, refit the
+    // translation.
+    held = "; its rotation (" + Num(out.correction_deg) + " deg) lies within " +
+           Num(options.hold_rotation_sigmas, 1) + " sigma (" +
+           Num(options.hold_rotation_sigmas * sr) + " deg) and is kept from the guess";
     out.correction = RefitTranslation(pool, joint.inlier_mask, joint.cam_from_map);
     out.cam_from_lidar = out.correction * first.cam_from_lidar_init;
     Size(out.correction, &out.correction_deg, &out.correction_m);
@@ -470,9 +486,11 @@ DecalibrationCheck CheckDecalibration(const CalibrationOptions& options,
   c.correction_m = result.correction_m;
   // Mahalanobis distance under the covariance with the floors added.
   Eigen::Matrix<double, 6, 6> cov = result.covariance;
-  const double per_frame = 1.0 / std::sqrt(std::max(1, result.frames_used));
-  const double floor_r = options.sigma_floor_deg * per_frame / kRadToDeg;
-  const double floor_m = options.sigma_floor_m * per_frame;
+  const double floor_r =
+      FloorSigma(options.sigma_floor_deg, options.sigma_rig_floor_deg, result.frames_used) /
+      kRadToDeg;
+  const double floor_m =
+      FloorSigma(options.sigma_floor_m, options.sigma_rig_floor_m, result.frames_used);
   for (int a = 0; a < 3; ++a) {
     cov(a, a) += floor_m * floor_m;
     cov(3 + a, 3 + a) += floor_r * floor_r;
@@ -488,13 +506,28 @@ DecalibrationCheck CheckDecalibration(const CalibrationOptions& options,
   const std::string size = Num(c.correction_deg) + " deg, " + Num(c.correction_m) + " m";
   const std::string limit =
       Num(options.check_rotation_deg) + " deg / " + Num(options.check_translation_m) + " m";
-  if (result.verdict == CalibrationVerdict::kUnchanged) {
-    c.reason = "calibrated: the correction (" + size + ") is within the estimate's uncertainty";
-  } else if (!beyond_threshold) {
-    c.reason = "calibrated: the correction (" + size + ") is below the threshold " + limit;
-  } else {
+  // What the estimate resolves: the verdict's bounds (unchanged_sigmas of the floored sigmas).
+  c.resolution_deg =
+      options.unchanged_sigmas * std::max(result.sigma_rotation_max_deg, floor_r * kRadToDeg);
+  c.resolution_m = options.unchanged_sigmas * std::max(result.sigma_translation_max_m, floor_m);
+  const std::string resolution = Num(c.resolution_deg) + " deg / " + Num(c.resolution_m) + " m";
+  if (result.verdict == CalibrationVerdict::kImproved && beyond_threshold) {
     c.decalibrated = true;
-    c.reason = "decalibrated: the correction (" + size + ") exceeds " + limit;
+    c.reason = "decalibrated: the correction (" + size + ") exceeds " + limit +
+               " and the estimate's uncertainty (" + resolution + ")";
+  } else if (c.resolution_deg > options.check_rotation_deg ||
+             c.resolution_m > options.check_translation_m) {
+    // No decalibration the estimate can see, but it cannot see one as small as the threshold.
+    c.decided = false;
+    c.reason = "cannot tell at the threshold " + limit + ": the estimate resolves " + resolution +
+               " (" + Num(options.unchanged_sigmas, 1) + " sigma, " +
+               std::to_string(result.frames_used) + " frames); the correction (" + size +
+               ") is within that";
+  } else if (result.verdict == CalibrationVerdict::kUnchanged) {
+    c.reason = "calibrated: the correction (" + size + ") is within the estimate's uncertainty (" +
+               resolution + ")";
+  } else {
+    c.reason = "calibrated: the correction (" + size + ") is below the threshold " + limit;
   }
   return c;
 }

@@ -70,16 +70,30 @@ struct CalibrationOptions {
   // noise in rotation).
   double sigma_floor_deg = 0.6;
   double sigma_floor_m = 0.17;
+  // The part of one frame's error (the floor) that every frame of one rig shares does not average
+  // out: the joint estimate's floor is sqrt(rig^2 + (floor^2 - rig^2) / frames used). Fitted on
+  // the joint estimates of the held-out KITTI drive 0009 (9 perturbations, 5-11 frames used each:
+  // 6.7-11 cm, RMS 9 cm where independent frames would average to 6 cm; rotation 0.06-0.25 deg,
+  // no shared part; README "Calibration"). Started at the truth, its frames all end 2-20 cm
+  // in front of it (seq 04 the same, 1.5-10 cm): a bias more frames cannot remove.
+  double sigma_rig_floor_deg = 0.0;
+  double sigma_rig_floor_m = 0.07;
   double max_sigma_rotation_deg = 0.3;  // larger (unfloored) bounds: unreliable
   double max_sigma_translation_m = 0.15;
   double unchanged_sigmas = 3.0;  // the guess within this many sigmas: unchanged
-  // When the translation part of the correction lies beyond its bound and the rotation part does
-  // not, the translation alone is estimated and the rotation is held at the initial guess. The
+  // When the translation part of the correction lies beyond its bound and the rotation part within
+  // hold_rotation_sigmas of its sigma, the translation alone is estimated and the rotation is held
+  // at the initial guess. 2 sigma, not the unchanged_sigmas: a rotation between 2 and 3 sigma
+  // (1.2-1.8 deg for one frame) is more often real than noise (held-out KITTI drive 0009, three
+  // perturbations of 1.6, 1.6 and 0.4 deg, 13 frames: held within 3 sigma, single-frame median
+  // 28.8 cm / 1.43 deg, "improved" right 31 of 32; within 2 sigma 10.1 cm / 0.39 deg, 31 of 32;
+  // within 1 sigma the same errors but 29 of 32; README "Calibration"). The
   // other way round is not done: with the translation held at a guess that is off (by less than
   // its floored bound), the rotation absorbs the offset (measured on the synthetic rig: 4 deg /
   // 0.4 m off, the estimate ended 1.9 deg off with the translation held, 0.2 deg with both
   // estimated).
   bool hold_insignificant_rotation = true;
+  double hold_rotation_sigmas = 2.0;
   // Decalibration check: a correction beyond these (and beyond the uncertainty) is decalibration.
   double check_rotation_deg = 0.5;
   double check_translation_m = 0.05;
@@ -154,7 +168,7 @@ CalibrationResult Calibrate(const CalibrationOptions& options,
                             const CalibrationProgress& progress = {});
 
 struct DecalibrationCheck {
-  bool decided = false;       // false: the estimate is unreliable, nothing can be said
+  bool decided = false;  // false: the estimate is unreliable or too uncertain for the threshold
   bool decalibrated = false;  // the current extrinsic is off by more than the threshold
   std::string reason;
   Eigen::Isometry3d correction = Eigen::Isometry3d::Identity();  // what to apply (left)
@@ -162,6 +176,10 @@ struct DecalibrationCheck {
   // Mahalanobis distance of the correction under the (floored) covariance, and the probability
   // that a correction this large is not noise (chi-square, 6 dof).
   double mahalanobis = 0.0, confidence = 0.0;
+  // The smallest correction the estimate can tell from noise (the verdict's bounds): when it
+  // exceeds the threshold and no larger correction was found, the check cannot tell (decided
+  // false) rather than call the extrinsic calibrated.
+  double resolution_deg = 0.0, resolution_m = 0.0;
 };
 // Whether the initial extrinsic (the current calibration) is off, from a calibration result.
 DecalibrationCheck CheckDecalibration(const CalibrationOptions& options,

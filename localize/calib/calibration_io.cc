@@ -106,8 +106,8 @@ ExtrinsicGuess FromJson(const json& j, const std::string& path) {
     if (!o.contains("param") || !o["param"].contains("sensor_calib") ||
         !o["param"]["sensor_calib"].contains("data"))
       Fail(path, key + ".param.sensor_calib.data: missing");
-    g.common = RigidFromJson(o["param"]["sensor_calib"]["data"], path,
-                             key + ".param.sensor_calib.data");
+    g.common =
+        RigidFromJson(o["param"]["sensor_calib"]["data"], path, key + ".param.sensor_calib.data");
     return g;
   }
   Fail(path,
@@ -137,7 +137,8 @@ ExtrinsicGuess ReadExtrinsicGuess(const std::string& path) {
     }
     return FromJson(j, path);
   }
-  if (text.find("Tr_velo_to_cam") == std::string::npos && text.find("Tr_velo_cam") == std::string::npos)
+  if (text.find("Tr_velo_to_cam") == std::string::npos &&
+      text.find("Tr_velo_cam") == std::string::npos)
     Fail(path, "Tr_velo_to_cam: missing (neither a KITTI calib nor JSON)");
   return FromKittiText(path);
 }

@@ -640,7 +640,7 @@ TEST(Cli, CalibrateGivesEachCameraOfARigItsOwnEstimate) {
   ASSERT_EQ(j["cameras"].size(), 2u) << j.dump(2);
   EXPECT_EQ(j["cameras"][0]["name"], "rig/front");
   EXPECT_EQ(j["cameras"][0]["verdict"], "unchanged") << j["cameras"][0]["reason"];
-  EXPECT_EQ(j["cameras"][0]["check"], "ok");
+  EXPECT_EQ(j["cameras"][0]["check"], "unknown");  // one frame cannot resolve 0.05 m
   EXPECT_EQ(j["cameras"][1]["name"], "rig/side");
   EXPECT_EQ(j["cameras"][1]["verdict"], "improved") << j["cameras"][1]["reason"];
   EXPECT_EQ(j["cameras"][1]["check"], "decalibrated");

@@ -200,9 +200,20 @@ TEST_F(CalibrationTest, StartedAtTheTruthTheVerdictIsUnchanged) {
     EXPECT_TRUE(r.has_estimate);
     if (r.verdict != CalibrationVerdict::kUnchanged) continue;
     ++unchanged;
+    // One frame resolves at best 1.8 deg / 0.51 m (3 sigma of the floors): not the default 0.5 deg
+    // / 0.05 m, so the check cannot tell; at thresholds above that it calls the guess calibrated.
     const DecalibrationCheck c = CheckDecalibration(Options(), r);
-    EXPECT_TRUE(c.decided);
+    EXPECT_FALSE(c.decided) << c.reason;
     EXPECT_FALSE(c.decalibrated) << c.reason;
+    EXPECT_NE(c.reason.find("resolves"), std::string::npos) << c.reason;
+    EXPECT_GE(c.resolution_deg, 1.8 - 1e-9);
+    EXPECT_GE(c.resolution_m, 0.51 - 1e-9);
+    CalibrationOptions loose = Options();
+    loose.check_rotation_deg = 2.0;
+    loose.check_translation_m = 0.6;
+    const DecalibrationCheck ok = CheckDecalibration(loose, r);
+    EXPECT_TRUE(ok.decided) << ok.reason;
+    EXPECT_FALSE(ok.decalibrated) << ok.reason;
   }
   EXPECT_GE(unchanged, 3);
 }
