@@ -74,8 +74,8 @@ struct CalibrationOptions {
   // out: the joint estimate's floor is sqrt(rig^2 + (floor^2 - rig^2) / frames used). Fitted on
   // the joint estimates of the held-out KITTI drive 0009 (9 perturbations, 5-11 frames used each:
   // 6.7-11 cm, RMS 9 cm where independent frames would average to 6 cm; rotation 0.06-0.25 deg,
-  // no shared part; README "Calibration"). Started at the truth, its frames all end 2-20 cm
-  // in front of it (seq 04 the same, 1.5-10 cm): a bias more frames cannot remove.
+  // no shared part; README "Calibration"). Started at the truth, the frames it used all end
+  // 2.5-13 cm in front of it (seq 04 1.5-10 cm): a bias more frames cannot remove.
   double sigma_rig_floor_deg = 0.0;
   double sigma_rig_floor_m = 0.07;
   double max_sigma_rotation_deg = 0.3;  // larger (unfloored) bounds: unreliable
