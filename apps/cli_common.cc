@@ -89,8 +89,6 @@ void AddMatcherOptions(CLI::App* cmd, MatcherOptions* options) {
       ->capture_default_str();
 }
 
-namespace {
-
 // A comma-separated list of finite, non-zero offsets (in `unit`), or "none": the empty list.
 std::vector<double> OffsetList(const std::string& flag, const std::vector<std::string>& values,
                                const std::string& unit) {
@@ -111,8 +109,6 @@ std::vector<double> OffsetList(const std::string& flag, const std::vector<std::s
   }
   return offsets;
 }
-
-}  // namespace
 
 void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
   AddMatcherOptions(cmd, &options->matcher);

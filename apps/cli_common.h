@@ -111,4 +111,9 @@ void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global);
 void AddTrackCommand(CLI::App& app, const GlobalOptions& global);
 void AddSurveyCommand(CLI::App& app, const GlobalOptions& global);
 
+// A comma-separated list of finite, non-zero offsets (in `unit`) of option `flag`, or "none": the
+// empty list. Throws CLI::ValidationError naming the flag.
+std::vector<double> OffsetList(const std::string& flag, const std::vector<std::string>& values,
+                               const std::string& unit);
+
 }  // namespace camreloc::cli

@@ -38,12 +38,13 @@ int Run(TrackArgs& args, const GlobalOptions& global) {
   const std::vector<const Frame*> frames = FramesWithIds(all, args.frame_ids, args.dataset);
   if (frames.empty()) throw std::runtime_error(args.dataset + ": no frames to track");
   TiledMap map(args.map_dir);
-  // Map up axis: the first frame's LiDAR z axis in the map (vehicle-mounted LiDARs are level).
+  // Up axis of the plot and of --perturb-yaw: the first frame's LiDAR z axis in the map
+  // (vehicle-mounted LiDARs are level). The searches take each prior camera's -y axis, as
+  // localize and eval do (with the LiDAR's z axis, 0.8 deg from it on the refined poses of drive
+  // 0009, no frame of that drive was localized; README "Tracking").
   Eigen::Vector3d up = Eigen::Vector3d::UnitZ();
   if (frames.front()->map_from_lidar)
     up = frames.front()->map_from_lidar->linear() * Eigen::Vector3d::UnitZ();
-  args.tracker.tracking.up_in_map = up;
-  args.tracker.relocalization.up_in_map = up;
   std::vector<TrackInput> inputs;
   for (std::size_t k = 0; k < frames.size(); ++k) {
     const Frame& f = *frames[k];
@@ -160,7 +161,23 @@ void AddTrackCommand(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   cmd->add_option("--fps", args->fps, "Frame rate (the frames' times are index / fps)")
       ->capture_default_str();
+  cmd->add_option_function<std::vector<std::string>>(
+         "--relocalize-forward",
+         [args](const std::vector<std::string>& values) {
+           args->tracker.relocalization_forward_offsets_m =
+               OffsetList("--relocalize-forward", values, "m");
+         },
+         "When no velocity is known and the wide search fails: search again from the prediction "
+         "moved by each of these offsets (m) along the view; none: no such searches (default "
+         "4,8)")
+      ->delimiter(',');
   // One matcher for both searches: the option sets the wide search's, copied to tracking below.
+  // A ground vehicle's camera keeps its tilt and height from frame to frame: the priors' tilt and
+  // height are held within eval's paper-protocol sigmas by default (--prior-tilt-sigma 0 and
+  // --prior-height-sigma 0: unknown). Measured on the real KITTI sequences (README "Tracking"):
+  // seq 04 5 -> 9 of 13 frames tracked, drive 0009 0 -> 6.
+  args->tracker.relocalization.prior_tilt_sigma_deg = kVehicleTiltSigmaDeg;
+  args->tracker.relocalization.prior_height_sigma_m = kVehicleHeightSigmaM;
   AddLocalizerOptions(cmd, &args->tracker.relocalization);
   cmd->add_option("--out", args->out,
                   "Output directory (trajectory.tum, track.json, trajectory.png, report.html)")

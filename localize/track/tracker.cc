@@ -40,6 +40,10 @@ void TrackerOptions::Check() const {
   relocalization.Check();
   if (!(max_velocity_gap_s > 0.0))
     throw std::invalid_argument("TrackerOptions.max_velocity_gap_s: must be > 0");
+  for (double offset : relocalization_forward_offsets_m)
+    if (!std::isfinite(offset))
+      throw std::invalid_argument(
+          "TrackerOptions.relocalization_forward_offsets_m: must be finite");
   for (double yaw : relocalization_yaw_turns_deg)
     if (!(std::abs(yaw) <= 180.0))
       throw std::invalid_argument(
@@ -66,12 +70,17 @@ Tracker::Tracker(const TrackerOptions& options, MapSource map)
       tracking_(options.tracking),
       relocalization_(options.relocalization) {}
 
+bool Tracker::KnowsVelocity() const {
+  if (good_.size() < 2) return false;
+  const double dt = good_.back().time_s - good_[good_.size() - 2].time_s;
+  return dt > 0.0 && dt <= options_.max_velocity_gap_s;
+}
+
 Eigen::Isometry3d Tracker::Predict(double time_s) const {
   const Good& last = good_.back();
-  if (good_.size() < 2) return last.map_from_cam.inverse();
+  if (!KnowsVelocity()) return last.map_from_cam.inverse();
   const Good& prev = good_[good_.size() - 2];
   const double dt = last.time_s - prev.time_s;
-  if (dt <= 0.0 || dt > options_.max_velocity_gap_s) return last.map_from_cam.inverse();
   // Constant velocity in the camera frame: the last step, scaled to the time since the last pose.
   const Eigen::Isometry3d step = prev.map_from_cam.inverse() * last.map_from_cam;
   const Eigen::Isometry3d predicted = last.map_from_cam * Scaled(step, (time_s - last.time_s) / dt);
@@ -97,11 +106,27 @@ TrackFrame Tracker::Step(const TrackInput& input, const Eigen::Isometry3d& first
     f.relocalization = true;
     f.result = relocalization_.Localize(map_, input.camera, input.image, f.prior);
   }
-  // Still nothing: the wide search again from the prediction turned about the up axis (the
-  // motion model misses turns that began after the last good pose).
   const Eigen::Vector3d up = options_.relocalization.up_in_map.norm() > 0.5
                                  ? options_.relocalization.up_in_map.normalized()
                                  : Eigen::Vector3d(-f.prior.linear().row(1).transpose());
+  // Still nothing and no velocity to predict with: the wide search again from the prediction
+  // moved along the view (the camera has moved on since the last good pose).
+  if (!first && !good_.empty() && !KnowsVelocity()) {
+    Eigen::Vector3d along = f.prior.linear().row(2).transpose();  // camera z axis in the map
+    along -= along.dot(up) * up;
+    for (std::size_t k = 0; !f.result.success && along.norm() > 1e-6 &&
+                            k < options_.relocalization_forward_offsets_m.size();
+         ++k) {
+      Eigen::Isometry3d map_from_cam = f.prior.inverse();
+      map_from_cam.translation() +=
+          options_.relocalization_forward_offsets_m[k] * along.normalized();
+      LocalizationResult r =
+          relocalization_.Localize(map_, input.camera, input.image, map_from_cam.inverse());
+      if (r.success) f.result = std::move(r);
+    }
+  }
+  // Still nothing: the wide search again from the prediction turned about the up axis (the
+  // motion model misses turns that began after the last good pose).
   for (std::size_t k = 0; !f.result.success && k < options_.relocalization_yaw_turns_deg.size();
        ++k) {
     const Eigen::Isometry3d turned =

@@ -32,6 +32,11 @@ struct TrackerOptions {
   // when that succeeds); when the wide search fails too, it is repeated from the prediction
   // turned about the up axis by each of these angles (deg) until one succeeds.
   std::vector<double> relocalization_yaw_turns_deg = {-14.0, 14.0};
+  // When the prediction knows no velocity (one good pose so far, or the last two too far apart in
+  // time) and the wide search fails, it is repeated first from the prediction moved along the
+  // camera's viewing direction on the ground by each of these offsets (m): a car at 14 m/s moves
+  // 5.6 m between frames 0.4 s apart, beyond the wide search's reach from the last pose.
+  std::vector<double> relocalization_forward_offsets_m = {4.0, 8.0};
   static LocalizerOptions TrackingDefaults();
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
@@ -77,6 +82,7 @@ class Tracker {
 
  private:
   Eigen::Isometry3d Predict(double time_s) const;
+  bool KnowsVelocity() const;  // Predict extrapolates the last two good poses
 
   TrackerOptions options_;
   MapSource map_;

@@ -1,6 +1,6 @@
 // Tracking along a synthetic street: every frame tracked from the constant-velocity prior, a
-// forced loss (a blank image) reported as lost and recovered by the wide search, the metrics, the
-// TUM trajectory and bad input.
+// forced loss (a blank image) reported as lost and recovered by the wide search, a frame far ahead
+// of the only good pose found along the view, the metrics, the TUM trajectory and bad input.
 #include "localize/track/tracker.h"
 
 #include <gtest/gtest.h>
@@ -22,18 +22,29 @@ int Count(const std::string& text, const std::string& part) {
   return n;
 }
 
-TEST(Tracker, TracksASyntheticDriveAndRecoversAfterAForcedLoss) {
-  const SyntheticWorld world(test::StraightStreet(11, 9));
+// The scans of every frame of `world` in one map.
+MapSource StreetMap(const SyntheticWorld& world) {
   auto map = std::make_shared<PointCloud>();
   for (int k = 0; k < world.num_frames(); ++k)
     map->Append(world.Scan(k).cloud, world.map_from_lidar(k));
-  const MapSource source = MapSourceFromClouds({map});
+  return MapSourceFromClouds({map});
+}
+
+// The tracker with the dense matcher for both searches.
+TrackerOptions DenseTracking(const Eigen::Vector3d& up) {
   TrackerOptions options;
-  const Eigen::Vector3d up = world.map_from_lidar(0).linear() * Eigen::Vector3d::UnitZ();
   for (LocalizerOptions* o : {&options.tracking, &options.relocalization}) {
     o->matcher.type = "dense";
     o->up_in_map = up;
   }
+  return options;
+}
+
+TEST(Tracker, TracksASyntheticDriveAndRecoversAfterAForcedLoss) {
+  const SyntheticWorld world(test::StraightStreet(11, 9));
+  const MapSource source = StreetMap(world);
+  const Eigen::Vector3d up = world.map_from_lidar(0).linear() * Eigen::Vector3d::UnitZ();
+  TrackerOptions options = DenseTracking(up);
   std::vector<TrackInput> inputs;
   for (int k = 1; k <= 7; ++k) {
     TrackInput in;
@@ -106,6 +117,41 @@ TEST(Tracker, TracksASyntheticDriveAndRecoversAfterAForcedLoss) {
   test::ExpectError(
       [&] { TrackHtmlReport(report, {}, options.tracking.render, source, record, fewer); },
       {"TrackHtmlReport", "6 inputs for 7 frames"});
+}
+
+// With one good pose there is no velocity to predict with: a frame 6 m further on is out of the
+// wide search's reach from that pose, and found from the pose moved along the view.
+TEST(Tracker, AFrameFarAheadOfTheOnlyGoodPoseIsFoundAlongTheView) {
+  const SyntheticWorld world(test::StraightStreet(11, 9));
+  const MapSource source = StreetMap(world);
+  const Eigen::Vector3d up = world.map_from_lidar(0).linear() * Eigen::Vector3d::UnitZ();
+  TrackerOptions options = DenseTracking(up);
+  options.relocalization_yaw_turns_deg.clear();
+  std::vector<TrackInput> inputs;
+  for (int k : {1, 4}) {  // 6 m apart
+    TrackInput in;
+    in.id = std::to_string(k);
+    in.time_s = 0.2 * k;
+    in.camera = world.options().camera;
+    in.image = world.Image(k).image;
+    in.cam_from_map_gt = world.map_from_cam(k).inverse();
+    inputs.push_back(in);
+  }
+  const std::vector<TrackFrame> track =
+      RunTracking(options, source, inputs, *inputs.front().cam_from_map_gt);
+  ASSERT_EQ(track.size(), 2u);
+  EXPECT_EQ(ToString(track[0].state), "initialized") << track[0].result.failure_reason;
+  EXPECT_EQ(ToString(track[1].state), "relocalized") << track[1].result.failure_reason;
+  ASSERT_TRUE(track[1].error);
+  EXPECT_LT(track[1].error->center_m, 0.3);
+  // The prior it started from is the first pose, 6 m behind.
+  EXPECT_GT(ComputePoseError(track[1].prior, *inputs[1].cam_from_map_gt).center_m, 5.0);
+
+  // Without the moves along the view the frame is lost.
+  options.relocalization_forward_offsets_m.clear();
+  const std::vector<TrackFrame> without =
+      RunTracking(options, source, inputs, *inputs.front().cam_from_map_gt);
+  EXPECT_EQ(ToString(without[1].state), "lost");
 }
 
 TEST(Tracker, BadInputGetsClearErrors) {
