@@ -41,7 +41,8 @@ int Run(TrackArgs& args, const GlobalOptions& global) {
   // Up axis of the plot and of --perturb-yaw: the first frame's LiDAR z axis in the map
   // (vehicle-mounted LiDARs are level). The searches take each prior camera's -y axis, as
   // localize and eval do (with the LiDAR's z axis, 0.8 deg from it on the refined poses of drive
-  // 0009, no frame of that drive was localized; README "Tracking").
+  // 0009, that drive's first frame failed its reproduction check from its true pose; README
+  // "Tracking").
   Eigen::Vector3d up = Eigen::Vector3d::UnitZ();
   if (frames.front()->map_from_lidar)
     up = frames.front()->map_from_lidar->linear() * Eigen::Vector3d::UnitZ();
