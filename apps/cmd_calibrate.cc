@@ -145,14 +145,19 @@ void WriteOverlays(const std::string& dir, const CalibrationResult& r,
   }
 }
 
+// The files the extrinsic is written to (WriteExtrinsics).
+const std::vector<std::string>& ExtrinsicFiles() {
+  static const std::vector<std::string> names = {"extrinsic.json", "calib_kitti.txt",
+                                                 "lidar-to-camera-extrinsic.json", "frames.json"};
+  return names;
+}
+
 // The extrinsic in every format; removed when there is no result to load.
 std::vector<std::string> WriteExtrinsics(const std::string& out, const CalibrationResult& r,
                                          const std::vector<CalibrationFrame>& frames,
                                          const std::vector<const Frame*>& dataset_frames) {
-  const std::vector<std::string> names = {"extrinsic.json", "calib_kitti.txt",
-                                          "lidar-to-camera-extrinsic.json", "frames.json"};
   if (r.verdict == CalibrationVerdict::kUnreliable) {
-    for (const std::string& n : names) fs::remove(out + "/" + n);
+    for (const std::string& n : ExtrinsicFiles()) fs::remove(out + "/" + n);
     return {};
   }
   std::vector<std::string> written;
@@ -183,7 +188,23 @@ std::vector<std::string> WriteExtrinsics(const std::string& out, const Calibrati
 struct CameraOutcome {
   CalibrationResult result;
   std::string check_status;  // --check: ok / decalibrated / unknown; else empty
-  int code = 0;              // the exit code this camera alone would give
+};
+
+// The verdicts of the cameras of one run, and its exit code: --check 4 when any camera is
+// decalibrated, else 3 when any cannot tell; without --check 3 when any is unreliable.
+struct Tally {
+  int improved = 0, unchanged = 0, unreliable = 0, decalibrated = 0, unknown = 0;
+  void Add(const CameraOutcome& o) {
+    improved += o.result.verdict == CalibrationVerdict::kImproved;
+    unchanged += o.result.verdict == CalibrationVerdict::kUnchanged;
+    unreliable += o.result.verdict == CalibrationVerdict::kUnreliable;
+    decalibrated += o.check_status == "decalibrated";
+    unknown += o.check_status == "unknown";
+  }
+  int ExitCode(bool check) const {
+    if (check) return decalibrated > 0 ? 4 : unknown > 0 ? 3 : 0;
+    return unreliable > 0 ? 3 : 0;
+  }
 };
 
 // One camera's frames: CombineFrames, the check, and every output under `dir`.
@@ -196,7 +217,6 @@ CameraOutcome WriteCamera(const std::string& dir, std::vector<FrameCalibration> 
   const CalibrationResult& r = o.result;
   fs::create_directories(dir);
   json j = ResultJson(r, frames, args);
-  o.code = r.verdict == CalibrationVerdict::kUnreliable ? 3 : 0;
   CalibrationRecord record;
   record.dataset = args.dataset;
   record.matcher = args.calibration.localizer.matcher.type;
@@ -218,7 +238,6 @@ CameraOutcome WriteCamera(const std::string& dir, std::vector<FrameCalibration> 
                   {"resolution_m", c.resolution_m},
                   {"mahalanobis", c.mahalanobis},
                   {"confidence", c.confidence}};
-    o.code = !c.decided ? 3 : c.decalibrated ? 4 : 0;
     std::cout << "check: " << o.check_status << ": " << c.reason << "\n";
   }
   WriteOverlays(dir + "/overlays", r, frames, args.calibration.localizer.render);
@@ -242,7 +261,6 @@ int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
   if (!args.init_file.empty() && args.init_from_dataset)
     throw std::invalid_argument("give at most one of --init and --init-from-dataset");
   args.report_options.Check();
-  args.calibration.Check();
   Warnings warnings;
   const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
   const std::vector<const Frame*> selected = SelectFrames(all, args);
@@ -251,29 +269,28 @@ int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
   const std::vector<CalibrationFrame> frames =
       LoadCalibrationFrames(selected, guess ? &*guess : nullptr, args.init_file);
   Progress progress("calibrate", frames.size(), global);
-  std::vector<FrameCalibration> per_frame;
-  for (std::size_t k = 0; k < frames.size(); ++k) {
-    per_frame.push_back(CalibrateFrame(args.calibration, frames[k]));
-    progress.Callback()(k + 1, frames.size());
-  }
+  std::vector<FrameCalibration> per_frame =
+      CalibrateFrames(args.calibration, frames, progress.Callback());
   const std::vector<CameraGroup> groups = GroupFramesByCamera(frames);
-  if (groups.size() == 1)
-    return WriteCamera(args.out, std::move(per_frame), frames, selected, args, warnings, global)
-        .code;
+  Tally tally;
+  if (groups.size() == 1) {
+    tally.Add(
+        WriteCamera(args.out, std::move(per_frame), frames, selected, args, warnings, global));
+    return tally.ExitCode(args.check);
+  }
   // Several cameras: one calibration each, under cameras/<name>/, and an index of them here.
   fs::create_directories(args.out);
-  for (const char* n : {"extrinsic.json", "calib_kitti.txt", "lidar-to-camera-extrinsic.json",
-                        "frames.json", "report.html"})
-    fs::remove(args.out + "/" + std::string(n));  // a single-camera run's, stale now
+  for (const std::string& n : ExtrinsicFiles())
+    fs::remove(args.out + "/" + n);  // a single-camera run's, stale now
+  fs::remove(args.out + "/report.html");
   json cameras = json::array();
-  int improved = 0, unchanged = 0, unreliable = 0, decalibrated = 0, unknown = 0;
   for (const CameraGroup& g : groups) {
     std::vector<FrameCalibration> sub_calibrations;
     std::vector<CalibrationFrame> sub_frames;
     std::vector<const Frame*> sub_selected;
     json ids = json::array();
     for (const std::size_t k : g.frames) {
-      sub_calibrations.push_back(per_frame[k]);
+      sub_calibrations.push_back(std::move(per_frame[k]));  // each frame is in one group
       sub_frames.push_back(frames[k]);
       sub_selected.push_back(selected[k]);
       ids.push_back(frames[k].id);
@@ -282,11 +299,7 @@ int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
     std::cout << g.name << ": ";
     const CameraOutcome o = WriteCamera(args.out + "/" + rel, std::move(sub_calibrations),
                                         sub_frames, sub_selected, args, warnings, global);
-    improved += o.result.verdict == CalibrationVerdict::kImproved;
-    unchanged += o.result.verdict == CalibrationVerdict::kUnchanged;
-    unreliable += o.result.verdict == CalibrationVerdict::kUnreliable;
-    decalibrated += o.check_status == "decalibrated";
-    unknown += o.check_status == "unknown";
+    tally.Add(o);
     json c = {{"name", g.name},
               {"dir", rel},
               {"verdict", ToString(o.result.verdict)},
@@ -295,13 +308,14 @@ int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
     if (args.check) c["check"] = o.check_status;
     cameras.push_back(c);
   }
-  const CalibrationVerdict overall = unreliable > 0 ? CalibrationVerdict::kUnreliable
-                                     : improved > 0 ? CalibrationVerdict::kImproved
-                                                    : CalibrationVerdict::kUnchanged;
-  const std::string reason = std::to_string(groups.size()) +
-                             " cameras, calibrated each on its own: " + std::to_string(improved) +
-                             " improved, " + std::to_string(unchanged) + " unchanged, " +
-                             std::to_string(unreliable) + " unreliable";
+  const CalibrationVerdict overall = tally.unreliable > 0 ? CalibrationVerdict::kUnreliable
+                                     : tally.improved > 0 ? CalibrationVerdict::kImproved
+                                                          : CalibrationVerdict::kUnchanged;
+  const std::string reason =
+      std::to_string(groups.size()) +
+      " cameras, calibrated each on its own: " + std::to_string(tally.improved) + " improved, " +
+      std::to_string(tally.unchanged) + " unchanged, " + std::to_string(tally.unreliable) +
+      " unreliable";
   json j = {{"camreloc", BuildInfoJson()},
             {"dataset", args.dataset},
             {"matcher", args.calibration.localizer.matcher.type},
@@ -310,16 +324,15 @@ int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
             {"cameras", cameras},
             {"warnings", warnings.Json()}};
   if (args.check)
-    j["check"] = {{"status", decalibrated > 0 ? "decalibrated"
-                             : unknown > 0    ? "unknown"
-                                              : "ok"},
-                  {"decalibrated", decalibrated},
-                  {"unknown", unknown}};
+    j["check"] = {{"status", tally.decalibrated > 0 ? "decalibrated"
+                             : tally.unknown > 0    ? "unknown"
+                                                    : "ok"},
+                  {"decalibrated", tally.decalibrated},
+                  {"unknown", tally.unknown}};
   WriteJson(j, args.out + "/calibration.json");
   std::cout << ToString(overall) << ": " << reason << " (" << args.out << "/calibration.json)"
             << std::endl;
-  if (args.check) return decalibrated > 0 ? 4 : unknown > 0 ? 3 : 0;
-  return unreliable > 0 ? 3 : 0;
+  return tally.ExitCode(args.check);
 }
 
 int RunEvaluate(CalibrateArgs& args, const GlobalOptions& global) {

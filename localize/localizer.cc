@@ -35,19 +35,6 @@ cv::Mat ToGray(const cv::Mat& image) {
   return gray;
 }
 
-// Camera axes, as moves on the ground (MovedOnGround).
-enum class GroundAxis { kSideways = 0, kAlongView = 2 };
-
-// `map_from_cam` with its centre moved by `offset_m` along camera axis `axis` projected on the
-// ground (less its component along `up`), rotation unchanged; unmoved when that axis is `up`.
-Eigen::Isometry3d MovedOnGround(Eigen::Isometry3d map_from_cam, const Eigen::Vector3d& up,
-                                GroundAxis axis, double offset_m) {
-  Eigen::Vector3d direction = map_from_cam.linear().col(static_cast<int>(axis));
-  direction -= direction.dot(up) * up;
-  if (direction.norm() > 1e-6) map_from_cam.translation() += offset_m * direction.normalized();
-  return map_from_cam;
-}
-
 // The camera turned about `up` through its centre by yaw, then shifted sideways on the ground.
 Eigen::Isometry3d Hypothesis(const Eigen::Isometry3d& cam_from_map, const Eigen::Vector3d& up,
                              double yaw_deg, double lateral_m) {
@@ -414,6 +401,14 @@ void Conclude(const LocalizerOptions& options, const VerdictOptions& verdict,
 }
 
 }  // namespace
+
+Eigen::Isometry3d MovedOnGround(Eigen::Isometry3d map_from_cam, const Eigen::Vector3d& up,
+                                GroundAxis axis, double offset_m) {
+  Eigen::Vector3d direction = map_from_cam.linear().col(static_cast<int>(axis));
+  direction -= direction.dot(up) * up;
+  if (direction.norm() > 1e-6) map_from_cam.translation() += offset_m * direction.normalized();
+  return map_from_cam;
+}
 
 MapSource MapSourceFromTiledMap(TiledMap* map) {
   MapSource source;

@@ -43,6 +43,15 @@ MapSource MapSourceFromClouds(std::vector<TilePtr> clouds, double radius_m = 20.
 // std::runtime_error naming the file when the scan cannot be read.
 MapSource MapSourceForFrame(const Frame& frame, TiledMap* map);
 
+// Camera axes, as moves on the ground (MovedOnGround).
+enum class GroundAxis { kSideways = 0, kAlongView = 2 };
+
+// `map_from_cam` with its centre moved by `offset_m` along camera axis `axis` projected on the
+// ground (less its component along `up`, a unit vector), rotation unchanged; unmoved when that
+// axis is `up`.
+Eigen::Isometry3d MovedOnGround(Eigen::Isometry3d map_from_cam, const Eigen::Vector3d& up,
+                                GroundAxis axis, double offset_m);
+
 struct LocalizerOptions {
   RenderOptions render;
   MatcherOptions matcher;

@@ -138,6 +138,15 @@ double FloorSigma(double per_frame_floor, double rig_floor, int frames) {
   return std::sqrt(b2 + (per_frame_floor * per_frame_floor - b2) / std::max(1, frames));
 }
 
+// The floors of the verdict's 1-sigma bounds for a joint estimate over `frames` frames.
+struct SigmaFloors {
+  double deg = 0.0, m = 0.0;
+};
+SigmaFloors FloorsFor(const CalibrationOptions& options, int frames) {
+  return {FloorSigma(options.sigma_floor_deg, options.sigma_rig_floor_deg, frames),
+          FloorSigma(options.sigma_floor_m, options.sigma_rig_floor_m, frames)};
+}
+
 // Robust outlier limit: max(floor, factor * 1.4826 * MAD) over the values.
 double OutlierLimit(const std::vector<double>& values, double floor, double factor) {
   const double med = Median(values);
@@ -350,11 +359,9 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
                                                        Num(out.sigma_translation_max_m) + " m)");
   int used = 0;
   for (const FrameCalibration& f : frames) used += f.used;
-  const double sr =
-      std::max(out.sigma_rotation_max_deg,
-               FloorSigma(options.sigma_floor_deg, options.sigma_rig_floor_deg, used));
-  const double st = std::max(out.sigma_translation_max_m,
-                             FloorSigma(options.sigma_floor_m, options.sigma_rig_floor_m, used));
+  const SigmaFloors floors = FloorsFor(options, used);
+  const double sr = std::max(out.sigma_rotation_max_deg, floors.deg);
+  const double st = std::max(out.sigma_translation_max_m, floors.m);
   const std::string bounds = Num(options.unchanged_sigmas, 1) + " sigma (" +
                              Num(options.unchanged_sigmas * sr) + " deg, " +
                              Num(options.unchanged_sigmas * st) + " m)";
@@ -460,9 +467,9 @@ std::vector<CameraGroup> GroupFramesByCamera(const std::vector<CalibrationFrame>
   return groups;
 }
 
-CalibrationResult Calibrate(const CalibrationOptions& options,
-                            const std::vector<CalibrationFrame>& frames,
-                            const CalibrationProgress& progress) {
+std::vector<FrameCalibration> CalibrateFrames(const CalibrationOptions& options,
+                                              const std::vector<CalibrationFrame>& frames,
+                                              const CalibrationProgress& progress) {
   options.Check();
   if (frames.empty()) throw std::invalid_argument("Calibrate: no frames");
   std::vector<FrameCalibration> per_frame;
@@ -470,7 +477,13 @@ CalibrationResult Calibrate(const CalibrationOptions& options,
     per_frame.push_back(CalibrateFrame(options, frames[k]));
     if (progress) progress(k + 1, frames.size());
   }
-  return CombineFrames(options, std::move(per_frame));
+  return per_frame;
+}
+
+CalibrationResult Calibrate(const CalibrationOptions& options,
+                            const std::vector<CalibrationFrame>& frames,
+                            const CalibrationProgress& progress) {
+  return CombineFrames(options, CalibrateFrames(options, frames, progress));
 }
 
 DecalibrationCheck CheckDecalibration(const CalibrationOptions& options,
@@ -486,13 +499,10 @@ DecalibrationCheck CheckDecalibration(const CalibrationOptions& options,
   c.correction_m = result.correction_m;
   // Mahalanobis distance under the covariance with the floors added.
   Eigen::Matrix<double, 6, 6> cov = result.covariance;
-  const double floor_r =
-      FloorSigma(options.sigma_floor_deg, options.sigma_rig_floor_deg, result.frames_used) /
-      kRadToDeg;
-  const double floor_m =
-      FloorSigma(options.sigma_floor_m, options.sigma_rig_floor_m, result.frames_used);
+  const SigmaFloors floors = FloorsFor(options, result.frames_used);
+  const double floor_r = floors.deg / kRadToDeg;
   for (int a = 0; a < 3; ++a) {
-    cov(a, a) += floor_m * floor_m;
+    cov(a, a) += floors.m * floors.m;
     cov(3 + a, 3 + a) += floor_r * floor_r;
   }
   const Eigen::Matrix<double, 6, 1> x = Twist(result.correction);
@@ -507,9 +517,8 @@ DecalibrationCheck CheckDecalibration(const CalibrationOptions& options,
   const std::string limit =
       Num(options.check_rotation_deg) + " deg / " + Num(options.check_translation_m) + " m";
   // What the estimate resolves: the verdict's bounds (unchanged_sigmas of the floored sigmas).
-  c.resolution_deg =
-      options.unchanged_sigmas * std::max(result.sigma_rotation_max_deg, floor_r * kRadToDeg);
-  c.resolution_m = options.unchanged_sigmas * std::max(result.sigma_translation_max_m, floor_m);
+  c.resolution_deg = options.unchanged_sigmas * std::max(result.sigma_rotation_max_deg, floors.deg);
+  c.resolution_m = options.unchanged_sigmas * std::max(result.sigma_translation_max_m, floors.m);
   const std::string resolution = Num(c.resolution_deg) + " deg / " + Num(c.resolution_m) + " m";
   if (result.verdict == CalibrationVerdict::kImproved && beyond_threshold) {
     c.decalibrated = true;

@@ -160,7 +160,11 @@ struct CameraGroup {
 };
 std::vector<CameraGroup> GroupFramesByCamera(const std::vector<CalibrationFrame>& frames);
 
-// CalibrateFrame on every frame, then CombineFrames: frames of one camera (GroupFramesByCamera).
+// CalibrateFrame on every frame (progress after each). Throws as Calibrate.
+std::vector<FrameCalibration> CalibrateFrames(const CalibrationOptions& options,
+                                              const std::vector<CalibrationFrame>& frames,
+                                              const CalibrationProgress& progress = {});
+// CalibrateFrames, then CombineFrames: frames of one camera (GroupFramesByCamera).
 // Throws std::invalid_argument on bad options or frames (no frames, an empty scan, an image of the
 // wrong size, a non-finite guess).
 CalibrationResult Calibrate(const CalibrationOptions& options,

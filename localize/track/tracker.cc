@@ -112,16 +112,12 @@ TrackFrame Tracker::Step(const TrackInput& input, const Eigen::Isometry3d& first
   // Still nothing and no velocity to predict with: the wide search again from the prediction
   // moved along the view (the camera has moved on since the last good pose).
   if (!first && !good_.empty() && !KnowsVelocity()) {
-    Eigen::Vector3d along = f.prior.linear().row(2).transpose();  // camera z axis in the map
-    along -= along.dot(up) * up;
-    for (std::size_t k = 0; !f.result.success && along.norm() > 1e-6 &&
-                            k < options_.relocalization_forward_offsets_m.size();
-         ++k) {
-      Eigen::Isometry3d map_from_cam = f.prior.inverse();
-      map_from_cam.translation() +=
-          options_.relocalization_forward_offsets_m[k] * along.normalized();
-      LocalizationResult r =
-          relocalization_.Localize(map_, input.camera, input.image, map_from_cam.inverse());
+    for (std::size_t k = 0;
+         !f.result.success && k < options_.relocalization_forward_offsets_m.size(); ++k) {
+      const Eigen::Isometry3d moved = MovedOnGround(f.prior.inverse(), up, GroundAxis::kAlongView,
+                                                    options_.relocalization_forward_offsets_m[k])
+                                          .inverse();
+      LocalizationResult r = relocalization_.Localize(map_, input.camera, input.image, moved);
       if (r.success) f.result = std::move(r);
     }
   }
