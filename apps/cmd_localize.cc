@@ -16,6 +16,7 @@
 #include "localize/learned/learned_matcher.h"
 #include "localize/localizer.h"
 #include "localize/result_pictures.h"
+#include "localize/trajectory_prior.h"
 #include "map/camera_pose_ypr.h"
 #include "map/render/frame_view.h"
 #include "map/rigid_transform.h"
@@ -34,6 +35,10 @@ struct LocalizeArgs {
   double heading_deg = 0.0;
   // ... then moved by OffsetPrior (localize/eval/pose_perturbation.h).
   double perturb_yaw_deg = 0.0, perturb_shift_m = 0.0;
+  // With --map: the prior's tilt and height from the map's scan poses (PriorOnTrajectory), for a
+  // camera on the rig that recorded the map, when no prior sigma is given.
+  bool trajectory_prior = false;
+  std::vector<double> trajectory_sigmas = {0.1, 0.05};
   bool report = false;
   ReportOptions report_options;
   // A query list: these frames (or all), each with its prior from the dataset; --shard I/N.
@@ -157,15 +162,31 @@ OneResult LocalizeOne(const LocalizeArgs& args, const Frame& frame, TiledMap* ma
   const Eigen::Isometry3d prior = Prior(args, frame, map);
   LocalizerOptions options = args.localizer;
   if (!map) options.up_in_map = Eigen::Vector3d::UnitZ();  // single scan: the lidar frame, z up
+  TrajectoryPrior trajectory;
+  if (args.trajectory_prior) {
+    if (!map) throw std::invalid_argument("--trajectory-prior needs --map");
+    if (options.prior_tilt_sigma_deg == 0.0 && options.prior_height_sigma_m == 0.0) {
+      trajectory = PriorOnTrajectory(map->scan_poses(), frame.cam_from_lidar, prior);
+      if (trajectory.applied) {
+        options.prior_tilt_sigma_deg = args.trajectory_sigmas[0];
+        options.prior_height_sigma_m = args.trajectory_sigmas[1];
+      } else {
+        std::cerr << "camreloc: warning: --trajectory-prior: " << trajectory.reason
+                  << "; the prior is used as given\n";
+      }
+    }
+  }
   OneResult one;
-  const LocalizationResult& r = one.result =
-      Localizer(options).Localize(source, frame.camera, image, prior);
+  const LocalizationResult& r = one.result = Localizer(options).Localize(
+      source, frame.camera, image, trajectory.applied ? trajectory.cam_from_map : prior);
   // The dataset's pose is the truth of the frame's own image only.
   one.truth = args.image.empty() ? DatasetPose(frame, map) : std::nullopt;
   const ResultPictures pictures =
       DrawResultPictures(options.render, source, frame.camera, image, prior, r, one.truth);
   WritePictures(out, pictures);
   one.json = ResultJson(r, prior, options.matcher, map ? &map->georeference() : nullptr);
+  one.json["trajectory_prior_cam_from_map"] =
+      trajectory.applied ? nlohmann::json(RowMajor(trajectory.cam_from_map)) : nlohmann::json();
   one.json["warnings"] = warnings.Json();
   WriteJson(one.json, out + "/result.json");
   if (args.report) {
@@ -283,6 +304,16 @@ void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global) {
                   "joins the shards' localize_list.json files");
   cmd->add_option("--image", args->image, "Query image (default: the frame's image)");
   cmd->add_option("--map", args->map_dir, "Tiled map (default: the frame's own scan)");
+  cmd->add_option("--trajectory-prior", args->trajectory_prior,
+                  "With --map and no --prior-tilt-sigma / --prior-height-sigma: the prior's tilt "
+                  "and height from the map's scan poses where the prior is (the camera rides on "
+                  "the rig that recorded the map)")
+      ->capture_default_str();
+  cmd->add_option("--trajectory-sigmas", args->trajectory_sigmas,
+                  "Tilt (deg) and height (m) sigmas of the trajectory prior")
+      ->check(CLI::PositiveNumber)
+      ->expected(2)
+      ->delimiter(',');
   CLI::Option_group* priors = cmd->add_option_group("prior", "The prior pose: exactly one of");
   priors->add_option("--prior", args->prior, "Prior cam_from_map, 16 numbers row-major")
       ->expected(16)

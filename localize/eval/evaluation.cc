@@ -122,6 +122,10 @@ void EvalOptions::Check() const {
   if (source_beams < 1) throw std::invalid_argument("EvalOptions.source_beams must be >= 1");
   if (beams > 0 && !map_dir.empty())
     throw std::invalid_argument("EvalOptions.beams applies to single-frame mode only, not a map");
+  trajectory.Check();
+  if (!(trajectory_tilt_sigma_deg > 0.0) || !(trajectory_height_sigma_m > 0.0))
+    throw std::invalid_argument(
+        "EvalOptions.trajectory_tilt_sigma_deg / trajectory_height_sigma_m must be positive");
 }
 
 EvalSummary Summarize(const std::vector<EvalSample>& samples) {
@@ -225,6 +229,14 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   report.tilt_offsets_deg = TiltHypothesesDeg(localizer_options);
   report.prior_tilt_sigma_deg = localizer_options.prior_tilt_sigma_deg;
   report.prior_height_sigma_m = localizer_options.prior_height_sigma_m;
+  const bool use_trajectory =
+      map_mode && options.trajectory_prior && localizer_options.prior_tilt_sigma_deg == 0.0 &&
+      localizer_options.prior_height_sigma_m == 0.0 && !map->scan_poses().empty();
+  if (use_trajectory) {
+    report.trajectory_prior = true;
+    report.trajectory_tilt_sigma_deg = options.trajectory_tilt_sigma_deg;
+    report.trajectory_height_sigma_m = options.trajectory_height_sigma_m;
+  }
   report.shard_index = options.shard_index;
   report.shard_count = options.shard_count;
   report.beams = options.beams;
@@ -246,6 +258,13 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
     LocalizerOptions lo = localizer_options;
     lo.up_in_map = q.up_in_map;
     const Localizer localizer(lo);
+    std::unique_ptr<Localizer> on_trajectory;  // the priors given tilt and height
+    if (use_trajectory) {
+      LocalizerOptions lt = lo;
+      lt.prior_tilt_sigma_deg = options.trajectory_tilt_sigma_deg;
+      lt.prior_height_sigma_m = options.trajectory_height_sigma_m;
+      on_trajectory = std::make_unique<Localizer>(lt);
+    }
     if (k == 0 && !localizer.finish_matcher().empty())
       report.matcher += "+" + localizer.finish_matcher();
     const MapSource source = options.beams > 0
@@ -275,7 +294,16 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
         std::mt19937_64 rng(seq);
         s.prior = SamplePrior(po, q.cam_from_map_gt, &rng);
       }
-      s.result = localizer.Localize(source, frame.camera, image, s.prior);
+      TrajectoryPrior tp;
+      if (use_trajectory)
+        tp =
+            PriorOnTrajectory(map->scan_poses(), frame.cam_from_lidar, s.prior, options.trajectory);
+      if (tp.applied) {
+        s.trajectory_prior = tp.cam_from_map;
+        s.result = on_trajectory->Localize(source, frame.camera, image, tp.cam_from_map);
+      } else {
+        s.result = localizer.Localize(source, frame.camera, image, s.prior);
+      }
       s.error = ComputePoseError(s.result.cam_from_map, s.cam_from_map_gt);
       s.inliers_at_gt = InliersAtPose(s.result, frame.camera, s.cam_from_map_gt);
       s.prior_error = ComputePoseError(s.prior, s.cam_from_map_gt);
@@ -320,7 +348,14 @@ EvalReport ReadEvalReport(const std::string& path) {
   }
   if (j.contains("tilt_hypotheses_deg"))  // older summaries: none
     r.tilt_offsets_deg = RowValue<std::vector<double>>(j, "tilt_hypotheses_deg", path);
-  if (j.contains("beams")) r.beams = RowValue<int>(j, "beams", path);  // older summaries: 0
+  if (j.contains("beams")) r.beams = RowValue<int>(j, "beams", path);        // older summaries: 0
+  if (j.contains("trajectory_prior") && !j["trajectory_prior"].is_null()) {  // older: none
+    r.trajectory_prior = true;
+    r.trajectory_tilt_sigma_deg =
+        RowValue<double>(j["trajectory_prior"], "tilt_deg", path + ": trajectory_prior");
+    r.trajectory_height_sigma_m =
+        RowValue<double>(j["trajectory_prior"], "height_m", path + ": trajectory_prior");
+  }
   if (j.contains("shard")) {
     r.shard_index = RowValue<int>(j["shard"], "index", path + ": shard");
     r.shard_count = RowValue<int>(j["shard"], "count", path + ": shard");
@@ -367,6 +402,11 @@ EvalReport ReadEvalReport(const std::string& path) {
     x.prior_error.rotation_deg = RowNumber(row, "prior_e_r_deg", w);
     x.prior_error.center_m = RowNumber(row, "prior_e_t_m", w);
     x.prior = PoseFromJson(row.value("prior_cam_from_map", json()), w + ".prior_cam_from_map");
+    if (row.contains("trajectory_prior_cam_from_map") &&
+        !row["trajectory_prior_cam_from_map"].is_null()) {
+      x.trajectory_prior =
+          PoseFromJson(row["trajectory_prior_cam_from_map"], w + ".trajectory_prior_cam_from_map");
+    }
     res.cam_from_map = PoseFromJson(row.value("cam_from_map", json()), w + ".cam_from_map");
     x.cam_from_map_gt = PoseFromJson(row.value("cam_from_map_gt", json()), w + ".cam_from_map_gt");
     r.samples.push_back(std::move(x));
@@ -393,11 +433,15 @@ EvalReport MergeEvalReports(const std::vector<EvalReport>& shards) {
         r.mode != first.mode || r.shard_count != count ||
         r.prior_tilt_sigma_deg != first.prior_tilt_sigma_deg ||
         r.prior_height_sigma_m != first.prior_height_sigma_m ||
-        r.tilt_offsets_deg != first.tilt_offsets_deg || r.beams != first.beams)
-      throw std::invalid_argument(which +
-                                  ": another run (dataset, matcher, protocol, mode, prior sigmas, "
-                                  "tilt hypotheses, beams or shard count differ from the first "
-                                  "input's)");
+        r.tilt_offsets_deg != first.tilt_offsets_deg || r.beams != first.beams ||
+        r.trajectory_prior != first.trajectory_prior ||
+        r.trajectory_tilt_sigma_deg != first.trajectory_tilt_sigma_deg ||
+        r.trajectory_height_sigma_m != first.trajectory_height_sigma_m)
+      throw std::invalid_argument(
+          which +
+          ": another run (dataset, matcher, protocol, mode, prior sigmas, "
+          "tilt hypotheses, trajectory prior, beams or shard count differ from the first "
+          "input's)");
     if (!seen_shards.insert(r.shard_index).second)
       throw std::invalid_argument(which + ": given twice");
     for (const EvalSample& x : r.samples) {
@@ -450,6 +494,10 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["prior_sigmas"] = {{"tilt_deg", report.prior_tilt_sigma_deg},
                        {"height_m", report.prior_height_sigma_m}};
   j["tilt_hypotheses_deg"] = report.tilt_offsets_deg;
+  j["trajectory_prior"] = report.trajectory_prior
+                              ? json{{"tilt_deg", report.trajectory_tilt_sigma_deg},
+                                     {"height_m", report.trajectory_height_sigma_m}}
+                              : json();
   j["beams"] = report.beams;
   j["shard"] = {{"index", report.shard_index}, {"count", report.shard_count}};
   std::set<std::string> verdicts;
@@ -518,6 +566,8 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"reproduction_m", JsonNumber(x.result.reproduction_m)},
                             {"time_ms", x.result.timings.total_ms},
                             {"prior_cam_from_map", RowMajor(x.prior)},
+                            {"trajectory_prior_cam_from_map",
+                             x.trajectory_prior ? json(RowMajor(*x.trajectory_prior)) : json()},
                             {"cam_from_map", RowMajor(x.result.cam_from_map)},
                             {"cam_from_map_gt", RowMajor(x.cam_from_map_gt)}});
   }
@@ -558,6 +608,12 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
     line << " tilt-hypotheses=";
     for (std::size_t k = 0; k < report.tilt_offsets_deg.size(); ++k)
       line << (k ? "," : "") << report.tilt_offsets_deg[k];
+  }
+  if (report.trajectory_prior) {
+    int applied = 0;
+    for (const EvalSample& x : report.samples) applied += x.trajectory_prior.has_value();
+    line << " trajectory-prior=" << report.trajectory_tilt_sigma_deg << "deg/"
+         << report.trajectory_height_sigma_m << "m(" << applied << ")";
   }
   if (report.beams > 0) line << " beams=" << report.beams;
   line << ": n=" << s.n << " success=" << s.success_rate

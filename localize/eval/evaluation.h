@@ -5,11 +5,13 @@
 #include <cstdint>
 #include <functional>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "localize/eval/pose_perturbation.h"
 #include "localize/localizer.h"
+#include "localize/trajectory_prior.h"
 #include "map/io/frames_io.h"
 
 namespace camreloc {
@@ -38,6 +40,15 @@ struct EvalOptions {
   // and, when localizer.tilt_offsets_deg is empty, given the protocol's tilt hypotheses
   // (TiltOffsetsOfProtocol) unless this is off.
   bool prior_sigmas_from_protocol = true;
+  // Map mode, when the localizer is told nothing of the priors' tilt and height (both sigmas 0
+  // after the protocol's) and the map carries the poses of its scans (TiledMap::scan_poses): each
+  // query's prior takes its tilt and height from the mapping trajectory (PriorOnTrajectory, with
+  // the query's cam_from_lidar on the mapping rig), known to these sigmas; heading and ground
+  // position stay the protocol's. Off: the priors as drawn.
+  bool trajectory_prior = true;
+  TrajectoryPriorOptions trajectory;
+  double trajectory_tilt_sigma_deg = 0.1;
+  double trajectory_height_sigma_m = 0.05;
   void Check() const;
 };
 
@@ -50,6 +61,9 @@ struct EvalSample {
   LocalizationResult result;
   PoseError error;        // of result.cam_from_map (the last estimate when !success)
   PoseError prior_error;  // of the prior: the do-nothing baseline
+  // The prior the localizer was given when the trajectory prior applied (EvalOptions::
+  // trajectory_prior), else none: `prior` was given as drawn.
+  std::optional<Eigen::Isometry3d> trajectory_prior;
   // Of the final round's matches, those the ground-truth pose explains within the round's inlier
   // threshold (-1: no final round): whether the correct matches were there to be found.
   int inliers_at_gt = -1;
@@ -91,6 +105,10 @@ struct EvalReport {
   // The localizer's tilt hypotheses where the tilt was unknown (summary.json
   // "tilt_hypotheses_deg").
   std::vector<double> tilt_offsets_deg;
+  // The sigmas of the trajectory prior where it was on (summary.json "trajectory_prior"; null:
+  // off), 0 / 0 when it was not.
+  bool trajectory_prior = false;
+  double trajectory_tilt_sigma_deg = 0.0, trajectory_height_sigma_m = 0.0;
   int beams = 0;  // EvalOptions::beams (summary.json "beams"; 0: the scans as read)
   int shard_index = 0, shard_count = 1;  // of the run that made it (merged: 0 of 1)
   // Written as summary.json "camreloc": {key: value, ...} (the CLI's version and build).

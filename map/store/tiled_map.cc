@@ -16,15 +16,19 @@
 #include <stdexcept>
 #include <tuple>
 
+#include "map/io/io_common.h"
 #include "map/io/scan_io.h"
 #include "map/store/free_space_carver.h"
 
 namespace camreloc {
 namespace fs = std::filesystem;
+using io_internal::IsometryFrom34;
+using io_internal::Matrix34d;
 namespace {
 
 constexpr const char* kMetadataFile = "pointcloud_map_metadata.yaml";
 constexpr const char* kProjectorFile = "map_projector_info.yaml";
+constexpr const char* kScanPosesFile = "scan_poses.txt";
 constexpr std::size_t kTileOverheadBytes = sizeof(PointCloud) + 256;
 constexpr int kFrustumSamplesPerAxis = 9;  // image grid sampled for the frustum footprint
 
@@ -116,6 +120,7 @@ PointCloud LoadScanChecked(const ScanSource& source, std::size_t i,
 struct AccumulatedScans {
   TileVoxels tiles;
   std::unique_ptr<FreeSpaceCarver> carver;
+  std::vector<Eigen::Isometry3d> map_from_lidar;  // per scan, in the source's order
 };
 
 // Counts scans and input points into `stats`.
@@ -134,6 +139,7 @@ AccumulatedScans AccumulateScans(const MapBuildOptions& options, const ScanSourc
     carve_points.clear();
     AccumulateScan(options, scan, map_from_lidar, &out.tiles, out.carver ? &carve_points : nullptr);
     if (out.carver) out.carver->InsertScan(map_from_lidar.translation(), carve_points);
+    out.map_from_lidar.push_back(map_from_lidar);
     ++stats->num_scans;
     stats->num_points_in += scan.size();
     if (progress) progress(i + 1, source.size);
@@ -297,9 +303,54 @@ void SwapIn(const fs::path& staging, const SiblingNames& names) {
   SyncDirectory(names.parent);
 }
 
-// Writes tiles, metadata and projector info into `staging`; fills the output stats.
-void WriteMap(const MapBuildOptions& options, const TileVoxels& tiles,
-              const FreeSpaceCarver* carver, const fs::path& staging, MapBuildStats* stats) {
+void WriteScanPoses(const fs::path& path, const std::vector<Eigen::Isometry3d>& map_from_lidar) {
+  std::ostringstream out;
+  char buf[64];
+  for (const Eigen::Isometry3d& pose : map_from_lidar) {
+    const Eigen::Matrix<double, 3, 4> m = pose.matrix().topRows<3>();
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 4; ++c) {
+        std::snprintf(buf, sizeof(buf), "%.17g", m(r, c));
+        out << (r || c ? " " : "") << buf;
+      }
+    }
+    out << "\n";
+  }
+  WriteTextFile(path, out.str());
+}
+
+std::vector<Eigen::Isometry3d> ReadScanPoses(const fs::path& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error(path.string() + ": cannot open scan poses");
+  std::vector<Eigen::Isometry3d> poses;
+  std::string line;
+  for (int number = 1; std::getline(in, line); ++number) {
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    std::istringstream fields(line);
+    Matrix34d m;
+    for (int k = 0; k < 12; ++k) {
+      if (!(fields >> m(k / 4, k % 4)) || !std::isfinite(m(k / 4, k % 4))) {
+        throw std::runtime_error(path.string() + ": line " + std::to_string(number) +
+                                 ": expected 12 finite numbers (3x4 map_from_lidar, row-major)");
+      }
+    }
+    std::string rest;
+    if (fields >> rest) {
+      throw std::runtime_error(path.string() + ": line " + std::to_string(number) +
+                               ": more than 12 numbers");
+    }
+    poses.push_back(
+        IsometryFrom34(m, path.string(), "line " + std::to_string(number) + " rotation"));
+  }
+  return poses;
+}
+
+// Writes tiles, metadata, projector info and the scan poses into `staging`; fills the output
+// stats.
+void WriteMap(const MapBuildOptions& options, const AccumulatedScans& merged,
+              const fs::path& staging, MapBuildStats* stats) {
+  const TileVoxels& tiles = merged.tiles;
+  const FreeSpaceCarver* carver = merged.carver.get();
   std::vector<TileInfo> infos;
   for (const auto& [grid, voxels] : tiles) {
     const PointCloud cloud = TileCloud(voxels, carver, &stats->num_points_carved);
@@ -313,6 +364,7 @@ void WriteMap(const MapBuildOptions& options, const TileVoxels& tiles,
   stats->num_tiles = infos.size();
   WriteProjectorInfo((staging / kProjectorFile).string(), options.projector);
   WriteMetadata(staging / kMetadataFile, options.tile_size_m, infos);
+  WriteScanPoses(staging / kScanPosesFile, merged.map_from_lidar);
 }
 
 // ------------------------------------------------------------------ 2D geometry
@@ -489,7 +541,7 @@ MapBuildStats BuildTiledMap(const MapBuildOptions& options, const ScanSource& so
 
   const fs::path staging = MakeStagingDir(names);
   try {
-    WriteMap(options, merged.tiles, merged.carver.get(), staging, &stats);
+    WriteMap(options, merged, staging, &stats);
     SwapIn(staging, names);
   } catch (...) {
     std::error_code ec;
@@ -593,6 +645,8 @@ TiledMap::TiledMap(const std::string& dir, const TiledMapOptions& options)
   const fs::path projector_path = fs::path(dir) / kProjectorFile;
   if (fs::exists(projector_path))
     georef_ = Georeference(ReadProjectorInfo(projector_path.string()));
+  const fs::path poses_path = fs::path(dir) / kScanPosesFile;
+  if (fs::exists(poses_path)) scan_poses_ = ReadScanPoses(poses_path);
 }
 
 std::vector<int> TiledMap::TilesInRadius(const Eigen::Vector3d& center_in_map,

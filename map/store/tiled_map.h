@@ -2,6 +2,9 @@
 //   DIR/pointcloud_map_metadata.yaml   x_resolution, y_resolution, "<file>.pcd: [x_min, y_min]"
 //   DIR/map_projector_info.yaml        see georeference.h
 //   DIR/<ix>_<iy>.pcd                  binary PCD, x y z intensity in the map frame (m, [0,1])
+//   DIR/scan_poses.txt                 map_from_lidar of each scan the map was built from, one
+//                                      3x4 row-major matrix per line (KITTI's poses.txt layout);
+//                                      optional (Autoware maps have none), our builds write it
 // Building writes the whole map into a fresh sibling staging directory DIR.tmp-* and swaps it in
 // with renames (atomic RENAME_EXCHANGE where the filesystem supports it), so DIR always holds the
 // complete old or the complete new map; an interrupted build leaves the previous map intact and
@@ -120,6 +123,9 @@ class TiledMap {
   MapInfo Info();
   // True when the point lies inside a tile of this map (x/y only).
   bool Contains(const Eigen::Vector3d& p_in_map) const;
+  // The poses of the scans the map was built from (scan_poses.txt), in build order; empty when
+  // the map has none.
+  const std::vector<Eigen::Isometry3d>& scan_poses() const { return scan_poses_; }
 
   std::size_t cached_bytes() const { return cached_bytes_; }
 
@@ -130,6 +136,7 @@ class TiledMap {
   std::vector<TileInfo> tiles_;
   std::unordered_map<long long, int> tile_by_key_;
   Georeference georef_{ProjectorInfo{}};
+  std::vector<Eigen::Isometry3d> scan_poses_;
   std::list<int> lru_;  // front = most recent
   std::unordered_map<int, std::pair<TilePtr, std::list<int>::iterator>> cache_;
   std::size_t cached_bytes_ = 0;

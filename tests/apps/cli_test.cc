@@ -469,6 +469,37 @@ TEST(Cli, PriorErrorsNameTheOption) {
             1);
 }
 
+TEST(Cli, TrajectoryPriorTakesTiltAndHeightFromTheMapsScanPoses) {
+  const GeoScene s = MakeGeoScene("trajectory_prior");
+  std::ifstream poses(s.map + "/scan_poses.txt");
+  ASSERT_TRUE(poses.good());
+  int lines = 0;
+  for (std::string line; std::getline(poses, line);) ++lines;
+  EXPECT_EQ(lines, 2);  // one per scan
+  // A prior 0.8 m too high, pitched and rolled, between the two scan poses (the rig's camera sits
+  // at the lidar, level, 0 m high): its tilt and height become the rig's, its heading and ground
+  // position stay.
+  const nlohmann::json j =
+      Localize(s, "--frame f0 --prior-xyz-ypr 0.25,0.3,0.8,3,4,-5 --trajectory-prior 1", "t");
+  ASSERT_FALSE(j["trajectory_prior_cam_from_map"].is_null()) << j.dump();
+  const Eigen::Isometry3d map_from_prior =
+      RigidFromRowMajor(j["prior_cam_from_map"].get<std::vector<double>>(), "prior").inverse();
+  const Eigen::Isometry3d map_from_cam =
+      RigidFromRowMajor(j["trajectory_prior_cam_from_map"].get<std::vector<double>>(), "traj")
+          .inverse();
+  EXPECT_TRUE(map_from_cam.translation().isApprox(Eigen::Vector3d(0.25, 0.3, 0.0), 1e-9))
+      << map_from_cam.translation().transpose();
+  EXPECT_TRUE(map_from_cam.linear().col(1).isApprox(-Eigen::Vector3d::UnitZ(), 1e-9));
+  const auto heading = [](const Eigen::Isometry3d& m) {
+    return std::atan2(m.linear()(1, 2), m.linear()(0, 2));
+  };
+  EXPECT_NEAR(heading(map_from_cam), heading(map_from_prior), 1e-9);
+  EXPECT_NEAR(heading(map_from_cam), 3.0 * M_PI / 180.0, 1e-9);
+  ExpectRefused("localize --dataset " + s.frames + " --frame f0 --prior-from-dataset " +
+                    "--trajectory-prior 1 --out " + s.dir + "/n",
+                "--trajectory-prior needs --map");
+}
+
 TEST(Cli, ReportOptionsAreChecked) {
   const std::string dir = TempDir("report_options");
   const std::string eval = "eval --dataset " + WriteTinyDataset(dir, 160) + " --out " + dir + "/e ";

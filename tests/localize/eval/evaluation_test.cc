@@ -85,19 +85,32 @@ TEST(EvalReport, PriorsRoundTrip) {
     prior.translation() = Eigen::Vector3d(1.0 / 3.0 + k, -2.0, 0.123456789);
     s.prior = prior;
     s.result.finish_start = k == 0 ? kFinishAlongViewAfterRejection : "";
+    if (k == 1) s.trajectory_prior = Eigen::Translation3d(0.0, 0.04, 0.0) * prior;
     report.samples.push_back(s);
   }
   report.prior_tilt_sigma_deg = 0.1;
   report.prior_height_sigma_m = 0.025;
   report.tilt_offsets_deg = {-6.0, 6.0};
   report.beams = 32;
+  report.trajectory_prior = true;
+  report.trajectory_tilt_sigma_deg = 0.1;
+  report.trajectory_height_sigma_m = 0.05;
   report.summary = Summarize(report.samples);
   const std::string line = WriteEvalReport(report, dir);
   EXPECT_NE(line.find("n=3"), std::string::npos);
   EXPECT_NE(line.find("prior-sigmas=0.100deg/0.025m"), std::string::npos) << line;
   EXPECT_NE(line.find("tilt-hypotheses=-6.000,6.000"), std::string::npos) << line;
   EXPECT_NE(line.find("beams=32"), std::string::npos) << line;
+  EXPECT_NE(line.find("trajectory-prior=0.100deg/0.050m(1)"), std::string::npos) << line;
   const EvalReport back = ReadEvalReport(dir + "/summary.json");
+  EXPECT_TRUE(back.trajectory_prior);
+  EXPECT_DOUBLE_EQ(back.trajectory_tilt_sigma_deg, 0.1);
+  EXPECT_DOUBLE_EQ(back.trajectory_height_sigma_m, 0.05);
+  ASSERT_EQ(back.samples.size(), 3u);
+  EXPECT_FALSE(back.samples[0].trajectory_prior.has_value());
+  ASSERT_TRUE(back.samples[1].trajectory_prior.has_value());
+  EXPECT_TRUE(
+      back.samples[1].trajectory_prior->isApprox(*report.samples[1].trajectory_prior, 1e-12));
   EXPECT_EQ(back.beams, 32);
   EXPECT_DOUBLE_EQ(back.prior_tilt_sigma_deg, 0.1);
   EXPECT_DOUBLE_EQ(back.prior_height_sigma_m, 0.025);
@@ -121,8 +134,17 @@ TEST(EvalReport, PriorsRoundTrip) {
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("tilt hypotheses"), std::string::npos) << e.what();
   }
-  // Nor are shards of runs on other emulated sensors.
+  // Nor are shards of runs with and without the trajectory prior.
   second.tilt_offsets_deg = first.tilt_offsets_deg;
+  second.trajectory_prior = false;
+  try {
+    MergeEvalReports({first, second});
+    ADD_FAILURE() << "merged shards with and without the trajectory prior";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("trajectory prior"), std::string::npos) << e.what();
+  }
+  second.trajectory_prior = true;
+  // Nor are shards of runs on other emulated sensors.
   second.beams = 16;
   try {
     MergeEvalReports({first, second});

@@ -554,6 +554,30 @@ TEST(TiledMap, MalformedMetadataNamesFileAndField) {
   test::ExpectError([&] { TiledMap m(dir); }, {"map_projector_info.yaml", "projector_type"});
 }
 
+TEST(TiledMap, ScanPosesRoundTripAndBadLinesNameFileAndLine) {
+  const std::vector<PosedScan> scans = RandomScans(12, 3, 500);
+  const std::string dir = TestDir("scan_poses");
+  BuildTiledMap(SmallOptions(), SourceOf(scans), dir);
+  {
+    const TiledMap map(dir);
+    ASSERT_EQ(map.scan_poses().size(), scans.size());
+    for (std::size_t i = 0; i < scans.size(); ++i) {
+      EXPECT_TRUE(map.scan_poses()[i].isApprox(scans[i].map_from_lidar, 1e-12)) << "scan " << i;
+    }
+  }
+  const fs::path poses = fs::path(dir) / "scan_poses.txt";
+  WriteText(poses, "1 0 0 0 0 1 0 0 0 0 1\n");
+  test::ExpectError([&] { TiledMap m(dir); }, {poses.string(), "line 1", "12"});
+  WriteText(poses, "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1 nan\n");
+  test::ExpectError([&] { TiledMap m(dir); }, {poses.string(), "line 2"});
+  WriteText(poses, "1 0 0 0 0 1 0 0 0 0 1 0 7\n");
+  test::ExpectError([&] { TiledMap m(dir); }, {poses.string(), "line 1", "more than 12"});
+  WriteText(poses, "2 0 0 0 0 1 0 0 0 0 1 0\n");
+  test::ExpectError([&] { TiledMap m(dir); }, {poses.string(), "line 1"});
+  fs::remove(poses);  // optional: maps from elsewhere have none
+  EXPECT_TRUE(TiledMap(dir).scan_poses().empty());
+}
+
 TEST(TiledMap, MissingAndCorruptTilesNameTheFile) {
   const std::string dir = TestDir("bad_tiles");
   WriteText(fs::path(dir) / "pointcloud_map_metadata.yaml",
