@@ -1,5 +1,7 @@
 #include "apps/build_info.h"
 
+#include <cstdlib>
+
 #include "camreloc_git_commit.h"  // generated at build time: CAMRELOC_GIT_COMMIT
 #include "map/render/renderer.h"
 #ifdef CAMRELOC_HAVE_LEARNED
@@ -18,7 +20,11 @@ std::vector<std::pair<std::string, std::string>> BuildInfo() {
           {"git_commit", CAMRELOC_GIT_COMMIT},
           {"build_type", CAMRELOC_BUILD_TYPE},
           {"render_kernel", RenderKernelName(ResolveRenderKernel(RenderKernel::kAuto))},
-          {"libtorch", libtorch}};
+          {"libtorch", libtorch},
+          // The process's OpenMP wait policy (camreloc.cc sets PASSIVE unless given): timings
+          // beside other busy processes depend on it.
+          {"openmp_wait_policy",
+           std::getenv("OMP_WAIT_POLICY") ? std::getenv("OMP_WAIT_POLICY") : "default"}};
 }
 
 std::string VersionText() {

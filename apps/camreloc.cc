@@ -1,7 +1,9 @@
 // camreloc: localize camera images in LiDAR intensity maps. Each subcommand lives in cmd_*.cc.
 #include <malloc.h>
 #include <omp.h>
+#include <unistd.h>
 
+#include <cstdlib>
 #include <exception>
 #include <iostream>
 
@@ -22,6 +24,18 @@ void KeepFreedMemory() {
 #endif
 }
 
+// OpenMP threads (the renderer, LibTorch, OpenBLAS) busy-wait at their barriers by default. Beside
+// another busy process on the same cores a waiting thread burns the time slice of the one it
+// waits for: measured on 2 cores beside a training run, a learned query took 18 s instead of
+// 1.75 s (kitti_object_kuixu3, README "Benchmarks"). Passive waiting costs nothing measurable
+// alone. libgomp reads OMP_WAIT_POLICY when it is loaded, before main, so the process runs itself
+// again with it set, unless the caller set it (any value is kept).
+void PassiveOpenMpWaits(char** argv) {
+  if (std::getenv("OMP_WAIT_POLICY") != nullptr) return;
+  if (setenv("OMP_WAIT_POLICY", "PASSIVE", 1) != 0) return;
+  execv("/proc/self/exe", argv);  // returns only on failure: go on with the default policy
+}
+
 // Every subcommand's --help names the global options (they are the root app's).
 void FooterOnEverySubcommand(CLI::App& app, const std::string& footer) {
   for (CLI::App* sub : app.get_subcommands({})) {
@@ -34,6 +48,7 @@ void FooterOnEverySubcommand(CLI::App& app, const std::string& footer) {
 
 int main(int argc, char** argv) {
   using namespace camreloc::cli;
+  PassiveOpenMpWaits(argv);
   KeepFreedMemory();
   CLI::App app{"camreloc: camera localization in LiDAR intensity maps"};
   app.require_subcommand(1);

@@ -35,9 +35,8 @@ struct RunResult {
 };
 
 // Runs `camreloc <args>` (with quiet_first: `camreloc --quiet <args>`).
-RunResult RunCli(const std::string& args, bool quiet_first = true) {
-  const std::string cmd =
-      std::string(CAMRELOC_CLI) + (quiet_first ? " --quiet " : " ") + args + " 2>&1";
+// A shell command's output (stdout and stderr) and exit code.
+RunResult RunCommand(const std::string& cmd) {
   RunResult r;
   FILE* pipe = popen(cmd.c_str(), "r");
   if (!pipe) return r;
@@ -46,6 +45,10 @@ RunResult RunCli(const std::string& args, bool quiet_first = true) {
   const int status = pclose(pipe);
   r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   return r;
+}
+
+RunResult RunCli(const std::string& args, bool quiet_first = true) {
+  return RunCommand(std::string(CAMRELOC_CLI) + (quiet_first ? " --quiet " : " ") + args + " 2>&1");
 }
 
 std::string TempDir(const std::string& name) { return test::TempDir("cli", name, /*fresh=*/true); }
@@ -333,6 +336,14 @@ TEST(Cli, VersionNamesTheBuild) {
                             r.output.find("render_kernel: scalar\n") != std::string::npos;
   EXPECT_TRUE(known_kernel) << r.output;
   EXPECT_EQ(r.output.find("git_commit: \n"), std::string::npos) << r.output;
+  // OpenMP waits passively unless the caller chose a policy.
+  const auto version_with = [](const std::string& env) {
+    return RunCommand(env + " " + CAMRELOC_CLI + " --version 2>&1");
+  };
+  const RunResult unset = version_with("env -u OMP_WAIT_POLICY");
+  EXPECT_NE(unset.output.find("\nopenmp_wait_policy: PASSIVE"), std::string::npos) << unset.output;
+  const RunResult given = version_with("env OMP_WAIT_POLICY=active");
+  EXPECT_NE(given.output.find("\nopenmp_wait_policy: active"), std::string::npos) << given.output;
 }
 
 // A georeferenced map of the tiny dataset (LocalCartesian at 49 N, 8.4 E, 110 m).
