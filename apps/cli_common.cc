@@ -293,6 +293,21 @@ void WritePng(const std::string& path, const cv::Mat& image) {
   WriteFileAtomic(path, std::string(bytes.begin(), bytes.end()));
 }
 
+std::vector<Frame> Deskewed(std::vector<Frame> frames, bool deskew, const std::string& dataset) {
+  if (deskew && EnableDeskew(&frames) == 0) {
+    throw std::invalid_argument("--deskew: " + dataset +
+                                ": no frame has a known sweep motion (a KITTI odometry layout "
+                                "with a pose per sweep in poses.txt)");
+  }
+  return frames;
+}
+
+void AddDeskewFlag(CLI::App* cmd, bool* deskew) {
+  cmd->add_flag("--deskew", *deskew,
+                "Motion-compensate the scans (KITTI odometry layouts: the sweep's motion from the "
+                "poses of the neighbouring sweeps, per-point time from the azimuth)");
+}
+
 std::string ShellCommandLine(int argc, const char* const* argv) {
   std::string line;
   for (int i = 0; i < argc; ++i) {

@@ -23,6 +23,12 @@ struct GlobalOptions {
   std::string command_line;  // as typed (ShellCommandLine), for the reports
 };
 
+// `frames` with their scans motion-compensated when `deskew` (EnableDeskew); throws
+// std::invalid_argument naming `dataset` when none of them has a known sweep motion.
+std::vector<Frame> Deskewed(std::vector<Frame> frames, bool deskew, const std::string& dataset);
+// The --deskew flag of the commands that read a dataset's scans.
+void AddDeskewFlag(CLI::App* cmd, bool* deskew);
+
 // argv as one line a shell reads back to the same words (words with special characters quoted).
 std::string ShellCommandLine(int argc, const char* const* argv);
 

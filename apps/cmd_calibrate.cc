@@ -24,6 +24,7 @@ struct CalibrateArgs {
   std::string dataset, out, init_file;
   std::vector<std::string> frame_ids;
   bool init_from_dataset = false;
+  bool deskew = false;
   bool check = false;
   bool evaluate = false;
   std::string protocol = "paper";
@@ -262,7 +263,8 @@ int RunCalibrate(CalibrateArgs& args, const GlobalOptions& global) {
     throw std::invalid_argument("give at most one of --init and --init-from-dataset");
   args.report_options.Check();
   Warnings warnings;
-  const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
+  const std::vector<Frame> all =
+      Deskewed(LoadFrames(args.dataset, warnings.Sink()), args.deskew, args.dataset);
   const std::vector<const Frame*> selected = SelectFrames(all, args);
   std::optional<ExtrinsicGuess> guess;
   if (!args.init_file.empty()) guess = ReadExtrinsicGuess(args.init_file);
@@ -346,7 +348,8 @@ int RunEvaluate(CalibrateArgs& args, const GlobalOptions& global) {
   args.eval.check_at_truth = !args.no_truth_check;
   args.report_options.Check();
   Warnings warnings;
-  const std::vector<Frame> all = LoadFrames(args.dataset, warnings.Sink());
+  const std::vector<Frame> all =
+      Deskewed(LoadFrames(args.dataset, warnings.Sink()), args.deskew, args.dataset);
   const std::vector<CalibrationFrame> frames =
       LoadCalibrationFrames(SelectFrames(all, args), nullptr, "");
   args.eval.Check();
@@ -379,6 +382,7 @@ void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global) {
       "frames of one rig give one joint estimate. Verdict improved / unchanged / unreliable "
       "(exit 3: unreliable; --check: exit 4 decalibrated)");
   cmd->add_option("--dataset", args->dataset, "Dataset (any layout LoadFrames reads)")->required();
+  AddDeskewFlag(cmd, &args->deskew);
   cmd->add_option("--frames", args->frame_ids, "Only these frame ids (default: all)")
       ->delimiter(',');
   cmd->add_option("--init", args->init_file,

@@ -19,6 +19,7 @@ struct EvalArgs {
   bool report = false;
   ReportOptions report_options;
   std::vector<double> trajectory_sigmas = {0.1, 0.05};
+  bool deskew = false;
 };
 
 void Run(EvalArgs& args, const GlobalOptions& global) {
@@ -30,7 +31,8 @@ void Run(EvalArgs& args, const GlobalOptions& global) {
   if (!args.shard.empty())
     ParseShard(args.shard, &args.options.shard_index, &args.options.shard_count);
   Warnings warnings;
-  const std::vector<Frame> frames = LoadFrames(args.dataset, warnings.Sink());
+  const std::vector<Frame> frames =
+      Deskewed(LoadFrames(args.dataset, warnings.Sink()), args.deskew, args.dataset);
   Progress progress(
       "eval",
       (args.options.frame_ids.empty() ? frames.size() : args.options.frame_ids.size()) *
@@ -56,6 +58,7 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
   CLI::App* cmd =
       app.add_subcommand("eval", "Localize perturbed priors of every frame and score the results");
   cmd->add_option("--dataset", args->dataset, "Dataset (any layout LoadFrames reads)")->required();
+  AddDeskewFlag(cmd, &args->deskew);
   cmd->add_option("--out", args->out, "Output directory (summary.json, summary.md, report.html)")
       ->required();
   cmd->add_option("--protocol", args->protocol, "Prior perturbation: paper or cmrnet")

@@ -18,6 +18,7 @@ struct BuildArgs {
   std::vector<double> origin;  // lat, lon, alt
   std::vector<std::string> exclude;
   MapBuildOptions options;
+  bool deskew = false;
 };
 
 nlohmann::json ToJson(const MapBuildStats& s, const std::string& dir) {
@@ -43,8 +44,8 @@ void RunBuild(const BuildArgs& args, const GlobalOptions& global) {
     options.projector.origin_altitude_m = args.origin[2];
   }
   Warnings warnings;
-  const ScanSource source =
-      PosedScansFromFrames(LoadFrames(args.dataset, warnings.Sink()), args.exclude);
+  const ScanSource source = PosedScansFromFrames(
+      Deskewed(LoadFrames(args.dataset, warnings.Sink()), args.deskew, args.dataset), args.exclude);
   Progress progress("map build", source.size, global);
   const MapBuildStats stats = BuildTiledMap(options, source, args.out, progress.Callback());
   nlohmann::json j = ToJson(stats, args.out);
@@ -136,6 +137,7 @@ void AddMapCommands(CLI::App& app, const GlobalOptions& global) {
                    "Posed scans: KITTI odometry sequence, DGP scene or frames JSON")
       ->required();
   build->add_option("--out", args->out, "Map directory to write")->required();
+  AddDeskewFlag(build, &args->deskew);
   build->add_option("--tile-size", args->options.tile_size_m, "Tile edge (m)")
       ->capture_default_str();
   build->add_option("--voxel", args->options.voxel_size_m, "Voxel merge size (m)")

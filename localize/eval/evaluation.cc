@@ -226,7 +226,11 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   }
   if (options.prior_sigmas_from_protocol && localizer_options.tilt_offsets_deg.empty())
     localizer_options.tilt_offsets_deg = TiltOffsetsOfProtocol(options.perturbation);
+  if (options.prior_sigmas_from_protocol &&
+      localizer_options.lateral_offsets_m == LocalizerOptions{}.lateral_offsets_m)
+    localizer_options.lateral_offsets_m = LateralOffsetsOfProtocol(options.perturbation);
   report.tilt_offsets_deg = TiltHypothesesDeg(localizer_options);
+  report.lateral_offsets_m = localizer_options.lateral_offsets_m;
   report.prior_tilt_sigma_deg = localizer_options.prior_tilt_sigma_deg;
   report.prior_height_sigma_m = localizer_options.prior_height_sigma_m;
   const bool use_trajectory =
@@ -348,6 +352,8 @@ EvalReport ReadEvalReport(const std::string& path) {
   }
   if (j.contains("tilt_hypotheses_deg"))  // older summaries: none
     r.tilt_offsets_deg = RowValue<std::vector<double>>(j, "tilt_hypotheses_deg", path);
+  if (j.contains("lateral_hypotheses_m"))  // older summaries: {0}
+    r.lateral_offsets_m = RowValue<std::vector<double>>(j, "lateral_hypotheses_m", path);
   if (j.contains("beams")) r.beams = RowValue<int>(j, "beams", path);        // older summaries: 0
   if (j.contains("trajectory_prior") && !j["trajectory_prior"].is_null()) {  // older: none
     r.trajectory_prior = true;
@@ -434,14 +440,15 @@ EvalReport MergeEvalReports(const std::vector<EvalReport>& shards) {
         r.prior_tilt_sigma_deg != first.prior_tilt_sigma_deg ||
         r.prior_height_sigma_m != first.prior_height_sigma_m ||
         r.tilt_offsets_deg != first.tilt_offsets_deg || r.beams != first.beams ||
+        r.lateral_offsets_m != first.lateral_offsets_m ||
         r.trajectory_prior != first.trajectory_prior ||
         r.trajectory_tilt_sigma_deg != first.trajectory_tilt_sigma_deg ||
         r.trajectory_height_sigma_m != first.trajectory_height_sigma_m)
-      throw std::invalid_argument(
-          which +
-          ": another run (dataset, matcher, protocol, mode, prior sigmas, "
-          "tilt hypotheses, trajectory prior, beams or shard count differ from the first "
-          "input's)");
+      throw std::invalid_argument(which +
+                                  ": another run (dataset, matcher, protocol, mode, prior sigmas, "
+                                  "tilt hypotheses, lateral hypotheses, trajectory prior, beams or "
+                                  "shard count differ from the first "
+                                  "input's)");
     if (!seen_shards.insert(r.shard_index).second)
       throw std::invalid_argument(which + ": given twice");
     for (const EvalSample& x : r.samples) {
@@ -494,6 +501,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["prior_sigmas"] = {{"tilt_deg", report.prior_tilt_sigma_deg},
                        {"height_m", report.prior_height_sigma_m}};
   j["tilt_hypotheses_deg"] = report.tilt_offsets_deg;
+  j["lateral_hypotheses_m"] = report.lateral_offsets_m;
   j["trajectory_prior"] = report.trajectory_prior
                               ? json{{"tilt_deg", report.trajectory_tilt_sigma_deg},
                                      {"height_m", report.trajectory_height_sigma_m}}
@@ -608,6 +616,11 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
     line << " tilt-hypotheses=";
     for (std::size_t k = 0; k < report.tilt_offsets_deg.size(); ++k)
       line << (k ? "," : "") << report.tilt_offsets_deg[k];
+  }
+  if (report.lateral_offsets_m != std::vector<double>{0.0}) {
+    line << " lateral-hypotheses=";
+    for (std::size_t k = 0; k < report.lateral_offsets_m.size(); ++k)
+      line << (k ? "," : "") << report.lateral_offsets_m[k];
   }
   if (report.trajectory_prior) {
     int applied = 0;

@@ -52,6 +52,12 @@ void PriorSigmasOfProtocol(const PerturbationOptions& options, double* tilt_sigm
 // session 29): 8 -> 13 correct of 28.
 std::vector<double> TiltOffsetsOfProtocol(const PerturbationOptions& options);
 
+// The sideways hypotheses (LocalizerOptions::lateral_offsets_m) for priors of this protocol: the
+// paper's 1 m shift needs none ({0}); cmrnet's, off by up to max_xy_m on both ground axes, -1, 0
+// and +1 m when max_xy_m exceeds 1 m. Measured in map mode with the trajectory prior on two real
+// sequences (README "Prior tilt and height", session 33): 50 / 1 -> 59 / 2 of 104.
+std::vector<double> LateralOffsetsOfProtocol(const PerturbationOptions& options);
+
 Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
                               const Eigen::Isometry3d& cam_from_map, std::mt19937_64* rng);
 

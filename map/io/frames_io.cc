@@ -96,6 +96,15 @@ std::vector<Frame> WithWarningSink(std::vector<Frame> frames, const WarningSink&
 
 }  // namespace io_internal
 
+std::size_t EnableDeskew(std::vector<Frame>* frames) {
+  std::size_t n = 0;
+  for (Frame& f : *frames) {
+    f.scan_options.deskew = f.scan_options.sweep_motion.has_value();
+    n += f.scan_options.deskew;
+  }
+  return n;
+}
+
 std::vector<Frame> LoadFrames(const std::string& path, const WarningSink& warn) {
   namespace fs = std::filesystem;
   std::vector<Frame> frames;

@@ -72,6 +72,10 @@ void ReadImageSize(const std::string& path, int* width, int* height);
 // reading the scan later reports dropped points there).
 std::vector<Frame> LoadFrames(const std::string& path, const WarningSink& warn = {});
 
+// Turns on motion compensation (ScanReadOptions::deskew) for every frame whose sweep motion the
+// dataset knows (KITTI odometry layouts with a pose per sweep); returns how many.
+std::size_t EnableDeskew(std::vector<Frame>* frames);
+
 // The frames with these ids, in this order; all of them, in theirs, when `ids` is empty. Throws
 // std::runtime_error "<source>: --frames: no frame with id '<id>'" for an id none has.
 std::vector<const Frame*> FramesWithIds(const std::vector<Frame>& frames,

@@ -300,6 +300,24 @@ bool IsKittiOdometry(const fs::path& dir) {
          (fs::is_directory(dir / "image_2") || fs::is_directory(dir / "image_3"));
 }
 
+// KITTI's poses.txt has a pose per sweep (10 Hz, line k for scan k): the LiDAR's motion during
+// sweep k, as the mean per-sweep motion between its neighbours' poses (k - 1 to k + 1, one side at
+// the ends). None without a neighbour.
+std::optional<SweepMotion> SweepMotionFromPoses(const std::vector<Eigen::Isometry3d>& poses, long k,
+                                                const Eigen::Isometry3d& cam0_from_velo) {
+  const long n = static_cast<long>(poses.size());
+  if (k >= n || n < 2) return std::nullopt;
+  const long i = std::max(0L, k - 1), j = std::min(n - 1, k + 1);
+  const Eigen::Isometry3d velo_i_from_velo_j =
+      cam0_from_velo.inverse() * poses[i].inverse() * poses[j] * cam0_from_velo;
+  const Eigen::AngleAxisd turn(velo_i_from_velo_j.linear());
+  SweepMotion motion;
+  motion.rotation = turn.angle() * turn.axis() / static_cast<double>(j - i);
+  motion.translation = velo_i_from_velo_j.translation() / static_cast<double>(j - i);
+  motion.clockwise = true;  // HDL-64E
+  return motion;
+}
+
 std::vector<Frame> LoadKittiOdometry(const fs::path& dir) {
   const std::string calib_path = OdometryCalibPath(dir);
   const KittiOdometryCalib calib = ReadKittiOdometryCalib(calib_path);
@@ -334,6 +352,7 @@ std::vector<Frame> LoadKittiOdometry(const fs::path& dir) {
       // that map z is up and map tiles lie on the ground: map_from_lidar = Tr^-1 * pose_k * Tr.
       if (number < static_cast<long>(poses.size()))
         f.map_from_lidar = calib.cam0_from_velo->inverse() * poses[number] * *calib.cam0_from_velo;
+      f.scan_options.sweep_motion = SweepMotionFromPoses(poses, number, *calib.cam0_from_velo);
       frames.push_back(f);
     }
   }

@@ -4,6 +4,7 @@
 #include <pcl/io/lzf.h>
 #include <pcl/io/ply_io.h>
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -575,10 +576,28 @@ std::string ToString(ScanFormat format) {
   return "auto";
 }
 
+void DeskewScan(const SweepMotion& motion, PointCloud* cloud) {
+  const double sense = motion.clockwise ? -1.0 : 1.0;
+  for (Eigen::Vector3f& point : cloud->points) {
+    const Eigen::Vector3d p = point.cast<double>();
+    // Sweep fraction at which the point was captured, in (-0.5, 0.5] around facing +x.
+    const double s = sense * std::atan2(p.y(), p.x()) / (2.0 * M_PI);
+    const Eigen::Vector3d w = s * motion.rotation;
+    const double angle = w.norm();
+    const Eigen::Vector3d rotated = angle > 1e-12 ? Eigen::AngleAxisd(angle, w / angle) * p : p;
+    point = (rotated + s * motion.translation).cast<float>();
+  }
+}
+
 PointCloud ReadScan(const std::string& path, const ScanReadOptions& options) {
   if (fs::is_directory(path)) Fail(path, "is a directory, not a file");
   if (!fs::is_regular_file(path)) Fail(path, "no such file");
   try {
+    if (options.deskew && options.sweep_motion) {
+      PointCloud cloud = Finalize(path, ReadRaw(path, options.format), options);
+      DeskewScan(*options.sweep_motion, &cloud);
+      return cloud;
+    }
     return Finalize(path, ReadRaw(path, options.format), options);
   } catch (const std::runtime_error& e) {
     const std::string what = e.what();

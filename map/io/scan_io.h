@@ -2,7 +2,9 @@
 // message names the file and the field (or byte offset) that is wrong.
 #pragma once
 
+#include <Eigen/Core>
 #include <functional>
+#include <optional>
 #include <string>
 
 #include "map/point_cloud.h"
@@ -26,6 +28,22 @@ std::string ToString(ScanFormat format);  // inverse of ScanFormatFromString
 // decides where warnings go. An empty sink drops them.
 using WarningSink = std::function<void(const std::string&)>;
 
+// A spinning LiDAR's own motion during one sweep, for motion compensation ("deskewing"): where the
+// sensor is one sweep after the reference time, relative to itself then (rotation vector, rad,
+// and translation, m, in the lidar frame). The reference time is when the sensor faces +x (KITTI
+// triggers its cameras then); a point at azimuth phi was captured phi / (2 pi) sweeps before it
+// (clockwise spin, KITTI's HDL-64E; counter-clockwise: after).
+struct SweepMotion {
+  Eigen::Vector3d rotation = Eigen::Vector3d::Zero();
+  Eigen::Vector3d translation = Eigen::Vector3d::Zero();
+  bool clockwise = true;
+};
+
+// Moves each point of `cloud` from the sensor's pose when it was captured to its pose at the
+// reference time (first order in the sweep's motion: rotation exp(s w), translation s t at
+// sweep fraction s).
+void DeskewScan(const SweepMotion& motion, PointCloud* cloud);
+
 struct ScanReadOptions {
   ScanFormat format = ScanFormat::kAuto;
   // Sensor units per normalized unit. <= 0: detect from the data (max <= 1 -> 1, <= 255 -> 255,
@@ -37,6 +55,11 @@ struct ScanReadOptions {
   bool drop_invalid_points = true;
   float max_abs_coordinate_m = 1e6f;
   WarningSink warn;  // where the dropped-points warning goes (not part of a frames file)
+  // The sensor's motion during this scan where the dataset knows it (KITTI odometry layouts with
+  // a pose per sweep), and whether ReadScan compensates it (DeskewScan; `--deskew`). Neither is
+  // part of a frames file.
+  std::optional<SweepMotion> sweep_motion;
+  bool deskew = false;
 };
 
 // Reads a scan in its sensor frame. Intensity is normalized to [0, 1] (values above the scale are

@@ -511,6 +511,19 @@ TEST(Cli, TrajectoryPriorTakesTiltAndHeightFromTheMapsScanPoses) {
                 "--trajectory-prior needs --map");
 }
 
+TEST(Cli, DeskewNeedsAKnownSweepMotion) {
+  const std::string dir = TempDir("deskew");
+  const std::string frames = WriteTinyDataset(dir, 160);  // a frames file: no sweep motion
+  for (const std::string cmd : {"eval", "calibrate"}) {
+    ExpectRefused(cmd + " --dataset " + frames + " --deskew --out " + dir + "/o",
+                  "--deskew: " + frames + ": no frame has a known sweep motion");
+  }
+  ExpectRefused("map build --dataset " + frames + " --deskew --out " + dir + "/map",
+                "no frame has a known sweep motion");
+  EXPECT_FALSE(fs::exists(dir + "/o"));
+  EXPECT_FALSE(fs::exists(dir + "/map"));
+}
+
 TEST(Cli, ReportOptionsAreChecked) {
   const std::string dir = TempDir("report_options");
   const std::string eval = "eval --dataset " + WriteTinyDataset(dir, 160) + " --out " + dir + "/e ";

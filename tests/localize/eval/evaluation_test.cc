@@ -91,6 +91,7 @@ TEST(EvalReport, PriorsRoundTrip) {
   report.prior_tilt_sigma_deg = 0.1;
   report.prior_height_sigma_m = 0.025;
   report.tilt_offsets_deg = {-6.0, 6.0};
+  report.lateral_offsets_m = {-1.0, 0.0, 1.0};
   report.beams = 32;
   report.trajectory_prior = true;
   report.trajectory_tilt_sigma_deg = 0.1;
@@ -115,6 +116,8 @@ TEST(EvalReport, PriorsRoundTrip) {
   EXPECT_DOUBLE_EQ(back.prior_tilt_sigma_deg, 0.1);
   EXPECT_DOUBLE_EQ(back.prior_height_sigma_m, 0.025);
   EXPECT_EQ(back.tilt_offsets_deg, report.tilt_offsets_deg);
+  EXPECT_EQ(back.lateral_offsets_m, report.lateral_offsets_m);
+  EXPECT_NE(line.find("lateral-hypotheses=-1.000,0.000,1.000"), std::string::npos) << line;
   ASSERT_EQ(back.samples.size(), 3u);
   EXPECT_EQ(back.samples[0].result.finish_start, kFinishAlongViewAfterRejection);
   EXPECT_TRUE(back.samples[1].result.finish_start.empty());

@@ -84,6 +84,12 @@ TEST(PriorSigmasOfProtocol, PaperPriorsKeepTiltAndHeightCmrNetsDoNot) {
   // Tilt hypotheses only where the tilt is unknown, inside the +-10 deg the priors span.
   EXPECT_TRUE(TiltOffsetsOfProtocol(paper).empty());
   EXPECT_EQ(TiltOffsetsOfProtocol(cmrnet), (std::vector<double>{-6.0, 6.0}));
+  // Sideways hypotheses only where the ground position is off by more than 1 m on an axis.
+  EXPECT_EQ(LateralOffsetsOfProtocol(paper), (std::vector<double>{0.0}));
+  EXPECT_EQ(LateralOffsetsOfProtocol(cmrnet), (std::vector<double>{-1.0, 0.0, 1.0}));
+  PerturbationOptions near = cmrnet;
+  near.max_xy_m = 1.0;
+  EXPECT_EQ(LateralOffsetsOfProtocol(near), (std::vector<double>{0.0}));
   const PnpPosePrior at_truth = PnpPosePrior::Of(gt, Eigen::Vector3d::UnitZ(), 1.0, 1.0);
   std::mt19937_64 rng(5);
   double cmr_tilt_sq = 0, cmr_height_sq = 0;

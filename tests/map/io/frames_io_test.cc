@@ -366,6 +366,38 @@ std::string WriteOdometry(const std::string& name, int num_scans, int num_poses)
   return dir;
 }
 
+// The sweep's motion comes from the neighbouring sweeps' poses; scans are compensated only when
+// asked (EnableDeskew).
+TEST(FramesIo, KittiOdometrySweepMotionFromPosesAndDeskewOnRequest) {
+  // Poses move cam0 1 m along its x per sweep: the lidar (cam0 x = -lidar y) 1 m along -y.
+  const std::string dir = WriteOdometry("sweep_motion", 3, 3);
+  std::vector<Frame> frames = LoadFrames(dir);
+  ASSERT_EQ(frames.size(), 3u);
+  for (const Frame& f : frames) {
+    ASSERT_TRUE(f.scan_options.sweep_motion.has_value()) << f.id;
+    EXPECT_TRUE(f.scan_options.sweep_motion->translation.isApprox(Eigen::Vector3d(0, -1, 0)))
+        << f.id << ": " << f.scan_options.sweep_motion->translation.transpose();
+    EXPECT_LT(f.scan_options.sweep_motion->rotation.norm(), 1e-12);
+    EXPECT_FALSE(f.scan_options.deskew);
+  }
+  const PointCloud raw = ReadScan(frames[1].scan_path, frames[1].scan_options);
+  EXPECT_EQ(EnableDeskew(&frames), 3u);
+  const PointCloud fixed = ReadScan(frames[1].scan_path, frames[1].scan_options);
+  ASSERT_EQ(fixed.size(), raw.size());
+  for (std::size_t i = 0; i < raw.size(); ++i) {
+    const Eigen::Vector3f p = raw.points[i];
+    const float s = -std::atan2(p.y(), p.x()) / (2.0f * static_cast<float>(M_PI));
+    EXPECT_TRUE(fixed.points[i].isApprox(p + s * Eigen::Vector3f(0, -1, 0), 1e-5f)) << i;
+  }
+  EXPECT_NE(fixed.points[1], raw.points[1]);  // (6, 1, 0): 9.5 deg left, 0.026 sweeps early
+  // Without poses nothing is known, and nothing changes.
+  const std::string no_poses = WriteOdometry("no_poses", 2, 2);
+  fs::remove(no_poses + "/poses.txt");
+  std::vector<Frame> unposed = LoadFrames(no_poses);
+  EXPECT_EQ(EnableDeskew(&unposed), 0u);
+  EXPECT_FALSE(unposed[0].scan_options.deskew);
+}
+
 TEST(FramesIoChecks, FewerPosesThanScansIsAnError) {
   const std::string short_poses = WriteOdometry("short_poses", 3, 2);
   ExpectError([&] { LoadFrames(short_poses); },

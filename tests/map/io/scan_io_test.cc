@@ -39,6 +39,45 @@ PointCloud RandomCloud(int n, unsigned seed) {
   return cloud;
 }
 
+// A sensor turning and driving during its clockwise sweep sees each point from where it was at
+// that azimuth's time; DeskewScan puts every point back into the sensor's frame at the reference
+// time (facing +x).
+TEST(ScanIo, DeskewScanUndoesTheSweepsMotion) {
+  SweepMotion motion;
+  motion.rotation = Eigen::Vector3d(0.001, -0.002, 0.03);  // rad per sweep: mostly a left turn
+  motion.translation = Eigen::Vector3d(1.1, 0.05, 0.01);   // 11 m/s at 10 Hz
+  const auto sensor_at = [&](double s) {                   // reference_from_sensor(s)
+    Eigen::Isometry3d t = Eigen::Isometry3d::Identity();
+    const Eigen::Vector3d w = s * motion.rotation;
+    t.linear() = Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix();
+    t.translation() = s * motion.translation;
+    return t;
+  };
+  PointCloud seen;
+  std::vector<Eigen::Vector3d> truth;
+  for (int k = 0; k < 360; ++k) {
+    const double azimuth = (k - 179.5) * M_PI / 180.0;  // (-pi, pi): +x at the middle
+    const double s = azimuth / (2.0 * M_PI);            // clockwise: +y (left) comes first
+    const Eigen::Vector3d p =
+        (8.0 + 0.05 * (k % 17)) * Eigen::Vector3d(std::cos(azimuth), std::sin(azimuth), -0.1);
+    seen.Add(p.cast<float>(), 0.5f);
+    truth.push_back(sensor_at(-s) * p);
+  }
+  PointCloud fixed = seen;
+  DeskewScan(motion, &fixed);
+  double worst = 0.0, moved = 0.0;
+  for (std::size_t i = 0; i < truth.size(); ++i) {
+    worst = std::max(worst, (fixed.points[i].cast<double>() - truth[i]).norm());
+    moved = std::max(moved, (seen.points[i].cast<double>() - truth[i]).norm());
+  }
+  EXPECT_LT(worst, 1e-5);
+  EXPECT_GT(moved, 0.5);  // the raw points were up to half a sweep's motion off
+  SweepMotion still;
+  PointCloud same = seen;
+  DeskewScan(still, &same);
+  EXPECT_EQ(same.points, seen.points);
+}
+
 TEST(ScanIo, PcdBinaryRoundTrip) {
   const PointCloud cloud = RandomCloud(1000, 7);
   const std::string path = TempPath("round_trip.pcd");
