@@ -226,17 +226,24 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   }
   if (options.prior_sigmas_from_protocol && localizer_options.tilt_offsets_deg.empty())
     localizer_options.tilt_offsets_deg = TiltOffsetsOfProtocol(options.perturbation);
-  if (options.prior_sigmas_from_protocol &&
-      localizer_options.lateral_offsets_m == LocalizerOptions{}.lateral_offsets_m)
-    localizer_options.lateral_offsets_m = LateralOffsetsOfProtocol(options.perturbation);
   report.tilt_offsets_deg = TiltHypothesesDeg(localizer_options);
-  report.lateral_offsets_m = localizer_options.lateral_offsets_m;
   report.prior_tilt_sigma_deg = localizer_options.prior_tilt_sigma_deg;
   report.prior_height_sigma_m = localizer_options.prior_height_sigma_m;
   const bool use_trajectory =
       map_mode && options.trajectory_prior && localizer_options.prior_tilt_sigma_deg == 0.0 &&
       localizer_options.prior_height_sigma_m == 0.0 && !map->scan_poses().empty();
+  // The queries on the trajectory know their tilt: they also get the protocol's sideways
+  // hypotheses (with the tilt hypotheses of single-frame cmrnet runs they would cost 3 x 5 times
+  // the hypotheses: kuixu3 89 s per query beside a test run, 7 correct + 1 wrong of 12).
+  LocalizerOptions trajectory_options = localizer_options;
+  trajectory_options.prior_tilt_sigma_deg = options.trajectory_tilt_sigma_deg;
+  trajectory_options.prior_height_sigma_m = options.trajectory_height_sigma_m;
+  if (options.prior_sigmas_from_protocol &&
+      trajectory_options.lateral_offsets_m == LocalizerOptions{}.lateral_offsets_m)
+    trajectory_options.lateral_offsets_m = LateralOffsetsOfProtocol(options.perturbation);
+  report.lateral_offsets_m = localizer_options.lateral_offsets_m;
   if (use_trajectory) {
+    report.lateral_offsets_m = trajectory_options.lateral_offsets_m;
     report.trajectory_prior = true;
     report.trajectory_tilt_sigma_deg = options.trajectory_tilt_sigma_deg;
     report.trajectory_height_sigma_m = options.trajectory_height_sigma_m;
@@ -264,9 +271,8 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
     const Localizer localizer(lo);
     std::unique_ptr<Localizer> on_trajectory;  // the priors given tilt and height
     if (use_trajectory) {
-      LocalizerOptions lt = lo;
-      lt.prior_tilt_sigma_deg = options.trajectory_tilt_sigma_deg;
-      lt.prior_height_sigma_m = options.trajectory_height_sigma_m;
+      LocalizerOptions lt = trajectory_options;
+      lt.up_in_map = q.up_in_map;
       on_trajectory = std::make_unique<Localizer>(lt);
     }
     if (k == 0 && !localizer.finish_matcher().empty())

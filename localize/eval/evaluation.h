@@ -38,14 +38,15 @@ struct EvalOptions {
   // The localizer is told how well the priors know tilt and height (PriorSigmasOfProtocol), unless
   // localizer.prior_tilt_sigma_deg / prior_height_sigma_m are set (either non-zero) or this is off;
   // and, when localizer.tilt_offsets_deg is empty, given the protocol's tilt hypotheses
-  // (TiltOffsetsOfProtocol), and when localizer.lateral_offsets_m is the default, its sideways
-  // hypotheses (LateralOffsetsOfProtocol), unless this is off.
+  // (TiltOffsetsOfProtocol) unless this is off.
   bool prior_sigmas_from_protocol = true;
   // Map mode, when the localizer is told nothing of the priors' tilt and height (both sigmas 0
   // after the protocol's) and the map carries the poses of its scans (TiledMap::scan_poses): each
   // query's prior takes its tilt and height from the mapping trajectory (PriorOnTrajectory, with
   // the query's cam_from_lidar on the mapping rig), known to these sigmas; heading and ground
-  // position stay the protocol's. Off: the priors as drawn.
+  // position stay the protocol's; with prior_sigmas_from_protocol and the default
+  // localizer.lateral_offsets_m these queries also get the protocol's sideways hypotheses
+  // (LateralOffsetsOfProtocol). Off: the priors as drawn.
   bool trajectory_prior = true;
   TrajectoryPriorOptions trajectory;
   double trajectory_tilt_sigma_deg = 0.1;
@@ -106,7 +107,8 @@ struct EvalReport {
   // The localizer's tilt hypotheses where the tilt was unknown (summary.json
   // "tilt_hypotheses_deg").
   std::vector<double> tilt_offsets_deg;
-  // The localizer's sideways hypotheses (summary.json "lateral_hypotheses_m"; {0}: none).
+  // The localizer's sideways hypotheses, those of the trajectory prior's queries where it was on
+  // (summary.json "lateral_hypotheses_m"; {0}: none).
   std::vector<double> lateral_offsets_m = {0.0};
   // The sigmas of the trajectory prior where it was on (summary.json "trajectory_prior"; null:
   // off), 0 / 0 when it was not.

@@ -54,8 +54,9 @@ std::vector<double> TiltOffsetsOfProtocol(const PerturbationOptions& options);
 
 // The sideways hypotheses (LocalizerOptions::lateral_offsets_m) for priors of this protocol: the
 // paper's 1 m shift needs none ({0}); cmrnet's, off by up to max_xy_m on both ground axes, -1, 0
-// and +1 m when max_xy_m exceeds 1 m. Measured in map mode with the trajectory prior on two real
-// sequences (README "Prior tilt and height", session 33): 50 / 1 -> 59 / 2 of 104.
+// and +1 m when max_xy_m exceeds 1 m. Eval gives them to queries whose tilt the trajectory prior
+// knows (EvalOptions::trajectory_prior). Measured in map mode on two real sequences (README
+// "Prior tilt and height", session 33): 50 / 1 -> 59 / 2 of 104.
 std::vector<double> LateralOffsetsOfProtocol(const PerturbationOptions& options);
 
 Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
