@@ -113,7 +113,11 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
                   "I/N: only shard I of N (sample g = frame * trials + trial belongs to shard "
                   "g % N); `camreloc merge` joins the shards' summary.json files");
   AddReportOptions(cmd, &args->report, &args->report_options, /*with_samples=*/true);
-  cmd->callback([args, &global] { Run(*args, global); });
+  cmd->callback([args, cmd, &global] {
+    // An explicit --lateral-hypotheses (also "0") replaces the protocol's.
+    args->options.lateral_from_protocol = cmd->get_option("--lateral-hypotheses")->count() == 0;
+    Run(*args, global);
+  });
 }
 
 namespace {

@@ -44,10 +44,11 @@ struct EvalOptions {
   // after the protocol's) and the map carries the poses of its scans (TiledMap::scan_poses): each
   // query's prior takes its tilt and height from the mapping trajectory (PriorOnTrajectory, with
   // the query's cam_from_lidar on the mapping rig), known to these sigmas; heading and ground
-  // position stay the protocol's; with prior_sigmas_from_protocol and the default
-  // localizer.lateral_offsets_m these queries also get the protocol's sideways hypotheses
-  // (LateralOffsetsOfProtocol). Off: the priors as drawn.
+  // position stay the protocol's; with prior_sigmas_from_protocol and lateral_from_protocol these
+  // queries also get the protocol's sideways hypotheses (LateralOffsetsOfProtocol) instead of
+  // localizer.lateral_offsets_m. Off: the priors as drawn.
   bool trajectory_prior = true;
+  bool lateral_from_protocol = true;  // false: localizer.lateral_offsets_m as given
   TrajectoryPriorOptions trajectory;
   double trajectory_tilt_sigma_deg = 0.1;
   double trajectory_height_sigma_m = 0.05;
@@ -104,8 +105,8 @@ struct EvalReport {
   std::string dataset, matcher, protocol, mode;
   // The prior sigmas the localizer was given (0: none; summary.json "prior_sigmas").
   double prior_tilt_sigma_deg = 0.0, prior_height_sigma_m = 0.0;
-  // The localizer's tilt hypotheses where the tilt was unknown (summary.json
-  // "tilt_hypotheses_deg").
+  // The localizer's tilt hypotheses where the tilt was unknown, those of the trajectory prior's
+  // queries where it was on (summary.json "tilt_hypotheses_deg").
   std::vector<double> tilt_offsets_deg;
   // The localizer's sideways hypotheses, those of the trajectory prior's queries where it was on
   // (summary.json "lateral_hypotheses_m"; {0}: none).
