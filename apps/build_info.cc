@@ -16,6 +16,7 @@ std::vector<std::pair<std::string, std::string>> BuildInfo() {
 #else
   const std::string libtorch = "none";
 #endif
+  const char* wait_policy = std::getenv("OMP_WAIT_POLICY");
   return {{"version", CAMRELOC_VERSION},
           {"git_commit", CAMRELOC_GIT_COMMIT},
           {"build_type", CAMRELOC_BUILD_TYPE},
@@ -23,8 +24,7 @@ std::vector<std::pair<std::string, std::string>> BuildInfo() {
           {"libtorch", libtorch},
           // The process's OpenMP wait policy (camreloc.cc sets PASSIVE unless given): timings
           // beside other busy processes depend on it.
-          {"openmp_wait_policy",
-           std::getenv("OMP_WAIT_POLICY") ? std::getenv("OMP_WAIT_POLICY") : "default"}};
+          {"openmp_wait_policy", wait_policy ? wait_policy : "default"}};
 }
 
 std::string VersionText() {

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <sstream>
 #include <opencv2/imgcodecs.hpp>
 #include <stdexcept>
 
@@ -306,6 +307,22 @@ void AddDeskewFlag(CLI::App* cmd, bool* deskew) {
   cmd->add_flag("--deskew", *deskew,
                 "Motion-compensate the scans (KITTI odometry layouts: the sweep's motion from the "
                 "poses of the neighbouring sweeps, per-point time from the azimuth)");
+}
+
+void AddTrajectorySigmasOption(CLI::App* cmd, TrajectoryPriorOptions* options) {
+  std::ostringstream help;
+  help << "Tilt (deg) and height (m) sigmas of the trajectory prior (default "
+       << options->tilt_sigma_deg << "," << options->height_sigma_m << ")";
+  cmd->add_option_function<std::vector<double>>(
+         "--trajectory-sigmas",
+         [options](const std::vector<double>& v) {
+           options->tilt_sigma_deg = v[0];
+           options->height_sigma_m = v[1];
+         },
+         help.str())
+      ->check(CLI::PositiveNumber)
+      ->expected(2)
+      ->delimiter(',');
 }
 
 std::string ShellCommandLine(int argc, const char* const* argv) {

@@ -12,6 +12,7 @@
 
 #include "localize/eval/report.h"
 #include "localize/localizer.h"
+#include "localize/trajectory_prior.h"
 #include "map/io/scan_io.h"
 #include "map/store/georeference.h"
 
@@ -28,6 +29,8 @@ struct GlobalOptions {
 std::vector<Frame> Deskewed(std::vector<Frame> frames, bool deskew, const std::string& dataset);
 // The --deskew flag of the commands that read a dataset's scans.
 void AddDeskewFlag(CLI::App* cmd, bool* deskew);
+// --trajectory-sigmas TILT_DEG,HEIGHT_M into options->tilt_sigma_deg / height_sigma_m.
+void AddTrajectorySigmasOption(CLI::App* cmd, TrajectoryPriorOptions* options);
 
 // argv as one line a shell reads back to the same words (words with special characters quoted).
 std::string ShellCommandLine(int argc, const char* const* argv);

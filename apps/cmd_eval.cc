@@ -18,7 +18,6 @@ struct EvalArgs {
   EvalOptions options;
   bool report = false;
   ReportOptions report_options;
-  std::vector<double> trajectory_sigmas = {0.1, 0.05};
   bool deskew = false;
 };
 
@@ -26,8 +25,6 @@ void Run(EvalArgs& args, const GlobalOptions& global) {
   args.report_options.seed = args.options.seed;
   args.report_options.Check();
   args.options.perturbation.protocol = PerturbationProtocolFromString(args.protocol);
-  args.options.trajectory_tilt_sigma_deg = args.trajectory_sigmas[0];
-  args.options.trajectory_height_sigma_m = args.trajectory_sigmas[1];
   if (!args.shard.empty())
     ParseShard(args.shard, &args.options.shard_index, &args.options.shard_count);
   Warnings warnings;
@@ -78,11 +75,7 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
                   "Map mode, priors without tilt and height (cmrnet): take them from the map's "
                   "scan poses (scan_poses.txt) at the prior's place; 0: the priors as drawn")
       ->capture_default_str();
-  cmd->add_option("--trajectory-sigmas", args->trajectory_sigmas,
-                  "Tilt (deg) and height (m) sigmas of the trajectory prior")
-      ->check(CLI::PositiveNumber)
-      ->expected(2)
-      ->delimiter(',');
+  AddTrajectorySigmasOption(cmd, &args->options.trajectory);
   cmd->add_option("--frames", args->options.frame_ids, "Only these frame ids")->delimiter(',');
   cmd->add_option("--priors", args->options.priors_file,
                   "Rerun the priors of an earlier summary.json");

@@ -38,7 +38,7 @@ struct LocalizeArgs {
   // With --map: the prior's tilt and height from the map's scan poses (PriorOnTrajectory), for a
   // camera on the rig that recorded the map, when no prior sigma is given.
   bool trajectory_prior = false;
-  std::vector<double> trajectory_sigmas = {0.1, 0.05};
+  TrajectoryPriorOptions trajectory;
   bool report = false;
   ReportOptions report_options;
   // A query list: these frames (or all), each with its prior from the dataset; --shard I/N.
@@ -166,10 +166,11 @@ OneResult LocalizeOne(const LocalizeArgs& args, const Frame& frame, TiledMap* ma
   if (args.trajectory_prior) {
     if (!map) throw std::invalid_argument("--trajectory-prior needs --map");
     if (options.prior_tilt_sigma_deg == 0.0 && options.prior_height_sigma_m == 0.0) {
-      trajectory = PriorOnTrajectory(map->scan_poses(), frame.cam_from_lidar, prior);
+      trajectory =
+          PriorOnTrajectory(map->scan_poses(), frame.cam_from_lidar, prior, args.trajectory);
       if (trajectory.applied) {
-        options.prior_tilt_sigma_deg = args.trajectory_sigmas[0];
-        options.prior_height_sigma_m = args.trajectory_sigmas[1];
+        options.prior_tilt_sigma_deg = args.trajectory.tilt_sigma_deg;
+        options.prior_height_sigma_m = args.trajectory.height_sigma_m;
       } else {
         std::cerr << "camreloc: warning: --trajectory-prior: " << trajectory.reason
                   << "; the prior is used as given\n";
@@ -309,11 +310,7 @@ void AddLocalizeCommand(CLI::App& app, const GlobalOptions& global) {
                   "and height from the map's scan poses where the prior is (the camera rides on "
                   "the rig that recorded the map)")
       ->capture_default_str();
-  cmd->add_option("--trajectory-sigmas", args->trajectory_sigmas,
-                  "Tilt (deg) and height (m) sigmas of the trajectory prior")
-      ->check(CLI::PositiveNumber)
-      ->expected(2)
-      ->delimiter(',');
+  AddTrajectorySigmasOption(cmd, &args->trajectory);
   CLI::Option_group* priors = cmd->add_option_group("prior", "The prior pose: exactly one of");
   priors->add_option("--prior", args->prior, "Prior cam_from_map, 16 numbers row-major")
       ->expected(16)

@@ -19,6 +19,9 @@ void TrajectoryPriorOptions::Check() const {
     throw std::invalid_argument("TrajectoryPriorOptions.max_distance_m must be positive");
   if (!(max_segment_m >= 0.0))
     throw std::invalid_argument("TrajectoryPriorOptions.max_segment_m must be >= 0");
+  if (!(tilt_sigma_deg > 0.0) || !(height_sigma_m > 0.0))
+    throw std::invalid_argument(
+        "TrajectoryPriorOptions.tilt_sigma_deg / height_sigma_m must be positive");
 }
 
 TrajectoryPrior PriorOnTrajectory(const std::vector<Eigen::Isometry3d>& map_from_lidar,
@@ -34,10 +37,9 @@ TrajectoryPrior PriorOnTrajectory(const std::vector<Eigen::Isometry3d>& map_from
     return out;
   }
   const Eigen::Isometry3d lidar_from_cam = cam_from_lidar.inverse();
-  std::vector<Eigen::Isometry3d> map_from_rig;  // the query camera on the mapping rig
-  map_from_rig.reserve(map_from_lidar.size());
-  for (const Eigen::Isometry3d& pose : map_from_lidar)
-    map_from_rig.push_back(pose * lidar_from_cam);
+  const auto rig = [&](std::size_t i) -> Eigen::Isometry3d {  // the query camera on the rig
+    return map_from_lidar[i] * lidar_from_cam;
+  };
   const Eigen::Isometry3d map_from_prior = prior_cam_from_map.inverse();
   const Eigen::Vector3d center = map_from_prior.translation();
 
@@ -46,9 +48,9 @@ TrajectoryPrior PriorOnTrajectory(const std::vector<Eigen::Isometry3d>& map_from
   };
   std::size_t nearest = 0;
   double best = std::numeric_limits<double>::infinity();
-  for (std::size_t i = 0; i < map_from_rig.size(); ++i) {
-    const double d =
-        OnGround(map_from_rig[i].translation() - center, up_of(map_from_rig[i])).norm();
+  for (std::size_t i = 0; i < map_from_lidar.size(); ++i) {
+    const Eigen::Isometry3d map_from_rig = rig(i);
+    const double d = OnGround(map_from_rig.translation() - center, up_of(map_from_rig)).norm();
     if (d < best) best = d, nearest = i;
   }
   out.distance_m = best;
@@ -60,12 +62,14 @@ TrajectoryPrior PriorOnTrajectory(const std::vector<Eigen::Isometry3d>& map_from
   }
 
   // Along the segment to the neighbour on the prior's side, when the poses are consecutive.
-  Eigen::Vector3d rig_center = map_from_rig[nearest].translation();
-  Eigen::Quaterniond rig_rotation(map_from_rig[nearest].linear());
-  const Eigen::Vector3d up_nearest = up_of(map_from_rig[nearest]);
+  const Eigen::Isometry3d map_from_nearest = rig(nearest);
+  Eigen::Vector3d rig_center = map_from_nearest.translation();
+  Eigen::Quaterniond rig_rotation(map_from_nearest.linear());
+  const Eigen::Vector3d up_nearest = up_of(map_from_nearest);
   for (const long j : {static_cast<long>(nearest) - 1, static_cast<long>(nearest) + 1}) {
-    if (j < 0 || j >= static_cast<long>(map_from_rig.size())) continue;
-    const Eigen::Vector3d step = map_from_rig[j].translation() - rig_center;
+    if (j < 0 || j >= static_cast<long>(map_from_lidar.size())) continue;
+    const Eigen::Isometry3d map_from_neighbour = rig(j);
+    const Eigen::Vector3d step = map_from_neighbour.translation() - rig_center;
     const Eigen::Vector3d step_ground = OnGround(step, up_nearest);
     if (step.norm() > options.max_segment_m || step_ground.squaredNorm() < 1e-6) continue;
     const double t =
@@ -73,7 +77,7 @@ TrajectoryPrior PriorOnTrajectory(const std::vector<Eigen::Isometry3d>& map_from
     if (t <= 0.0) continue;
     const double s = std::min(t, 1.0);
     rig_center += s * step;
-    rig_rotation = rig_rotation.slerp(s, Eigen::Quaterniond(map_from_rig[j].linear()));
+    rig_rotation = rig_rotation.slerp(s, Eigen::Quaterniond(map_from_neighbour.linear()));
     break;
   }
   const Eigen::Matrix3d rig_r = rig_rotation.normalized().toRotationMatrix();

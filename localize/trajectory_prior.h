@@ -17,6 +17,12 @@ struct TrajectoryPriorOptions {
   // Consecutive scan poses this close are a segment along which the pose is interpolated;
   // farther apart (a gap in the recording), the nearest pose alone is taken.
   double max_segment_m = 20.0;
+  // How well the localizer is then told the prior's tilt (deg) and height (m), as 1 sigma
+  // (LocalizerOptions::prior_tilt_sigma_deg / prior_height_sigma_m): the trajectory prior's
+  // errors on two real KITTI sequences were 0.09-0.14 deg and 0.3-2 cm median (README "Prior
+  // tilt and height"; 0.3 deg gave 46 correct + 3 wrong of 104 against 50 + 1).
+  double tilt_sigma_deg = 0.1;
+  double height_sigma_m = 0.05;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
 

@@ -123,9 +123,6 @@ void EvalOptions::Check() const {
   if (beams > 0 && !map_dir.empty())
     throw std::invalid_argument("EvalOptions.beams applies to single-frame mode only, not a map");
   trajectory.Check();
-  if (!(trajectory_tilt_sigma_deg > 0.0) || !(trajectory_height_sigma_m > 0.0))
-    throw std::invalid_argument(
-        "EvalOptions.trajectory_tilt_sigma_deg / trajectory_height_sigma_m must be positive");
 }
 
 EvalSummary Summarize(const std::vector<EvalSample>& samples) {
@@ -236,8 +233,8 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   // hypotheses (with the tilt hypotheses of single-frame cmrnet runs they would cost 3 x 5 times
   // the hypotheses: kuixu3 89 s per query beside a test run, 7 correct + 1 wrong of 12).
   LocalizerOptions trajectory_options = localizer_options;
-  trajectory_options.prior_tilt_sigma_deg = options.trajectory_tilt_sigma_deg;
-  trajectory_options.prior_height_sigma_m = options.trajectory_height_sigma_m;
+  trajectory_options.prior_tilt_sigma_deg = options.trajectory.tilt_sigma_deg;
+  trajectory_options.prior_height_sigma_m = options.trajectory.height_sigma_m;
   if (options.prior_sigmas_from_protocol && options.lateral_from_protocol)
     trajectory_options.lateral_offsets_m = LateralOffsetsOfProtocol(options.perturbation);
   report.lateral_offsets_m = localizer_options.lateral_offsets_m;
@@ -245,8 +242,8 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
     report.tilt_offsets_deg = TiltHypothesesDeg(trajectory_options);
     report.lateral_offsets_m = trajectory_options.lateral_offsets_m;
     report.trajectory_prior = true;
-    report.trajectory_tilt_sigma_deg = options.trajectory_tilt_sigma_deg;
-    report.trajectory_height_sigma_m = options.trajectory_height_sigma_m;
+    report.trajectory_tilt_sigma_deg = options.trajectory.tilt_sigma_deg;
+    report.trajectory_height_sigma_m = options.trajectory.height_sigma_m;
   }
   report.shard_index = options.shard_index;
   report.shard_count = options.shard_count;
@@ -269,12 +266,7 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
     LocalizerOptions lo = localizer_options;
     lo.up_in_map = q.up_in_map;
     const Localizer localizer(lo);
-    std::unique_ptr<Localizer> on_trajectory;  // the priors given tilt and height
-    if (use_trajectory) {
-      LocalizerOptions lt = trajectory_options;
-      lt.up_in_map = q.up_in_map;
-      on_trajectory = std::make_unique<Localizer>(lt);
-    }
+    std::unique_ptr<Localizer> on_trajectory;  // the priors given tilt and height, when needed
     if (k == 0 && !localizer.finish_matcher().empty())
       report.matcher += "+" + localizer.finish_matcher();
     const MapSource source = options.beams > 0
@@ -309,6 +301,11 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
         tp =
             PriorOnTrajectory(map->scan_poses(), frame.cam_from_lidar, s.prior, options.trajectory);
       if (tp.applied) {
+        if (!on_trajectory) {
+          LocalizerOptions lt = trajectory_options;
+          lt.up_in_map = q.up_in_map;
+          on_trajectory = std::make_unique<Localizer>(lt);
+        }
         s.trajectory_prior = tp.cam_from_map;
         s.result = on_trajectory->Localize(source, frame.camera, image, tp.cam_from_map);
       } else {

@@ -43,15 +43,13 @@ struct EvalOptions {
   // Map mode, when the localizer is told nothing of the priors' tilt and height (both sigmas 0
   // after the protocol's) and the map carries the poses of its scans (TiledMap::scan_poses): each
   // query's prior takes its tilt and height from the mapping trajectory (PriorOnTrajectory, with
-  // the query's cam_from_lidar on the mapping rig), known to these sigmas; heading and ground
-  // position stay the protocol's; with prior_sigmas_from_protocol and lateral_from_protocol these
-  // queries also get the protocol's sideways hypotheses (LateralOffsetsOfProtocol) instead of
+  // the query's cam_from_lidar on the mapping rig), known to trajectory's sigmas; heading and
+  // ground position stay the protocol's; with prior_sigmas_from_protocol and lateral_from_protocol
+  // these queries also get the protocol's sideways hypotheses (LateralOffsetsOfProtocol) instead of
   // localizer.lateral_offsets_m. Off: the priors as drawn.
   bool trajectory_prior = true;
   bool lateral_from_protocol = true;  // false: localizer.lateral_offsets_m as given
   TrajectoryPriorOptions trajectory;
-  double trajectory_tilt_sigma_deg = 0.1;
-  double trajectory_height_sigma_m = 0.05;
   void Check() const;
 };
 

@@ -593,12 +593,9 @@ PointCloud ReadScan(const std::string& path, const ScanReadOptions& options) {
   if (fs::is_directory(path)) Fail(path, "is a directory, not a file");
   if (!fs::is_regular_file(path)) Fail(path, "no such file");
   try {
-    if (options.deskew && options.sweep_motion) {
-      PointCloud cloud = Finalize(path, ReadRaw(path, options.format), options);
-      DeskewScan(*options.sweep_motion, &cloud);
-      return cloud;
-    }
-    return Finalize(path, ReadRaw(path, options.format), options);
+    PointCloud cloud = Finalize(path, ReadRaw(path, options.format), options);
+    if (options.deskew && options.sweep_motion) DeskewScan(*options.sweep_motion, &cloud);
+    return cloud;
   } catch (const std::runtime_error& e) {
     const std::string what = e.what();
     if (what.rfind(path, 0) == 0) throw;

@@ -16,14 +16,12 @@
 #include <stdexcept>
 #include <tuple>
 
-#include "map/io/io_common.h"
+#include "map/io/frames_io.h"
 #include "map/io/scan_io.h"
 #include "map/store/free_space_carver.h"
 
 namespace camreloc {
 namespace fs = std::filesystem;
-using io_internal::IsometryFrom34;
-using io_internal::Matrix34d;
 namespace {
 
 constexpr const char* kMetadataFile = "pointcloud_map_metadata.yaml";
@@ -317,32 +315,6 @@ void WriteScanPoses(const fs::path& path, const std::vector<Eigen::Isometry3d>& 
     out << "\n";
   }
   WriteTextFile(path, out.str());
-}
-
-std::vector<Eigen::Isometry3d> ReadScanPoses(const fs::path& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error(path.string() + ": cannot open scan poses");
-  std::vector<Eigen::Isometry3d> poses;
-  std::string line;
-  for (int number = 1; std::getline(in, line); ++number) {
-    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-    std::istringstream fields(line);
-    Matrix34d m;
-    for (int k = 0; k < 12; ++k) {
-      if (!(fields >> m(k / 4, k % 4)) || !std::isfinite(m(k / 4, k % 4))) {
-        throw std::runtime_error(path.string() + ": line " + std::to_string(number) +
-                                 ": expected 12 finite numbers (3x4 map_from_lidar, row-major)");
-      }
-    }
-    std::string rest;
-    if (fields >> rest) {
-      throw std::runtime_error(path.string() + ": line " + std::to_string(number) +
-                               ": more than 12 numbers");
-    }
-    poses.push_back(
-        IsometryFrom34(m, path.string(), "line " + std::to_string(number) + " rotation"));
-  }
-  return poses;
 }
 
 // Writes tiles, metadata, projector info and the scan poses into `staging`; fills the output
@@ -646,7 +618,7 @@ TiledMap::TiledMap(const std::string& dir, const TiledMapOptions& options)
   if (fs::exists(projector_path))
     georef_ = Georeference(ReadProjectorInfo(projector_path.string()));
   const fs::path poses_path = fs::path(dir) / kScanPosesFile;
-  if (fs::exists(poses_path)) scan_poses_ = ReadScanPoses(poses_path);
+  if (fs::exists(poses_path)) scan_poses_ = ReadKittiPoses(poses_path.string());  // same layout
 }
 
 std::vector<int> TiledMap::TilesInRadius(const Eigen::Vector3d& center_in_map,

@@ -571,7 +571,8 @@ TEST(TiledMap, ScanPosesRoundTripAndBadLinesNameFileAndLine) {
   WriteText(poses, "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1 nan\n");
   test::ExpectError([&] { TiledMap m(dir); }, {poses.string(), "line 2"});
   WriteText(poses, "1 0 0 0 0 1 0 0 0 0 1 0 7\n");
-  test::ExpectError([&] { TiledMap m(dir); }, {poses.string(), "line 1", "more than 12"});
+  test::ExpectError([&] { TiledMap m(dir); },
+                    {poses.string(), "line 1", "expected 12 numbers, found 13"});
   WriteText(poses, "2 0 0 0 0 1 0 0 0 0 1 0\n");
   test::ExpectError([&] { TiledMap m(dir); }, {poses.string(), "line 1"});
   fs::remove(poses);  // optional: maps from elsewhere have none
