@@ -65,6 +65,22 @@ void AddOptions(CLI::App& app, TrainArgs* a) {
          "intensity remap, point and row dropout, camera noise and blur)")
       ->default_str("jitter");
   app.add_option("--real-fraction", t.real_fraction, "Share of real pairs")->capture_default_str();
+  SelfSupervisionOptions& ss = t.self_supervision;
+  app.add_option("--self-camera", ss.camera_fraction,
+                 "Share of steps matching a camera image with a homography-warped copy of itself "
+                 "(camera branch on both sides)")
+      ->capture_default_str();
+  app.add_option("--self-lidar", ss.lidar_fraction,
+                 "Share of steps matching a LiDAR render with a warped copy (LiDAR branch on "
+                 "both sides)")
+      ->capture_default_str();
+  app.add_option("--self-rotation-deg", ss.max_rotation_deg, "Self-supervision: largest rotation")
+      ->capture_default_str();
+  app.add_option("--self-log-scale", ss.max_log_scale, "Self-supervision: largest |log scale|")
+      ->capture_default_str();
+  app.add_option("--self-perspective", ss.max_perspective,
+                 "Self-supervision: largest projective term (1/px)")
+      ->capture_default_str();
   app.add_option("--curriculum-steps", t.curriculum_steps, "Steps to the full prior range")
       ->capture_default_str();
   app.add_option("--curriculum-start-deg", t.curriculum_start_deg, "First prior rotation limit")

@@ -535,12 +535,25 @@ CoarseOutput LearnedModelImpl::ForwardCoarse(const torch::Tensor& lidar,
   return ForwardCoarse(lidar, EncodeCamera(camera));
 }
 
+std::pair<torch::Tensor, torch::Tensor> LearnedModelImpl::EncodeLidar(const torch::Tensor& lidar) {
+  CheckInput(lidar);
+  if (config_.backbone == "alike" && (lidar.size(2) < 32 || lidar.size(3) < 32))
+    throw std::invalid_argument("LearnedModel: alike backbones need inputs of at least 32 x 32");
+  return Encode(0, lidar);
+}
+
 CoarseOutput LearnedModelImpl::ForwardCoarse(
     const torch::Tensor& lidar, const std::pair<torch::Tensor, torch::Tensor>& camera_features) {
   CheckInput(lidar);
+  return ForwardCoarseFeatures(Encode(0, lidar), camera_features);
+}
+
+CoarseOutput LearnedModelImpl::ForwardCoarseFeatures(
+    const std::pair<torch::Tensor, torch::Tensor>& features0,
+    const std::pair<torch::Tensor, torch::Tensor>& features1) {
   CoarseOutput out;
-  auto [c0, f0] = Encode(0, lidar);
-  torch::Tensor c1 = camera_features.first, f1 = camera_features.second;
+  torch::Tensor c0 = features0.first, f0 = features0.second;
+  torch::Tensor c1 = features1.first, f1 = features1.second;
   if (!c0.sizes().equals(c1.sizes()) || !f0.sizes().equals(f1.sizes()))
     throw std::invalid_argument("LearnedModel: camera features of another input size");
   out.grid_h = static_cast<int>(c0.size(2));

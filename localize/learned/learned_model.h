@@ -193,6 +193,13 @@ class LearnedModelImpl : public torch::nn::Module {
   std::pair<torch::Tensor, torch::Tensor> EncodeCamera(const torch::Tensor& camera);
   CoarseOutput ForwardCoarse(const torch::Tensor& lidar,
                              const std::pair<torch::Tensor, torch::Tensor>& camera_features);
+  // The LiDAR branch alone, and the coarse stage from the two sides' backbone maps whichever
+  // branch made them: self-supervised training matches a camera image with a warped copy of
+  // itself through the camera branch on both sides (and a render with a warped render through the
+  // LiDAR branch); the repeatability head reads side 0.
+  std::pair<torch::Tensor, torch::Tensor> EncodeLidar(const torch::Tensor& lidar);
+  CoarseOutput ForwardCoarseFeatures(const std::pair<torch::Tensor, torch::Tensor>& features0,
+                                     const std::pair<torch::Tensor, torch::Tensor>& features1);
   // Fine refinement of the given matches (b, i, j index the coarse grids of `coarse`).
   FineOutput ForwardFine(const CoarseOutput& coarse, const torch::Tensor& b, const torch::Tensor& i,
                          const torch::Tensor& j);

@@ -100,6 +100,12 @@ json Metadata(const TrainingOptions& o, int step, const json& val) {
           {"lr", o.lr},
           {"real_fraction", o.real_fraction},
           {"augment", o.augment_name},
+          {"self_supervision",
+           {{"camera_fraction", o.self_supervision.camera_fraction},
+            {"lidar_fraction", o.self_supervision.lidar_fraction},
+            {"max_rotation_deg", o.self_supervision.max_rotation_deg},
+            {"max_log_scale", o.self_supervision.max_log_scale},
+            {"max_perspective", o.self_supervision.max_perspective}}},
           {"seed", o.seed},
           {"validation", val},
           {"config_name", o.config}};
@@ -107,11 +113,12 @@ json Metadata(const TrainingOptions& o, int step, const json& val) {
 
 // Sums over the steps between two log lines.
 struct LogWindow {
-  double loss = 0, coarse = 0, fine = 0, rep = 0, same_position = 0;
+  double steps = 0, loss = 0, coarse = 0, fine = 0, rep = 0, same_position = 0;
   MatchStats
       mnn;  // every mutual nearest neighbour (no threshold): informative from the first steps
 
   void Add(const StepLosses& l, const CoarseOutput& out, const Sample& s, int cell_px) {
+    ++steps;
     loss += l.total.item<double>();
     coarse += l.coarse.item<double>();
     fine += l.fine.item<double>();
@@ -122,6 +129,12 @@ struct LogWindow {
   }
   double same_position_fraction() const {
     return mnn.matches > 0 ? same_position / mnn.matches : 0.0;
+  }
+  // The self-supervised samples' part of a log line.
+  std::string SelfPart() const {
+    if (steps == 0) return "";
+    return Format(" | self %.0f steps: loss %.3f mnn precision %.3f matches %.0f", steps,
+                  loss / steps, mnn.precision(), mnn.matches / steps);
   }
   void WriteCsvRow(std::ostream& log, int step, double n, double sec) const {
     log << step << "," << loss / n << "," << coarse / n << "," << fine / n << "," << rep / n << ","
@@ -248,23 +261,60 @@ class Trainer {
 
   void Step() {
     const TrainingPair& p = PickPair(o_, real_, synthetic_, step_, &rng_);
+    const SelfSupervisionOptions& ss = o_.self_supervision;
+    double draw = 1.0;  // drawn only when self-supervision is on: runs without it stay as they were
+    if (ss.camera_fraction + ss.lidar_fraction > 0.0)
+      draw = std::uniform_real_distribution<double>(0.0, 1.0)(rng_);
+    if (draw < ss.camera_fraction + ss.lidar_fraction)
+      return SelfStep(p, draw < ss.camera_fraction ? SelfSide::kCamera : SelfSide::kLidar);
     Sample s = RandomSample(o_.crop, p, model_->FineOffsetScalePx(), &rng_, &o_.augment);
     s.To(device_);
     const CoarseOutput out = model_->ForwardCoarse(s.lidar, s.camera);
     StepLosses l = ComputeLosses(model_, out, s, o_.max_fine, step_ >= o_.fine_after);
+    Optimize(l);
+    window_.Add(l, out, s, p.cell_px);
+  }
+
+  // A self-supervised step: one branch on both sides of a homography pair. Camera samples leave
+  // the repeatability head out of the loss (it scores LiDAR cells).
+  void SelfStep(const TrainingPair& p, SelfSide side) {
+    const int c = p.cell_px;
+    const int w = std::min(o_.crop.width, p.width / c * c);
+    const int h = std::min(o_.crop.height, p.height / c * c);
+    std::uniform_int_distribution<int> xd(0, (p.width - w) / c), yd(0, (p.height - h) / c);
+    const int x = xd(rng_) * c, y = yd(rng_) * c;
+    const Homography hom = RandomHomography(o_.self_supervision, w, h, o_.crop.max_shift_px, &rng_);
+    Sample s = HomographySample(p, side, {w, h, x, y, x, y}, hom, model_->FineOffsetScalePx(),
+                                &rng_, &o_.augment);
+    s.To(device_);
+    const bool camera = side == SelfSide::kCamera;
+    const CoarseOutput out = model_->ForwardCoarseFeatures(
+        camera ? model_->EncodeCamera(s.lidar) : model_->EncodeLidar(s.lidar),
+        camera ? model_->EncodeCamera(s.camera) : model_->EncodeLidar(s.camera));
+    StepLosses l = ComputeLosses(model_, out, s, o_.max_fine, step_ >= o_.fine_after);
+    if (camera) {
+      l.total = l.total - l.rep;
+      l.rep = torch::zeros_like(l.rep);
+    }
+    Optimize(l);
+    self_window_.Add(l, out, s, c);
+  }
+
+  void Optimize(const StepLosses& l) {
     adam_->zero_grad();
     l.total.backward();
     adam_->step();
     ++step_;
-    window_.Add(l, out, s, p.cell_px);
   }
 
   void Log() {
     const auto now = std::chrono::steady_clock::now();
     const double sec = std::chrono::duration<double>(now - t_log_).count() / o_.log_every;
-    window_.WriteCsvRow(log_, step_, o_.log_every, sec);
-    Say(window_.Line(step_, o_.log_every, sec));
+    const double n = std::max(1.0, window_.steps);
+    window_.WriteCsvRow(log_, step_, n, sec);
+    Say(window_.Line(step_, n, sec) + self_window_.SelfPart());
     window_ = LogWindow();
+    self_window_ = LogWindow();
     t_log_ = now;
   }
 
@@ -295,7 +345,7 @@ class Trainer {
   std::unique_ptr<torch::optim::Adam> adam_;
   std::ofstream log_, val_log_;
   int step_ = 0;
-  LogWindow window_;
+  LogWindow window_, self_window_;  // cross-modal and self-supervised steps
   std::chrono::steady_clock::time_point t_log_;
   TrainingResult result_;
 };
@@ -334,6 +384,21 @@ void AugmentOptions::Check() const {
           "must be in [0, 0.5]");
 }
 
+void SelfSupervisionOptions::Check() const {
+  const std::string me = "SelfSupervisionOptions";
+  Require(camera_fraction >= 0.0 && camera_fraction <= 1.0, me, "camera_fraction",
+          "must be in [0, 1]");
+  Require(lidar_fraction >= 0.0 && lidar_fraction <= 1.0, me, "lidar_fraction",
+          "must be in [0, 1]");
+  Require(camera_fraction + lidar_fraction <= 1.0, me, "camera_fraction",
+          "camera_fraction + lidar_fraction must be <= 1");
+  Require(max_rotation_deg >= 0.0 && max_rotation_deg <= 45.0, me, "max_rotation_deg",
+          "must be in [0, 45]");
+  Require(max_log_scale >= 0.0 && max_log_scale <= 1.0, me, "max_log_scale", "must be in [0, 1]");
+  Require(max_perspective >= 0.0 && max_perspective <= 2e-3, me, "max_perspective",
+          "must be in [0, 0.002]");
+}
+
 void TrainingOptions::Check() const {
   const std::string me = "TrainingOptions";
   Require(!train_dirs.empty(), me, "train_dirs", "no training shard folder given");
@@ -345,6 +410,7 @@ void TrainingOptions::Check() const {
   Require(steps >= 1, me, "steps", "must be >= 1");
   CheckCrop(crop, me, "crop.");
   augment.Check();
+  self_supervision.Check();
   Require(real_fraction >= 0.0 && real_fraction <= 1.0, me, "real_fraction", "must be in [0, 1]");
   Require(curriculum_steps >= 0, me, "curriculum_steps", "must be >= 0");
   Require(curriculum_start_deg >= 0.0, me, "curriculum_start_deg", "must be >= 0");
@@ -414,6 +480,50 @@ Sample& Sample::To(const torch::Device& device) {
   return *this;
 }
 
+namespace {
+
+// Makes a sample's tensors and collects its ground-truth matches (LiDAR cell i, camera cell j at
+// crop pixel (u, v)) and fills its tensors.
+class GroundTruthBuilder {
+ public:
+  // Sets the sample's input tensors (w x h images) and its per-cell ground truth to "none".
+  GroundTruthBuilder(Sample* s, std::vector<float>* lidar, std::vector<float>* camera, int w, int h,
+                     int cells)
+      : rep_(static_cast<std::size_t>(cells), 0.0f) {
+    s->lidar = torch::from_blob(lidar->data(), {1, 1, h, w}, torch::kFloat32).clone();
+    s->camera = torch::from_blob(camera->data(), {1, 1, h, w}, torch::kFloat32).clone();
+    s->gt_cell.assign(rep_.size(), -1);
+    s->own_cell.assign(rep_.size(), -1);
+    s->gt_u.assign(rep_.size(), NAN);
+    s->gt_v.assign(rep_.size(), NAN);
+  }
+  void Add(Sample* s, int i, int j, double u, double v, int cell_px, int grid_w,
+           double fine_scale_px) {
+    rep_[i] = 1.0f;
+    s->gt_cell[i] = j;
+    gi_.push_back(i);
+    gj_.push_back(j);
+    offsets_.push_back(static_cast<float>((u - cell_px * (j % grid_w)) / fine_scale_px));
+    offsets_.push_back(static_cast<float>((v - cell_px * (j / grid_w)) / fine_scale_px));
+  }
+  void Finish(Sample* s) {
+    s->repeatable =
+        torch::from_blob(rep_.data(), {1, static_cast<int64_t>(rep_.size())}, torch::kFloat32)
+            .clone();
+    s->gt_i = torch::tensor(gi_, torch::kInt64);
+    s->gt_j = torch::tensor(gj_, torch::kInt64);
+    s->gt_offset =
+        torch::from_blob(offsets_.data(), {static_cast<int64_t>(gi_.size()), 2}, torch::kFloat32)
+            .clone();
+  }
+
+ private:
+  std::vector<float> rep_, offsets_;
+  std::vector<int64_t> gi_, gj_;
+};
+
+}  // namespace
+
 Sample MakeSample(const TrainingPair& p, const CropWindow& window, double fine_scale_px,
                   std::mt19937_64* jitter_rng, const AugmentOptions* augment) {
   const int w = window.width, h = window.height, lx = window.lidar_x, ly = window.lidar_y;
@@ -438,7 +548,8 @@ Sample MakeSample(const TrainingPair& p, const CropWindow& window, double fine_s
   const int row_period = chance(a.row_dropout_probability) ? (unit(*jitter_rng) < 0.5 ? 2 : 4) : 0;
   const int row_band = row_period ? 1 + static_cast<int>(unit(*jitter_rng) * 2.0) : 1;  // rows
   const int row_phase = row_period ? static_cast<int>(unit(*jitter_rng) * row_period) : 0;
-  const double noise_sigma = a.camera_noise_max > 0.0 ? a.camera_noise_max * unit(*jitter_rng) : 0.0;
+  const double noise_sigma =
+      a.camera_noise_max > 0.0 ? a.camera_noise_max * unit(*jitter_rng) : 0.0;
   const bool blur = chance(a.blur_probability);
   std::normal_distribution<double> noise(0.0, 1.0);
   // Source column of crop column x: the mirror maps anchors c * k onto anchors c * (gw - 1 - k).
@@ -457,7 +568,8 @@ Sample MakeSample(const TrainingPair& p, const CropWindow& window, double fine_s
           l = std::clamp(std::pow(l, lidar_gamma) * lidar_gain, 1.0 / 255.0, 1.0);
       }
       lidar[y * w + x] = static_cast<float>(l);
-      const double v = std::pow(p.camera_gray[(y + qy) * p.width + source_x(qx, x)] / 255.0, gm) * g + b;
+      const double v =
+          std::pow(p.camera_gray[(y + qy) * p.width + source_x(qx, x)] / 255.0, gm) * g + b;
       camera[y * w + x] = static_cast<float>(v);
     }
   }
@@ -477,14 +589,7 @@ Sample MakeSample(const TrainingPair& p, const CropWindow& window, double fine_s
     const double n = noise_sigma > 0.0 ? noise_sigma * noise(*jitter_rng) : 0.0;
     v = static_cast<float>(std::clamp(v + n, 0.0, 1.0));
   }
-  s.lidar = torch::from_blob(lidar.data(), {1, 1, h, w}, torch::kFloat32).clone();
-  s.camera = torch::from_blob(camera.data(), {1, 1, h, w}, torch::kFloat32).clone();
-  std::vector<int64_t> gi, gj;
-  std::vector<float> offsets, rep(static_cast<std::size_t>(gw) * gh, 0.0f);
-  s.gt_cell.assign(rep.size(), -1);
-  s.own_cell.assign(rep.size(), -1);
-  s.gt_u.assign(rep.size(), NAN);
-  s.gt_v.assign(rep.size(), NAN);
+  GroundTruthBuilder gt(&s, &lidar, &camera, w, h, gw * gh);
   for (int cy = 0; cy < gh; ++cy) {
     for (int cx = 0; cx < gw; ++cx) {
       const int i = cy * gw + cx;
@@ -502,21 +607,10 @@ Sample MakeSample(const TrainingPair& p, const CropWindow& window, double fine_s
       const int j = QueryCellOf(u, v, c, gw, gh);
       if (!p.repeatable[src] || j < 0 || u < -0.5f || v < -0.5f || u > w - 0.5f || v > h - 0.5f)
         continue;
-      rep[i] = 1.0f;
-      s.gt_cell[i] = j;
-      gi.push_back(i);
-      gj.push_back(j);
-      offsets.push_back(static_cast<float>((u - c * (j % gw)) / fine_scale_px));
-      offsets.push_back(static_cast<float>((v - c * (j / gw)) / fine_scale_px));
+      gt.Add(&s, i, j, u, v, c, gw, fine_scale_px);
     }
   }
-  s.repeatable =
-      torch::from_blob(rep.data(), {1, static_cast<int64_t>(rep.size())}, torch::kFloat32).clone();
-  s.gt_i = torch::tensor(gi, torch::kInt64);
-  s.gt_j = torch::tensor(gj, torch::kInt64);
-  s.gt_offset =
-      torch::from_blob(offsets.data(), {static_cast<int64_t>(gi.size()), 2}, torch::kFloat32)
-          .clone();
+  gt.Finish(&s);
   return s;
 }
 
@@ -542,6 +636,148 @@ Sample CentreSample(const CropOptions& crop, const TrainingPair& p, double fine_
   const int w = std::min(crop.width, p.width / c * c), h = std::min(crop.height, p.height / c * c);
   const int lx = (p.width - w) / 2 / c * c, ly = (p.height - h) / 2 / c * c;
   return MakeSample(p, {w, h, lx, ly, lx, ly}, fine_scale_px, nullptr);
+}
+
+void ApplyHomography(const Homography& h, double x, double y, double* u, double* v) {
+  const double z = h[6] * x + h[7] * y + h[8];
+  if (!(z > 1e-9)) {
+    *u = *v = NAN;
+    return;
+  }
+  *u = (h[0] * x + h[1] * y + h[2]) / z;
+  *v = (h[3] * x + h[4] * y + h[5]) / z;
+}
+
+Homography RandomHomography(const SelfSupervisionOptions& o, int w, int h, int max_shift_px,
+                            std::mt19937_64* rng) {
+  std::uniform_real_distribution<double> sym(-1.0, 1.0);
+  const double angle = o.max_rotation_deg * M_PI / 180.0 * sym(*rng);
+  const double scale = std::exp(o.max_log_scale * sym(*rng));
+  const double aspect = std::exp(0.1 * o.max_log_scale * sym(*rng));
+  const double sx = scale * aspect, sy = scale / aspect;
+  const double px = o.max_perspective * sym(*rng), py = o.max_perspective * sym(*rng);
+  const double tx = max_shift_px * sym(*rng), ty = max_shift_px * sym(*rng);
+  const double cx = 0.5 * w, cy = 0.5 * h, ca = std::cos(angle), sa = std::sin(angle);
+  // H = T(c + t) * [R diag(sx, sy), 0; px py 1] * T(-c)
+  const double a[9] = {ca * sx, -sa * sy, 0.0, sa * sx, ca * sy, 0.0, px, py, 1.0};
+  const double right[9] = {1, 0, -cx, 0, 1, -cy, 0, 0, 1};
+  const double left[9] = {1, 0, cx + tx, 0, 1, cy + ty, 0, 0, 1};
+  double m[9] = {}, out[9] = {};
+  for (int r = 0; r < 3; ++r)
+    for (int k = 0; k < 3; ++k)
+      for (int j = 0; j < 3; ++j) m[3 * r + k] += a[3 * r + j] * right[3 * j + k];
+  for (int r = 0; r < 3; ++r)
+    for (int k = 0; k < 3; ++k)
+      for (int j = 0; j < 3; ++j) out[3 * r + k] += left[3 * r + j] * m[3 * j + k];
+  Homography result;
+  for (int k = 0; k < 9; ++k) result[k] = out[k] / out[8];
+  return result;
+}
+
+namespace {
+
+Homography InverseHomography(const Homography& m) {
+  const double det = m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) +
+                     m[2] * (m[3] * m[7] - m[4] * m[6]);
+  if (std::abs(det) < 1e-12) throw std::invalid_argument("homography: singular");
+  return {(m[4] * m[8] - m[5] * m[7]) / det, (m[2] * m[7] - m[1] * m[8]) / det,
+          (m[1] * m[5] - m[2] * m[4]) / det, (m[5] * m[6] - m[3] * m[8]) / det,
+          (m[0] * m[8] - m[2] * m[6]) / det, (m[2] * m[3] - m[0] * m[5]) / det,
+          (m[3] * m[7] - m[4] * m[6]) / det, (m[1] * m[6] - m[0] * m[7]) / det,
+          (m[0] * m[4] - m[1] * m[3]) / det};
+}
+
+// Photometric change of one side of a self-supervised sample (values in [0, 1]; LiDAR 0 = no
+// point stays 0).
+void JitterSide(std::vector<float>* image, SelfSide side, std::mt19937_64* rng,
+                const AugmentOptions& a) {
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  if (side == SelfSide::kCamera) {
+    const double g = 0.7 + 0.6 * unit(*rng), b = -0.1 + 0.2 * unit(*rng);
+    const double gm = std::exp((unit(*rng) - 0.5) * 0.45);
+    const double sigma = a.camera_noise_max * unit(*rng);
+    std::normal_distribution<double> noise(0.0, 1.0);
+    for (float& v : *image) {
+      const double n = sigma > 0.0 ? sigma * noise(*rng) : 0.0;
+      v = static_cast<float>(std::clamp(std::pow(v, gm) * g + b + n, 0.0, 1.0));
+    }
+    return;
+  }
+  const double gain = a.lidar_remap ? 0.6 + 0.8 * unit(*rng) : 1.0;
+  const double gamma = a.lidar_remap ? std::exp((unit(*rng) - 0.5) * 1.2) : 1.0;
+  const double dropout = a.lidar_dropout_max * unit(*rng);
+  for (float& v : *image) {
+    if (v <= 0.0f) continue;
+    if (dropout > 0.0 && unit(*rng) < dropout)
+      v = 0.0f;
+    else if (a.lidar_remap)
+      v = static_cast<float>(std::clamp(std::pow(v, gamma) * gain, 1.0 / 255.0, 1.0));
+  }
+}
+
+}  // namespace
+
+Sample HomographySample(const TrainingPair& p, SelfSide side, const CropWindow& window,
+                        const Homography& hom, double fine_scale_px, std::mt19937_64* jitter_rng,
+                        const AugmentOptions* augment) {
+  const int w = window.width, h = window.height, ox = window.lidar_x, oy = window.lidar_y;
+  const int c = p.cell_px, gw = w / c, gh = h / c;
+  const std::vector<std::uint8_t>& src =
+      side == SelfSide::kCamera ? p.camera_gray : p.lidar_intensity;
+  auto at = [&](int x, int y) {  // the pair's image at (x, y) of the first crop; 0 outside
+    const int sx = ox + x, sy = oy + y;
+    if (sx < 0 || sy < 0 || sx >= p.width || sy >= p.height) return 0.0f;
+    return src[static_cast<std::size_t>(sy) * p.width + sx] / 255.0f;
+  };
+  std::vector<float> first(static_cast<std::size_t>(w) * h), second(first.size(), 0.0f);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) first[y * w + x] = at(x, y);
+  const Homography inverse = InverseHomography(hom);
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      double sx = 0.0, sy = 0.0;
+      ApplyHomography(inverse, x, y, &sx, &sy);
+      // Outside the first crop the pair's image continues (0 beyond it).
+      if (!std::isfinite(sx) || !std::isfinite(sy) || std::abs(sx) > 1e4 || std::abs(sy) > 1e4)
+        continue;
+      if (side == SelfSide::kLidar) {  // nearest pixel: points stay points
+        second[y * w + x] =
+            at(static_cast<int>(std::lround(sx)), static_cast<int>(std::lround(sy)));
+        continue;
+      }
+      const int x0 = static_cast<int>(std::floor(sx)), y0 = static_cast<int>(std::floor(sy));
+      const float fx = static_cast<float>(sx - x0), fy = static_cast<float>(sy - y0);
+      second[y * w + x] = (1 - fy) * ((1 - fx) * at(x0, y0) + fx * at(x0 + 1, y0)) +
+                          fy * ((1 - fx) * at(x0, y0 + 1) + fx * at(x0 + 1, y0 + 1));
+    }
+  }
+  if (jitter_rng) {
+    const AugmentOptions none;
+    const AugmentOptions& a = augment ? *augment : none;
+    JitterSide(&first, side, jitter_rng, a);
+    JitterSide(&second, side, jitter_rng, a);
+  }
+  Sample s;
+  s.window = window;
+  GroundTruthBuilder gt(&s, &first, &second, w, h, gw * gh);
+  for (int cy = 0; cy < gh; ++cy) {
+    for (int cx = 0; cx < gw; ++cx) {
+      const int i = cy * gw + cx;
+      s.own_cell[i] = i;
+      const int src_cell = (cy + oy / c) * p.grid_w() + cx + ox / c;
+      if (side == SelfSide::kLidar && !std::isfinite(p.query_px[2 * src_cell])) continue;
+      double u = 0.0, v = 0.0;
+      ApplyHomography(hom, c * cx, c * cy, &u, &v);
+      if (!std::isfinite(u) || u < -0.5 || v < -0.5 || u > w - 0.5 || v > h - 0.5) continue;
+      s.gt_u[i] = static_cast<float>(u);
+      s.gt_v[i] = static_cast<float>(v);
+      const int j = QueryCellOf(s.gt_u[i], s.gt_v[i], c, gw, gh);
+      if (j < 0) continue;
+      gt.Add(&s, i, j, u, v, c, gw, fine_scale_px);
+    }
+  }
+  gt.Finish(&s);
+  return s;
 }
 
 // ---------------------------------------------------------------- losses and validation

@@ -24,6 +24,7 @@
 
 #include <torch/torch.h>
 
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <iosfwd>
@@ -69,6 +70,27 @@ struct AugmentOptions {
   void Check() const;  // throws std::invalid_argument "AugmentOptions.<field>: ..."
 };
 
+// Self-supervised samples (lever 2 of issue 11), drawn on the fly from the training pairs: the
+// camera image of a pair matched against a copy of itself warped by a random homography, both
+// through the camera branch ("camera" samples), and the pair's LiDAR render matched against a
+// warped copy of the render, both through the LiDAR branch ("lidar" samples). The ground truth
+// is exact: cell anchor a of the first crop matches pixel H(a) of the second. A homography is
+// exactly what a rotating camera sees (any depth), so the LiDAR samples are renders of one scan
+// at two poses up to resampling (nearest pixel, so unlit pixels stay 0 = no point). The
+// homography: rotation about the crop centre within +-max_rotation_deg, scale exp(+-max_log_scale)
+// per axis (anisotropy within a tenth of it), projective terms within +-max_perspective per
+// pixel, shift within CropOptions::max_shift_px; each side gets its own photometric jitter (and
+// LiDAR remap and point dropout under --augment strong). Their matches are logged apart (the
+// "self" part of a log line), not in log.csv's cross-modal columns.
+struct SelfSupervisionOptions {
+  double camera_fraction = 0.0;  // share of steps that are camera-camera samples
+  double lidar_fraction = 0.0;   // share of steps that are LiDAR-LiDAR samples
+  double max_rotation_deg = 12.0;
+  double max_log_scale = 0.2;
+  double max_perspective = 4e-4;  // 1 / px
+  void Check() const;  // throws std::invalid_argument "SelfSupervisionOptions.<field>: ..."
+};
+
 struct TrainingOptions {
   std::vector<std::string> train_dirs;  // shard folders; pairs with source "real" form one pool
   std::string val_dir;                  // optional validation shards
@@ -81,9 +103,10 @@ struct TrainingOptions {
   std::string pretrained;
   int steps = 1000;  // optimizer steps of this run (a resumed run adds them)
   CropOptions crop;
-  AugmentOptions augment;      // on training crops only; validation crops are never augmented
+  AugmentOptions augment;  // on training crops only; validation crops are never augmented
   std::string augment_name = "jitter";  // recorded in the weights' metadata
   double real_fraction = 0.5;  // probability of drawing from the real pool (when both exist)
+  SelfSupervisionOptions self_supervision;  // none by default
   // Curriculum: pairs whose prior rotation is within a limit growing linearly from
   // curriculum_start_deg to 10 deg (the paper's range) over curriculum_steps, then any pair.
   int curriculum_steps = 4000;
@@ -195,6 +218,23 @@ Sample RandomSample(const CropOptions& crop, const TrainingPair& pair, double fi
                     std::mt19937_64* rng, const AugmentOptions* augment = nullptr);
 // Validation crop: aligned, centred, no jitter (what inference sees).
 Sample CentreSample(const CropOptions& crop, const TrainingPair& pair, double fine_scale_px);
+
+// A 3 x 3 homography, row-major, mapping (x, y, 1) of one crop to the other's pixels.
+using Homography = std::array<double, 9>;
+// (u, v) = H (x, y); NaN when the point maps to infinity or behind.
+void ApplyHomography(const Homography& h, double x, double y, double* u, double* v);
+// A random homography as SelfSupervisionOptions describes for a w x h crop.
+Homography RandomHomography(const SelfSupervisionOptions& options, int w, int h, int max_shift_px,
+                            std::mt19937_64* rng);
+// Which image of the pair a self-supervised sample is made of.
+enum class SelfSide { kCamera, kLidar };
+// Self-supervised sample of `pair` (SelfSupervisionOptions): `lidar` holds the unwarped crop and
+// `camera` its warp by `h` (crop-to-crop), whichever image they are made of; GT cell i matches
+// the camera-crop cell nearest H(anchor of i) when that lies inside the crop (and, for LiDAR
+// samples, the cell's anchor pixel has a point). jitter_rng (may be null: no photometric change).
+Sample HomographySample(const TrainingPair& pair, SelfSide side, const CropWindow& window,
+                        const Homography& h, double fine_scale_px, std::mt19937_64* jitter_rng,
+                        const AugmentOptions* augment = nullptr);
 
 // Counts of predicted coarse matches against a sample's ground truth.
 struct MatchStats {

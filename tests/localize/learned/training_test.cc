@@ -216,19 +216,115 @@ TEST(TrainingSamples, MirroredCropsKeepTheGroundTruthExact) {
     EXPECT_EQ(s.gt_v[i], plain.gt_v[unmirrored]);
     EXPECT_EQ(gt_j[k], QueryCellOf(s.gt_u[i], s.gt_v[i], 8, 6, 4));
     EXPECT_FLOAT_EQ(offset[k][0] * 4.0f, s.gt_u[i] - 8 * (gt_j[k] % 6));
-    EXPECT_FLOAT_EQ(lidar[0][0][8 * cy][8 * cx], plain.lidar[0][0][8 * cy][8 * (5 - cx)].item<float>());
+    EXPECT_FLOAT_EQ(lidar[0][0][8 * cy][8 * cx],
+                    plain.lidar[0][0][8 * cy][8 * (5 - cx)].item<float>());
     const int u = static_cast<int>(s.gt_u[i]), v = static_cast<int>(s.gt_v[i]);
     if (u < 0 || u >= 48 || v < 0 || v >= 32) continue;
-    const auto [it, fresh] = camera_of_lidar.emplace(lidar[0][0][8 * cy][8 * cx], camera[0][0][v][u]);
+    const auto [it, fresh] =
+        camera_of_lidar.emplace(lidar[0][0][8 * cy][8 * cx], camera[0][0][v][u]);
     EXPECT_FLOAT_EQ(it->second, camera[0][0][v][u]);  // same LiDAR value, same camera value
   }
   ASSERT_GT(camera_of_lidar.size(), 5u);
   float last = -1.0f;
   for (const auto& [l, c] : camera_of_lidar) {
-    EXPECT_GE(c, last) << "the camera at the GT pixel is not a monotone map of the LiDAR value " << l;
+    EXPECT_GE(c, last) << "the camera at the GT pixel is not a monotone map of the LiDAR value "
+                       << l;
     last = c;
   }
   EXPECT_EQ(s.own_cell[5], QueryCellOf(40.0f - (-5.0f), 15.0f, 8, 6, 4));  // (0, 0) mirrored
+}
+
+TEST(TrainingSelfSupervision, HomographySamplesHaveExactGroundTruth) {
+  const TrainingPair p = ShiftedPair(8, "real");
+  // A pure shift by (8, 16) px: the second crop is the first moved by one and two cells.
+  const Homography shift{1, 0, 8, 0, 1, 16, 0, 0, 1};
+  for (SelfSide side : {SelfSide::kCamera, SelfSide::kLidar}) {
+    const Sample s = HomographySample(p, side, {48, 32, 24, 16, 24, 16}, shift, 4.0, nullptr);
+    const auto a = s.lidar.accessor<float, 4>(), b = s.camera.accessor<float, 4>();
+    const std::vector<std::uint8_t>& src =
+        side == SelfSide::kCamera ? p.camera_gray : p.lidar_intensity;
+    for (int y = 0; y < 32; ++y) {
+      for (int x = 0; x < 48; ++x) {
+        EXPECT_FLOAT_EQ(a[0][0][y][x], src[(y + 16) * p.width + x + 24] / 255.0f);
+        // Pixel (x, y) of the second crop shows (x - 8, y - 16) of the first (pair pixel
+        // (x + 16, y)).
+        EXPECT_FLOAT_EQ(b[0][0][y][x], src[y * p.width + x + 16] / 255.0f);
+      }
+    }
+    const auto gt_i = s.gt_i.accessor<int64_t, 1>(), gt_j = s.gt_j.accessor<int64_t, 1>();
+    const auto offset = s.gt_offset.accessor<float, 2>();
+    ASSERT_GT(s.gt_i.size(0), 3);
+    for (int64_t k = 0; k < s.gt_i.size(0); ++k) {
+      const int i = static_cast<int>(gt_i[k]);
+      EXPECT_EQ(gt_j[k], i + 1 + 2 * 6);  // one cell right, two down
+      EXPECT_FLOAT_EQ(offset[k][0], 0.0f);
+      EXPECT_FLOAT_EQ(offset[k][1], 0.0f);
+      EXPECT_EQ(s.own_cell[i], i);
+      EXPECT_FLOAT_EQ(a[0][0][8 * (i / 6)][8 * (i % 6)],
+                      b[0][0][8 * (gt_j[k] / 6)][8 * (gt_j[k] % 6)]);
+    }
+    // Cells that leave the crop (the last column, the last two rows) have no match; LiDAR cells
+    // without a point (query_px NaN) have none either.
+    for (int i = 0; i < 24; ++i) {
+      const int cx = i % 6, cy = i / 6;
+      const int src_cell = (cy + 2) * p.grid_w() + cx + 3;
+      const bool point = std::isfinite(p.query_px[2 * src_cell]);
+      const bool expected = cx < 5 && cy < 2 && (side == SelfSide::kCamera || point);
+      EXPECT_EQ(s.gt_cell[i] >= 0, expected) << "cell " << i;
+      EXPECT_EQ(s.repeatable[0][i].item<float>(), expected ? 1.0f : 0.0f);
+    }
+  }
+}
+
+TEST(TrainingSelfSupervision, RandomHomographiesStayWithinTheirOptions) {
+  SelfSupervisionOptions o;
+  o.max_rotation_deg = 10.0;
+  o.max_log_scale = 0.2;
+  o.max_perspective = 4e-4;
+  std::mt19937_64 rng(11);
+  for (int k = 0; k < 50; ++k) {
+    const Homography h = RandomHomography(o, 96, 64, 16, &rng);
+    EXPECT_DOUBLE_EQ(h[8], 1.0);
+    // The centre moves by the shift only (within 16 px per axis, up to the projective terms).
+    double u = 0.0, v = 0.0;
+    ApplyHomography(h, 48.0, 32.0, &u, &v);
+    EXPECT_LE(std::abs(u - 48.0), 16.0 + 1e-9);
+    EXPECT_LE(std::abs(v - 32.0), 16.0 + 1e-9);
+    // A 10 px step from the centre turns by at most the rotation and scales within exp(0.22)
+    // (perspective adds a little).
+    double u1 = 0.0, v1 = 0.0;
+    ApplyHomography(h, 58.0, 32.0, &u1, &v1);
+    const double len = std::hypot(u1 - u, v1 - v), turn = std::atan2(v1 - v, u1 - u) * 180 / M_PI;
+    EXPECT_GT(len, 10.0 * std::exp(-0.22) * 0.97);
+    EXPECT_LT(len, 10.0 * std::exp(0.22) * 1.03);
+    EXPECT_LT(std::abs(turn), 10.0 + 1.5);
+  }
+  double u = 0.0, v = 0.0;
+  ApplyHomography({1, 0, 0, 0, 1, 0, 0.01, 0, 1}, -200.0, 0.0, &u, &v);  // w = -1: behind
+  EXPECT_TRUE(std::isnan(u) && std::isnan(v));
+  o.camera_fraction = 0.7;
+  o.lidar_fraction = 0.5;
+  test::ExpectError([&] { o.Check(); }, {"SelfSupervisionOptions.camera_fraction", "<= 1"});
+}
+
+TEST(TrainingSelfSupervision, RunsLogTheSelfStepsApart) {
+  const std::string dir = test::TempDir("training", "self", true);
+  MakeShards(dir);
+  TrainingOptions o = TinyRun(dir);
+  o.steps = o.val_every = o.save_every = 6;
+  o.self_supervision.camera_fraction = 0.4;
+  o.self_supervision.lidar_fraction = 0.4;
+  std::ostringstream progress;
+  const TrainingResult r = RunTraining(o, &progress);
+  EXPECT_EQ(r.last_step, 6);
+  EXPECT_NE(progress.str().find("| self 1 steps: loss "), std::string::npos) << progress.str();
+  // log.csv keeps its columns: a row per log line, cross-modal figures only.
+  const std::vector<std::string> log = Lines(o.out_dir + "/log.csv");
+  ASSERT_EQ(log.size(), 7u);
+  const json meta = MetadataOf(o.out_dir + "/latest.weights");
+  EXPECT_EQ(meta["self_supervision"]["camera_fraction"], 0.4);
+  EXPECT_EQ(meta["self_supervision"]["lidar_fraction"], 0.4);
+  std::filesystem::remove_all(dir);
 }
 
 TEST(TrainingSamples, StrongAugmentationDropsPointsAndStaysInRange) {
