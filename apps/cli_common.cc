@@ -8,8 +8,8 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
-#include <sstream>
 #include <opencv2/imgcodecs.hpp>
+#include <sstream>
 #include <stdexcept>
 
 #include "apps/build_info.h"
@@ -129,6 +129,11 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
                   "Sideways offsets (m) tried around the prior, with each yaw offset")
       ->delimiter(',')
       ->capture_default_str();
+  cmd->add_option("--forward-hypotheses", options->forward_offsets_m,
+                  "Offsets (m) along the view (on the ground) tried around the prior, with each "
+                  "yaw and sideways offset")
+      ->delimiter(',')
+      ->capture_default_str();
   cmd->add_option("--finish", options->finish_matcher,
                   "Cascade: refine the matcher's estimate again with this matcher (dense, sift or "
                   "learned) at --finish-scale, and judge that estimate; none; or auto: as the "
@@ -221,6 +226,20 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
                   "Sideways offsets (m) ranked for the fallback")
       ->delimiter(',')
       ->capture_default_str();
+  cmd->add_option_function<std::vector<std::string>>(
+         "--retry-forward",
+         [options](const std::vector<std::string>& values) {
+           options->retry_forward_offsets_m = OffsetList("--retry-forward", values, "m");
+         },
+         "When no pose passed: the hypotheses again with the prior moved along the view by each "
+         "of these offsets (m), e.g. -1,1, the best --retry-hypotheses refined; none: no retry "
+         "(default; eval: -1,1 for the cmrnet protocol's queries the trajectory prior applies "
+         "to)")
+      ->delimiter(',');
+  cmd->add_option("--retry-hypotheses", options->retry_hypotheses,
+                  "Hypotheses of --retry-forward refined")
+      ->capture_default_str()
+      ->check(CLI::NonNegativeNumber);
 }
 
 Progress::Progress(std::string label, std::size_t total, const GlobalOptions& global)

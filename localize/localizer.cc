@@ -37,10 +37,11 @@ cv::Mat ToGray(const cv::Mat& image) {
 
 // The camera turned about `up` through its centre by yaw, then shifted sideways on the ground.
 Eigen::Isometry3d Hypothesis(const Eigen::Isometry3d& cam_from_map, const Eigen::Vector3d& up,
-                             double yaw_deg, double lateral_m) {
+                             double yaw_deg, double lateral_m, double forward_m = 0.0) {
   Eigen::Isometry3d map_from_cam = cam_from_map.inverse();
   map_from_cam.linear() = Eigen::AngleAxisd(yaw_deg * kDegToRad, up) * map_from_cam.linear();
-  return MovedOnGround(map_from_cam, up, GroundAxis::kSideways, lateral_m).inverse();
+  map_from_cam = MovedOnGround(map_from_cam, up, GroundAxis::kSideways, lateral_m);
+  return MovedOnGround(map_from_cam, up, GroundAxis::kAlongView, forward_m).inverse();
 }
 
 // What one resolution of the query needs: the camera at that scale and the prepared query.
@@ -278,16 +279,18 @@ std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher
   const std::vector<Eigen::Matrix3d> tilts = TiltOffsets(options);
   for (double yaw : options.yaw_offsets_deg) {
     for (double lateral : options.lateral_offsets_m) {
-      for (const Eigen::Matrix3d& tilt : tilts) {
-        const Eigen::Isometry3d hypothesis =
-            Eigen::Isometry3d(tilt) * Hypothesis(prior, up, yaw, lateral);
-        Round r = RunRound(options, pnp, matcher, map, level, hypothesis,
-                           options.first_search_radius_px, timings);
-        r.hypothesis = index++;
-        if (r.pnp.success) {
-          verified.push_back(std::move(r));
-        } else if (failure->empty()) {
-          *failure = r.pnp.failure_reason;
+      for (double forward : options.forward_offsets_m) {
+        for (const Eigen::Matrix3d& tilt : tilts) {
+          const Eigen::Isometry3d hypothesis =
+              Eigen::Isometry3d(tilt) * Hypothesis(prior, up, yaw, lateral, forward);
+          Round r = RunRound(options, pnp, matcher, map, level, hypothesis,
+                             options.first_search_radius_px, timings);
+          r.hypothesis = index++;
+          if (r.pnp.success) {
+            verified.push_back(std::move(r));
+          } else if (failure->empty()) {
+            *failure = r.pnp.failure_reason;
+          }
         }
       }
     }
@@ -448,6 +451,15 @@ void LocalizerOptions::Check() const {
     throw std::invalid_argument("LocalizerOptions.yaw_offsets_deg must not be empty");
   if (lateral_offsets_m.empty())
     throw std::invalid_argument("LocalizerOptions.lateral_offsets_m must not be empty");
+  if (forward_offsets_m.empty())
+    throw std::invalid_argument("LocalizerOptions.forward_offsets_m must not be empty");
+  for (const std::vector<double>* offsets : {&lateral_offsets_m, &forward_offsets_m}) {
+    for (const double m : *offsets) {
+      if (!std::isfinite(m))
+        throw std::invalid_argument(
+            "LocalizerOptions.lateral_offsets_m / forward_offsets_m must be finite");
+    }
+  }
   for (const double deg : tilt_offsets_deg) {
     if (!std::isfinite(deg) || std::abs(deg) > 45.0)
       throw std::invalid_argument(
@@ -512,6 +524,12 @@ void LocalizerOptions::Check() const {
     throw std::invalid_argument("LocalizerOptions.max_refined_hypotheses must be >= 1");
   if (fallback_hypotheses < 0)
     throw std::invalid_argument("LocalizerOptions.fallback_hypotheses must be >= 0");
+  if (retry_hypotheses < 0)
+    throw std::invalid_argument("LocalizerOptions.retry_hypotheses must be >= 0");
+  for (const double m : retry_forward_offsets_m) {
+    if (!std::isfinite(m))
+      throw std::invalid_argument("LocalizerOptions.retry_forward_offsets_m must be finite");
+  }
   for (const double x : fallback_lateral_offsets_m) {
     if (!std::isfinite(x))
       throw std::invalid_argument("LocalizerOptions.fallback_lateral_offsets_m must be finite");
@@ -714,53 +732,17 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
     result.failure_reason =
         "no hypothesis verified: " +
         (hypothesis_failure.empty() ? std::string("no matches") : hypothesis_failure);
-    result.timings.total_ms = MsSince(t_start);
-    return result;
-  }
-  // 2. Refine the best (and close runners-up) at full resolution; keep the best final round.
-  Refinement best;
-  double best_score = -1.0;
-  std::size_t next = 0;  // the first hypothesis not refined yet
-  for (std::size_t k = 0; k < ranked.size() && static_cast<int>(k) < options.max_refined_hypotheses;
-       ++k) {
-    if (k > 0 && Score(ranked[k]) < options.refine_score_ratio * Score(ranked[0])) break;
-    next = k + 1;
-    Refinement r =
-        Refine(options, *matcher_, map, fine, ranked[k].pnp.cam_from_map, &result.timings);
-    const double score = Score(r.last);
-    if (score > best_score || k == 0) {
-      best_score = score;
-      best = std::move(r);
-      result.hypothesis = ranked[k].hypothesis;
+    if (options.retry_forward_offsets_m.empty() || options.retry_hypotheses == 0) {
+      result.timings.total_ms = MsSince(t_start);
+      return result;
     }
   }
-  judge(best, &result);
-  // 3. Fallback, when the winner's pose has support (enough inliers) but is rejected: the
-  //    signature of a competing optimum near the right one (a poor inlier ratio, no reproduction).
-  //    Candidates are the primary hypotheses not refined yet plus, ranked the same way, the prior
-  //    shifted sideways by each fallback offset with each yaw offset; the best
-  //    fallback_hypotheses of them are refined and the first pose that passes the same verdict
-  //    and reproduction check is reported. Poses without support skip this (more hypotheses
-  //    rarely help a matcher that finds no structure, and it would only cost time).
-  if (!result.success && result.num_inliers >= verdict_.min_inliers &&
-      options.fallback_hypotheses > 0) {
-    std::vector<Round> candidates(ranked.begin() + next, ranked.end());
-    LocalizerOptions lateral = options;
-    lateral.lateral_offsets_m = options.fallback_lateral_offsets_m;
-    lateral.tilt_offsets_deg.clear();  // the tilts, where unknown, were tried around the prior
-    std::string ignored;
-    const int first_index =
-        static_cast<int>(options.yaw_offsets_deg.size() * options.lateral_offsets_m.size() *
-                         TiltOffsets(options).size());
-    for (Round& r : RankHypotheses(lateral, *matcher_, map, coarse, prior_cam_from_map, up,
-                                   &result.timings, &ignored)) {
-      r.hypothesis += first_index;
-      candidates.push_back(std::move(r));
-    }
+  // Refines the best `count` of the candidates (best first) until one passes the verdict, which
+  // is then the result.
+  const auto refine_candidates = [&](std::vector<Round> candidates, int count) {
     std::stable_sort(candidates.begin(), candidates.end(),
                      [](const Round& a, const Round& b) { return Score(a) > Score(b); });
-    for (std::size_t k = 0; !result.success && k < candidates.size() &&
-                            static_cast<int>(k) < options.fallback_hypotheses;
+    for (std::size_t k = 0; !result.success && k < candidates.size() && static_cast<int>(k) < count;
          ++k) {
       Refinement r =
           Refine(options, *matcher_, map, fine, candidates[k].pnp.cam_from_map, &result.timings);
@@ -772,6 +754,68 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
       result.timings = candidate.timings;
       if (candidate.success) result = std::move(candidate);
     }
+  };
+  const int primary_count =
+      static_cast<int>(options.yaw_offsets_deg.size() * options.lateral_offsets_m.size() *
+                       options.forward_offsets_m.size() * TiltOffsets(options).size());
+  const int retry_first_index =
+      primary_count +
+      static_cast<int>(options.yaw_offsets_deg.size() * options.fallback_lateral_offsets_m.size());
+  if (!ranked.empty()) {
+    // 2. Refine the best (and close runners-up) at full resolution; keep the best final round.
+    Refinement best;
+    double best_score = -1.0;
+    std::size_t next = 0;  // the first hypothesis not refined yet
+    for (std::size_t k = 0;
+         k < ranked.size() && static_cast<int>(k) < options.max_refined_hypotheses; ++k) {
+      if (k > 0 && Score(ranked[k]) < options.refine_score_ratio * Score(ranked[0])) break;
+      next = k + 1;
+      Refinement r =
+          Refine(options, *matcher_, map, fine, ranked[k].pnp.cam_from_map, &result.timings);
+      const double score = Score(r.last);
+      if (score > best_score || k == 0) {
+        best_score = score;
+        best = std::move(r);
+        result.hypothesis = ranked[k].hypothesis;
+      }
+    }
+    judge(best, &result);
+    // 3. Fallback, when the winner's pose has support (enough inliers) but is rejected: the
+    //    signature of a competing optimum near the right one (a poor inlier ratio, no
+    //    reproduction). Candidates are the primary hypotheses not refined yet plus, ranked the same
+    //    way, the prior shifted sideways by each fallback offset with each yaw offset; the best
+    //    fallback_hypotheses of them are refined and the first pose that passes the same verdict
+    //    and reproduction check is reported. Poses without support skip this (more hypotheses
+    //    rarely help a matcher that finds no structure, and it would only cost time).
+    if (!result.success && result.num_inliers >= verdict_.min_inliers &&
+        options.fallback_hypotheses > 0) {
+      std::vector<Round> candidates(ranked.begin() + next, ranked.end());
+      LocalizerOptions lateral = options;
+      lateral.lateral_offsets_m = options.fallback_lateral_offsets_m;
+      lateral.forward_offsets_m = {0.0};
+      lateral.tilt_offsets_deg.clear();  // the tilts, where unknown, were tried around the prior
+      std::string ignored;
+      for (Round& r : RankHypotheses(lateral, *matcher_, map, coarse, prior_cam_from_map, up,
+                                     &result.timings, &ignored)) {
+        r.hypothesis += primary_count;
+        candidates.push_back(std::move(r));
+      }
+      refine_candidates(std::move(candidates), options.fallback_hypotheses);
+    }
+  }
+  // 4. Starts along the view, when no pose passed yet: the prior shifted along its viewing
+  //    direction by each retry offset (with each yaw and lateral offset and tilt), ranked, the
+  //    best retry_hypotheses refined and judged by the same verdict. A render metres from the
+  //    camera along the view shows the near structure at another scale, and its matches then
+  //    pull the estimate along the view; successes of the first hypotheses pay nothing for it.
+  if (!result.success && !options.retry_forward_offsets_m.empty() && options.retry_hypotheses > 0) {
+    LocalizerOptions along = options;
+    along.forward_offsets_m = options.retry_forward_offsets_m;
+    std::string ignored;
+    std::vector<Round> candidates = RankHypotheses(
+        along, *matcher_, map, coarse, prior_cam_from_map, up, &result.timings, &ignored);
+    for (Round& r : candidates) r.hypothesis += retry_first_index;
+    refine_candidates(std::move(candidates), options.retry_hypotheses);
   }
   result.timings.total_ms = MsSince(t_start);
   return result;

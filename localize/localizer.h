@@ -57,9 +57,11 @@ struct LocalizerOptions {
   MatcherOptions matcher;
   PnpOptions pnp;
   // Hypotheses: the prior turned about the map's up axis (through the camera centre) by each yaw
-  // offset and shifted sideways (camera x axis projected on the ground) by each lateral offset.
+  // offset, shifted sideways (camera x axis projected on the ground) by each lateral offset and
+  // along the view (camera z axis projected on the ground) by each forward offset.
   std::vector<double> yaw_offsets_deg = {0.0, -7.0, 7.0};
   std::vector<double> lateral_offsets_m = {0.0};
+  std::vector<double> forward_offsets_m = {0.0};
   // When the prior's tilt is unknown (prior_tilt_sigma_deg 0, or too loose for
   // PnpPosePrior::KnowsTilt): with each yaw and lateral offset, the prior also pitched (about the
   // camera's x axis) by each of these offsets, and rolled (about its z axis) by each. A learned
@@ -99,6 +101,12 @@ struct LocalizerOptions {
   // of them refined, and the first that passes is reported (0 = report the winner's failure).
   int fallback_hypotheses = 2;
   std::vector<double> fallback_lateral_offsets_m = {-0.75, 0.75};
+  // Retry along the view when no pose passed (after the fallback): the hypotheses again (each
+  // yaw, lateral offset and tilt) with the prior shifted along the view by each of these
+  // offsets instead of forward_offsets_m, ranked, the best retry_hypotheses refined, the first
+  // that passes reported. Empty (default): no retry.
+  std::vector<double> retry_forward_offsets_m;
+  int retry_hypotheses = 2;
   int max_iterations = 3;  // re-render + re-match rounds per refined hypothesis
   // Cascade (a finishing stage): when set to a registered matcher type, the refined estimate of
   // `matcher` is refined again by that matcher at finish_scale (its options are the ones
@@ -200,8 +208,8 @@ struct LocalizationResult {
   double rms_reproj_error_px = 0.0;
   std::vector<Match> matches;     // of the final round (render pixel = exact point projection)
   std::vector<char> inlier_mask;  // per match
-  // Winning hypothesis: yaw-major index (then lateral offset, then tilt: none, each pitch, each
-  // roll offset); the fallback's lateral ones follow.
+  // Winning hypothesis: yaw-major index (then lateral offset, forward offset, tilt: none, each
+  // pitch, each roll offset); the fallback's lateral ones follow, then the retry's.
   int hypothesis = -1;
   int iterations = 0;  // refinement rounds on the winning hypothesis (finishing rounds included)
   // The matcher whose final round gives the estimate: options.matcher.type, or

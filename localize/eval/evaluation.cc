@@ -237,10 +237,14 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   trajectory_options.prior_height_sigma_m = options.trajectory.height_sigma_m;
   if (options.prior_sigmas_from_protocol && options.lateral_from_protocol)
     trajectory_options.lateral_offsets_m = LateralOffsetsOfProtocol(options.perturbation);
+  if (options.prior_sigmas_from_protocol && options.retry_from_protocol)
+    trajectory_options.retry_forward_offsets_m = ForwardRetryOfProtocol(options.perturbation);
   report.lateral_offsets_m = localizer_options.lateral_offsets_m;
+  report.retry_forward_offsets_m = localizer_options.retry_forward_offsets_m;
   if (use_trajectory) {  // the hypotheses of the queries on the trajectory
     report.tilt_offsets_deg = TiltHypothesesDeg(trajectory_options);
     report.lateral_offsets_m = trajectory_options.lateral_offsets_m;
+    report.retry_forward_offsets_m = trajectory_options.retry_forward_offsets_m;
     report.trajectory_prior = true;
     report.trajectory_tilt_sigma_deg = options.trajectory.tilt_sigma_deg;
     report.trajectory_height_sigma_m = options.trajectory.height_sigma_m;
@@ -357,6 +361,8 @@ EvalReport ReadEvalReport(const std::string& path) {
     r.tilt_offsets_deg = RowValue<std::vector<double>>(j, "tilt_hypotheses_deg", path);
   if (j.contains("lateral_hypotheses_m"))  // older summaries: {0}
     r.lateral_offsets_m = RowValue<std::vector<double>>(j, "lateral_hypotheses_m", path);
+  if (j.contains("retry_forward_m"))  // older summaries: none
+    r.retry_forward_offsets_m = RowValue<std::vector<double>>(j, "retry_forward_m", path);
   if (j.contains("beams")) r.beams = RowValue<int>(j, "beams", path);        // older summaries: 0
   if (j.contains("trajectory_prior") && !j["trajectory_prior"].is_null()) {  // older: none
     r.trajectory_prior = true;
@@ -444,14 +450,17 @@ EvalReport MergeEvalReports(const std::vector<EvalReport>& shards) {
         r.prior_height_sigma_m != first.prior_height_sigma_m ||
         r.tilt_offsets_deg != first.tilt_offsets_deg || r.beams != first.beams ||
         r.lateral_offsets_m != first.lateral_offsets_m ||
+        r.retry_forward_offsets_m != first.retry_forward_offsets_m ||
         r.trajectory_prior != first.trajectory_prior ||
         r.trajectory_tilt_sigma_deg != first.trajectory_tilt_sigma_deg ||
         r.trajectory_height_sigma_m != first.trajectory_height_sigma_m)
-      throw std::invalid_argument(which +
-                                  ": another run (dataset, matcher, protocol, mode, prior sigmas, "
-                                  "tilt hypotheses, lateral hypotheses, trajectory prior, beams or "
-                                  "shard count differ from the first "
-                                  "input's)");
+      throw std::invalid_argument(
+          which +
+          ": another run (dataset, matcher, protocol, mode, prior sigmas, "
+          "tilt hypotheses, lateral hypotheses, retry along the view, trajectory prior, "
+          "beams or "
+          "shard count differ from the first "
+          "input's)");
     if (!seen_shards.insert(r.shard_index).second)
       throw std::invalid_argument(which + ": given twice");
     for (const EvalSample& x : r.samples) {
@@ -505,6 +514,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                        {"height_m", report.prior_height_sigma_m}};
   j["tilt_hypotheses_deg"] = report.tilt_offsets_deg;
   j["lateral_hypotheses_m"] = report.lateral_offsets_m;
+  j["retry_forward_m"] = report.retry_forward_offsets_m;
   j["trajectory_prior"] = report.trajectory_prior
                               ? json{{"tilt_deg", report.trajectory_tilt_sigma_deg},
                                      {"height_m", report.trajectory_height_sigma_m}}
@@ -624,6 +634,11 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
     line << " lateral-hypotheses=";
     for (std::size_t k = 0; k < report.lateral_offsets_m.size(); ++k)
       line << (k ? "," : "") << report.lateral_offsets_m[k];
+  }
+  if (!report.retry_forward_offsets_m.empty()) {
+    line << " retry-forward=";
+    for (std::size_t k = 0; k < report.retry_forward_offsets_m.size(); ++k)
+      line << (k ? "," : "") << report.retry_forward_offsets_m[k];
   }
   if (report.trajectory_prior) {
     int applied = 0;

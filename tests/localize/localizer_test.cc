@@ -149,6 +149,42 @@ TEST_F(LocalizerTest, FallbackHypothesesRecoverALargeSidewaysError) {
   }
 }
 
+// A prior metres off along the view: the hypotheses along the view (forward_offsets_m, or the
+// retry's when the first ones pass nothing) start from a render near the camera. The hypothesis
+// index counts yaw, lateral, then forward offsets; the retry's follow the fallback's.
+TEST_F(LocalizerTest, HypothesesAlongTheViewRecoverALargeForwardError) {
+  LocalizerOptions options = Options();
+  options.yaw_offsets_deg = {0.0};
+  options.lateral_offsets_m = {0.0};
+  options.fallback_hypotheses = 0;
+  options.max_correction_m = 12.0;  // the estimate moves 8 m from the prior
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const int frame = 2;
+  const cv::Mat image = world_->Image(frame).image;
+  const Camera& camera = world_->options().camera;
+  const Eigen::Isometry3d prior = Prior(frame, 1.0, 0.0, 8.0);  // 8 m ahead of the camera
+  const LocalizationResult without = Localizer(options).Localize(map, camera, image, prior);
+  EXPECT_FALSE(without.success &&
+               ComputePoseError(without.cam_from_map, CamFromMap(frame)).center_m < 0.2)
+      << "the test needs a prior the single hypothesis does not recover";
+  const auto expect_true_pose = [&](const LocalizationResult& r, int hypothesis) {
+    ASSERT_TRUE(r.success) << r.failure_reason;
+    EXPECT_EQ(r.hypothesis, hypothesis);
+    const PoseError e = ComputePoseError(r.cam_from_map, CamFromMap(frame));
+    EXPECT_LT(e.rotation_deg, 0.5);
+    EXPECT_LT(e.center_m, 0.2);
+  };
+  LocalizerOptions grid = options;
+  grid.forward_offsets_m = {0.0, -8.0};
+  expect_true_pose(Localizer(grid).Localize(map, camera, image, prior), 1);
+  LocalizerOptions retry = options;
+  retry.retry_forward_offsets_m = {8.0, -8.0};
+  // 1 primary hypothesis, 2 fallback ones (yaw x fallback_lateral_offsets_m), then the retry's.
+  expect_true_pose(Localizer(retry).Localize(map, camera, image, prior), 1 + 2 + 1);
+  retry.retry_hypotheses = 0;
+  EXPECT_EQ(Localizer(retry).Localize(map, camera, image, prior).success, without.success);
+}
+
 // A matcher on a coarse grid, as the learned one is: dense's matches with the query pixel moved to
 // the centre of its 8 px cell (view pixels), and the matching noise that grid implies.
 class GridMatcher : public Matcher {
@@ -582,6 +618,15 @@ TEST_F(LocalizerTest, MalformedInputsThrow) {
   bad = Options();
   bad.fallback_lateral_offsets_m = {std::numeric_limits<double>::quiet_NaN()};
   EXPECT_THROW(Localizer{bad}, std::invalid_argument);
+  bad = Options();
+  bad.forward_offsets_m.clear();
+  test::ExpectError([&] { Localizer{bad}; }, {"LocalizerOptions.forward_offsets_m"});
+  bad = Options();
+  bad.retry_forward_offsets_m = {std::numeric_limits<double>::infinity()};
+  test::ExpectError([&] { Localizer{bad}; }, {"LocalizerOptions.retry_forward_offsets_m"});
+  bad = Options();
+  bad.retry_hypotheses = -1;
+  test::ExpectError([&] { Localizer{bad}; }, {"LocalizerOptions.retry_hypotheses"});
   for (const double spacing : {0.0, -0.5, std::numeric_limits<double>::quiet_NaN()}) {
     bad = Options();
     bad.keypoint_spacing = spacing;

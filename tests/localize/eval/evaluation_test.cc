@@ -92,6 +92,7 @@ TEST(EvalReport, PriorsRoundTrip) {
   report.prior_height_sigma_m = 0.025;
   report.tilt_offsets_deg = {-6.0, 6.0};
   report.lateral_offsets_m = {-1.0, 0.0, 1.0};
+  report.retry_forward_offsets_m = {-1.0, 1.0};
   report.beams = 32;
   report.trajectory_prior = true;
   report.trajectory_tilt_sigma_deg = 0.1;
@@ -118,6 +119,8 @@ TEST(EvalReport, PriorsRoundTrip) {
   EXPECT_EQ(back.tilt_offsets_deg, report.tilt_offsets_deg);
   EXPECT_EQ(back.lateral_offsets_m, report.lateral_offsets_m);
   EXPECT_NE(line.find("lateral-hypotheses=-1.000,0.000,1.000"), std::string::npos) << line;
+  EXPECT_EQ(back.retry_forward_offsets_m, report.retry_forward_offsets_m);
+  EXPECT_NE(line.find("retry-forward=-1.000,1.000"), std::string::npos) << line;
   ASSERT_EQ(back.samples.size(), 3u);
   EXPECT_EQ(back.samples[0].result.finish_start, kFinishAlongViewAfterRejection);
   EXPECT_TRUE(back.samples[1].result.finish_start.empty());
@@ -147,6 +150,15 @@ TEST(EvalReport, PriorsRoundTrip) {
     EXPECT_NE(std::string(e.what()).find("trajectory prior"), std::string::npos) << e.what();
   }
   second.trajectory_prior = true;
+  // Nor are shards of runs with another retry along the view.
+  second.retry_forward_offsets_m.clear();
+  try {
+    MergeEvalReports({first, second});
+    ADD_FAILURE() << "merged shards with another retry along the view";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("retry along the view"), std::string::npos) << e.what();
+  }
+  second.retry_forward_offsets_m = first.retry_forward_offsets_m;
   // Nor are shards of runs on other emulated sensors.
   second.beams = 16;
   try {
