@@ -392,6 +392,8 @@ EvalReport ReadEvalReport(const std::string& path) {
     res.final_matcher = RowValue<std::string>(row, "final_matcher", w);
     if (row.contains("finish_start"))  // absent in summaries before session 31
       res.finish_start = RowValue<std::string>(row, "finish_start", w);
+    if (row.contains("hypothesis"))  // absent in summaries before session 34
+      res.hypothesis = RowValue<int>(row, "hypothesis", w);
     res.num_matches = RowValue<int>(row, "matches", w);
     res.num_inliers = RowValue<int>(row, "inliers", w);
     res.num_raw_matches = RowValue<int>(row, "raw_matches", w);
@@ -577,6 +579,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"iterations", x.result.iterations},
                             {"final_matcher", x.result.final_matcher},
                             {"finish_start", x.result.finish_start},
+                            {"hypothesis", x.result.hypothesis},
                             {"spread", x.result.spread},
                             {"rms_reproj_error_px", x.result.rms_reproj_error_px},
                             {"final_update_deg", x.result.final_update_deg},

@@ -85,6 +85,7 @@ TEST(EvalReport, PriorsRoundTrip) {
     prior.translation() = Eigen::Vector3d(1.0 / 3.0 + k, -2.0, 0.123456789);
     s.prior = prior;
     s.result.finish_start = k == 0 ? kFinishAlongViewAfterRejection : "";
+    s.result.hypothesis = 4 * k - 1;
     if (k == 1) s.trajectory_prior = Eigen::Translation3d(0.0, 0.04, 0.0) * prior;
     report.samples.push_back(s);
   }
@@ -124,6 +125,7 @@ TEST(EvalReport, PriorsRoundTrip) {
   ASSERT_EQ(back.samples.size(), 3u);
   EXPECT_EQ(back.samples[0].result.finish_start, kFinishAlongViewAfterRejection);
   EXPECT_TRUE(back.samples[1].result.finish_start.empty());
+  for (int k = 0; k < 3; ++k) EXPECT_EQ(back.samples[k].result.hypothesis, 4 * k - 1);
   // Shards of runs with other tilt hypotheses are not one run.
   EvalReport first = back, second = back;  // samples 0, 2 and sample 1 as shards 0 and 1 of 2
   first.shard_count = second.shard_count = 2;
