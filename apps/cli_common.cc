@@ -232,10 +232,9 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
            options->retry_forward_offsets_m = OffsetList("--retry-forward", values, "m");
          },
          "When no pose passed: the hypotheses again with the prior moved along the view by each "
-         "of these offsets (m), e.g. -1,1, the best --retry-hypotheses refined; none: no retry "
-         "(default; eval: -1,1 for the cmrnet protocol's queries the trajectory prior applies "
-         "to)")
-      ->delimiter(',');
+         "of these offsets (m), the best --retry-hypotheses refined; none: no retry")
+      ->delimiter(',')
+      ->default_str("-1,1");
   cmd->add_option("--retry-hypotheses", options->retry_hypotheses,
                   "Hypotheses of --retry-forward refined")
       ->capture_default_str()

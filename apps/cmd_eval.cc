@@ -109,8 +109,6 @@ void AddEvalCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->callback([args, cmd, &global] {
     // An explicit --lateral-hypotheses (also "0") replaces the protocol's.
     args->options.lateral_from_protocol = cmd->get_option("--lateral-hypotheses")->count() == 0;
-    // The same for an explicit --retry-forward (empty: no retry).
-    args->options.retry_from_protocol = cmd->get_option("--retry-forward")->count() == 0;
     Run(*args, global);
   });
 }

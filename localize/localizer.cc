@@ -811,6 +811,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   if (!result.success && !options.retry_forward_offsets_m.empty() && options.retry_hypotheses > 0) {
     LocalizerOptions along = options;
     along.forward_offsets_m = options.retry_forward_offsets_m;
+    along.tilt_offsets_deg.clear();  // the tilts, where unknown, were tried around the prior
     std::string ignored;
     std::vector<Round> candidates = RankHypotheses(
         along, *matcher_, map, coarse, prior_cam_from_map, up, &result.timings, &ignored);

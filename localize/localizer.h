@@ -101,11 +101,14 @@ struct LocalizerOptions {
   // of them refined, and the first that passes is reported (0 = report the winner's failure).
   int fallback_hypotheses = 2;
   std::vector<double> fallback_lateral_offsets_m = {-0.75, 0.75};
-  // Retry along the view when no pose passed (after the fallback): the hypotheses again (each
-  // yaw, lateral offset and tilt) with the prior shifted along the view by each of these
-  // offsets instead of forward_offsets_m, ranked, the best retry_hypotheses refined, the first
-  // that passes reported. Empty (default): no retry.
-  std::vector<double> retry_forward_offsets_m;
+  // Retry along the view when no pose passed (after the fallback, also when no hypothesis
+  // verified): the hypotheses again (each yaw and lateral offset, no tilt offsets) with the prior
+  // shifted along the view by each of these offsets instead of forward_offsets_m, ranked, the
+  // best retry_hypotheses refined, the first that passes reported. Queries that pass at once pay
+  // nothing. Measured on real KITTI (README "Prior tilt and height", session 34): map mode
+  // cmrnet 59 / 2 -> 72 / 3 of 104, paper 63 / 3 -> 74 / 4; single frame odometry 05 10 / 0 ->
+  // 13 / 0 of 20. Empty: no retry.
+  std::vector<double> retry_forward_offsets_m = {-1.0, 1.0};
   int retry_hypotheses = 2;
   int max_iterations = 3;  // re-render + re-match rounds per refined hypothesis
   // Cascade (a finishing stage): when set to a registered matcher type, the refined estimate of

@@ -237,14 +237,11 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   trajectory_options.prior_height_sigma_m = options.trajectory.height_sigma_m;
   if (options.prior_sigmas_from_protocol && options.lateral_from_protocol)
     trajectory_options.lateral_offsets_m = LateralOffsetsOfProtocol(options.perturbation);
-  if (options.prior_sigmas_from_protocol && options.retry_from_protocol)
-    trajectory_options.retry_forward_offsets_m = ForwardRetryOfProtocol(options.perturbation);
   report.lateral_offsets_m = localizer_options.lateral_offsets_m;
   report.retry_forward_offsets_m = localizer_options.retry_forward_offsets_m;
   if (use_trajectory) {  // the hypotheses of the queries on the trajectory
     report.tilt_offsets_deg = TiltHypothesesDeg(trajectory_options);
     report.lateral_offsets_m = trajectory_options.lateral_offsets_m;
-    report.retry_forward_offsets_m = trajectory_options.retry_forward_offsets_m;
     report.trajectory_prior = true;
     report.trajectory_tilt_sigma_deg = options.trajectory.tilt_sigma_deg;
     report.trajectory_height_sigma_m = options.trajectory.height_sigma_m;

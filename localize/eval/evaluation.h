@@ -46,12 +46,9 @@ struct EvalOptions {
   // the query's cam_from_lidar on the mapping rig), known to trajectory's sigmas; heading and
   // ground position stay the protocol's; with prior_sigmas_from_protocol and lateral_from_protocol
   // these queries also get the protocol's sideways hypotheses (LateralOffsetsOfProtocol) instead of
-  // localizer.lateral_offsets_m, and with retry_from_protocol its retry along the view
-  // (ForwardRetryOfProtocol) instead of localizer.retry_forward_offsets_m. Off: the priors as
-  // drawn.
+  // localizer.lateral_offsets_m. Off: the priors as drawn.
   bool trajectory_prior = true;
   bool lateral_from_protocol = true;  // false: localizer.lateral_offsets_m as given
-  bool retry_from_protocol = true;    // false: localizer.retry_forward_offsets_m as given
   TrajectoryPriorOptions trajectory;
   void Check() const;
 };
@@ -112,7 +109,7 @@ struct EvalReport {
   // The localizer's sideways hypotheses, those of the trajectory prior's queries where it was on
   // (summary.json "lateral_hypotheses_m"; {0}: none).
   std::vector<double> lateral_offsets_m = {0.0};
-  // The same for the retry along the view (summary.json "retry_forward_m"; empty: none).
+  // The localizer's retry along the view (summary.json "retry_forward_m"; empty: none).
   std::vector<double> retry_forward_offsets_m;
   // The sigmas of the trajectory prior where it was on (summary.json "trajectory_prior"; null:
   // off), 0 / 0 when it was not.

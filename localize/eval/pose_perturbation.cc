@@ -82,12 +82,6 @@ std::vector<double> LateralOffsetsOfProtocol(const PerturbationOptions& options)
   return {-1.0, 0.0, 1.0};
 }
 
-std::vector<double> ForwardRetryOfProtocol(const PerturbationOptions& options) {
-  options.Check();
-  if (options.protocol == PerturbationProtocol::kPaper || options.max_xy_m <= 1.0) return {};
-  return {-1.0, 1.0};
-}
-
 Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
                               const Eigen::Isometry3d& cam_from_map, std::mt19937_64* rng) {
   options.Check();

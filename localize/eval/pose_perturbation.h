@@ -58,11 +58,6 @@ std::vector<double> TiltOffsetsOfProtocol(const PerturbationOptions& options);
 // knows (EvalOptions::trajectory_prior). Measured in map mode on two real sequences (README
 // "Prior tilt and height", session 33): 50 / 1 -> 59 / 2 of 104.
 std::vector<double> LateralOffsetsOfProtocol(const PerturbationOptions& options);
-// The retry along the view (LocalizerOptions::retry_forward_offsets_m) for priors of this
-// protocol, given to the same queries: none for the paper's; -1 and +1 m for cmrnet's when
-// max_xy_m exceeds 1 m. Measured in map mode on two real sequences (README "Prior tilt and
-// height", session 34): 59 / 2 -> 72 / 3 of 104.
-std::vector<double> ForwardRetryOfProtocol(const PerturbationOptions& options);
 
 Eigen::Isometry3d SamplePrior(const PerturbationOptions& options,
                               const Eigen::Isometry3d& cam_from_map, std::mt19937_64* rng);

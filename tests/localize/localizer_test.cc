@@ -127,6 +127,7 @@ TEST_F(LocalizerTest, FallbackHypothesesRecoverALargeSidewaysError) {
   options.yaw_offsets_deg = {0.0};
   options.lateral_offsets_m = {0.0};
   options.fallback_lateral_offsets_m = {-2.0, 2.0};
+  options.retry_forward_offsets_m.clear();  // the fallback alone
   const MapSource map = MapSourceFromClouds(*clouds_);
   const int frame = 2;
   const cv::Mat image = world_->Image(frame).image;
@@ -157,6 +158,7 @@ TEST_F(LocalizerTest, HypothesesAlongTheViewRecoverALargeForwardError) {
   options.yaw_offsets_deg = {0.0};
   options.lateral_offsets_m = {0.0};
   options.fallback_hypotheses = 0;
+  options.retry_forward_offsets_m.clear();
   options.max_correction_m = 12.0;  // the estimate moves 8 m from the prior
   const MapSource map = MapSourceFromClouds(*clouds_);
   const int frame = 2;

@@ -90,10 +90,6 @@ TEST(PriorSigmasOfProtocol, PaperPriorsKeepTiltAndHeightCmrNetsDoNot) {
   PerturbationOptions near = cmrnet;
   near.max_xy_m = 1.0;
   EXPECT_EQ(LateralOffsetsOfProtocol(near), (std::vector<double>{0.0}));
-  // The retry along the view for the same priors.
-  EXPECT_TRUE(ForwardRetryOfProtocol(paper).empty());
-  EXPECT_EQ(ForwardRetryOfProtocol(cmrnet), (std::vector<double>{-1.0, 1.0}));
-  EXPECT_TRUE(ForwardRetryOfProtocol(near).empty());
   const PnpPosePrior at_truth = PnpPosePrior::Of(gt, Eigen::Vector3d::UnitZ(), 1.0, 1.0);
   std::mt19937_64 rng(5);
   double cmr_tilt_sq = 0, cmr_height_sq = 0;
