@@ -35,7 +35,8 @@ cv::Mat ToGray(const cv::Mat& image) {
   return gray;
 }
 
-// The camera turned about `up` through its centre by yaw, then shifted sideways on the ground.
+// The camera turned about `up` through its centre by yaw, then shifted sideways and along the
+// view on the ground.
 Eigen::Isometry3d Hypothesis(const Eigen::Isometry3d& cam_from_map, const Eigen::Vector3d& up,
                              double yaw_deg, double lateral_m, double forward_m = 0.0) {
   Eigen::Isometry3d map_from_cam = cam_from_map.inverse();
