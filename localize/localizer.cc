@@ -729,11 +729,12 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   const std::vector<Round> ranked =
       RankHypotheses(options, *matcher_, map, coarse, prior_cam_from_map, up, &result.timings,
                      &hypothesis_failure);
+  const bool retry = !options.retry_forward_offsets_m.empty() && options.retry_hypotheses > 0;
   if (ranked.empty()) {
     result.failure_reason =
         "no hypothesis verified: " +
         (hypothesis_failure.empty() ? std::string("no matches") : hypothesis_failure);
-    if (options.retry_forward_offsets_m.empty() || options.retry_hypotheses == 0) {
+    if (!retry) {
       result.timings.total_ms = MsSince(t_start);
       return result;
     }
@@ -809,7 +810,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   //    best retry_hypotheses refined and judged by the same verdict. A render metres from the
   //    camera along the view shows the near structure at another scale, and its matches then
   //    pull the estimate along the view; successes of the first hypotheses pay nothing for it.
-  if (!result.success && !options.retry_forward_offsets_m.empty() && options.retry_hypotheses > 0) {
+  if (!result.success && retry) {
     LocalizerOptions along = options;
     along.forward_offsets_m = options.retry_forward_offsets_m;
     along.tilt_offsets_deg.clear();  // the tilts, where unknown, were tried around the prior

@@ -544,8 +544,7 @@ std::pair<torch::Tensor, torch::Tensor> LearnedModelImpl::EncodeLidar(const torc
 
 CoarseOutput LearnedModelImpl::ForwardCoarse(
     const torch::Tensor& lidar, const std::pair<torch::Tensor, torch::Tensor>& camera_features) {
-  CheckInput(lidar);
-  return ForwardCoarseFeatures(Encode(0, lidar), camera_features);
+  return ForwardCoarseFeatures(EncodeLidar(lidar), camera_features);
 }
 
 CoarseOutput LearnedModelImpl::ForwardCoarseFeatures(

@@ -279,8 +279,8 @@ class Trainer {
   // the repeatability head out of the loss (it scores LiDAR cells).
   void SelfStep(const TrainingPair& p, SelfSide side) {
     const int c = p.cell_px;
-    const int w = std::min(o_.crop.width, p.width / c * c);
-    const int h = std::min(o_.crop.height, p.height / c * c);
+    int w = 0, h = 0;
+    CropSizeOf(o_.crop, p, &w, &h);
     std::uniform_int_distribution<int> xd(0, (p.width - w) / c), yd(0, (p.height - h) / c);
     const int x = xd(rng_) * c, y = yd(rng_) * c;
     const Homography hom = RandomHomography(o_.self_supervision, w, h, o_.crop.max_shift_px, &rng_);
@@ -291,11 +291,8 @@ class Trainer {
     const CoarseOutput out = model_->ForwardCoarseFeatures(
         camera ? model_->EncodeCamera(s.lidar) : model_->EncodeLidar(s.lidar),
         camera ? model_->EncodeCamera(s.camera) : model_->EncodeLidar(s.camera));
-    StepLosses l = ComputeLosses(model_, out, s, o_.max_fine, step_ >= o_.fine_after);
-    if (camera) {
-      l.total = l.total - l.rep;
-      l.rep = torch::zeros_like(l.rep);
-    }
+    const StepLosses l = ComputeLosses(model_, out, s, o_.max_fine, step_ >= o_.fine_after,
+                                       /*with_repeatability=*/!camera);
     Optimize(l);
     self_window_.Add(l, out, s, c);
   }
@@ -482,6 +479,35 @@ Sample& Sample::To(const torch::Device& device) {
 
 namespace {
 
+// The camera crop's photometric jitter: gain, bias and gamma (the identity without an RNG).
+struct CameraJitter {
+  double gain = 1.0, bias = 0.0, gamma = 1.0;
+  static CameraJitter Draw(std::mt19937_64* rng) {
+    CameraJitter j;
+    if (!rng) return j;
+    j.gain = std::uniform_real_distribution<double>(0.7, 1.3)(*rng);
+    j.bias = std::uniform_real_distribution<double>(-0.1, 0.1)(*rng);
+    j.gamma = std::uniform_real_distribution<double>(0.8, 1.25)(*rng);
+    return j;
+  }
+  double Apply(double v) const { return std::pow(v, gamma) * gain + bias; }  // v in [0, 1]
+};
+
+// LiDAR intensity remapping of lit pixels (AugmentOptions::lidar_remap): gain and gamma, drawn
+// when `on` (else the identity, nothing drawn).
+struct LidarRemap {
+  double gain = 1.0, gamma = 1.0;
+  static LidarRemap Draw(bool on, std::mt19937_64* rng) {
+    LidarRemap r;
+    if (!on) return r;
+    std::uniform_real_distribution<double> unit(0.0, 1.0);
+    r.gain = 0.6 + 0.8 * unit(*rng);
+    r.gamma = std::exp((unit(*rng) - 0.5) * 1.2);
+    return r;
+  }
+  double Apply(double l) const { return std::clamp(std::pow(l, gamma) * gain, 1.0 / 255.0, 1.0); }
+};
+
 // Makes a sample's tensors and collects its ground-truth matches (LiDAR cell i, camera cell j at
 // crop pixel (u, v)) and fills its tensors.
 class GroundTruthBuilder {
@@ -532,18 +558,15 @@ Sample MakeSample(const TrainingPair& p, const CropWindow& window, double fine_s
   Sample s;
   s.window = window;
   std::vector<float> lidar(static_cast<std::size_t>(w) * h), camera(lidar.size());
-  std::uniform_real_distribution<double> gain(0.7, 1.3), bias(-0.1, 0.1), gamma(0.8, 1.25);
   std::uniform_real_distribution<double> unit(0.0, 1.0);
-  const double g = jitter_rng ? gain(*jitter_rng) : 1.0, b = jitter_rng ? bias(*jitter_rng) : 0.0;
-  const double gm = jitter_rng ? gamma(*jitter_rng) : 1.0;
+  const CameraJitter jitter = CameraJitter::Draw(jitter_rng);
   const AugmentOptions none;
   const AugmentOptions& a = (jitter_rng && augment) ? *augment : none;
   auto chance = [&](double probability) {
     return probability > 0.0 && unit(*jitter_rng) < probability;
   };
   const bool flip = chance(a.flip_probability);
-  const double lidar_gain = a.lidar_remap ? 0.6 + 0.8 * unit(*jitter_rng) : 1.0;
-  const double lidar_gamma = a.lidar_remap ? std::exp((unit(*jitter_rng) - 0.5) * 1.2) : 1.0;
+  const LidarRemap remap = LidarRemap::Draw(a.lidar_remap, jitter_rng);
   const double dropout = a.lidar_dropout_max > 0.0 ? a.lidar_dropout_max * unit(*jitter_rng) : 0.0;
   const int row_period = chance(a.row_dropout_probability) ? (unit(*jitter_rng) < 0.5 ? 2 : 4) : 0;
   const int row_band = row_period ? 1 + static_cast<int>(unit(*jitter_rng) * 2.0) : 1;  // rows
@@ -565,12 +588,11 @@ Sample MakeSample(const TrainingPair& p, const CropWindow& window, double fine_s
         if (row_dropped || (dropout > 0.0 && unit(*jitter_rng) < dropout))
           l = 0.0;
         else if (a.lidar_remap)
-          l = std::clamp(std::pow(l, lidar_gamma) * lidar_gain, 1.0 / 255.0, 1.0);
+          l = remap.Apply(l);
       }
       lidar[y * w + x] = static_cast<float>(l);
-      const double v =
-          std::pow(p.camera_gray[(y + qy) * p.width + source_x(qx, x)] / 255.0, gm) * g + b;
-      camera[y * w + x] = static_cast<float>(v);
+      camera[y * w + x] = static_cast<float>(
+          jitter.Apply(p.camera_gray[(y + qy) * p.width + source_x(qx, x)] / 255.0));
     }
   }
   if (blur) {
@@ -614,10 +636,16 @@ Sample MakeSample(const TrainingPair& p, const CropWindow& window, double fine_s
   return s;
 }
 
+void CropSizeOf(const CropOptions& crop, const TrainingPair& p, int* width, int* height) {
+  *width = std::min(crop.width, p.width / p.cell_px * p.cell_px);
+  *height = std::min(crop.height, p.height / p.cell_px * p.cell_px);
+}
+
 Sample RandomSample(const CropOptions& crop, const TrainingPair& p, double fine_scale_px,
                     std::mt19937_64* rng, const AugmentOptions* augment) {
   const int c = p.cell_px;
-  const int w = std::min(crop.width, p.width / c * c), h = std::min(crop.height, p.height / c * c);
+  int w = 0, h = 0;
+  CropSizeOf(crop, p, &w, &h);
   std::uniform_int_distribution<int> lxd(0, (p.width - w) / c), lyd(0, (p.height - h) / c);
   std::uniform_int_distribution<int> shift(-crop.max_shift_px, crop.max_shift_px);
   for (int attempt = 0;; ++attempt) {
@@ -633,7 +661,8 @@ Sample RandomSample(const CropOptions& crop, const TrainingPair& p, double fine_
 
 Sample CentreSample(const CropOptions& crop, const TrainingPair& p, double fine_scale_px) {
   const int c = p.cell_px;
-  const int w = std::min(crop.width, p.width / c * c), h = std::min(crop.height, p.height / c * c);
+  int w = 0, h = 0;
+  CropSizeOf(crop, p, &w, &h);
   const int lx = (p.width - w) / 2 / c * c, ly = (p.height - h) / 2 / c * c;
   return MakeSample(p, {w, h, lx, ly, lx, ly}, fine_scale_px, nullptr);
 }
@@ -693,25 +722,23 @@ void JitterSide(std::vector<float>* image, SelfSide side, std::mt19937_64* rng,
                 const AugmentOptions& a) {
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   if (side == SelfSide::kCamera) {
-    const double g = 0.7 + 0.6 * unit(*rng), b = -0.1 + 0.2 * unit(*rng);
-    const double gm = std::exp((unit(*rng) - 0.5) * 0.45);
+    const CameraJitter jitter = CameraJitter::Draw(rng);
     const double sigma = a.camera_noise_max * unit(*rng);
     std::normal_distribution<double> noise(0.0, 1.0);
     for (float& v : *image) {
       const double n = sigma > 0.0 ? sigma * noise(*rng) : 0.0;
-      v = static_cast<float>(std::clamp(std::pow(v, gm) * g + b + n, 0.0, 1.0));
+      v = static_cast<float>(std::clamp(jitter.Apply(v) + n, 0.0, 1.0));
     }
     return;
   }
-  const double gain = a.lidar_remap ? 0.6 + 0.8 * unit(*rng) : 1.0;
-  const double gamma = a.lidar_remap ? std::exp((unit(*rng) - 0.5) * 1.2) : 1.0;
+  const LidarRemap remap = LidarRemap::Draw(a.lidar_remap, rng);
   const double dropout = a.lidar_dropout_max * unit(*rng);
   for (float& v : *image) {
     if (v <= 0.0f) continue;
     if (dropout > 0.0 && unit(*rng) < dropout)
       v = 0.0f;
     else if (a.lidar_remap)
-      v = static_cast<float>(std::clamp(std::pow(v, gamma) * gain, 1.0 / 255.0, 1.0));
+      v = static_cast<float>(remap.Apply(v));
   }
 }
 
@@ -803,11 +830,12 @@ void MatchStats::Add(const CoarseMatches& m, const Sample& s, int grid_w, int ce
 }
 
 StepLosses ComputeLosses(LearnedModel& model, const CoarseOutput& out, const Sample& s,
-                         int max_fine, bool with_fine) {
+                         int max_fine, bool with_fine, bool with_repeatability) {
   StepLosses l;
   const torch::Tensor b = torch::zeros_like(s.gt_i);
   l.coarse = CoarseLoss(out.confidence, b, s.gt_i, s.gt_j);
-  l.rep = RepeatabilityLoss(out.repeatability, s.repeatable);
+  l.rep = with_repeatability ? RepeatabilityLoss(out.repeatability, s.repeatable)
+                             : torch::zeros({}, l.coarse.options());
   if (!with_fine) {
     l.fine = torch::zeros({}, l.coarse.options());
     l.total = l.coarse + l.rep;

@@ -216,6 +216,8 @@ Sample MakeSample(const TrainingPair& pair, const CropWindow& window, double fin
 // `augment` when given).
 Sample RandomSample(const CropOptions& crop, const TrainingPair& pair, double fine_scale_px,
                     std::mt19937_64* rng, const AugmentOptions* augment = nullptr);
+// The crop size of `pair`'s samples: the options' size, clipped to the pair's whole cells.
+void CropSizeOf(const CropOptions& crop, const TrainingPair& pair, int* width, int* height);
 // Validation crop: aligned, centred, no jitter (what inference sees).
 Sample CentreSample(const CropOptions& crop, const TrainingPair& pair, double fine_scale_px);
 
@@ -250,9 +252,11 @@ struct StepLosses {
   torch::Tensor total, coarse, fine, rep;  // scalars; fine is 0 without the fine stage
 };
 
-// Coarse + repeatability (+ fine on at most max_fine GT matches drawn with torch's RNG) losses.
+// Coarse + repeatability (+ fine on at most max_fine GT matches drawn with torch's RNG) losses;
+// without the repeatability loss (rep 0) when !with_repeatability (self-supervised camera samples:
+// the head scores LiDAR cells).
 StepLosses ComputeLosses(LearnedModel& model, const CoarseOutput& out, const Sample& s,
-                         int max_fine, bool with_fine);
+                         int max_fine, bool with_fine, bool with_repeatability = true);
 
 // Centre crops of `val`, no gradients, the model's mode restored. Keys: pairs, precision,
 // matches_per_pair, verified_per_pair, own_cell_fraction, gt_own_cell_fraction (thresholded MNN),
