@@ -136,7 +136,10 @@ nlohmann::json ResultJson(const LocalizationResult& r, const Eigen::Isometry3d& 
                         {"final_update_deg", r.final_update_deg},
                         {"final_update_m", r.final_update_m},
                         {"reproduction_deg", r.reproduction_deg},
-                        {"reproduction_m", r.reproduction_m}}},
+                        {"reproduction_m", r.reproduction_m},
+                        {"along_competitor_inliers", r.along_competitor_inliers},
+                        {"along_competitor_m", r.along_competitor_m},
+                        {"along_switch_m", r.along_switch_m}}},
                       {"camreloc", BuildInfoJson()}};
   if (matcher.type == LearnedMatcherOptions::kType)
     j["model"] = matcher.Get<LearnedMatcherOptions>().model_path;

@@ -94,6 +94,9 @@ void AddVerdictCommands(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   f->add_option("--verify-shift", fit->options.base.verify_shift_m, "Same, verify_shift_m")
       ->capture_default_str();
+  f->add_option("--verify-forward", fit->options.base.verify_forward_m,
+                "Same, verify_forward_m (0: no starts along the view)")
+      ->capture_default_str();
   f->add_option("--min-precision", fit->options.min_precision,
                 "Required precision, counted as if one more accepted estimate were wrong")
       ->capture_default_str();

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 #include <stdexcept>
 
 #include "localize/pose_metrics.h"
@@ -336,9 +337,11 @@ VerdictFeatures Features(const LocalizationResult& r) {
 // sideways shift: refine again from the estimate turned and shifted sideways both ways, and
 // measure how far from the estimate the two refinements land (a flat valley or a competing
 // optimum lands far). Sets result->reproduction_deg / _m (infinite when a start verified no pose).
+// Then (v.verify_forward_m) the starts along the view: the best-supported one that landed
+// elsewhere goes to *competitor.
 void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher& matcher,
                const MapSource& map, const QueryLevel& level, const Eigen::Vector3d& up,
-               LocalizationResult* result) {
+               LocalizationResult* result, std::optional<Refinement>* competitor) {
   result->reproduction_deg = result->reproduction_m = 0.0;
   for (const double sign : {1.0, -1.0}) {
     const Eigen::Isometry3d start =
@@ -357,14 +360,32 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
         result->reproduction_m > v.verify_tolerance_m)
       return;
   }
+  if (!(v.verify_forward_m > 0)) return;
+  result->along_competitor_m = 0.0;
+  for (const double sign : {1.0, -1.0}) {
+    const Eigen::Isometry3d start =
+        Hypothesis(result->cam_from_map, up, 0.0, 0.0, sign * v.verify_forward_m);
+    const Refinement again = Refine(o, matcher, map, level, start, &result->timings);
+    if (!again.last.pnp.success) continue;
+    const PoseError apart = ComputePoseError(again.last.pnp.cam_from_map, result->cam_from_map);
+    if (apart.rotation_deg <= v.verify_tolerance_deg && apart.center_m <= v.verify_tolerance_m)
+      continue;
+    if (again.last.pnp.num_inliers > result->along_competitor_inliers) {
+      result->along_competitor_inliers = again.last.pnp.num_inliers;
+      result->along_competitor_m = apart.center_m;
+      *competitor = again;
+    }
+  }
 }
 
 // The result of a refinement: its final round's pose, covariance and support, the verdict and
-// (when the verdict passes and verdict.verify) the reproduction check. Sets result->success.
+// (when the verdict passes and verdict.verify) the reproduction check; a better-supported pose
+// along the view (VerdictOptions::verify_forward_m) replaces the estimate and is concluded the
+// same way, once (may_switch). Sets result->success.
 void Conclude(const LocalizerOptions& options, const VerdictOptions& verdict,
               const Matcher& matcher, const MapSource& map, const QueryLevel& level,
               const Eigen::Vector3d& up, const Eigen::Isometry3d& prior,
-              const Refinement& refinement, LocalizationResult* result) {
+              const Refinement& refinement, LocalizationResult* result, bool may_switch = true) {
   result->iterations = refinement.iterations;
   result->success = false;
   result->verdict_source = verdict.source;
@@ -394,14 +415,28 @@ void Conclude(const LocalizerOptions& options, const VerdictOptions& verdict,
   result->sigma_translation_m =
       std::sqrt(LargestEigenvalue(result->covariance.topLeftCorner<3, 3>()));
   result->reproduction_deg = result->reproduction_m = NAN;
+  result->along_competitor_inliers = 0;
+  result->along_competitor_m = result->along_switch_m = NAN;
   result->failure_reason = CorrectionFailure(options, result->cam_from_map, prior);
   if (result->failure_reason.empty())
     result->failure_reason = SupportFailure(verdict, Features(*result));
+  std::optional<Refinement> competitor;
   if (result->failure_reason.empty() && verdict.verify) {
-    Reproduce(options, verdict, matcher, map, level, up, result);
+    Reproduce(options, verdict, matcher, map, level, up, result, &competitor);
     result->failure_reason = ReproductionFailure(verdict, Features(*result));
   }
   result->success = result->failure_reason.empty();
+  if (result->success && may_switch && competitor &&
+      result->along_competitor_inliers >=
+          verdict.verify_forward_switch_ratio * result->num_inliers) {
+    const double moved_m = result->along_competitor_m;
+    const std::string was = "the estimate " + Num(moved_m) + " m along the view (" +
+                            std::to_string(result->along_competitor_inliers) + " inliers against " +
+                            std::to_string(result->num_inliers) + ")";
+    Conclude(options, verdict, matcher, map, level, up, prior, *competitor, result, false);
+    result->along_switch_m = moved_m;
+    if (!result->success) result->failure_reason = was + ": " + result->failure_reason;
+  }
 }
 
 }  // namespace

@@ -230,6 +230,14 @@ struct LocalizationResult {
   // Reproduction check: the largest distance of the poses re-refined from the perturbed starts
   // (NaN when it did not run, infinite when a start verified no pose).
   double reproduction_deg = NAN, reproduction_m = NAN;
+  // Its starts along the view (VerdictOptions::verify_forward_m): the most inliers of one that
+  // landed outside the tolerances (0 when none did) and how far from the estimate it landed (NaN
+  // when they did not run). When that start replaced the estimate (verify_forward_switch_ratio),
+  // along_switch_m is how far it moved the estimate (NaN otherwise) and these fields are the new
+  // estimate's own check.
+  int along_competitor_inliers = 0;
+  double along_competitor_m = NAN;
+  double along_switch_m = NAN;
   std::string verdict_source;  // VerdictOptions::source of the verdict that judged the estimate
   // Diagnostics of the final round (where the signal is lost): the matcher's own match count
   // before lifting to 3D, each kept match's map point (same order as `matches`), the image scale

@@ -32,6 +32,8 @@ void ForEachField(VerdictOptions& o, F&& f) {
   f("verify_shift_m", o.verify_shift_m);
   f("verify_tolerance_deg", o.verify_tolerance_deg);
   f("verify_tolerance_m", o.verify_tolerance_m);
+  f("verify_forward_m", o.verify_forward_m);
+  f("verify_forward_switch_ratio", o.verify_forward_switch_ratio);
 }
 
 }  // namespace
@@ -64,6 +66,9 @@ void VerdictOptions::Check() const {
     fail("verify_yaw_deg / verify_shift_m", "must be finite");
   if (!(verify_tolerance_deg > 0) || !(verify_tolerance_m > 0))
     fail("verify_tolerance_*", "must be > 0");
+  if (!(verify_forward_m >= 0) || !std::isfinite(verify_forward_m))
+    fail("verify_forward_m", "must be finite and >= 0");
+  if (!(verify_forward_switch_ratio >= 1)) fail("verify_forward_switch_ratio", "must be >= 1");
 }
 
 std::string SupportFailure(const VerdictOptions& o, const VerdictFeatures& f) {

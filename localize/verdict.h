@@ -3,6 +3,7 @@
 // and travel with the matcher (the learned weights' metadata, a verdict file for the others).
 #pragma once
 
+#include <cmath>
 #include <limits>
 #include <string>
 
@@ -39,6 +40,14 @@ struct VerdictOptions {
   double verify_shift_m = 0.4;
   double verify_tolerance_deg = 0.75;
   double verify_tolerance_m = 0.2;
+  // When > 0 (and verify), also refine again from the accepted estimate moved along the view (on
+  // the ground) by verify_forward_m, both ways: against near structure seen at another scale, an
+  // estimate metres off along the view can hold a consensus of its own. A start that lands
+  // outside the tolerances with at least verify_forward_switch_ratio times the estimate's inliers
+  // is the better-supported optimum: the estimate becomes that pose, judged by the same verdict
+  // (once). A start that lands on a weaker pose only shows the basin's width.
+  double verify_forward_m = 0.0;
+  double verify_forward_switch_ratio = 1.5;
   // Where these values come from ("built-in", a file path, "<weights>: metadata.verdict").
   std::string source = "built-in";
 

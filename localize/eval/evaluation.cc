@@ -403,6 +403,11 @@ EvalReport ReadEvalReport(const std::string& path) {
     res.sigma_translation_m = RowNumber(row, "sigma_translation_m", w);
     res.reproduction_deg = RowNumber(row, "reproduction_deg", w);
     res.reproduction_m = RowNumber(row, "reproduction_m", w);
+    if (row.contains("along_competitor_inliers")) {  // absent in summaries before session 35
+      res.along_competitor_inliers = RowValue<int>(row, "along_competitor_inliers", w);
+      res.along_competitor_m = RowNumber(row, "along_competitor_m", w);
+      res.along_switch_m = RowNumber(row, "along_switch_m", w);
+    }
     res.timings.total_ms = RowNumber(row, "time_ms", w);
     res.timings.render_ms = RowNumber(row, "render_ms", w);
     res.timings.match_ms = RowNumber(row, "match_ms", w);
@@ -585,6 +590,9 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"sigma_translation_m", x.result.sigma_translation_m},
                             {"reproduction_deg", JsonNumber(x.result.reproduction_deg)},
                             {"reproduction_m", JsonNumber(x.result.reproduction_m)},
+                            {"along_competitor_inliers", x.result.along_competitor_inliers},
+                            {"along_competitor_m", JsonNumber(x.result.along_competitor_m)},
+                            {"along_switch_m", JsonNumber(x.result.along_switch_m)},
                             {"time_ms", x.result.timings.total_ms},
                             {"prior_cam_from_map", RowMajor(x.prior)},
                             {"trajectory_prior_cam_from_map",

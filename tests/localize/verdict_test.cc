@@ -77,10 +77,14 @@ TEST(Verdict, JsonRoundTripsWithOpenGatesAndNamesBadFields) {
   o.min_inliers = 23;
   o.max_step_deg = 0.7;
   o.verify_yaw_deg = 1.5;
+  o.verify_forward_m = 1.5;
+  o.verify_forward_switch_ratio = 1.25;
   const VerdictOptions back = VerdictFromJson(VerdictToJson(o), "mem.json");
   EXPECT_EQ(VerdictToJson(back), VerdictToJson(o));
   EXPECT_TRUE(std::isinf(back.max_sigma_rotation_deg));
   EXPECT_EQ(back.min_inliers, 23);
+  EXPECT_EQ(back.verify_forward_m, 1.5);
+  EXPECT_EQ(back.verify_forward_switch_ratio, 1.25);
   EXPECT_EQ(back.source, "mem.json");
   // Missing fields keep their defaults; unknown ones (the fit record) are ignored.
   const VerdictOptions partial = VerdictFromJson(R"({"min_spread": 0.5, "fit": {}})", "p.json");
@@ -92,6 +96,10 @@ TEST(Verdict, JsonRoundTripsWithOpenGatesAndNamesBadFields) {
                     {"c.json", "min_inliers"});
   test::ExpectError([] { VerdictFromJson(R"({"min_inlier_ratio": 1.5})", "d.json"); },
                     {"d.json", "min_inlier_ratio"});
+  test::ExpectError([] { VerdictFromJson(R"({"verify_forward_m": -1})", "e.json"); },
+                    {"e.json", "verify_forward_m"});
+  test::ExpectError([] { VerdictFromJson(R"({"verify_forward_switch_ratio": 0.5})", "f.json"); },
+                    {"f.json", "verify_forward_switch_ratio"});
   test::ExpectError([] { ReadVerdictFile("/nonexistent/v.json"); }, {"/nonexistent/v.json"});
 }
 
