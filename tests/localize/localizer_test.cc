@@ -187,6 +187,49 @@ TEST_F(LocalizerTest, HypothesesAlongTheViewRecoverALargeForwardError) {
   EXPECT_EQ(Localizer(retry).Localize(map, camera, image, prior).success, without.success);
 }
 
+// Starts along the view in the verdict: an estimate that a permissive verdict accepts metres off
+// along the view is replaced by the better-supported pose a start along the view lands on; the
+// true pose keeps itself (the starts land back on it or on weaker poses).
+TEST_F(LocalizerTest, VerdictStartsAlongTheViewReplaceAWeakerEstimate) {
+  LocalizerOptions options = Options();
+  options.yaw_offsets_deg = {0.0};
+  options.lateral_offsets_m = {0.0};
+  options.fallback_hypotheses = 0;
+  options.retry_forward_offsets_m.clear();
+  options.max_correction_m = 12.0;
+  VerdictOptions verdict = VerdictOptions::Permissive();
+  verdict.min_inliers = 12;
+  verdict.verify = true;
+  verdict.verify_yaw_deg = verdict.verify_shift_m = 0.0;  // the along-view starts only
+  verdict.verify_tolerance_deg = 1.0;
+  verdict.verify_tolerance_m = 1.0;
+  options.verdict = verdict;
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const int frame = 2;
+  const cv::Mat image = world_->Image(frame).image;
+  const Camera& camera = world_->options().camera;
+  const Eigen::Isometry3d prior = Prior(frame, 1.0, 0.0, 6.0);  // 6 m ahead of the camera
+  const LocalizationResult without = Localizer(options).Localize(map, camera, image, prior);
+  ASSERT_TRUE(without.success) << without.failure_reason;
+  const double off_m = ComputePoseError(without.cam_from_map, CamFromMap(frame)).center_m;
+  ASSERT_GT(off_m, 1.0) << "the test needs an estimate accepted off along the view";
+  EXPECT_TRUE(std::isnan(without.along_competitor_m));  // the check did not run
+  LocalizerOptions along = options;
+  along.verdict->verify_forward_m = off_m;
+  const LocalizationResult with = Localizer(along).Localize(map, camera, image, prior);
+  ASSERT_TRUE(with.success) << with.failure_reason;
+  EXPECT_LT(ComputePoseError(with.cam_from_map, CamFromMap(frame)).center_m, 0.2);
+  EXPECT_GT(with.along_switch_m, 1.0);
+  EXPECT_GT(with.num_inliers, without.num_inliers);
+  // From a paper-protocol prior the true pose stays: no switch, the check measured.
+  const LocalizationResult near =
+      Localizer(along).Localize(map, camera, image, Prior(frame, 3.0, 0.4, -0.5));
+  ASSERT_TRUE(near.success) << near.failure_reason;
+  EXPECT_LT(ComputePoseError(near.cam_from_map, CamFromMap(frame)).center_m, 0.2);
+  EXPECT_TRUE(std::isnan(near.along_switch_m));
+  EXPECT_FALSE(std::isnan(near.along_competitor_m));
+}
+
 // A matcher on a coarse grid, as the learned one is: dense's matches with the query pixel moved to
 // the centre of its 8 px cell (view pixels), and the matching noise that grid implies.
 class GridMatcher : public Matcher {
