@@ -3,7 +3,6 @@
 // and travel with the matcher (the learned weights' metadata, a verdict file for the others).
 #pragma once
 
-#include <cmath>
 #include <limits>
 #include <string>
 
