@@ -342,16 +342,24 @@ VerdictFeatures Features(const LocalizationResult& r) {
 void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher& matcher,
                const MapSource& map, const QueryLevel& level, const Eigen::Vector3d& up,
                LocalizationResult* result, std::optional<Refinement>* competitor) {
+  // Refined again from the estimate turned and moved on the ground; `apart` is where it landed.
+  const auto again_from = [&](double yaw_deg, double lateral_m, double forward_m,
+                              PoseError* apart) {
+    Refinement again = Refine(o, matcher, map, level,
+                              Hypothesis(result->cam_from_map, up, yaw_deg, lateral_m, forward_m),
+                              &result->timings);
+    if (again.last.pnp.success)
+      *apart = ComputePoseError(again.last.pnp.cam_from_map, result->cam_from_map);
+    return again;
+  };
   result->reproduction_deg = result->reproduction_m = 0.0;
   for (const double sign : {1.0, -1.0}) {
-    const Eigen::Isometry3d start =
-        Hypothesis(result->cam_from_map, up, sign * v.verify_yaw_deg, sign * v.verify_shift_m);
-    const Refinement again = Refine(o, matcher, map, level, start, &result->timings);
-    if (!again.last.pnp.success) {
+    PoseError apart;
+    if (!again_from(sign * v.verify_yaw_deg, sign * v.verify_shift_m, 0.0, &apart)
+             .last.pnp.success) {
       result->reproduction_deg = result->reproduction_m = INFINITY;
       return;
     }
-    const PoseError apart = ComputePoseError(again.last.pnp.cam_from_map, result->cam_from_map);
     result->reproduction_deg = std::max(result->reproduction_deg, apart.rotation_deg);
     result->reproduction_m = std::max(result->reproduction_m, apart.center_m);
     // Already out of tolerance: the second start cannot change the verdict (open tolerances,
@@ -363,29 +371,27 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
   if (!(v.verify_forward_m > 0)) return;
   result->along_competitor_m = 0.0;
   for (const double sign : {1.0, -1.0}) {
-    const Eigen::Isometry3d start =
-        Hypothesis(result->cam_from_map, up, 0.0, 0.0, sign * v.verify_forward_m);
-    const Refinement again = Refine(o, matcher, map, level, start, &result->timings);
-    if (!again.last.pnp.success) continue;
-    const PoseError apart = ComputePoseError(again.last.pnp.cam_from_map, result->cam_from_map);
-    if (apart.rotation_deg <= v.verify_tolerance_deg && apart.center_m <= v.verify_tolerance_m)
+    PoseError apart;
+    Refinement again = again_from(0.0, 0.0, sign * v.verify_forward_m, &apart);
+    if (!again.last.pnp.success ||
+        (apart.rotation_deg <= v.verify_tolerance_deg && apart.center_m <= v.verify_tolerance_m))
       continue;
     if (again.last.pnp.num_inliers > result->along_competitor_inliers) {
       result->along_competitor_inliers = again.last.pnp.num_inliers;
       result->along_competitor_m = apart.center_m;
-      *competitor = again;
+      *competitor = std::move(again);
     }
   }
 }
 
 // The result of a refinement: its final round's pose, covariance and support, the verdict and
 // (when the verdict passes and verdict.verify) the reproduction check; a better-supported pose
-// along the view (VerdictOptions::verify_forward_m) replaces the estimate and is concluded the
-// same way, once (may_switch). Sets result->success.
+// along the view (VerdictOptions::verify_forward_m) replaces the estimate and is concluded by the
+// same verdict without the starts along the view (once). Sets result->success.
 void Conclude(const LocalizerOptions& options, const VerdictOptions& verdict,
               const Matcher& matcher, const MapSource& map, const QueryLevel& level,
               const Eigen::Vector3d& up, const Eigen::Isometry3d& prior,
-              const Refinement& refinement, LocalizationResult* result, bool may_switch = true) {
+              const Refinement& refinement, LocalizationResult* result) {
   result->iterations = refinement.iterations;
   result->success = false;
   result->verdict_source = verdict.source;
@@ -426,14 +432,16 @@ void Conclude(const LocalizerOptions& options, const VerdictOptions& verdict,
     result->failure_reason = ReproductionFailure(verdict, Features(*result));
   }
   result->success = result->failure_reason.empty();
-  if (result->success && may_switch && competitor &&
+  if (result->success && competitor &&
       result->along_competitor_inliers >=
           verdict.verify_forward_switch_ratio * result->num_inliers) {
     const double moved_m = result->along_competitor_m;
     const std::string was = "the estimate " + Num(moved_m) + " m along the view (" +
                             std::to_string(result->along_competitor_inliers) + " inliers against " +
                             std::to_string(result->num_inliers) + ")";
-    Conclude(options, verdict, matcher, map, level, up, prior, *competitor, result, false);
+    VerdictOptions once = verdict;
+    once.verify_forward_m = 0.0;  // its starts along the view could not change the result
+    Conclude(options, once, matcher, map, level, up, prior, *competitor, result);
     result->along_switch_m = moved_m;
     if (!result->success) result->failure_reason = was + ": " + result->failure_reason;
   }

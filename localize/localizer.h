@@ -233,8 +233,8 @@ struct LocalizationResult {
   // Its starts along the view (VerdictOptions::verify_forward_m): the most inliers of one that
   // landed outside the tolerances (0 when none did) and how far from the estimate it landed (NaN
   // when they did not run). When that start replaced the estimate (verify_forward_switch_ratio),
-  // along_switch_m is how far it moved the estimate (NaN otherwise) and these fields are the new
-  // estimate's own check.
+  // along_switch_m is how far it moved the estimate (NaN otherwise), and the new estimate is not
+  // checked along the view again (these fields 0 / NaN).
   int along_competitor_inliers = 0;
   double along_competitor_m = NAN;
   double along_switch_m = NAN;

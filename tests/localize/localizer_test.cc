@@ -42,6 +42,17 @@ class LocalizerTest : public ::testing::Test {
     o.up_in_map = world_->map_from_lidar(0).linear() * Eigen::Vector3d::UnitZ();
     return o;
   }
+  // One hypothesis at the prior, no fallback or retry, and room for an estimate up to 12 m from
+  // the prior (the along-view tests start 6-8 m off).
+  static LocalizerOptions SingleHypothesisOptions() {
+    LocalizerOptions o = Options();
+    o.yaw_offsets_deg = {0.0};
+    o.lateral_offsets_m = {0.0};
+    o.fallback_hypotheses = 0;
+    o.retry_forward_offsets_m.clear();
+    o.max_correction_m = 12.0;
+    return o;
+  }
   static Eigen::Isometry3d CamFromMap(int frame) { return world_->map_from_cam(frame).inverse(); }
   // The true camera turned about the up axis and moved on the ground by (right, forward) metres.
   static Eigen::Isometry3d Prior(int frame, double yaw_deg, double right_m, double forward_m) {
@@ -154,12 +165,7 @@ TEST_F(LocalizerTest, FallbackHypothesesRecoverALargeSidewaysError) {
 // retry's when the first ones pass nothing) start from a render near the camera. The hypothesis
 // index counts yaw, lateral, then forward offsets; the retry's follow the fallback's.
 TEST_F(LocalizerTest, HypothesesAlongTheViewRecoverALargeForwardError) {
-  LocalizerOptions options = Options();
-  options.yaw_offsets_deg = {0.0};
-  options.lateral_offsets_m = {0.0};
-  options.fallback_hypotheses = 0;
-  options.retry_forward_offsets_m.clear();
-  options.max_correction_m = 12.0;  // the estimate moves 8 m from the prior
+  LocalizerOptions options = SingleHypothesisOptions();
   const MapSource map = MapSourceFromClouds(*clouds_);
   const int frame = 2;
   const cv::Mat image = world_->Image(frame).image;
@@ -191,12 +197,7 @@ TEST_F(LocalizerTest, HypothesesAlongTheViewRecoverALargeForwardError) {
 // along the view is replaced by the better-supported pose a start along the view lands on; the
 // true pose keeps itself (the starts land back on it or on weaker poses).
 TEST_F(LocalizerTest, VerdictStartsAlongTheViewReplaceAWeakerEstimate) {
-  LocalizerOptions options = Options();
-  options.yaw_offsets_deg = {0.0};
-  options.lateral_offsets_m = {0.0};
-  options.fallback_hypotheses = 0;
-  options.retry_forward_offsets_m.clear();
-  options.max_correction_m = 12.0;
+  LocalizerOptions options = SingleHypothesisOptions();
   VerdictOptions verdict = VerdictOptions::Permissive();
   verdict.min_inliers = 12;
   verdict.verify = true;
