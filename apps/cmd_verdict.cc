@@ -116,12 +116,15 @@ void AddVerdictCommands(CLI::App& app, const GlobalOptions& global) {
   a->add_option("--weights", attach->weights, "Learned weights")->required();
   a->add_option("--verdict", attach->verdict, "Verdict file")->required();
   a->add_option("--out", attach->out, "Output weights")->required();
-  a->add_option("--finished-by", attach->finished_by,
-                "The verdict judges estimates this matcher finished (e.g. dense); the weights "
-                "then recommend it as the finishing matcher (--finish auto). 'dense+prior': the "
-                "verdict for queries with known prior tilt and height (--prior-tilt-sigma, "
-                "--prior-height-sigma; eval's default); '+map' last (dense+map, "
-                "dense+prior+map): for queries in a map built from other scans (--map)");
+  a->add_option(
+      "--finished-by", attach->finished_by,
+      "The verdict judges estimates this matcher finished (e.g. dense); the weights "
+      "then recommend it as the finishing matcher (--finish auto). 'dense+prior': the "
+      "verdict for queries with known prior tilt and height (--prior-tilt-sigma, "
+      "--prior-height-sigma; eval's default); '+map' last (dense+map, "
+      "dense+prior+map): for queries in a map built from other scans (--map); '+sparse' last "
+      "(dense+sparse, dense+prior+sparse): for queries in a sparse LiDAR's own scan "
+      "(rings 0.6 deg apart or more)");
   a->callback([attach] { Attach(*attach); });
 #endif
 }

@@ -11,6 +11,7 @@
 
 #include "localize/pose_metrics.h"
 #include "map/io/scan_io.h"
+#include "map/lidar_beams.h"
 
 namespace camreloc {
 namespace {
@@ -478,6 +479,8 @@ MapSource MapSourceFromClouds(std::vector<TilePtr> clouds, double radius_m) {
   source.contains = [box, radius_m](const Eigen::Vector3d& c) {
     return !box.isEmpty() && box.exteriorDistance(c) <= radius_m;
   };
+  if (clouds.size() == 1 && clouds.front())
+    source.ring_spacing_deg = EstimateRingSpacingDeg(*clouds.front());
   return source;
 }
 
@@ -578,6 +581,8 @@ void LocalizerOptions::Check() const {
     if (!std::isfinite(x))
       throw std::invalid_argument("LocalizerOptions.fallback_lateral_offsets_m must be finite");
   }
+  if (!(sparse_ring_spacing_deg >= 0.0))
+    throw std::invalid_argument("LocalizerOptions.sparse_ring_spacing_deg must be >= 0");
   if (!(refine_score_ratio >= 0 && refine_score_ratio <= 1))
     throw std::invalid_argument("LocalizerOptions.refine_score_ratio must be in [0, 1]");
   if (verdict) verdict->Check();
@@ -610,7 +615,13 @@ Localizer::Localizer(const LocalizerOptions& options) : options_(options) {
     finish_verdict_ =
         calibrated("").value_or(finisher_->CalibratedVerdict().value_or(VerdictOptions{}));
     map_finish_verdict_ = calibrated(kFromOtherScansVerdictSuffix).value_or(finish_verdict_);
+    sparse_finish_verdict_ = calibrated(kSparseScanVerdictSuffix).value_or(finish_verdict_);
   }
+}
+
+bool Localizer::IsSparse(const MapSource& map) const {
+  return !map.from_other_scans && options_.sparse_ring_spacing_deg > 0.0 &&
+         map.ring_spacing_deg >= options_.sparse_ring_spacing_deg;
 }
 
 double FocalNormalization(const Camera& camera, double reference_focal_px, double tolerance) {
@@ -710,7 +721,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
         if (along.last.pnp.success) finished = std::move(along);
       }
       if (finished.last.pnp.success) {
-        const VerdictOptions& verdict = finish_verdict(map.from_other_scans);
+        const VerdictOptions& verdict = finish_verdict(map.from_other_scans, IsSparse(map));
         Conclude(finish_options, verdict, *finisher_, map, finish, up, prior_cam_from_map, finished,
                  out);
         out->finish_start = finish_verified ? kFinishFromEstimate : kFinishAlongView;

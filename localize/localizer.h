@@ -7,6 +7,7 @@
 #include <Eigen/Geometry>
 #include <cmath>
 #include <functional>
+#include <limits>
 #include <opencv2/core.hpp>
 #include <optional>
 #include <string>
@@ -33,10 +34,14 @@ struct MapSource {
   // the query image (single-frame mode): the finishing verdict for such maps applies
   // (kFromOtherScansVerdictSuffix).
   bool from_other_scans = false;
+  // The LiDAR's vertical resolution seen in the map: the elevation step between its rings (deg,
+  // EstimateRingSpacingDeg), NaN when unknown or not a single scan (tiled maps, several clouds).
+  // Sparse scans (LocalizerOptions::sparse_ring_spacing_deg) get the verdict for them.
+  double ring_spacing_deg = std::numeric_limits<double>::quiet_NaN();
 };
 MapSource MapSourceFromTiledMap(TiledMap* map);  // the map must outlive the source
 // Fixed clouds (e.g. a single scan: the paper's single-frame protocol); `contains` accepts camera
-// centres within `radius_m` of any point's bounding box.
+// centres within `radius_m` of any point's bounding box. One cloud: its ring spacing is measured.
 MapSource MapSourceFromClouds(std::vector<TilePtr> clouds, double radius_m = 20.0);
 // Where `frame`'s query is localized: `map` when given (it must outlive the source), else the
 // frame's own scan (read here, in its lidar frame: the paper's single-frame protocol). Throws
@@ -182,8 +187,13 @@ struct LocalizerOptions {
   // the prior's tilt is known, PnpPosePrior::KnowsTilt, its "<type>+prior" calibration first),
   // else the finishing matcher's own, else the defaults; in maps from other scans
   // (MapSource::from_other_scans), "<type>+prior+map" (tilt known) or "<type>+map" first, when
-  // the matcher carries them.
+  // the matcher carries them; for a sparse scan (below), "<type>+prior+sparse" or
+  // "<type>+sparse" first.
   std::optional<VerdictOptions> verdict;
+  // A single scan whose rings lie this far apart or more (MapSource::ring_spacing_deg; KITTI's
+  // HDL-64E 0.4 deg, a 32-beam sensor 0.7-1.3) is sparse: its renders give fewer matches, and a
+  // correct estimate fewer inliers. 0: no scan is.
+  double sparse_ring_spacing_deg = 0.6;
   std::optional<VerdictOptions> finish_verdict;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
@@ -273,9 +283,13 @@ class Localizer {
   const std::string& finish_matcher() const { return finish_type_; }
   // The verdicts in use: of the first matcher's estimates and of the finishing matcher's.
   const VerdictOptions& verdict() const { return verdict_; }
-  const VerdictOptions& finish_verdict(bool from_other_scans = false) const {
-    return from_other_scans ? map_finish_verdict_ : finish_verdict_;
+  const VerdictOptions& finish_verdict(bool from_other_scans = false, bool sparse = false) const {
+    return from_other_scans ? map_finish_verdict_
+           : sparse         ? sparse_finish_verdict_
+                            : finish_verdict_;
   }
+  // Whether `map` is a sparse scan (LocalizerOptions::sparse_ring_spacing_deg).
+  bool IsSparse(const MapSource& map) const;
 
  private:
   LocalizerOptions options_;
@@ -284,6 +298,7 @@ class Localizer {
   std::string finish_type_;                  // finish_matcher resolved
   VerdictOptions verdict_, finish_verdict_;  // resolved (options, the matcher's, the defaults)
   VerdictOptions map_finish_verdict_;        // for maps from other scans (else finish_verdict_)
+  VerdictOptions sparse_finish_verdict_;     // for sparse scans (else finish_verdict_)
 };
 
 }  // namespace camreloc

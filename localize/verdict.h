@@ -17,6 +17,10 @@ inline constexpr const char* kWithPriorVerdictSuffix = "+prior";
 // from_other_scans) gets kFromOtherScansVerdictSuffix last ("dense+map", "dense+prior+map"); used
 // first for such queries, where the render shows another time and the scans' registration.
 inline constexpr const char* kFromOtherScansVerdictSuffix = "+map";
+// The one for a sparse LiDAR's own scan (single-frame mode: MapSource::ring_spacing_deg at or above
+// LocalizerOptions::sparse_ring_spacing_deg) gets kSparseScanVerdictSuffix last ("dense+sparse",
+// "dense+prior+sparse"); used first for such queries, whose renders give fewer matches.
+inline constexpr const char* kSparseScanVerdictSuffix = "+sparse";
 
 struct VerdictOptions {
   // The final round (a re-render at the estimate) must be backed by this many inliers, this inlier

@@ -2,6 +2,7 @@
 
 #include <torch/version.h>
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <mutex>
@@ -355,15 +356,20 @@ void AttachVerdict(const std::string& weights_in, const std::string& verdict_jso
   } else {
     // "dense+prior": the verdict for dense-finished estimates of queries whose prior tilt and
     // height are known (LocalizerOptions::prior_*_sigma_*); "+map" last: of queries in maps from
-    // other scans (MapSource::from_other_scans). The weights recommend dense.
+    // other scans (MapSource::from_other_scans); "+sparse" last: of queries in a sparse LiDAR's
+    // own scan (LocalizerOptions::sparse_ring_spacing_deg). The weights recommend dense.
     const std::size_t plus = finished_by.find('+');
     const std::string suffix = plus == std::string::npos ? "" : finished_by.substr(plus);
-    const std::string with_prior = kWithPriorVerdictSuffix, from_map = kFromOtherScansVerdictSuffix;
-    if (plus == 0 || (!suffix.empty() && suffix != with_prior && suffix != from_map &&
-                      suffix != with_prior + from_map)) {
+    const std::string with_prior = kWithPriorVerdictSuffix, from_map = kFromOtherScansVerdictSuffix,
+                      sparse = kSparseScanVerdictSuffix;
+    const std::vector<std::string> known = {with_prior, from_map, with_prior + from_map, sparse,
+                                            with_prior + sparse};
+    if (plus == 0 ||
+        (!suffix.empty() && std::find(known.begin(), known.end(), suffix) == known.end())) {
+      std::string list;
+      for (const std::string& k : known) list += (list.empty() ? "'" : ", '") + k + "'";
       throw std::runtime_error(verdict_origin + ": finished_by '" + finished_by +
-                               "': expected a matcher type, optionally with '" + with_prior +
-                               "', '" + from_map + "' or '" + with_prior + from_map + "'");
+                               "': expected a matcher type, optionally with one of " + list);
     }
     meta["finish_verdicts"][finished_by] = verdict;
     if (!meta.contains("inference") || !meta["inference"].is_object())

@@ -3,7 +3,9 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
+#include <random>
 #include <set>
 
 #include "map/io/scan_io.h"
@@ -64,6 +66,40 @@ TEST(LidarBeams, RealKittiScanKeepsEverySecondRing) {
     if (scan.points[i] == b16.points[j]) ++j;
   }
   EXPECT_EQ(j, b16.size());
+  // Its rings about 0.4 deg apart; every second ring of it 0.8, every fourth 1.6.
+  EXPECT_NEAR(EstimateRingSpacingDeg(scan), 0.4, 0.06);
+  EXPECT_NEAR(EstimateRingSpacingDeg(b32), 0.8, 0.12);
+  EXPECT_NEAR(EstimateRingSpacingDeg(b16), 1.6, 0.25);
+}
+
+TEST(LidarBeams, RingSpacingOfSimulatedScansAndOfCloudsWithoutRings) {
+  // 64 beams evenly from -24.8 to +2 deg: 0.425 deg apart; stored column by column (the
+  // simulator's order, as sensors that store by firing): the elevation clusters find them.
+  const SyntheticWorld world(test::StraightStreet(7, 1));
+  const SimulatedScan scan = world.Scan(0);
+  const double step = (2.0 + 24.8) / 63.0;
+  EXPECT_NEAR(EstimateRingSpacingDeg(scan.cloud), step, 0.03);
+  EXPECT_NEAR(EstimateRingSpacingDeg(KeepBeams(scan.cloud, 64, 32)), 2 * step, 0.06);
+  EXPECT_NEAR(EstimateRingSpacingDeg(KeepBeams(scan.cloud, 64, 16)), 4 * step, 0.12);
+  // Stored ring by ring: the scan order separates the rings.
+  std::vector<std::size_t> order(scan.cloud.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::size_t a, std::size_t b) { return scan.beam[a] < scan.beam[b]; });
+  PointCloud by_ring;
+  for (std::size_t i : order) by_ring.Add(scan.cloud.points[i], scan.cloud.intensity[i]);
+  EXPECT_NEAR(EstimateRingSpacingDeg(by_ring), step, 0.03);
+  // No ring structure: points at random elevations (a merged map, a non-repetitive scanner).
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> azimuth(-3.14f, 3.14f), elevation(-0.4f, 0.05f),
+      range(10.f, 60.f);
+  PointCloud cloud;
+  for (int i = 0; i < 50000; ++i) {
+    const float a = azimuth(rng), e = elevation(rng), r = range(rng);
+    cloud.Add(Eigen::Vector3f(r * std::cos(a), r * std::sin(a), r * std::tan(e)), 0.5f);
+  }
+  EXPECT_TRUE(std::isnan(EstimateRingSpacingDeg(cloud)));
+  EXPECT_TRUE(std::isnan(EstimateRingSpacingDeg(PointCloud{})));
 }
 
 TEST(LidarBeams, BadBeamCountsAreRefused) {

@@ -616,26 +616,23 @@ TEST(LearnedMatcher, VerdictCalibrationRoundTripsThroughTheWeightsFile) {
   localizer.prior_tilt_sigma_deg = 0.0;
   localizer.prior_height_sigma_m = 0.0;
   const std::string bad_key = TempPath("verdict_bad_key.weights");
-  test::ExpectError(
-      [&] {
-        AttachVerdict(cascade, VerdictToJson(prior_verdict), "fit_x.json", bad_key, "dense+imu");
-      },
-      {"fit_x.json", "dense+imu"});
-  EXPECT_FALSE(std::filesystem::exists(bad_key));
-  test::ExpectError(
-      [&] {
-        AttachVerdict(cascade, VerdictToJson(prior_verdict), "fit_x.json", bad_key,
-                      "dense+map+prior");
-      },
-      {"fit_x.json", "dense+map+prior"});
-  EXPECT_FALSE(std::filesystem::exists(bad_key));
+  for (const std::string key : {"dense+imu", "dense+map+prior", "dense+map+sparse", "+prior"}) {
+    test::ExpectError(
+        [&] { AttachVerdict(cascade, VerdictToJson(prior_verdict), "fit_x.json", bad_key, key); },
+        {"fit_x.json", key});
+    EXPECT_FALSE(std::filesystem::exists(bad_key)) << key;
+  }
   // A third one for queries in maps from other scans (map mode) with known tilt: used for those
   // only; without tilt (no "dense+map" attached) they get the plain one.
-  const std::string with_map = TempPath("verdict_with_map.weights");
-  VerdictOptions map_verdict = verdict;
-  map_verdict.min_inliers = 29;
-  AttachVerdict(with_prior, VerdictToJson(map_verdict), "fit_map.json", with_map,
-                "dense+prior+map");
+  // `base` with `verdict` at min_inliers attached for `key`, written to a temporary file.
+  const auto attached = [&](const std::string& base, int min_inliers, const std::string& key) {
+    VerdictOptions v = verdict;
+    v.min_inliers = min_inliers;
+    const std::string out = TempPath("verdict_" + key + ".weights");
+    AttachVerdict(base, VerdictToJson(v), "fit_" + key + ".json", out, key);
+    return out;
+  };
+  const std::string with_map = attached(with_prior, 29, "dense+prior+map");
   localizer.matcher.Of<LearnedMatcherOptions>().model_path = with_map;
   localizer.prior_tilt_sigma_deg = 0.1;
   EXPECT_EQ(Localizer(localizer).finish_verdict().min_inliers, 23);
@@ -644,6 +641,41 @@ TEST(LearnedMatcher, VerdictCalibrationRoundTripsThroughTheWeightsFile) {
             std::string::npos);
   localizer.prior_tilt_sigma_deg = 0.0;
   EXPECT_EQ(Localizer(localizer).finish_verdict(true).min_inliers, 41);
+  // A fourth for a sparse LiDAR's own scan with known tilt: used for sparse scans only (not in
+  // maps from other scans, not without tilt when no "dense+sparse" is attached).
+  const std::string with_sparse = attached(with_map, 17, "dense+prior+sparse");
+  localizer.matcher.Of<LearnedMatcherOptions>().model_path = with_sparse;
+  localizer.prior_tilt_sigma_deg = 0.1;
+  {
+    const Localizer l(localizer);
+    EXPECT_EQ(l.finish_verdict(/*from_other_scans=*/false, /*sparse=*/true).min_inliers, 17);
+    EXPECT_NE(l.finish_verdict(false, true).source.find("dense+prior+sparse"), std::string::npos);
+    EXPECT_EQ(l.finish_verdict(false, false).min_inliers, 23);
+    EXPECT_EQ(l.finish_verdict(true, false).min_inliers, 29);
+    MapSource scan;
+    scan.ring_spacing_deg = 0.8;  // every second ring of an HDL-64E
+    EXPECT_TRUE(l.IsSparse(scan));
+    scan.ring_spacing_deg = 0.4;
+    EXPECT_FALSE(l.IsSparse(scan));
+    scan.ring_spacing_deg = std::numeric_limits<double>::quiet_NaN();  // unknown: not sparse
+    EXPECT_FALSE(l.IsSparse(scan));
+    scan.ring_spacing_deg = 0.8;
+    scan.from_other_scans = true;  // a map's spacing is not the sensor's
+    EXPECT_FALSE(l.IsSparse(scan));
+  }
+  localizer.sparse_ring_spacing_deg = 0.0;  // no scan is sparse
+  {
+    MapSource scan;
+    scan.ring_spacing_deg = 2.0;
+    EXPECT_FALSE(Localizer(localizer).IsSparse(scan));
+  }
+  localizer.sparse_ring_spacing_deg = -1.0;
+  test::ExpectError([&] { Localizer{localizer}; }, {"sparse_ring_spacing_deg"});
+  localizer.sparse_ring_spacing_deg = LocalizerOptions{}.sparse_ring_spacing_deg;
+  localizer.prior_tilt_sigma_deg = 0.0;
+  EXPECT_EQ(Localizer(localizer).finish_verdict(false, true).min_inliers, 41);
+  localizer.matcher.Of<LearnedMatcherOptions>().model_path = with_map;
+  std::filesystem::remove(with_sparse);
   localizer.finish_verdict = VerdictOptions{};  // an explicit verdict judges both kinds of map
   localizer.finish_verdict->min_inliers = 11;
   localizer.prior_tilt_sigma_deg = 0.1;
@@ -915,7 +947,8 @@ TEST(ShippedWeights, MatchUnseenSyntheticFramesFarBetterThanThePrior) {
 
 // The shipped weights judge each kind of query by the verdict file committed for it: map mode
 // with the tilt known by data/models/verdict_learned_dense_prior_map.json, which accepts
-// estimates (refitted on carved maps), single frame by verdict_learned_dense_prior.json.
+// estimates (refitted on carved maps), single frame by verdict_learned_dense_prior.json (a
+// sparse LiDAR's scan by verdict_learned_dense_prior_sparse.json).
 TEST(ShippedWeights, JudgeEachKindOfQueryByItsCommittedVerdictFile) {
   RegisterLearnedMatcher();
   LocalizerOptions localizer;
@@ -931,6 +964,12 @@ TEST(ShippedWeights, JudgeEachKindOfQueryByItsCommittedVerdictFile) {
   EXPECT_LT(map_mode.min_inliers, 100);  // not the verdict that accepts nothing
   EXPECT_EQ(VerdictToJson(shipped.finish_verdict(false)),
             VerdictToJson(ReadVerdictFile(models + "verdict_learned_dense_prior.json")));
+  // A sparse LiDAR's own scan (single frame): verdict_learned_dense_prior_sparse.json, which
+  // asks fewer inliers than the one for dense scans.
+  const VerdictOptions sparse = shipped.finish_verdict(false, /*sparse=*/true);
+  EXPECT_EQ(VerdictToJson(sparse),
+            VerdictToJson(ReadVerdictFile(models + "verdict_learned_dense_prior_sparse.json")));
+  EXPECT_LT(sparse.min_inliers, shipped.finish_verdict(false).min_inliers);
 }
 
 // A 4:3-like camera (KITTI's focal length, 2.5 times as tall): the LiDAR covers a band, which
