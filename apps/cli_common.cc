@@ -219,6 +219,11 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
                   "unknown)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
+  cmd->add_option("--sparse-ring-spacing", options->sparse_ring_spacing_deg,
+                  "A single scan whose rings lie this far apart (deg) or more is judged by the "
+                  "weights' verdict for sparse LiDARs (e.g. dense+prior+sparse; 0: never)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   cmd->add_option("--fallback-hypotheses", options->fallback_hypotheses,
                   "Hypotheses refined when the winner's pose has support but is rejected")
       ->capture_default_str();

@@ -89,6 +89,12 @@ TEST(LidarBeams, RingSpacingOfSimulatedScansAndOfCloudsWithoutRings) {
   PointCloud by_ring;
   for (std::size_t i : order) by_ring.Add(scan.cloud.points[i], scan.cloud.intensity[i]);
   EXPECT_NEAR(EstimateRingSpacingDeg(by_ring), step, 0.03);
+  // A nuScenes-class HDL-32E (+10.67 to -30.67 deg, 1.33 deg apart), stored by firing.
+  SyntheticDatasetOptions hdl32 = test::StraightStreet(7, 1);
+  hdl32.lidar.num_beams = 32;
+  hdl32.lidar.fov_up_deg = 10.67;
+  hdl32.lidar.fov_down_deg = -30.67;
+  EXPECT_NEAR(EstimateRingSpacingDeg(SyntheticWorld(hdl32).Scan(0).cloud), 41.34 / 31, 0.06);
   // No ring structure: points at random elevations (a merged map, a non-repetitive scanner).
   std::mt19937 rng(5);
   std::uniform_real_distribution<float> azimuth(-3.14f, 3.14f), elevation(-0.4f, 0.05f),
