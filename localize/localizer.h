@@ -190,11 +190,11 @@ struct LocalizerOptions {
   // the matcher carries them; for a sparse scan (below), "<type>+prior+sparse" or
   // "<type>+sparse" first.
   std::optional<VerdictOptions> verdict;
+  std::optional<VerdictOptions> finish_verdict;
   // A single scan whose rings lie this far apart or more (MapSource::ring_spacing_deg; KITTI's
   // HDL-64E 0.4 deg, a 32-beam sensor 0.7-1.3) is sparse: its renders give fewer matches, and a
   // correct estimate fewer inliers. 0: no scan is.
   double sparse_ring_spacing_deg = 0.6;
-  std::optional<VerdictOptions> finish_verdict;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
 

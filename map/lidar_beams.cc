@@ -18,8 +18,6 @@ std::vector<int> ScanOrderRings(const PointCloud& scan, int* rings_out) {
   std::vector<int> ring(n, 0);
   *rings_out = n > 0 ? 1 : 0;
   if (n < 2) return ring;
-  // The direction of rotation from the small azimuth steps, a ring break at every large step
-  // against it.
   std::vector<double> az(n);
   for (std::size_t i = 0; i < n; ++i) az[i] = std::atan2(scan.points[i].y(), scan.points[i].x());
   std::vector<double> steps;
@@ -122,7 +120,7 @@ double EstimateRingSpacingDeg(const PointCloud& scan) {
   const std::size_t n = scan.size();
   if (n < 100) return kNaN;
   // Stored ring by ring (KITTI): each ring's median elevation. A ring's elevation wanders with
-  // azimuth and range by more than the rings' spacing, so only the scan order separates them.
+  // azimuth and range by more than the rings' spacing: only the scan order separates them.
   constexpr int kMaxRings = 512;
   int rings = 0;
   const std::vector<int> ring = ScanOrderRings(scan, &rings);

@@ -20,12 +20,13 @@ std::vector<int> EstimateRings(const PointCloud& scan, int source_beams);
 // keep_beams or source_beams < 1.
 PointCloud KeepBeams(const PointCloud& scan, int source_beams, int keep_beams);
 
-// The scan's vertical resolution: the median elevation step (deg) between adjacent rings, the
-// rings found as clusters of the points' elevations (seen from the sensor's origin, points 8-120 m
-// away, so that the beams' own offsets blur them little). NaN when the points show no ring
-// structure (solid-state and non-repetitive scanners, merged or resampled clouds: fewer than 4
-// clusters, or clusters wider than the gaps between them). KITTI's HDL-64E about 0.4 deg, every
-// second ring of it 0.8, a nuScenes HDL-32E 1.3, a VLP-16 2.
+// The scan's vertical resolution: the median elevation step (deg, seen from the sensor's origin)
+// between adjacent rings. Rings from the scan order where the points are stored ring by ring
+// (KITTI: each ring's median elevation, as a ring's elevation wanders by more than the spacing),
+// else clusters of the elevations of points 8-120 m away (stored by firing, or unordered). NaN
+// when the points show no ring structure (solid-state and non-repetitive scanners, merged or
+// resampled clouds: fewer than 4 clusters, or clusters as wide as the gaps between them). KITTI's
+// HDL-64E about 0.4 deg, every second ring of it 0.8, a nuScenes HDL-32E 1.3, a VLP-16 2.
 double EstimateRingSpacingDeg(const PointCloud& scan);
 
 }  // namespace camreloc
