@@ -1,6 +1,7 @@
 // camreloc localize: the pose of one query image in a map from a prior.
 #include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <filesystem>
 #include <iostream>
 #include <opencv2/imgcodecs.hpp>
@@ -181,7 +182,8 @@ OneResult LocalizeOne(const LocalizeArgs& args, const Frame& frame, TiledMap* ma
     }
   }
   OneResult one;
-  const LocalizationResult& r = one.result = Localizer(options).Localize(
+  const Localizer localizer(options);
+  const LocalizationResult& r = one.result = localizer.Localize(
       source, frame.camera, image, trajectory.applied ? trajectory.cam_from_map : prior);
   // The dataset's pose is the truth of the frame's own image only.
   one.truth = args.image.empty() ? DatasetPose(frame, map) : std::nullopt;
@@ -191,6 +193,12 @@ OneResult LocalizeOne(const LocalizeArgs& args, const Frame& frame, TiledMap* ma
   one.json = ResultJson(r, prior, options.matcher, map ? &map->georeference() : nullptr);
   one.json["trajectory_prior_cam_from_map"] =
       trajectory.applied ? nlohmann::json(RowMajor(trajectory.cam_from_map)) : nlohmann::json();
+  // The single scan's ring spacing (null for a map, or a scan without rings) and whether the
+  // verdict for sparse scans judged it.
+  one.json["scan_ring_spacing_deg"] = std::isfinite(source.ring_spacing_deg)
+                                          ? nlohmann::json(source.ring_spacing_deg)
+                                          : nlohmann::json();
+  one.json["sparse_scan"] = localizer.IsSparse(source);
   one.json["warnings"] = warnings.Json();
   WriteJson(one.json, out + "/result.json");
   if (args.report) {

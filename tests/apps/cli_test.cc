@@ -16,6 +16,7 @@
 
 #include "localize/calib/calibration_io.h"
 #include "localize/eval/pose_perturbation.h"
+#include "localize/localizer.h"
 #include "map/camera_pose_ypr.h"
 #include "map/io/frames_io.h"
 #include "map/io/scan_io.h"
@@ -458,6 +459,15 @@ TEST(Cli, PriorFromDatasetWithPerturbation) {
       Localize(s, "--frame f1 --prior-from-dataset", "single", /*with_map=*/false);
   ExpectPose(single["prior_pose"], {0.0, 0.0, 0.0}, 0.0, 0.0, 0.0);
   EXPECT_FALSE(single["prior_pose"].contains("wgs84"));
+  // The ring spacing is a single scan's (a map has none), and the sparse verdict follows it.
+  EXPECT_TRUE(map_mode["scan_ring_spacing_deg"].is_null()) << map_mode.dump(2);
+  EXPECT_EQ(map_mode["sparse_scan"], false);
+  ASSERT_TRUE(single.contains("scan_ring_spacing_deg")) << single.dump(2);
+  ASSERT_TRUE(single["sparse_scan"].is_boolean()) << single.dump(2);
+  const nlohmann::json& spacing = single["scan_ring_spacing_deg"];
+  EXPECT_EQ(
+      single["sparse_scan"].get<bool>(),
+      spacing.is_number() && spacing.get<double>() >= LocalizerOptions{}.sparse_ring_spacing_deg);
 }
 
 // Runs `camreloc <args>`, expects it to fail with a message containing `part`; returns the exit
