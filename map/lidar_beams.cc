@@ -112,10 +112,11 @@ PointCloud KeepBeams(const PointCloud& scan, int source_beams, int keep_beams) {
 
 double EstimateRingSpacingDeg(const PointCloud& scan) {
   constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-  constexpr double kMinRangeM = 3.0, kMaxRangeM = 120.0;
-  const auto in_range = [&](const Eigen::Vector3f& p) {
+  // Points nearer than these are left out: 3 m per ring (its median), 8 m for the clusters.
+  constexpr double kRingMinRangeM = 3.0, kClusterMinRangeM = 8.0, kMaxRangeM = 120.0;
+  const auto in_range = [&](const Eigen::Vector3f& p, double min_range_m) {
     const double r = std::hypot(p.x(), p.y());
-    return r > kMinRangeM && r < kMaxRangeM;
+    return r > min_range_m && r < kMaxRangeM;
   };
   const std::size_t n = scan.size();
   if (n < 100) return kNaN;
@@ -127,7 +128,8 @@ double EstimateRingSpacingDeg(const PointCloud& scan) {
   if (rings >= 4 && rings <= kMaxRings && static_cast<int>(n / rings) >= 50) {
     std::vector<std::vector<double>> elevation(rings);
     for (std::size_t i = 0; i < n; ++i)
-      if (in_range(scan.points[i])) elevation[ring[i]].push_back(ElevationDeg(scan.points[i]));
+      if (in_range(scan.points[i], kRingMinRangeM))
+        elevation[ring[i]].push_back(ElevationDeg(scan.points[i]));
     std::vector<double> levels;
     for (auto& e : elevation)
       if (e.size() >= 20) levels.push_back(Median(std::move(e)));
@@ -145,7 +147,7 @@ double EstimateRingSpacingDeg(const PointCloud& scan) {
   std::vector<double> elevation;
   elevation.reserve(n);
   for (const Eigen::Vector3f& p : scan.points)
-    if (in_range(p) && std::hypot(p.x(), p.y()) > 8.0) elevation.push_back(ElevationDeg(p));
+    if (in_range(p, kClusterMinRangeM)) elevation.push_back(ElevationDeg(p));
   if (elevation.size() < 100) return kNaN;
   const auto [lo, hi] = std::minmax_element(elevation.begin(), elevation.end());
   const double first = *lo;

@@ -65,6 +65,21 @@ class LocalizerTest : public ::testing::Test {
     map_from_cam.translation() += right_m * right + forward_m * forward;
     return map_from_cam.inverse();
   }
+  // Frame 2's image in the shared map from a prior turned 1 deg and `ahead_m` along the view.
+  struct AheadQuery {
+    static constexpr int frame = 2;
+    MapSource map;
+    cv::Mat image;
+    Camera camera;
+    Eigen::Isometry3d prior;
+    LocalizationResult Run(const LocalizerOptions& o) const {
+      return Localizer(o).Localize(map, camera, image, prior);
+    }
+  };
+  static AheadQuery FrameAhead(double ahead_m) {
+    return {MapSourceFromClouds(*clouds_), world_->Image(AheadQuery::frame).image,
+            world_->options().camera, Prior(AheadQuery::frame, 1.0, 0.0, ahead_m)};
+  }
   static SyntheticWorld* world_;
   static std::vector<TilePtr>* clouds_;
 };
@@ -166,12 +181,9 @@ TEST_F(LocalizerTest, FallbackHypothesesRecoverALargeSidewaysError) {
 // index counts yaw, lateral, then forward offsets; the retry's follow the fallback's.
 TEST_F(LocalizerTest, HypothesesAlongTheViewRecoverALargeForwardError) {
   LocalizerOptions options = SingleHypothesisOptions();
-  const MapSource map = MapSourceFromClouds(*clouds_);
-  const int frame = 2;
-  const cv::Mat image = world_->Image(frame).image;
-  const Camera& camera = world_->options().camera;
-  const Eigen::Isometry3d prior = Prior(frame, 1.0, 0.0, 8.0);  // 8 m ahead of the camera
-  const LocalizationResult without = Localizer(options).Localize(map, camera, image, prior);
+  const AheadQuery q = FrameAhead(8.0);  // 8 m ahead of the camera
+  const int frame = q.frame;
+  const LocalizationResult without = q.Run(options);
   EXPECT_FALSE(without.success &&
                ComputePoseError(without.cam_from_map, CamFromMap(frame)).center_m < 0.2)
       << "the test needs a prior the single hypothesis does not recover";
@@ -184,13 +196,13 @@ TEST_F(LocalizerTest, HypothesesAlongTheViewRecoverALargeForwardError) {
   };
   LocalizerOptions grid = options;
   grid.forward_offsets_m = {0.0, -8.0};
-  expect_true_pose(Localizer(grid).Localize(map, camera, image, prior), 1);
+  expect_true_pose(q.Run(grid), 1);
   LocalizerOptions retry = options;
   retry.retry_forward_offsets_m = {8.0, -8.0};
   // 1 primary hypothesis, 2 fallback ones (yaw x fallback_lateral_offsets_m), then the retry's.
-  expect_true_pose(Localizer(retry).Localize(map, camera, image, prior), 1 + 2 + 1);
+  expect_true_pose(q.Run(retry), 1 + 2 + 1);
   retry.retry_hypotheses = 0;
-  EXPECT_EQ(Localizer(retry).Localize(map, camera, image, prior).success, without.success);
+  EXPECT_EQ(q.Run(retry).success, without.success);
 }
 
 // Starts along the view in the verdict: an estimate that a permissive verdict accepts metres off
@@ -205,26 +217,23 @@ TEST_F(LocalizerTest, VerdictStartsAlongTheViewReplaceAWeakerEstimate) {
   verdict.verify_tolerance_deg = 1.0;
   verdict.verify_tolerance_m = 1.0;
   options.verdict = verdict;
-  const MapSource map = MapSourceFromClouds(*clouds_);
-  const int frame = 2;
-  const cv::Mat image = world_->Image(frame).image;
-  const Camera& camera = world_->options().camera;
-  const Eigen::Isometry3d prior = Prior(frame, 1.0, 0.0, 6.0);  // 6 m ahead of the camera
-  const LocalizationResult without = Localizer(options).Localize(map, camera, image, prior);
+  const AheadQuery q = FrameAhead(6.0);  // 6 m ahead of the camera
+  const int frame = q.frame;
+  const LocalizationResult without = q.Run(options);
   ASSERT_TRUE(without.success) << without.failure_reason;
   const double off_m = ComputePoseError(without.cam_from_map, CamFromMap(frame)).center_m;
   ASSERT_GT(off_m, 1.0) << "the test needs an estimate accepted off along the view";
   EXPECT_TRUE(std::isnan(without.along_competitor_m));  // the check did not run
   LocalizerOptions along = options;
   along.verdict->verify_forward_m = off_m;
-  const LocalizationResult with = Localizer(along).Localize(map, camera, image, prior);
+  const LocalizationResult with = q.Run(along);
   ASSERT_TRUE(with.success) << with.failure_reason;
   EXPECT_LT(ComputePoseError(with.cam_from_map, CamFromMap(frame)).center_m, 0.2);
   EXPECT_GT(with.along_switch_m, 1.0);
   EXPECT_GT(with.num_inliers, without.num_inliers);
   // From a paper-protocol prior the true pose stays: no switch, the check measured.
   const LocalizationResult near =
-      Localizer(along).Localize(map, camera, image, Prior(frame, 3.0, 0.4, -0.5));
+      Localizer(along).Localize(q.map, q.camera, q.image, Prior(frame, 3.0, 0.4, -0.5));
   ASSERT_TRUE(near.success) << near.failure_reason;
   EXPECT_LT(ComputePoseError(near.cam_from_map, CamFromMap(frame)).center_m, 0.2);
   EXPECT_TRUE(std::isnan(near.along_switch_m));
