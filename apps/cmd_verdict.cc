@@ -97,6 +97,9 @@ void AddVerdictCommands(CLI::App& app, const GlobalOptions& global) {
   f->add_option("--verify-forward", fit->options.base.verify_forward_m,
                 "Same, verify_forward_m (0: no starts along the view)")
       ->capture_default_str();
+  f->add_option("--verify-lateral", fit->options.base.verify_lateral_m,
+                "Same, verify_lateral_m (0: no sideways starts)")
+      ->capture_default_str();
   f->add_option("--min-precision", fit->options.min_precision,
                 "Required precision, counted as if one more accepted estimate were wrong")
       ->capture_default_str();

@@ -338,8 +338,8 @@ VerdictFeatures Features(const LocalizationResult& r) {
 // sideways shift: refine again from the estimate turned and shifted sideways both ways, and
 // measure how far from the estimate the two refinements land (a flat valley or a competing
 // optimum lands far). Sets result->reproduction_deg / _m (infinite when a start verified no pose).
-// Then (v.verify_forward_m) the starts along the view: the best-supported one that landed
-// elsewhere goes to *competitor.
+// Then (v.verify_forward_m, v.verify_lateral_m) the starts along the view and sideways: the
+// best-supported one that landed elsewhere goes to *competitor.
 void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher& matcher,
                const MapSource& map, const QueryLevel& level, const Eigen::Vector3d& up,
                LocalizationResult* result, std::optional<Refinement>* competitor) {
@@ -369,11 +369,18 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
         result->reproduction_m > v.verify_tolerance_m)
       return;
   }
-  if (!(v.verify_forward_m > 0)) return;
+  if (!(v.verify_forward_m > 0) && !(v.verify_lateral_m > 0)) return;
   result->along_competitor_m = 0.0;
+  std::vector<std::pair<double, double>> starts;  // (lateral, forward) offsets
   for (const double sign : {1.0, -1.0}) {
+    if (v.verify_forward_m > 0) starts.emplace_back(0.0, sign * v.verify_forward_m);
+  }
+  for (const double sign : {1.0, -1.0}) {
+    if (v.verify_lateral_m > 0) starts.emplace_back(sign * v.verify_lateral_m, 0.0);
+  }
+  for (const auto& [lateral_m, forward_m] : starts) {
     PoseError apart;
-    Refinement again = again_from(0.0, 0.0, sign * v.verify_forward_m, &apart);
+    Refinement again = again_from(0.0, lateral_m, forward_m, &apart);
     if (!again.last.pnp.success ||
         (apart.rotation_deg <= v.verify_tolerance_deg && apart.center_m <= v.verify_tolerance_m))
       continue;
@@ -387,8 +394,9 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
 
 // The result of a refinement: its final round's pose, covariance and support, the verdict and
 // (when the verdict passes and verdict.verify) the reproduction check; a better-supported pose
-// along the view (VerdictOptions::verify_forward_m) replaces the estimate and is concluded by the
-// same verdict without the starts along the view (once). Sets result->success.
+// along the view or sideways (VerdictOptions::verify_forward_m, verify_lateral_m) replaces the
+// estimate and is concluded by the same verdict without those starts (once). Sets
+// result->success.
 void Conclude(const LocalizerOptions& options, const VerdictOptions& verdict,
               const Matcher& matcher, const MapSource& map, const QueryLevel& level,
               const Eigen::Vector3d& up, const Eigen::Isometry3d& prior,
@@ -437,11 +445,13 @@ void Conclude(const LocalizerOptions& options, const VerdictOptions& verdict,
       result->along_competitor_inliers >=
           verdict.verify_forward_switch_ratio * result->num_inliers) {
     const double moved_m = result->along_competitor_m;
-    const std::string was = "the estimate " + Num(moved_m) + " m along the view (" +
+    const std::string was = "the estimate " + Num(moved_m) +
+                            " m away, from a start along the view or sideways (" +
                             std::to_string(result->along_competitor_inliers) + " inliers against " +
                             std::to_string(result->num_inliers) + ")";
     VerdictOptions once = verdict;
-    once.verify_forward_m = 0.0;  // its starts along the view could not change the result
+    once.verify_forward_m = 0.0;  // its competitors' starts could not change the result
+    once.verify_lateral_m = 0.0;
     Conclude(options, once, matcher, map, level, up, prior, *competitor, result);
     result->along_switch_m = moved_m;
     if (!result->success) result->failure_reason = was + ": " + result->failure_reason;

@@ -240,11 +240,11 @@ struct LocalizationResult {
   // Reproduction check: the largest distance of the poses re-refined from the perturbed starts
   // (NaN when it did not run, infinite when a start verified no pose).
   double reproduction_deg = NAN, reproduction_m = NAN;
-  // Its starts along the view (VerdictOptions::verify_forward_m): the most inliers of one that
-  // landed outside the tolerances (0 when none did) and how far from the estimate it landed (NaN
-  // when they did not run). When that start replaced the estimate (verify_forward_switch_ratio),
-  // along_switch_m is how far it moved the estimate (NaN otherwise), and the new estimate is not
-  // checked along the view again (these fields 0 / NaN).
+  // Its starts along the view and sideways (VerdictOptions::verify_forward_m, verify_lateral_m):
+  // the most inliers of one that landed outside the tolerances (0 when none did) and how far from
+  // the estimate it landed (NaN when they did not run). When that start replaced the estimate
+  // (verify_forward_switch_ratio), along_switch_m is how far it moved the estimate (NaN
+  // otherwise), and the new estimate is not checked from such starts again (these fields 0 / NaN).
   int along_competitor_inliers = 0;
   double along_competitor_m = NAN;
   double along_switch_m = NAN;

@@ -34,6 +34,7 @@ void ForEachField(VerdictOptions& o, F&& f) {
   f("verify_tolerance_m", o.verify_tolerance_m);
   f("verify_forward_m", o.verify_forward_m);
   f("verify_forward_switch_ratio", o.verify_forward_switch_ratio);
+  f("verify_lateral_m", o.verify_lateral_m);
 }
 
 }  // namespace
@@ -68,6 +69,8 @@ void VerdictOptions::Check() const {
     fail("verify_tolerance_*", "must be > 0");
   if (!(verify_forward_m >= 0) || !std::isfinite(verify_forward_m))
     fail("verify_forward_m", "must be finite and >= 0");
+  if (!(verify_lateral_m >= 0) || !std::isfinite(verify_lateral_m))
+    fail("verify_lateral_m", "must be finite and >= 0");
   if (!(verify_forward_switch_ratio >= 1)) fail("verify_forward_switch_ratio", "must be >= 1");
 }
 

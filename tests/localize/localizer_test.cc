@@ -65,7 +65,8 @@ class LocalizerTest : public ::testing::Test {
     map_from_cam.translation() += right_m * right + forward_m * forward;
     return map_from_cam.inverse();
   }
-  // Frame 2's image in the shared map from a prior turned 1 deg and `ahead_m` along the view.
+  // Frame 2's image in the shared map from a prior turned 1 deg, `ahead_m` along the view and
+  // `right_m` to the right.
   struct AheadQuery {
     static constexpr int frame = 2;
     MapSource map;
@@ -76,9 +77,22 @@ class LocalizerTest : public ::testing::Test {
       return Localizer(o).Localize(map, camera, image, prior);
     }
   };
-  static AheadQuery FrameAhead(double ahead_m) {
+  static AheadQuery FrameAhead(double ahead_m, double right_m = 0.0) {
     return {MapSourceFromClouds(*clouds_), world_->Image(AheadQuery::frame).image,
-            world_->options().camera, Prior(AheadQuery::frame, 1.0, 0.0, ahead_m)};
+            world_->options().camera, Prior(AheadQuery::frame, 1.0, right_m, ahead_m)};
+  }
+  // One hypothesis, a permissive verdict (12 inliers) whose reproduction runs only the starts
+  // that look for a competing optimum (verify_forward_m / verify_lateral_m, set by the test).
+  static LocalizerOptions CompetitorStartsOptions() {
+    LocalizerOptions o = SingleHypothesisOptions();
+    VerdictOptions verdict = VerdictOptions::Permissive();
+    verdict.min_inliers = 12;
+    verdict.verify = true;
+    verdict.verify_yaw_deg = verdict.verify_shift_m = 0.0;
+    verdict.verify_tolerance_deg = 1.0;
+    verdict.verify_tolerance_m = 1.0;
+    o.verdict = verdict;
+    return o;
   }
   static SyntheticWorld* world_;
   static std::vector<TilePtr>* clouds_;
@@ -209,14 +223,7 @@ TEST_F(LocalizerTest, HypothesesAlongTheViewRecoverALargeForwardError) {
 // along the view is replaced by the better-supported pose a start along the view lands on; the
 // true pose keeps itself (the starts land back on it or on weaker poses).
 TEST_F(LocalizerTest, VerdictStartsAlongTheViewReplaceAWeakerEstimate) {
-  LocalizerOptions options = SingleHypothesisOptions();
-  VerdictOptions verdict = VerdictOptions::Permissive();
-  verdict.min_inliers = 12;
-  verdict.verify = true;
-  verdict.verify_yaw_deg = verdict.verify_shift_m = 0.0;  // the along-view starts only
-  verdict.verify_tolerance_deg = 1.0;
-  verdict.verify_tolerance_m = 1.0;
-  options.verdict = verdict;
+  const LocalizerOptions options = CompetitorStartsOptions();
   const AheadQuery q = FrameAhead(6.0);  // 6 m ahead of the camera
   const int frame = q.frame;
   const LocalizationResult without = q.Run(options);
@@ -238,6 +245,26 @@ TEST_F(LocalizerTest, VerdictStartsAlongTheViewReplaceAWeakerEstimate) {
   EXPECT_LT(ComputePoseError(near.cam_from_map, CamFromMap(frame)).center_m, 0.2);
   EXPECT_TRUE(std::isnan(near.along_switch_m));
   EXPECT_FALSE(std::isnan(near.along_competitor_m));
+}
+
+// Sideways starts in the verdict (VerdictOptions::verify_lateral_m): a prior 1.5 m to the side
+// holds a weaker consensus of its own (accepted 1.6 m / 2.3 deg off by a permissive verdict), and
+// a start that far sideways of it lands on the better-supported true pose, which replaces it.
+TEST_F(LocalizerTest, VerdictStartsSidewaysReplaceAWeakerEstimate) {
+  const LocalizerOptions options = CompetitorStartsOptions();
+  const AheadQuery q = FrameAhead(0.0, 1.5);  // 1.5 m to the right of the camera
+  const int frame = q.frame;
+  const LocalizationResult without = q.Run(options);
+  ASSERT_TRUE(without.success) << without.failure_reason;
+  const double off_m = ComputePoseError(without.cam_from_map, CamFromMap(frame)).center_m;
+  ASSERT_GT(off_m, 1.0) << "the test needs an estimate accepted off to the side";
+  LocalizerOptions sideways = options;
+  sideways.verdict->verify_lateral_m = off_m;
+  const LocalizationResult with = q.Run(sideways);
+  ASSERT_TRUE(with.success) << with.failure_reason;
+  EXPECT_LT(ComputePoseError(with.cam_from_map, CamFromMap(frame)).center_m, 0.2);
+  EXPECT_GT(with.along_switch_m, 1.0);
+  EXPECT_GT(with.num_inliers, without.num_inliers);
 }
 
 // A matcher on a coarse grid, as the learned one is: dense's matches with the query pixel moved to

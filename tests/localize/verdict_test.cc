@@ -79,12 +79,14 @@ TEST(Verdict, JsonRoundTripsWithOpenGatesAndNamesBadFields) {
   o.verify_yaw_deg = 1.5;
   o.verify_forward_m = 1.5;
   o.verify_forward_switch_ratio = 1.25;
+  o.verify_lateral_m = 0.75;
   const VerdictOptions back = VerdictFromJson(VerdictToJson(o), "mem.json");
   EXPECT_EQ(VerdictToJson(back), VerdictToJson(o));
   EXPECT_TRUE(std::isinf(back.max_sigma_rotation_deg));
   EXPECT_EQ(back.min_inliers, 23);
   EXPECT_EQ(back.verify_forward_m, 1.5);
   EXPECT_EQ(back.verify_forward_switch_ratio, 1.25);
+  EXPECT_EQ(back.verify_lateral_m, 0.75);
   EXPECT_EQ(back.source, "mem.json");
   // Missing fields keep their defaults; unknown ones (the fit record) are ignored.
   const VerdictOptions partial = VerdictFromJson(R"({"min_spread": 0.5, "fit": {}})", "p.json");
@@ -100,6 +102,8 @@ TEST(Verdict, JsonRoundTripsWithOpenGatesAndNamesBadFields) {
                     {"e.json", "verify_forward_m"});
   test::ExpectError([] { VerdictFromJson(R"({"verify_forward_switch_ratio": 0.5})", "f.json"); },
                     {"f.json", "verify_forward_switch_ratio"});
+  test::ExpectError([] { VerdictFromJson(R"({"verify_lateral_m": -0.5})", "g.json"); },
+                    {"g.json", "verify_lateral_m"});
   test::ExpectError([] { ReadVerdictFile("/nonexistent/v.json"); }, {"/nonexistent/v.json"});
 }
 

@@ -948,7 +948,8 @@ TEST(ShippedWeights, MatchUnseenSyntheticFramesFarBetterThanThePrior) {
 // The shipped weights judge each kind of query by the verdict file committed for it: map mode
 // with the tilt known by data/models/verdict_learned_dense_prior_map.json, which accepts
 // estimates (refitted on carved maps), single frame by verdict_learned_dense_prior.json (a
-// sparse LiDAR's scan by verdict_learned_dense_prior_sparse.json).
+// sparse LiDAR's scan by verdict_learned_dense_prior_sparse.json), without a known tilt by
+// verdict_learned_dense.json.
 TEST(ShippedWeights, JudgeEachKindOfQueryByItsCommittedVerdictFile) {
   RegisterLearnedMatcher();
   LocalizerOptions localizer;
@@ -970,6 +971,13 @@ TEST(ShippedWeights, JudgeEachKindOfQueryByItsCommittedVerdictFile) {
   EXPECT_EQ(VerdictToJson(sparse),
             VerdictToJson(ReadVerdictFile(models + "verdict_learned_dense_prior_sparse.json")));
   EXPECT_LT(sparse.min_inliers, shipped.finish_verdict(false).min_inliers);
+  // The tilt not known (no prior sigmas): verdict_learned_dense.json, with its sideways starts.
+  LocalizerOptions untilted = localizer;
+  untilted.prior_tilt_sigma_deg = untilted.prior_height_sigma_m = 0.0;
+  const VerdictOptions dense = Localizer(untilted).finish_verdict(false);
+  EXPECT_EQ(VerdictToJson(dense),
+            VerdictToJson(ReadVerdictFile(models + "verdict_learned_dense.json")));
+  EXPECT_GT(dense.verify_lateral_m, 0.0);
 }
 
 // A 4:3-like camera (KITTI's focal length, 2.5 times as tall): the LiDAR covers a band, which
