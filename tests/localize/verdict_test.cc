@@ -145,6 +145,8 @@ TEST(VerdictFit, TheReproductionToleranceNeverExceedsWhatCountsAsCorrect) {
   VerdictFitOptions options;
   options.base.verify_yaw_deg = 0.5;
   options.base.verify_shift_m = 0.2;
+  options.base.verify_forward_m = 1.5;
+  options.base.verify_lateral_m = 1.0;
   const VerdictFit fit = FitVerdict(samples, options);
   ASSERT_TRUE(fit.feasible);
   EXPECT_LE(fit.verdict.verify_tolerance_deg, options.correct_deg);
@@ -159,6 +161,8 @@ TEST(VerdictFit, TheReproductionToleranceNeverExceedsWhatCountsAsCorrect) {
   // The start offsets the samples were measured with are the verdict's.
   EXPECT_EQ(fit.verdict.verify_yaw_deg, 0.5);
   EXPECT_EQ(fit.verdict.verify_shift_m, 0.2);
+  EXPECT_EQ(fit.verdict.verify_forward_m, 1.5);
+  EXPECT_EQ(fit.verdict.verify_lateral_m, 1.0);
   // A stricter notion of correct caps it lower.
   options.correct_deg = 1.0;
   EXPECT_LE(FitVerdict(samples, options).verdict.verify_tolerance_deg, 1.0);
