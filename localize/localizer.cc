@@ -371,14 +371,11 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
   }
   if (!(v.verify_forward_m > 0) && !(v.verify_lateral_m > 0)) return;
   result->along_competitor_m = 0.0;
-  std::vector<std::pair<double, double>> starts;  // (lateral, forward) offsets
-  for (const double sign : {1.0, -1.0}) {
-    if (v.verify_forward_m > 0) starts.emplace_back(0.0, sign * v.verify_forward_m);
-  }
-  for (const double sign : {1.0, -1.0}) {
-    if (v.verify_lateral_m > 0) starts.emplace_back(sign * v.verify_lateral_m, 0.0);
-  }
-  for (const auto& [lateral_m, forward_m] : starts) {
+  const double f = v.verify_forward_m, l = v.verify_lateral_m;
+  // (lateral, forward) offsets: ahead, behind, right, left; a kind turned off (0) is skipped.
+  for (const auto& [lateral_m, forward_m] :
+       {std::pair{0.0, f}, std::pair{0.0, -f}, std::pair{l, 0.0}, std::pair{-l, 0.0}}) {
+    if (lateral_m == 0.0 && forward_m == 0.0) continue;
     PoseError apart;
     Refinement again = again_from(0.0, lateral_m, forward_m, &apart);
     if (!again.last.pnp.success ||

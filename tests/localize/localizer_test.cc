@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <memory>
 #include <opencv2/imgproc.hpp>
@@ -93,6 +94,26 @@ class LocalizerTest : public ::testing::Test {
     verdict.verify_tolerance_m = 1.0;
     o.verdict = verdict;
     return o;
+  }
+  // Runs `q` with CompetitorStartsOptions, whose verdict accepts an estimate more than 1 m off;
+  // then again with the competitor starts that far away (`set_starts_m` sets their offset):
+  // the better-supported true pose replaces it. *with_starts: the options of the second run.
+  static void ExpectStartsReplaceTheEstimate(
+      const AheadQuery& q, const std::function<void(VerdictOptions*, double)>& set_starts_m,
+      LocalizerOptions* with_starts) {
+    const LocalizerOptions options = CompetitorStartsOptions();
+    const LocalizationResult without = q.Run(options);
+    ASSERT_TRUE(without.success) << without.failure_reason;
+    const double off_m = ComputePoseError(without.cam_from_map, CamFromMap(q.frame)).center_m;
+    ASSERT_GT(off_m, 1.0) << "the test needs an estimate accepted more than 1 m off";
+    EXPECT_TRUE(std::isnan(without.along_competitor_m));  // the check did not run
+    *with_starts = options;
+    set_starts_m(&*with_starts->verdict, off_m);
+    const LocalizationResult with = q.Run(*with_starts);
+    ASSERT_TRUE(with.success) << with.failure_reason;
+    EXPECT_LT(ComputePoseError(with.cam_from_map, CamFromMap(q.frame)).center_m, 0.2);
+    EXPECT_GT(with.along_switch_m, 1.0);
+    EXPECT_GT(with.num_inliers, without.num_inliers);
   }
   static SyntheticWorld* world_;
   static std::vector<TilePtr>* clouds_;
@@ -223,21 +244,12 @@ TEST_F(LocalizerTest, HypothesesAlongTheViewRecoverALargeForwardError) {
 // along the view is replaced by the better-supported pose a start along the view lands on; the
 // true pose keeps itself (the starts land back on it or on weaker poses).
 TEST_F(LocalizerTest, VerdictStartsAlongTheViewReplaceAWeakerEstimate) {
-  const LocalizerOptions options = CompetitorStartsOptions();
   const AheadQuery q = FrameAhead(6.0);  // 6 m ahead of the camera
   const int frame = q.frame;
-  const LocalizationResult without = q.Run(options);
-  ASSERT_TRUE(without.success) << without.failure_reason;
-  const double off_m = ComputePoseError(without.cam_from_map, CamFromMap(frame)).center_m;
-  ASSERT_GT(off_m, 1.0) << "the test needs an estimate accepted off along the view";
-  EXPECT_TRUE(std::isnan(without.along_competitor_m));  // the check did not run
-  LocalizerOptions along = options;
-  along.verdict->verify_forward_m = off_m;
-  const LocalizationResult with = q.Run(along);
-  ASSERT_TRUE(with.success) << with.failure_reason;
-  EXPECT_LT(ComputePoseError(with.cam_from_map, CamFromMap(frame)).center_m, 0.2);
-  EXPECT_GT(with.along_switch_m, 1.0);
-  EXPECT_GT(with.num_inliers, without.num_inliers);
+  LocalizerOptions along;
+  ExpectStartsReplaceTheEstimate(
+      q, [](VerdictOptions* v, double off_m) { v->verify_forward_m = off_m; }, &along);
+  if (HasFatalFailure()) return;
   // From a paper-protocol prior the true pose stays: no switch, the check measured.
   const LocalizationResult near =
       Localizer(along).Localize(q.map, q.camera, q.image, Prior(frame, 3.0, 0.4, -0.5));
@@ -251,20 +263,10 @@ TEST_F(LocalizerTest, VerdictStartsAlongTheViewReplaceAWeakerEstimate) {
 // holds a weaker consensus of its own (accepted 1.6 m / 2.3 deg off by a permissive verdict), and
 // a start that far sideways of it lands on the better-supported true pose, which replaces it.
 TEST_F(LocalizerTest, VerdictStartsSidewaysReplaceAWeakerEstimate) {
-  const LocalizerOptions options = CompetitorStartsOptions();
-  const AheadQuery q = FrameAhead(0.0, 1.5);  // 1.5 m to the right of the camera
-  const int frame = q.frame;
-  const LocalizationResult without = q.Run(options);
-  ASSERT_TRUE(without.success) << without.failure_reason;
-  const double off_m = ComputePoseError(without.cam_from_map, CamFromMap(frame)).center_m;
-  ASSERT_GT(off_m, 1.0) << "the test needs an estimate accepted off to the side";
-  LocalizerOptions sideways = options;
-  sideways.verdict->verify_lateral_m = off_m;
-  const LocalizationResult with = q.Run(sideways);
-  ASSERT_TRUE(with.success) << with.failure_reason;
-  EXPECT_LT(ComputePoseError(with.cam_from_map, CamFromMap(frame)).center_m, 0.2);
-  EXPECT_GT(with.along_switch_m, 1.0);
-  EXPECT_GT(with.num_inliers, without.num_inliers);
+  LocalizerOptions sideways;
+  ExpectStartsReplaceTheEstimate(
+      FrameAhead(0.0, 1.5),  // 1.5 m to the right of the camera
+      [](VerdictOptions* v, double off_m) { v->verify_lateral_m = off_m; }, &sideways);
 }
 
 // A matcher on a coarse grid, as the learned one is: dense's matches with the query pixel moved to
