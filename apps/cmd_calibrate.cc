@@ -120,6 +120,17 @@ json ResultJson(const CalibrationResult& r, const std::vector<CalibrationFrame>&
         {"median_initial_px", Finite(r.median_init_px)}}},
       {"frames_used", r.frames_used},
       {"frames_rejected", r.frames_rejected},
+      {"edge_alignment",
+       {{"enabled", args.calibration.edges.enabled},
+        {"applied", r.edge_alignment.applied},
+        {"reason", r.edge_alignment.reason},
+        {"frames", r.edge_alignment.frames},
+        {"edge_points", r.edge_alignment.edge_points},
+        {"score_start", r.edge_alignment.score_start},
+        {"score_end", r.edge_alignment.score_end},
+        {"moved_deg", r.edge_alignment.moved_deg},
+        {"moved_m", r.edge_alignment.moved_m},
+        {"time_ms", r.edge_alignment.time_ms}}},
       {"frames", per_frame},
       {"time_ms", r.total_ms}};
   // The result in the extrinsic JSON's keys (ReadExtrinsicGuess reads this file as a guess),
@@ -425,6 +436,23 @@ void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global) {
                   "Verdict: when only the translation of the correction is significant and its "
                   "rotation within --hold-rotation-sigmas, keep the guess's rotation and refit "
                   "the translation (1), or apply both (0)")
+      ->capture_default_str();
+  cmd->add_option("--edges", args->calibration.edges.enabled,
+                  "Refine the joint estimate of --edge-min-frames or more frames by aligning the "
+                  "scans' edges with the images' (1), or keep the matches' estimate (0)")
+      ->capture_default_str();
+  cmd->add_option("--edge-blur", args->calibration.edges.blur_px,
+                  "--edges: blur of the image's edge map (px), coarse to fine, one search each")
+      ->capture_default_str();
+  cmd->add_option("--edge-min-frames", args->calibration.edges.min_frames,
+                  "--edges: frames used the joint estimate needs for the alignment (1: also each "
+                  "frame alone)")
+      ->capture_default_str();
+  cmd->add_option("--edge-between", args->calibration.edges.between_returns,
+                  "--edges: a depth edge half-way between its two returns (1) or at the nearer (0)")
+      ->capture_default_str();
+  cmd->add_option("--edge-intensity-weight", args->calibration.edges.intensity_weight,
+                  "--edges: weight of the scan's intensity steps against its depth edges")
       ->capture_default_str();
   cmd->add_option("--hold-rotation-sigmas", args->calibration.hold_rotation_sigmas,
                   "Verdict: --hold-rotation holds rotations within this many sigmas")

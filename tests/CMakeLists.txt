@@ -39,6 +39,7 @@ camreloc_add_test(localize/verdict localize/verdict_test.cc nlohmann_json::nlohm
 camreloc_add_test(localize/eval/evaluation localize/eval/evaluation_test.cc opencv_imgcodecs opencv_imgproc)
 camreloc_add_test(localize/calib/calibration localize/calib/calibration_test.cc camreloc_calib
   nlohmann_json::nlohmann_json)
+camreloc_add_test(localize/calib/edge_alignment localize/calib/edge_alignment_test.cc camreloc_calib)
 camreloc_add_test(localize/track/tracker localize/track/tracker_test.cc camreloc_track opencv_imgproc)
 camreloc_add_test(localize/survey/survey localize/survey/survey_test.cc camreloc_survey opencv_imgproc)
 camreloc_add_test(localize/eval/report localize/eval/report_test.cc opencv_imgcodecs opencv_imgproc)

@@ -194,6 +194,7 @@ LocalizerOptions DefaultLocalizerOptions() {
 void CalibrationOptions::Check() const {
   localizer.Check();
   joint_pnp.Check();
+  edges.Check();
   Require(min_joint_inliers >= 6, "min_joint_inliers", "must be >= 6");
   for (const auto& [v, name] : {std::pair{outlier_rotation_deg, "outlier_rotation_deg"},
                                 {outlier_translation_m, "outlier_translation_m"},
@@ -238,6 +239,17 @@ FrameCalibration CalibrateFrame(const CalibrationOptions& options, const Calibra
       f.p_in_lidar.push_back(r.match_points_in_map[i]);
     }
     f.inlier_threshold_px = r.inlier_threshold_px / r.match_scale;
+  }
+  if (options.edges.enabled && r.success) {
+    f.edges = std::make_shared<const EdgeTarget>(MakeEdgeTarget(
+        options.edges, frame.camera, frame.image, *frame.scan, r.cam_from_map, frame.id));
+    if (options.edges.min_frames <= 1) {
+      f.edge_alignment = AlignEdges(options.edges, {f.edges}, {frame.cam_from_lidar_init},
+                                    r.cam_from_map * frame.cam_from_lidar_init.inverse());
+      if (f.edge_alignment.applied)
+        f.result.cam_from_map = f.edge_alignment.correction * frame.cam_from_lidar_init;
+    }
+    f.result.timings.total_ms += f.edge_alignment.time_ms;
   }
   return f;
 }
@@ -325,6 +337,26 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
     }
     if (!rejected) break;
   }
+  int used_now = 0;
+  for (const FrameCalibration& f : frames) used_now += f.used;
+  if (verified == 1) {
+    const FrameCalibration& f = *std::find_if(frames.begin(), frames.end(),
+                                              [](const FrameCalibration& x) { return x.used; });
+    out.edge_alignment = f.edge_alignment;  // its own (min_frames 1), else not tried
+  } else if (options.edges.enabled && used_now < options.edges.min_frames) {
+    out.edge_alignment.reason = std::to_string(used_now) + " frames used, edge alignment asks " +
+                                std::to_string(options.edges.min_frames);
+  } else if (options.edges.enabled) {
+    std::vector<EdgeTargetPtr> targets;
+    std::vector<Eigen::Isometry3d> inits;
+    for (const FrameCalibration& f : frames) {
+      if (!f.used) continue;
+      targets.push_back(f.edges);
+      inits.push_back(f.cam_from_lidar_init);
+    }
+    out.edge_alignment = AlignEdges(options.edges, targets, inits, joint.cam_from_map);
+    joint.cam_from_map = out.edge_alignment.correction;
+  }
   out.has_estimate = true;
   out.correction = joint.cam_from_map;
   const FrameCalibration& first = frames.front();
@@ -373,7 +405,7 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
                       Num(out.correction_deg) + " deg, " + Num(out.correction_m) + " m)");
   std::string held;
   if (translation_significant && out.correction_deg <= options.hold_rotation_sigmas * sr &&
-      options.hold_insignificant_rotation) {
+      options.hold_insignificant_rotation && !out.edge_alignment.applied) {
     // Only the translation is beyond its bound and the rotation part is within the noise: applying
     // it made estimates worse than a good guess there (measured on real KITTI frames: a guess
     // 0.55 deg / 1 m off became 0.6-1.1 deg / 0.16 m). Hold the rotation at the guess, refit the

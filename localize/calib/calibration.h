@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "localize/calib/edge_alignment.h"
 #include "localize/localizer.h"
 #include "map/camera.h"
 #include "map/store/tiled_map.h"
@@ -97,6 +98,9 @@ struct CalibrationOptions {
   // Decalibration check: a correction beyond these (and beyond the uncertainty) is decalibration.
   double check_rotation_deg = 0.5;
   double check_translation_m = 0.05;
+  // Edge alignment after the matcher (edge_alignment.h): each frame's own estimate, then the joint
+  // one over the frames used, refined by aligning the scan's edges with the image's.
+  EdgeAlignmentOptions edges;
   void Check() const;  // throws std::invalid_argument "CalibrationOptions.<field>: ..."
 };
 
@@ -112,6 +116,10 @@ struct FrameCalibration {
   bool used = false;                            // its correspondences are in the joint estimate
   bool outlier = false;                         // rejected: inconsistent with the joint estimate
   double to_joint_deg = NAN, to_joint_m = NAN;  // own estimate vs the joint one
+  // Edge alignment (options.edges.enabled and a verified pose): the frame's edges, kept for the
+  // joint refinement, and what the refinement of the frame's own estimate did.
+  EdgeTargetPtr edges;
+  EdgeAlignmentResult edge_alignment;
 };
 
 struct CalibrationResult {
@@ -134,6 +142,8 @@ struct CalibrationResult {
   double rms_px = 0.0, median_px = 0.0, rms_init_px = 0.0, median_init_px = 0.0;
   int frames_used = 0, frames_rejected = 0;
   std::vector<FrameCalibration> frames;
+  // The joint refinement by edge alignment (several frames used; one frame: its own).
+  EdgeAlignmentResult edge_alignment;
   double total_ms = 0.0;
 };
 

@@ -118,6 +118,9 @@ CalibrationEvalReport RunCalibrationEvaluation(const CalibrationEvalOptions& opt
         const CalibrationResult joint = CombineFrames(options.calibration, perturbed);
         t.joint_verdict = joint.verdict;
         t.joint_reason = joint.reason;
+        t.joint_edges_applied = joint.edge_alignment.applied;
+        t.joint_edges_moved_deg = joint.edge_alignment.moved_deg;
+        t.joint_edges_moved_m = joint.edge_alignment.moved_m;
         t.joint_error = ComputePoseError(joint.cam_from_lidar, truth0);
         t.frames_used = joint.frames_used;
         t.frames_rejected = joint.frames_rejected;
@@ -260,6 +263,9 @@ std::string WriteCalibrationEvalReport(const CalibrationEvalReport& report,
                   {"reason", t.joint_reason},
                   {"frames_used", t.frames_used},
                   {"frames_rejected", t.frames_rejected},
+                  {"edges_applied", t.joint_edges_applied},
+                  {"edges_moved_deg", t.joint_edges_moved_deg},
+                  {"edges_moved_m", t.joint_edges_moved_m},
                   {"detected", t.joint_detected}}},
                 {"frames", frames}};
     if (t.joint_truth_checked) row["joint"]["false_alarm"] = t.joint_false_alarm;

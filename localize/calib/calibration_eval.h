@@ -54,6 +54,8 @@ struct CalibrationEvalTrial {
   PoseError joint_error;
   CalibrationVerdict joint_verdict = CalibrationVerdict::kUnreliable;
   std::string joint_reason;
+  bool joint_edges_applied = false;  // the joint estimate was refined by edge alignment
+  double joint_edges_moved_deg = 0.0, joint_edges_moved_m = 0.0;
   int frames_used = 0, frames_rejected = 0;
   bool joint_detected = false, joint_false_alarm = false, joint_truth_checked = false;
 };

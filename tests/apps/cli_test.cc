@@ -637,6 +637,8 @@ TEST(Cli, CalibrateImprovesAPerturbedGuessAndWritesEveryFormat) {
   EXPECT_EQ(j["verdict"], "improved") << j["reason"];
   EXPECT_EQ(j["check"]["status"], "decalibrated");
   EXPECT_TRUE(j["camreloc"].is_object());
+  EXPECT_EQ(j["edge_alignment"]["enabled"], false);  // off by default (--edges)
+  EXPECT_EQ(j["edge_alignment"]["applied"], false);
   Eigen::Matrix4d estimate;
   for (int a = 0; a < 4; ++a)
     for (int b = 0; b < 4; ++b) estimate(a, b) = j["estimate"]["cam_from_lidar"][a][b];
@@ -682,6 +684,9 @@ TEST(Cli, CalibrateImprovesAPerturbedGuessAndWritesEveryFormat) {
                                    "/absent.json --out " + dir + "/x");
   EXPECT_NE(missing.exit_code, 0);
   EXPECT_NE(missing.output.find("absent.json"), std::string::npos) << missing.output;
+  const RunResult blur = RunCli(calibrate + "--edges 1 --edge-blur 0 --out " + dir + "/x");
+  EXPECT_NE(blur.exit_code, 0);
+  EXPECT_NE(blur.output.find("EdgeAlignmentOptions.blur_px"), std::string::npos) << blur.output;
 }
 
 // calibrate on frames of two cameras (one image and scan seen as a front camera at its true
