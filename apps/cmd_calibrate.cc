@@ -451,6 +451,10 @@ void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->add_option("--edge-between", args->calibration.edges.between_returns,
                   "--edges: a depth edge half-way between its two returns (1) or at the nearer (0)")
       ->capture_default_str();
+  cmd->add_option("--edge-across-deg", args->calibration.edges.across_deg,
+                  "--edges: also pair each return with the first below it in the image within "
+                  "this angle (the next ring: horizontal edges); 0: along the scan's order only")
+      ->capture_default_str();
   cmd->add_option("--edge-intensity-weight", args->calibration.edges.intensity_weight,
                   "--edges: weight of the scan's intensity steps against its depth edges")
       ->capture_default_str();

@@ -69,6 +69,7 @@ void EdgeAlignmentOptions::Check() const {
   for (double b : blur_px) Require(std::isfinite(b) && b > 0.0, "blur_px", "must be > 0");
   for (const auto& [v, name] : {std::pair{neighbour_deg, "neighbour_deg"},
                                 {depth_jump_m, "depth_jump_m"},
+                                {across_deg, "across_deg"},
                                 {depth_jump_ratio, "depth_jump_ratio"},
                                 {intensity_step, "intensity_step"},
                                 {intensity_weight, "intensity_weight"},
@@ -125,9 +126,8 @@ EdgeTarget MakeEdgeTarget(const EdgeAlignmentOptions& options, const Camera& cam
   // ring on a scan stored by firing, 2-3 px on KITTI, enough to bias the score.)
   std::vector<Eigen::Vector3d> candidates;
   std::vector<double> weights;
-  for (std::size_t i = 0; i + 1 < n; ++i) {
-    const std::size_t j = i + 1;
-    if (!adjacent(i, j) || std::min(range[i], range[j]) < options.min_range_m) continue;
+  const auto add_pair = [&](std::size_t i, std::size_t j) {
+    if (std::min(range[i], range[j]) < options.min_range_m) return;
     const std::size_t near = range[i] <= range[j] ? i : j, far = near == i ? j : i;
     const double jump = range[far] - range[near];
     if (jump > options.depth_jump_m && jump > options.depth_jump_ratio * range[near]) {
@@ -135,7 +135,7 @@ EdgeTarget MakeEdgeTarget(const EdgeAlignmentOptions& options, const Camera& cam
                                ? Eigen::Vector3d(range[near] * (dir[near] + dir[far]).normalized())
                                : scan.points[near].cast<double>());
       weights.push_back(std::sqrt(std::min(jump / 2.0, 1.0)));
-      continue;
+      return;
     }
     const double step = std::abs(scan.intensity[j] - scan.intensity[i]);
     if (options.intensity_weight > 0.0 && step > options.intensity_step) {
@@ -143,6 +143,50 @@ EdgeTarget MakeEdgeTarget(const EdgeAlignmentOptions& options, const Camera& cam
       weights.push_back(options.intensity_weight *
                         std::min(step / (3.0 * options.intensity_step), 1.0));
     }
+  };
+  for (std::size_t i = 0; i + 1 < n; ++i)
+    if (adjacent(i, i + 1)) add_pair(i, i + 1);
+  if (options.across_deg > 0.0) {
+    // Neighbours across the scan's order: in the image at the guess (nearest return per pixel),
+    // the first return below each one (within a pixel to either side and across_deg): the next
+    // ring of a ring-ordered scan, whose depth and intensity steps are the horizontal edges
+    // (roofs, kerbs, the feet of walls) that the steps along a ring do not see.
+    const int w = camera.width, h = camera.height;
+    std::vector<int> at(static_cast<std::size_t>(w) * h, -1);
+    std::vector<float> z(static_cast<std::size_t>(w) * h, INFINITY);
+    for (std::size_t i = 0; i < n; ++i) {
+      const Eigen::Vector3d pc = cam_from_lidar_guess * scan.points[i].cast<double>();
+      Eigen::Vector2d uv;
+      if (pc.z() < options.min_range_m || !camera.Project(pc, &uv) || !camera.InImage(uv)) continue;
+      const int x = std::clamp(static_cast<int>(std::lround(uv.x())), 0, w - 1);
+      const int y = std::clamp(static_cast<int>(std::lround(uv.y())), 0, h - 1);
+      const std::size_t k = static_cast<std::size_t>(y) * w + x;
+      if (pc.z() < z[k]) {
+        z[k] = static_cast<float>(pc.z());
+        at[k] = static_cast<int>(i);
+      }
+    }
+    const double cos_across = std::cos(options.across_deg * kDegToRad);
+    const int max_gap = std::max(1, static_cast<int>(std::ceil(options.across_deg * kDegToRad *
+                                                               std::max(camera.fx, camera.fy))));
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        const int a = at[static_cast<std::size_t>(y) * w + x];
+        if (a < 0) continue;
+        int b = -1;
+        for (int dy = 1; dy <= max_gap && y + dy < h && b < 0; ++dy)
+          for (const int dx : {0, -1, 1}) {
+            if (x + dx < 0 || x + dx >= w) continue;
+            const int c = at[static_cast<std::size_t>(y + dy) * w + x + dx];
+            if (c >= 0) {
+              b = c;
+              break;
+            }
+          }
+        if (b < 0 || std::abs(a - b) == 1) continue;  // none, or already a pair along the order
+        const std::size_t i = static_cast<std::size_t>(a), j = static_cast<std::size_t>(b);
+        if (dir[i].dot(dir[j]) >= cos_across) add_pair(i, j);
+      }
   }
   // In view at the guess, and not hidden behind nearer returns there (a depth buffer at 1/4 of
   // the image over every return of the scan).

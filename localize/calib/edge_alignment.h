@@ -37,6 +37,12 @@ struct EdgeAlignmentOptions {
   double neighbour_deg = 0.6;
   // A depth edge half-way between the two returns' directions (true) or at the nearer return.
   bool between_returns = true;
+  // Neighbours across the order too: in the image at the guess, the first return below each one
+  // within across_deg (the next ring: horizontal edges; an unordered cloud gets edges this way).
+  // 0 (default): along the scan's order only. Measured with 2 deg on the two held-out KITTI drives
+  // (README "Calibration"): joint translation better (median 4.8 against 5.8 cm), rotation worse
+  // (0.21 against 0.12 deg).
+  double across_deg = 0.0;
   double depth_jump_m = 0.3;
   double depth_jump_ratio = 0.03;
   double intensity_step = 0.08;

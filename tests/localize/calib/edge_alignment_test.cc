@@ -1,6 +1,7 @@
 // Edge alignment of a scan with its image on synthetic frames with exact ground truth: a small
 // decalibration pulled back (one frame and jointly), the score peaked at the truth, an unordered
-// cloud left alone, a pull beyond the move limit refused, and bad input.
+// cloud left alone along its order (and paired in the image instead), a pull beyond the move limit
+// refused, calibrate's joint estimate refined, and bad input.
 #include "localize/calib/edge_alignment.h"
 
 #include <gtest/gtest.h>
@@ -107,7 +108,7 @@ TEST_F(EdgeAlignmentTest, OneFrameAlone) {
   EXPECT_LT(e.center_m, 0.05);
 }
 
-TEST_F(EdgeAlignmentTest, AnUnorderedCloudHasNoEdgesAndIsLeftAlone) {
+TEST_F(EdgeAlignmentTest, AnUnorderedCloudHasEdgesOnlyWhenPairedInTheImage) {
   PointCloud shuffled = world_->Scan(2).cloud;
   std::vector<std::size_t> order(shuffled.size());
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
@@ -123,6 +124,13 @@ TEST_F(EdgeAlignmentTest, AnUnorderedCloudHasNoEdgesAndIsLeftAlone) {
   EXPECT_FALSE(r.applied);
   EXPECT_EQ(r.frames, 0);
   EXPECT_TRUE(r.correction.isApprox(start));
+  // Paired in the image instead (each return with the first below it), the same cloud has edges.
+  EdgeAlignmentOptions across = Options();
+  across.across_deg = 2.0;
+  const EdgeTarget a = MakeEdgeTarget(across, world_->options().camera, world_->Image(2).image,
+                                      cloud, Truth(), "shuffled");
+  EXPECT_TRUE(a.usable) << a.reason;
+  EXPECT_GT(a.points_in_lidar.size(), 1000u);
 }
 
 TEST_F(EdgeAlignmentTest, APullBeyondTheMoveLimitIsRefused) {
