@@ -120,6 +120,8 @@ json ResultJson(const CalibrationResult& r, const std::vector<CalibrationFrame>&
         {"median_initial_px", Finite(r.median_init_px)}}},
       {"frames_used", r.frames_used},
       {"frames_rejected", r.frames_rejected},
+      {"edge_score",
+       {{"estimate", Finite(r.edge_score_estimate)}, {"guess", Finite(r.edge_score_guess)}}},
       {"edge_alignment",
        {{"enabled", args.calibration.edges.enabled},
         {"applied", r.edge_alignment.applied},
@@ -440,6 +442,10 @@ void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global) {
   cmd->add_option("--edges", args->calibration.edges.enabled,
                   "Refine the joint estimate of --edge-min-frames or more frames by aligning the "
                   "scans' edges with the images' (1), or keep the matches' estimate (0)")
+      ->capture_default_str();
+  cmd->add_option("--edge-compare", args->calibration.edges.compare,
+                  "Score the estimate and the guess by their edges (calibration.json "
+                  "edge_score; diagnosis only)")
       ->capture_default_str();
   cmd->add_option("--edge-blur", args->calibration.edges.blur_px,
                   "--edges: blur of the image's edge map (px), coarse to fine, one search each")

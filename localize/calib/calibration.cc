@@ -156,6 +156,24 @@ double OutlierLimit(const std::vector<double>& values, double floor, double fact
   return std::max(floor, med + factor * 1.4826 * mad);
 }
 
+// The used frames' mean edge score (the middle blur scale) at the correction and at the guesses
+// (identity correction); left NaN when no used frame has usable edges.
+void ScoreEdges(const EdgeAlignmentOptions& options, const std::vector<FrameCalibration>& frames,
+                const Eigen::Isometry3d& correction, CalibrationResult* out) {
+  const int scale = static_cast<int>(options.blur_px.size()) / 2;
+  double at_estimate = 0.0, at_guess = 0.0;
+  int scored = 0;
+  for (const FrameCalibration& f : frames) {
+    if (!f.used || !f.edges || !f.edges->usable) continue;
+    at_estimate += EdgeScore(*f.edges, scale, correction * f.cam_from_lidar_init);
+    at_guess += EdgeScore(*f.edges, scale, f.cam_from_lidar_init);
+    ++scored;
+  }
+  if (scored == 0) return;
+  out->edge_score_estimate = at_estimate / scored;
+  out->edge_score_guess = at_guess / scored;
+}
+
 std::string FailureSummary(const std::vector<FrameCalibration>& frames) {
   std::string text;
   int listed = 0;
@@ -240,10 +258,10 @@ FrameCalibration CalibrateFrame(const CalibrationOptions& options, const Calibra
     }
     f.inlier_threshold_px = r.inlier_threshold_px / r.match_scale;
   }
-  if (options.edges.enabled && r.success) {
+  if ((options.edges.enabled || options.edges.compare) && r.success) {
     f.edges = std::make_shared<const EdgeTarget>(MakeEdgeTarget(
         options.edges, frame.camera, frame.image, *frame.scan, r.cam_from_map, frame.id));
-    if (options.edges.min_frames <= 1) {
+    if (options.edges.enabled && options.edges.min_frames <= 1) {
       f.edge_alignment = AlignEdges(options.edges, {f.edges}, {frame.cam_from_lidar_init},
                                     r.cam_from_map * frame.cam_from_lidar_init.inverse());
       if (f.edge_alignment.applied)
@@ -357,6 +375,7 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
     out.edge_alignment = AlignEdges(options.edges, targets, inits, joint.cam_from_map);
     joint.cam_from_map = out.edge_alignment.correction;
   }
+  ScoreEdges(options.edges, frames, joint.cam_from_map, &out);
   out.has_estimate = true;
   out.correction = joint.cam_from_map;
   const FrameCalibration& first = frames.front();
@@ -399,6 +418,15 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
                              Num(options.unchanged_sigmas * st) + " m)";
   const bool rotation_significant = out.correction_deg > options.unchanged_sigmas * sr;
   const bool translation_significant = out.correction_m > options.unchanged_sigmas * st;
+  if ((rotation_significant || translation_significant) && options.edges.compare &&
+      !out.edge_alignment.applied && std::isfinite(out.edge_score_guess) &&
+      out.edge_score_guess >= out.edge_score_estimate)
+    return finish(CalibrationVerdict::kUnchanged,
+                  "the matches move the guess by " + Num(out.correction_deg) + " deg, " +
+                      Num(out.correction_m) + " m, but the image edges agree with the guess at " +
+                      "least as well (edge score " + Num(out.edge_score_guess, 4) +
+                      " at the guess, " + Num(out.edge_score_estimate, 4) +
+                      " at the estimate): no change is supported");
   if (!rotation_significant && !translation_significant)
     return finish(CalibrationVerdict::kUnchanged,
                   "the initial guess lies within " + bounds + " of the estimate (correction " +

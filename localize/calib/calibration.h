@@ -144,6 +144,9 @@ struct CalibrationResult {
   std::vector<FrameCalibration> frames;
   // The joint refinement by edge alignment (several frames used; one frame: its own).
   EdgeAlignmentResult edge_alignment;
+  // options.edges.compare (or enabled): the used frames' mean edge score (the middle blur scale)
+  // at the estimate and at the initial guess; NaN when no used frame has usable edges.
+  double edge_score_estimate = NAN, edge_score_guess = NAN;
   double total_ms = 0.0;
 };
 

@@ -102,15 +102,21 @@ CalibrationEvalReport RunCalibrationEvaluation(const CalibrationEvalOptions& opt
           row.verdict = alone.verdict;
           row.reason = alone.reason;
           row.detected = CheckDecalibration(options.calibration, alone).decalibrated;
+          row.edge_score_estimate = alone.edge_score_estimate;
+          row.edge_score_guess = alone.edge_score_guess;
           row.time_ms = fc.result.timings.total_ms;
           perturbed.push_back(std::move(fc));
           if (options.check_at_truth) {
             FrameCalibration truth_fc = CalibrateFrame(options.calibration, f);
             if (progress) progress(++done, total);
             row.truth_checked = true;
-            row.false_alarm = CheckDecalibration(options.calibration,
-                                                 CombineFrames(options.calibration, {truth_fc}))
-                                  .decalibrated;
+            const CalibrationResult at = CombineFrames(options.calibration, {truth_fc});
+            row.false_alarm = CheckDecalibration(options.calibration, at).decalibrated;
+            row.truth_edge_score_estimate = at.edge_score_estimate;
+            row.truth_edge_score_guess = at.edge_score_guess;
+            row.truth_error =
+                ComputePoseError(at.has_estimate ? at.cam_from_lidar : truth_fc.result.cam_from_map,
+                                 f.cam_from_lidar_init);
             at_truth.push_back(std::move(truth_fc));
           }
           t.frames.push_back(row);
@@ -251,6 +257,12 @@ std::string WriteCalibrationEvalReport(const CalibrationEvalReport& report,
                   {"detected", f.detected},
                   {"time_ms", f.time_ms}};
       if (f.truth_checked) row["false_alarm"] = f.false_alarm;
+      if (std::isfinite(f.edge_score_estimate))
+        row["edge_score"] = {{"estimate", f.edge_score_estimate}, {"guess", f.edge_score_guess}};
+      if (f.truth_checked && std::isfinite(f.truth_edge_score_estimate))
+        row["truth_edge_score"] = {{"estimate", f.truth_edge_score_estimate},
+                                   {"guess", f.truth_edge_score_guess},
+                                   {"error", ErrorJson(f.truth_error)}};
       frames.push_back(row);
     }
     json row = {{"beams", t.beams},

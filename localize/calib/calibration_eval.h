@@ -41,6 +41,10 @@ struct CalibrationEvalFrame {
   bool false_alarm = false;  // the check at the truth says decalibrated (check_at_truth)
   bool truth_checked = false;
   double time_ms = 0.0;  // the frame's estimate
+  // CalibrationResult::edge_score_* of the frame alone, from the guess and from the truth.
+  double edge_score_estimate = NAN, edge_score_guess = NAN;
+  double truth_edge_score_estimate = NAN, truth_edge_score_guess = NAN;
+  PoseError truth_error;  // the estimate from the truth (truth_checked)
 };
 
 // One perturbation of one camera: the frames of each camera of a rig (GroupFramesByCamera) get

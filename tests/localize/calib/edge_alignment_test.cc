@@ -188,6 +188,40 @@ TEST_F(EdgeAlignmentTest, CalibrateRefinesTheJointEstimate) {
       << two.edge_alignment.reason;
 }
 
+TEST_F(EdgeAlignmentTest, AChangeTheEdgesDoNotSupportIsUnchanged) {
+  // The frame's estimate from its true extrinsic, then moved 2.5 deg / 0.8 m as matches that
+  // wandered off would move it: beyond the verdict's bounds, so "improved" on the matches alone.
+  CalibrationOptions o;
+  o.localizer.matcher.type = "dense";
+  CalibrationFrame f;
+  f.id = "frame2";
+  f.camera = world_->options().camera;
+  f.image = ImageOf(2);
+  f.scan = std::make_shared<PointCloud>(world_->Scan(2).cloud);
+  f.cam_from_lidar_init = Truth();
+  FrameCalibration fc = CalibrateFrame(o, f);
+  ASSERT_TRUE(fc.result.success) << fc.result.failure_reason;
+  ASSERT_TRUE(fc.edges && fc.edges->usable);
+  const Eigen::Isometry3d wander = OffsetPrior(Truth(), 2.5, 0.8, Eigen::Vector3d::UnitZ());
+  fc.result.cam_from_map = wander;
+  const CalibrationResult r = CombineFrames(o, {fc});
+  EXPECT_EQ(r.verdict, CalibrationVerdict::kUnchanged) << r.reason;
+  EXPECT_NE(r.reason.find("image edges agree with the guess"), std::string::npos) << r.reason;
+  EXPECT_GT(r.edge_score_guess, r.edge_score_estimate);
+  EXPECT_FALSE(CheckDecalibration(o, r).decalibrated);
+  o.edges.compare = false;
+  const CalibrationResult matches_only = CombineFrames(o, {fc});
+  EXPECT_EQ(matches_only.verdict, CalibrationVerdict::kImproved) << matches_only.reason;
+  // A real change the edges support stays "improved": the guess moved, the estimate true.
+  o.edges.compare = true;
+  FrameCalibration moved = fc;
+  moved.cam_from_lidar_init = wander;
+  moved.result.cam_from_map = Truth();
+  const CalibrationResult real = CombineFrames(o, {moved});
+  EXPECT_EQ(real.verdict, CalibrationVerdict::kImproved) << real.reason;
+  EXPECT_GT(real.edge_score_estimate, real.edge_score_guess);
+}
+
 TEST_F(EdgeAlignmentTest, BadInputGetsClearErrors) {
   EdgeAlignmentOptions bad = Options();
   bad.blur_px.clear();
