@@ -421,12 +421,12 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
   if ((rotation_significant || translation_significant) && options.edges.compare &&
       !out.edge_alignment.applied && std::isfinite(out.edge_score_guess) &&
       out.edge_score_guess >= out.edge_score_estimate)
-    return finish(CalibrationVerdict::kUnchanged,
+    return finish(CalibrationVerdict::kUnreliable,
                   "the matches move the guess by " + Num(out.correction_deg) + " deg, " +
                       Num(out.correction_m) + " m, but the image edges agree with the guess at " +
                       "least as well (edge score " + Num(out.edge_score_guess, 4) +
                       " at the guess, " + Num(out.edge_score_estimate, 4) +
-                      " at the estimate): no change is supported");
+                      " at the estimate): the two disagree");
   if (!rotation_significant && !translation_significant)
     return finish(CalibrationVerdict::kUnchanged,
                   "the initial guess lies within " + bounds + " of the estimate (correction " +

@@ -27,10 +27,10 @@ struct EdgeAlignmentOptions {
   bool enabled = false;  // calibration: align the joint estimate (min_frames)
   // Calibration: score the estimate and the initial guess by their edges (CalibrationResult's
   // edge_score_*). An estimate the matches call a change whose edges agree no better than the
-  // guess's is "unchanged" (not improved: no change is supported), unless the edge alignment
-  // itself moved it. From a true KITTI extrinsic, the frames whose matches wander 0.2-0.7 m /
-  // 1-1.8 deg away score below the truth; from guesses 1 m / 0.5-9 deg off, every estimate scored
-  // above its guess (README "Calibration").
+  // guess's is "unreliable" (the two disagree: neither the change nor the guess is confirmed),
+  // unless the edge alignment itself moved it. From a true KITTI extrinsic, the frames whose
+  // matches wander 0.2-0.7 m / 1-1.8 deg away score below the truth; from guesses 1 m / 0.5-9 deg
+  // off, every estimate scored above its guess (README "Calibration").
   bool compare = true;
   // Blur of the image's edge map (full-resolution px), coarse to fine; one search per scale.
   std::vector<double> blur_px = {4.0, 2.0, 1.0};

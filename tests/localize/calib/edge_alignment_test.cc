@@ -188,7 +188,7 @@ TEST_F(EdgeAlignmentTest, CalibrateRefinesTheJointEstimate) {
       << two.edge_alignment.reason;
 }
 
-TEST_F(EdgeAlignmentTest, AChangeTheEdgesDoNotSupportIsUnchanged) {
+TEST_F(EdgeAlignmentTest, AChangeTheEdgesDoNotSupportIsUnreliable) {
   // The frame's estimate from its true extrinsic, then moved 2.5 deg / 0.8 m as matches that
   // wandered off would move it: beyond the verdict's bounds, so "improved" on the matches alone.
   CalibrationOptions o;
@@ -205,10 +205,12 @@ TEST_F(EdgeAlignmentTest, AChangeTheEdgesDoNotSupportIsUnchanged) {
   const Eigen::Isometry3d wander = OffsetPrior(Truth(), 2.5, 0.8, Eigen::Vector3d::UnitZ());
   fc.result.cam_from_map = wander;
   const CalibrationResult r = CombineFrames(o, {fc});
-  EXPECT_EQ(r.verdict, CalibrationVerdict::kUnchanged) << r.reason;
+  EXPECT_EQ(r.verdict, CalibrationVerdict::kUnreliable) << r.reason;
   EXPECT_NE(r.reason.find("image edges agree with the guess"), std::string::npos) << r.reason;
   EXPECT_GT(r.edge_score_guess, r.edge_score_estimate);
-  EXPECT_FALSE(CheckDecalibration(o, r).decalibrated);
+  const DecalibrationCheck c = CheckDecalibration(o, r);
+  EXPECT_FALSE(c.decided) << c.reason;
+  EXPECT_FALSE(c.decalibrated) << c.reason;
   o.edges.compare = false;
   const CalibrationResult matches_only = CombineFrames(o, {fc});
   EXPECT_EQ(matches_only.verdict, CalibrationVerdict::kImproved) << matches_only.reason;
