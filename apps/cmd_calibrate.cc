@@ -444,8 +444,9 @@ void AddCalibrateCommand(CLI::App& app, const GlobalOptions& global) {
                   "scans' edges with the images' (1), or keep the matches' estimate (0)")
       ->capture_default_str();
   cmd->add_option("--edge-compare", args->calibration.edges.compare,
-                  "Score the estimate and the guess by their edges (calibration.json "
-                  "edge_score; diagnosis only)")
+                  "Score the estimate and the guess by their image edges (calibration.json "
+                  "edge_score): a change the edges do not support is unreliable (1), or the "
+                  "matches alone decide (0)")
       ->capture_default_str();
   cmd->add_option("--edge-blur", args->calibration.edges.blur_px,
                   "--edges: blur of the image's edge map (px), coarse to fine, one search each")

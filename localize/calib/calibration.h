@@ -98,8 +98,9 @@ struct CalibrationOptions {
   // Decalibration check: a correction beyond these (and beyond the uncertainty) is decalibration.
   double check_rotation_deg = 0.5;
   double check_translation_m = 0.05;
-  // Edge alignment after the matcher (edge_alignment.h): each frame's own estimate, then the joint
-  // one over the frames used, refined by aligning the scan's edges with the image's.
+  // The scans' edges against the images' (edge_alignment.h): with edges.enabled the joint estimate
+  // of edges.min_frames or more frames used is refined by aligning them; with edges.compare (the
+  // default) a correction whose edges agree no better than the guess's is unreliable.
   EdgeAlignmentOptions edges;
   void Check() const;  // throws std::invalid_argument "CalibrationOptions.<field>: ..."
 };
@@ -116,8 +117,8 @@ struct FrameCalibration {
   bool used = false;                            // its correspondences are in the joint estimate
   bool outlier = false;                         // rejected: inconsistent with the joint estimate
   double to_joint_deg = NAN, to_joint_m = NAN;  // own estimate vs the joint one
-  // Edge alignment (options.edges.enabled and a verified pose): the frame's edges, kept for the
-  // joint refinement, and what the refinement of the frame's own estimate did.
+  // options.edges.enabled or compare, and a verified pose: the frame's edges (built at its own
+  // estimate), and what the alignment of the frame alone did (edges.min_frames 1).
   EdgeTargetPtr edges;
   EdgeAlignmentResult edge_alignment;
 };

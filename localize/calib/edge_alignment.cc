@@ -1,7 +1,6 @@
 #include "localize/calib/edge_alignment.h"
 
 #include <algorithm>
-#include <array>
 #include <chrono>
 #include <cmath>
 #include <opencv2/imgproc.hpp>

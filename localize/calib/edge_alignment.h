@@ -7,9 +7,10 @@
 // six degrees of freedom of a camera-frame correction, jointly over the frames of one rig.
 //
 // It starts where the matcher's estimate ends: its capture range is a few pixels times the
-// coarsest blur (about 1 deg / 0.2 m on KITTI), not a prior's 10 deg. Off by default (README
-// "Calibration", `--edges`): on two held-out KITTI drives it tightened the joint estimates whose
-// rotation the matches left 0.15-0.4 deg off, and loosened those already at 0.12 deg.
+// coarsest blur (about 1 deg / 0.2 m on KITTI), not a prior's 10 deg. The alignment is off by
+// default (README "Calibration", `--edges`): on two held-out KITTI drives it tightened the joint
+// estimates whose rotation the matches left 0.15-0.4 deg off, and loosened those already at 0.12
+// deg. The comparison of estimate and guess (`compare`, a veto in calibration's verdict) is on.
 #pragma once
 
 #include <Eigen/Geometry>
@@ -30,7 +31,8 @@ struct EdgeAlignmentOptions {
   // guess's is "unreliable" (the two disagree: neither the change nor the guess is confirmed),
   // unless the edge alignment itself moved it. From a true KITTI extrinsic, the frames whose
   // matches wander 0.2-0.7 m / 1-1.8 deg away score below the truth; from guesses 1 m / 0.5-9 deg
-  // off, every estimate scored above its guess (README "Calibration").
+  // off, 45 of 46 accepted estimates scored above their guess (the other 3.3 deg off; README
+  // "Calibration").
   bool compare = true;
   // Blur of the image's edge map (full-resolution px), coarse to fine; one search per scale.
   std::vector<double> blur_px = {4.0, 2.0, 1.0};
