@@ -355,14 +355,14 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
     }
     if (!rejected) break;
   }
-  int used_now = 0;
-  for (const FrameCalibration& f : frames) used_now += f.used;
+  int used = 0;  // the frames the joint estimate rests on (fixed from here on)
+  for (const FrameCalibration& f : frames) used += f.used;
   if (verified == 1) {
     const FrameCalibration& f = *std::find_if(frames.begin(), frames.end(),
                                               [](const FrameCalibration& x) { return x.used; });
     out.edge_alignment = f.edge_alignment;  // its own (min_frames 1), else not tried
-  } else if (options.edges.enabled && used_now < options.edges.min_frames) {
-    out.edge_alignment.reason = std::to_string(used_now) + " frames used, edge alignment asks " +
+  } else if (options.edges.enabled && used < options.edges.min_frames) {
+    out.edge_alignment.reason = std::to_string(used) + " frames used, edge alignment asks " +
                                 std::to_string(options.edges.min_frames);
   } else if (options.edges.enabled) {
     std::vector<EdgeTargetPtr> targets;
@@ -408,8 +408,6 @@ CalibrationResult CombineFrames(const CalibrationOptions& options,
     return finish(CalibrationVerdict::kUnreliable, "the estimate is too uncertain (1 sigma " +
                                                        Num(out.sigma_rotation_max_deg) + " deg, " +
                                                        Num(out.sigma_translation_max_m) + " m)");
-  int used = 0;
-  for (const FrameCalibration& f : frames) used += f.used;
   const SigmaFloors floors = FloorsFor(options, used);
   const double sr = std::max(out.sigma_rotation_max_deg, floors.deg);
   const double st = std::max(out.sigma_translation_max_m, floors.m);

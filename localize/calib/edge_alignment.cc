@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
+#include "localize/pnp.h"
 #include "localize/pose_metrics.h"
 
 namespace camreloc {
@@ -50,15 +51,6 @@ float Bilinear(const cv::Mat& m, const Eigen::Vector2d& uv) {
   const float* r0 = m.ptr<float>(y0) + x0;
   const float* r1 = m.ptr<float>(y0 + 1) + x0;
   return (1 - ay) * ((1 - ax) * r0[0] + ax * r0[1]) + ay * ((1 - ax) * r1[0] + ax * r1[1]);
-}
-
-// The left perturbation [translation (m), rotation vector (rad)] as a transform.
-Eigen::Isometry3d Perturbation(const Eigen::Matrix<double, 6, 1>& x) {
-  Eigen::Isometry3d t = Eigen::Isometry3d::Identity();
-  const Eigen::Vector3d r = x.tail<3>();
-  if (r.norm() > 0.0) t.linear() = Eigen::AngleAxisd(r.norm(), r.normalized()).toRotationMatrix();
-  t.translation() = x.head<3>();
-  return t;
 }
 
 }  // namespace
@@ -116,6 +108,17 @@ EdgeTarget MakeEdgeTarget(const EdgeAlignmentOptions& options, const Camera& cam
     range[i] = p.norm();
     dir[i] = range[i] > 0.0 ? Eigen::Vector3d(p / range[i]) : Eigen::Vector3d::Zero();
   }
+  // Each return in the image at the guess, once (the neighbours across the order and the depth
+  // buffer of hidden points both use it).
+  std::vector<Eigen::Vector2d> uv(n);
+  std::vector<double> depth(n, 0.0);
+  std::vector<char> in_view(n, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3d pc = cam_from_lidar_guess * scan.points[i].cast<double>();
+    depth[i] = pc.z();
+    in_view[i] =
+        pc.z() >= options.min_range_m && camera.Project(pc, &uv[i]) && camera.InImage(uv[i]);
+  }
   const auto adjacent = [&](std::size_t a, std::size_t b) {
     return range[a] > 0.0 && range[b] > 0.0 && dir[a].dot(dir[b]) >= cos_neighbour;
   };
@@ -154,14 +157,12 @@ EdgeTarget MakeEdgeTarget(const EdgeAlignmentOptions& options, const Camera& cam
     std::vector<int> at(static_cast<std::size_t>(w) * h, -1);
     std::vector<float> z(static_cast<std::size_t>(w) * h, INFINITY);
     for (std::size_t i = 0; i < n; ++i) {
-      const Eigen::Vector3d pc = cam_from_lidar_guess * scan.points[i].cast<double>();
-      Eigen::Vector2d uv;
-      if (pc.z() < options.min_range_m || !camera.Project(pc, &uv) || !camera.InImage(uv)) continue;
-      const int x = std::clamp(static_cast<int>(std::lround(uv.x())), 0, w - 1);
-      const int y = std::clamp(static_cast<int>(std::lround(uv.y())), 0, h - 1);
+      if (!in_view[i]) continue;
+      const int x = std::clamp(static_cast<int>(std::lround(uv[i].x())), 0, w - 1);
+      const int y = std::clamp(static_cast<int>(std::lround(uv[i].y())), 0, h - 1);
       const std::size_t k = static_cast<std::size_t>(y) * w + x;
-      if (pc.z() < z[k]) {
-        z[k] = static_cast<float>(pc.z());
+      if (depth[i] < z[k]) {
+        z[k] = static_cast<float>(depth[i]);
         at[k] = static_cast<int>(i);
       }
     }
@@ -197,13 +198,11 @@ EdgeTarget MakeEdgeTarget(const EdgeAlignmentOptions& options, const Camera& cam
     *cy = std::clamp(static_cast<int>(uv.y() / 4.0), 0, bh - 1);
   };
   for (std::size_t i = 0; i < n; ++i) {
-    const Eigen::Vector3d pc = cam_from_lidar_guess * scan.points[i].cast<double>();
-    Eigen::Vector2d uv;
-    if (pc.z() < options.min_range_m || !camera.Project(pc, &uv) || !camera.InImage(uv)) continue;
+    if (!in_view[i]) continue;
     int cx, cy;
-    cell(uv, &cx, &cy);
+    cell(uv[i], &cx, &cy);
     float& d = nearest[static_cast<std::size_t>(cy) * bw + cx];
-    d = std::min(d, static_cast<float>(pc.z()));
+    d = std::min(d, static_cast<float>(depth[i]));
   }
   std::vector<std::size_t> kept;
   for (std::size_t k = 0; k < candidates.size(); ++k) {
@@ -313,7 +312,7 @@ EdgeAlignmentResult AlignEdges(const EdgeAlignmentOptions& options,
         for (const double sign : {1.0, -1.0}) {
           Eigen::Matrix<double, 6, 1> x = Eigen::Matrix<double, 6, 1>::Zero();
           x[axis] = sign * (axis < 3 ? trans_step : rot_step);
-          const Eigen::Isometry3d candidate = Perturbation(x) * current;
+          const Eigen::Isometry3d candidate = ExpSE3(x) * current;
           const double s = score(scale, candidate);
           ++evaluations;
           if (s > best) {
