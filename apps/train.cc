@@ -111,10 +111,11 @@ void Bench(const TrainArgs& a) {
   const BenchResult r = BenchForward(options);
   std::printf(
       "config %s, %dx%d, %d threads, %lld parameters: coarse %.1f ms + fine (%lld matches) %.1f ms "
-      "= %.1f ms\n",
+      "= %.1f ms; per render without the fine stage (camera encoded once) %.1f ms\n",
       options.config.c_str(), options.width, options.height, r.num_threads,
       static_cast<long long>(r.num_parameters), r.coarse_ms,
-      static_cast<long long>(r.num_fine_matches), r.fine_ms, r.coarse_ms + r.fine_ms);
+      static_cast<long long>(r.num_fine_matches), r.fine_ms, r.coarse_ms + r.fine_ms,
+      r.per_render_coarse_only_ms);
 }
 
 void Finalize(const TrainArgs& a) {

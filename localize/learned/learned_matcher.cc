@@ -127,7 +127,9 @@ class LearnedMatcher : public Matcher {
     const auto it = query.features.find({w, h});
     if (it != query.features.end()) return it->second;
     torch::NoGradGuard no_grad;
-    auto features = model_->EncodeCamera(QueryInput(query.gray, w, h));
+    // Without the fine stage only the coarse maps are computed, on both sides (the LiDAR side
+    // follows the camera's features in ForwardCoarse).
+    auto features = model_->EncodeCamera(QueryInput(query.gray, w, h), use_fine_);
     query.features[{w, h}] = features;
     return features;
   }
@@ -148,7 +150,8 @@ class LearnedMatcher : public Matcher {
     if (rows < h) {
       lidar = lidar.narrow(2, y0, rows).contiguous();
       camera = {camera.first.narrow(2, y0 / 8, rows / 8).contiguous(),
-                camera.second.narrow(2, y0 / 2, rows / 2).contiguous()};
+                camera.second.defined() ? camera.second.narrow(2, y0 / 2, rows / 2).contiguous()
+                                        : torch::Tensor()};
     }
     const CoarseOutput coarse = model_->ForwardCoarse(lidar, camera);
     const CoarseMatches m =

@@ -314,7 +314,8 @@ BackboneImpl::BackboneImpl(const LearnedModelConfig& config) {
       "smooth1", Smooth(d1, light ? std::min(d0, config.fine_dim) : d1, config.fine_dim));
 }
 
-std::pair<torch::Tensor, torch::Tensor> BackboneImpl::forward(const torch::Tensor& image) {
+std::pair<torch::Tensor, torch::Tensor> BackboneImpl::forward(const torch::Tensor& image,
+                                                              bool with_fine) {
   namespace F = torch::nn::functional;
   const auto up = F::InterpolateFuncOptions()
                       .scale_factor(std::vector<double>{2.0, 2.0})
@@ -326,6 +327,7 @@ std::pair<torch::Tensor, torch::Tensor> BackboneImpl::forward(const torch::Tenso
   torch::Tensor x2 = layer2_->forward(x1);
   torch::Tensor x3 = layer3_->forward(x2);
   torch::Tensor c3 = out3_(x3);
+  if (!with_fine) return {c3.contiguous(), torch::Tensor()};
   torch::Tensor c2 = smooth2_->forward(out2_(x2) + F::interpolate(c3, up));
   torch::Tensor c1 = smooth1_->forward(out1_(x1) + F::interpolate(c2, up));
   return {c3.contiguous(), c1.contiguous()};
@@ -370,7 +372,8 @@ AlikeBackboneImpl::AlikeBackboneImpl(const LearnedModelConfig& config) : dim_(co
       register_module("head", nn::Conv2d(nn::Conv2dOptions(4 * quarter, dim_ + 1, 1).bias(false)));
 }
 
-std::pair<torch::Tensor, torch::Tensor> AlikeBackboneImpl::forward(const torch::Tensor& image) {
+std::pair<torch::Tensor, torch::Tensor> AlikeBackboneImpl::forward(const torch::Tensor& image,
+                                                                   bool with_fine) {
   namespace F = torch::nn::functional;
   const auto resize = [](const torch::Tensor& x, const torch::Tensor& like) {
     return F::interpolate(x, F::InterpolateFuncOptions()
@@ -393,6 +396,7 @@ std::pair<torch::Tensor, torch::Tensor> AlikeBackboneImpl::forward(const torch::
                               F::avg_pool2d(a2, F::AvgPool2dFuncOptions(4)), a3, resize(a4, a3)},
                              1));
   coarse = F::normalize(coarse, F::NormalizeFuncOptions().dim(1));
+  if (!with_fine) return {coarse.contiguous(), torch::Tensor()};
   torch::Tensor fine = descriptors(torch::cat(
       {F::avg_pool2d(a1, F::AvgPool2dFuncOptions(2)), a2, resize(a3, a2), resize(a4, a2)}, 1));
   return {coarse.contiguous(), fine.contiguous()};
@@ -429,16 +433,17 @@ torch::Tensor ScaleByRepeatability(const torch::Tensor& p_c, const torch::Tensor
 
 CoarseMatches MutualNearestNeighbours(const torch::Tensor& confidence, double threshold) {
   torch::NoGradGuard no_grad;
-  torch::Tensor row_max = std::get<0>(confidence.max(2, true));
-  torch::Tensor col_max = std::get<0>(confidence.max(1, true));
-  torch::Tensor mask =
-      (confidence >= threshold) & (confidence == row_max) & (confidence == col_max);
-  torch::Tensor idx = mask.nonzero();  // [M, 3]
+  // Each row's maximum (the first on ties) is a match when it is also its column's maximum: two
+  // reductions and a gather, no mask of the whole [N, L, S] matrix.
+  const auto [row_max, row_arg] = confidence.max(2);  // [N, L]
+  const torch::Tensor col_max = confidence.amax(1);   // [N, S]
+  const torch::Tensor mutual = (row_max == col_max.gather(1, row_arg)) & (row_max >= threshold);
+  const torch::Tensor idx = mutual.nonzero();  // [M, 2]: pair, row
   CoarseMatches m;
-  m.b = idx.select(1, 0);
-  m.i = idx.select(1, 1);
-  m.j = idx.select(1, 2);
-  m.confidence = confidence.index({m.b, m.i, m.j});
+  m.b = idx.select(1, 0).contiguous();
+  m.i = idx.select(1, 1).contiguous();
+  m.j = row_arg.index({m.b, m.i});
+  m.confidence = row_max.index({m.b, m.i});
   return m;
 }
 
@@ -514,17 +519,19 @@ void CheckInput(const torch::Tensor& image) {
 }  // namespace
 
 std::pair<torch::Tensor, torch::Tensor> LearnedModelImpl::Encode(int branch,
-                                                                 const torch::Tensor& image) {
-  if (config_.backbone == "alike") return (branch == 0 ? alike0_ : alike1_)->forward(image);
-  return (branch == 0 ? backbone0_ : backbone1_)->forward(image);
+                                                                 const torch::Tensor& image,
+                                                                 bool with_fine) {
+  if (config_.backbone == "alike")
+    return (branch == 0 ? alike0_ : alike1_)->forward(image, with_fine);
+  return (branch == 0 ? backbone0_ : backbone1_)->forward(image, with_fine);
 }
 
-std::pair<torch::Tensor, torch::Tensor> LearnedModelImpl::EncodeCamera(
-    const torch::Tensor& camera) {
+std::pair<torch::Tensor, torch::Tensor> LearnedModelImpl::EncodeCamera(const torch::Tensor& camera,
+                                                                       bool with_fine) {
   CheckInput(camera);
   if (config_.backbone == "alike" && (camera.size(2) < 32 || camera.size(3) < 32))
     throw std::invalid_argument("LearnedModel: alike backbones need inputs of at least 32 x 32");
-  return Encode(1, camera);
+  return Encode(1, camera, with_fine);
 }
 
 CoarseOutput LearnedModelImpl::ForwardCoarse(const torch::Tensor& lidar,
@@ -535,16 +542,18 @@ CoarseOutput LearnedModelImpl::ForwardCoarse(const torch::Tensor& lidar,
   return ForwardCoarse(lidar, EncodeCamera(camera));
 }
 
-std::pair<torch::Tensor, torch::Tensor> LearnedModelImpl::EncodeLidar(const torch::Tensor& lidar) {
+std::pair<torch::Tensor, torch::Tensor> LearnedModelImpl::EncodeLidar(const torch::Tensor& lidar,
+                                                                      bool with_fine) {
   CheckInput(lidar);
   if (config_.backbone == "alike" && (lidar.size(2) < 32 || lidar.size(3) < 32))
     throw std::invalid_argument("LearnedModel: alike backbones need inputs of at least 32 x 32");
-  return Encode(0, lidar);
+  return Encode(0, lidar, with_fine);
 }
 
 CoarseOutput LearnedModelImpl::ForwardCoarse(
     const torch::Tensor& lidar, const std::pair<torch::Tensor, torch::Tensor>& camera_features) {
-  return ForwardCoarseFeatures(EncodeLidar(lidar), camera_features);
+  return ForwardCoarseFeatures(EncodeLidar(lidar, camera_features.second.defined()),
+                               camera_features);
 }
 
 CoarseOutput LearnedModelImpl::ForwardCoarseFeatures(
@@ -553,7 +562,9 @@ CoarseOutput LearnedModelImpl::ForwardCoarseFeatures(
   CoarseOutput out;
   torch::Tensor c0 = features0.first, f0 = features0.second;
   torch::Tensor c1 = features1.first, f1 = features1.second;
-  if (!c0.sizes().equals(c1.sizes()) || !f0.sizes().equals(f1.sizes()))
+  if (f0.defined() != f1.defined())  // one side without its fine map: coarse only
+    f0 = f1 = torch::Tensor();
+  if (!c0.sizes().equals(c1.sizes()) || (f0.defined() && !f0.sizes().equals(f1.sizes())))
     throw std::invalid_argument("LearnedModel: camera features of another input size");
   out.grid_h = static_cast<int>(c0.size(2));
   out.grid_w = static_cast<int>(c0.size(3));
@@ -581,6 +592,8 @@ CoarseOutput LearnedModelImpl::ForwardCoarseFeatures(
 FineOutput LearnedModelImpl::ForwardFine(const CoarseOutput& coarse, const torch::Tensor& b,
                                          const torch::Tensor& i, const torch::Tensor& j) {
   const int w = config_.fine_window, ww = w * w;
+  if (!coarse.feat_f0.defined() || !coarse.feat_f1.defined())
+    throw std::invalid_argument("LearnedModel: ForwardFine needs fine maps (encoded without them)");
   if (b.numel() == 0) {
     auto opts = coarse.feat_f0.options();
     return {torch::zeros({0, 2}, opts), torch::zeros({0}, opts)};

@@ -120,7 +120,10 @@ TORCH_MODULE(AttentionEncoder);
 class BackboneImpl : public torch::nn::Module {
  public:
   explicit BackboneImpl(const LearnedModelConfig& config);
-  std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& image);
+  // {coarse 1/8, fine 1/2} maps; with_fine false: the fine map is left undefined (the FPN's
+  // 1/4 and 1/2 levels are not computed: the coarse map does not depend on them).
+  std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& image,
+                                                  bool with_fine = true);
 
  private:
   torch::nn::Sequential stem_{nullptr}, layer1_{nullptr}, layer2_{nullptr}, layer3_{nullptr};
@@ -153,7 +156,9 @@ TORCH_MODULE(AlikeBlock);
 class AlikeBackboneImpl : public torch::nn::Module {
  public:
   explicit AlikeBackboneImpl(const LearnedModelConfig& config);
-  std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& image);
+  // with_fine false: the fine descriptors are left undefined (as BackboneImpl::forward).
+  std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& image,
+                                                  bool with_fine = true);
 
  private:
   AlikeBlock block1_{nullptr}, block2_{nullptr}, block3_{nullptr}, block4_{nullptr};
@@ -167,7 +172,7 @@ TORCH_MODULE(AlikeBackbone);
 struct CoarseOutput {
   int grid_h = 0, grid_w = 0;      // both inputs have the same size
   torch::Tensor feat_c0, feat_c1;  // enhanced coarse features [N, L, C], [N, S, C]
-  torch::Tensor feat_f0, feat_f1;  // fine maps [N, Cf, H/2, W/2]
+  torch::Tensor feat_f0, feat_f1;  // fine maps [N, Cf, H/2, W/2] (undefined: coarse only)
   torch::Tensor repeatability;     // S_rep [N, L] in (0, 1)
   torch::Tensor confidence;        // S = P_c * S_rep row-wise [N, L, S] (Eq. 3)
 };
@@ -189,15 +194,21 @@ class LearnedModelImpl : public torch::nn::Module {
 
   CoarseOutput ForwardCoarse(const torch::Tensor& lidar, const torch::Tensor& camera);
   // The camera branch alone ({coarse, fine} backbone maps), and the coarse stage from it: a query
-  // matched against several renders runs its backbone once.
-  std::pair<torch::Tensor, torch::Tensor> EncodeCamera(const torch::Tensor& camera);
+  // matched against several renders runs its backbone once. with_fine false: the fine map is
+  // undefined (not computed; a matcher without the fine stage needs only the coarse one), and
+  // ForwardCoarse from such features encodes the LiDAR side without its fine map too
+  // (CoarseOutput::feat_f0 / feat_f1 undefined; ForwardFine then throws). The coarse output is
+  // the same either way.
+  std::pair<torch::Tensor, torch::Tensor> EncodeCamera(const torch::Tensor& camera,
+                                                       bool with_fine = true);
   CoarseOutput ForwardCoarse(const torch::Tensor& lidar,
                              const std::pair<torch::Tensor, torch::Tensor>& camera_features);
   // The LiDAR branch alone, and the coarse stage from the two sides' backbone maps whichever
   // branch made them: self-supervised training matches a camera image with a warped copy of
   // itself through the camera branch on both sides (and a render with a warped render through the
   // LiDAR branch); the repeatability head reads side 0.
-  std::pair<torch::Tensor, torch::Tensor> EncodeLidar(const torch::Tensor& lidar);
+  std::pair<torch::Tensor, torch::Tensor> EncodeLidar(const torch::Tensor& lidar,
+                                                      bool with_fine = true);
   CoarseOutput ForwardCoarseFeatures(const std::pair<torch::Tensor, torch::Tensor>& features0,
                                      const std::pair<torch::Tensor, torch::Tensor>& features1);
   // Fine refinement of the given matches (b, i, j index the coarse grids of `coarse`).
@@ -207,7 +218,8 @@ class LearnedModelImpl : public torch::nn::Module {
   double FineOffsetScalePx() const { return 2.0 * (config_.fine_window / 2); }
 
  private:
-  std::pair<torch::Tensor, torch::Tensor> Encode(int branch, const torch::Tensor& image);
+  std::pair<torch::Tensor, torch::Tensor> Encode(int branch, const torch::Tensor& image,
+                                                 bool with_fine);
 
   LearnedModelConfig config_;
   Backbone backbone0_{nullptr}, backbone1_{nullptr};  // LiDAR intensity, gray camera

@@ -980,9 +980,15 @@ BenchResult BenchForward(const BenchOptions& options) {
     const auto t1 = std::chrono::steady_clock::now();
     model->ForwardFine(out, torch::zeros_like(idx), idx, idx);
     const auto t2 = std::chrono::steady_clock::now();
+    const auto camera_features = model->EncodeCamera(camera, /*with_fine=*/false);
+    const auto t3 = std::chrono::steady_clock::now();
+    MutualNearestNeighbours(model->ForwardCoarse(lidar, camera_features).confidence, 0.0);
+    const auto t4 = std::chrono::steady_clock::now();
     if (r < 0) continue;
     result.coarse_ms += std::chrono::duration<double, std::milli>(t1 - t0).count() / runs;
     result.fine_ms += std::chrono::duration<double, std::milli>(t2 - t1).count() / runs;
+    result.per_render_coarse_only_ms +=
+        std::chrono::duration<double, std::milli>(t4 - t3).count() / runs;
   }
   for (const auto& p : model->parameters()) result.num_parameters += p.numel();
   result.num_fine_matches = m;

@@ -84,6 +84,29 @@ TEST(LearnedModel, ForwardShapes) {
                std::invalid_argument);
 }
 
+TEST(LearnedModel, CoarseOnlyEncodingGivesTheSameCoarseOutput) {
+  torch::manual_seed(4);
+  LearnedModel model(LearnedModelConfig::Tiny());
+  model->eval();
+  torch::NoGradGuard no_grad;
+  const torch::Tensor lidar = torch::rand({1, 1, 32, 64}), camera = torch::rand({1, 1, 32, 64});
+  const auto full = model->EncodeCamera(camera);
+  const auto coarse_only = model->EncodeCamera(camera, /*with_fine=*/false);
+  EXPECT_FALSE(coarse_only.second.defined());
+  EXPECT_TRUE(torch::equal(full.first, coarse_only.first));
+  const CoarseOutput a = model->ForwardCoarse(lidar, full);
+  const CoarseOutput b = model->ForwardCoarse(lidar, coarse_only);
+  EXPECT_TRUE(torch::equal(a.confidence, b.confidence));
+  EXPECT_TRUE(a.feat_f0.defined());
+  EXPECT_FALSE(b.feat_f0.defined() || b.feat_f1.defined());
+  const torch::Tensor idx = torch::zeros({1}, torch::kInt64);
+  EXPECT_THROW(model->ForwardFine(b, idx, idx, idx), std::invalid_argument);
+  // One side without its fine map: the coarse stage still runs, without fine maps.
+  const CoarseOutput c = model->ForwardCoarseFeatures(model->EncodeLidar(lidar), coarse_only);
+  EXPECT_TRUE(torch::equal(a.confidence, c.confidence));
+  EXPECT_FALSE(c.feat_f0.defined());
+}
+
 TEST(LearnedModel, DualSoftmaxAndRepeatabilityScaling) {
   // Row softmax [[1/3, 2/3], [1/2, 1/2]], column softmax [[1/2, 2/3], [1/2, 1/3]].
   const torch::Tensor p = DualSoftmax(ToySimilarity());

@@ -614,6 +614,7 @@ TEST(TrainingBench, TimesTheForwardPassOfTheNamedConfig) {
   EXPECT_EQ(r.num_fine_matches, 32);  // min(500, 8 x 4 cells)
   EXPECT_GT(r.coarse_ms, 0.0);
   EXPECT_GT(r.fine_ms, 0.0);
+  EXPECT_GT(r.per_render_coarse_only_ms, 0.0);
   EXPECT_EQ(r.num_threads, at::get_num_threads());
 }
 
