@@ -238,7 +238,8 @@ torch::Tensor AddPositionalEncoding(const torch::Tensor& features);
 torch::Tensor DualSoftmax(const torch::Tensor& similarity);
 // Eq. 3: S(i, j) = P_c(i, j) * S_rep(i), P_c [N, L, S], S_rep [N, L].
 torch::Tensor ScaleByRepeatability(const torch::Tensor& p_c, const torch::Tensor& repeatability);
-// Eq. 4: (i, j) with S(i, j) the maximum of its row and of its column and S(i, j) >= threshold.
+// Eq. 4: (i, j) with S(i, j) the maximum of its row and of its column and S(i, j) >= threshold
+// (at most one per row: its first maximum on ties).
 CoarseMatches MutualNearestNeighbours(const torch::Tensor& confidence, double threshold);
 // Of the candidates (indices into `confidence`, float [M]), those with confidence >= threshold;
 // when fewer than min_count reach it, the min_count most confident candidates of positive

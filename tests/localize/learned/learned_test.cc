@@ -85,26 +85,31 @@ TEST(LearnedModel, ForwardShapes) {
 }
 
 TEST(LearnedModel, CoarseOnlyEncodingGivesTheSameCoarseOutput) {
-  torch::manual_seed(4);
-  LearnedModel model(LearnedModelConfig::Tiny());
-  model->eval();
-  torch::NoGradGuard no_grad;
-  const torch::Tensor lidar = torch::rand({1, 1, 32, 64}), camera = torch::rand({1, 1, 32, 64});
-  const auto full = model->EncodeCamera(camera);
-  const auto coarse_only = model->EncodeCamera(camera, /*with_fine=*/false);
-  EXPECT_FALSE(coarse_only.second.defined());
-  EXPECT_TRUE(torch::equal(full.first, coarse_only.first));
-  const CoarseOutput a = model->ForwardCoarse(lidar, full);
-  const CoarseOutput b = model->ForwardCoarse(lidar, coarse_only);
-  EXPECT_TRUE(torch::equal(a.confidence, b.confidence));
-  EXPECT_TRUE(a.feat_f0.defined());
-  EXPECT_FALSE(b.feat_f0.defined() || b.feat_f1.defined());
-  const torch::Tensor idx = torch::zeros({1}, torch::kInt64);
-  EXPECT_THROW(model->ForwardFine(b, idx, idx, idx), std::invalid_argument);
-  // One side without its fine map: the coarse stage still runs, without fine maps.
-  const CoarseOutput c = model->ForwardCoarseFeatures(model->EncodeLidar(lidar), coarse_only);
-  EXPECT_TRUE(torch::equal(a.confidence, c.confidence));
-  EXPECT_FALSE(c.feat_f0.defined());
+  for (const LearnedModelConfig& config :
+       {LearnedModelConfig::Tiny(), LearnedModelConfig::AlikeT()}) {
+    SCOPED_TRACE(config.backbone);
+    torch::manual_seed(4);
+    LearnedModel model(config);
+    model->eval();
+    torch::NoGradGuard no_grad;
+    const torch::Tensor lidar = torch::rand({1, 1, 32, 64}), camera = torch::rand({1, 1, 32, 64});
+    const auto full = model->EncodeCamera(camera);
+    const auto coarse_only = model->EncodeCamera(camera, /*with_fine=*/false);
+    EXPECT_TRUE(full.second.defined());
+    EXPECT_FALSE(coarse_only.second.defined());
+    EXPECT_TRUE(torch::equal(full.first, coarse_only.first));
+    const CoarseOutput a = model->ForwardCoarse(lidar, full);
+    const CoarseOutput b = model->ForwardCoarse(lidar, coarse_only);
+    EXPECT_TRUE(torch::equal(a.confidence, b.confidence));
+    EXPECT_TRUE(a.feat_f0.defined());
+    EXPECT_FALSE(b.feat_f0.defined() || b.feat_f1.defined());
+    const torch::Tensor idx = torch::zeros({1}, torch::kInt64);
+    EXPECT_THROW(model->ForwardFine(b, idx, idx, idx), std::invalid_argument);
+    // One side without its fine map: the coarse stage still runs, without fine maps.
+    const CoarseOutput c = model->ForwardCoarseFeatures(model->EncodeLidar(lidar), coarse_only);
+    EXPECT_TRUE(torch::equal(a.confidence, c.confidence));
+    EXPECT_FALSE(c.feat_f0.defined());
+  }
 }
 
 TEST(LearnedModel, DualSoftmaxAndRepeatabilityScaling) {
@@ -137,6 +142,13 @@ TEST(LearnedModel, MutualNearestNeighboursAndThreshold) {
   m = MutualNearestNeighbours(t, 0.0);
   ASSERT_EQ(m.i.size(0), 1);
   EXPECT_EQ(m.i[0].item<int64_t>(), 1);
+  EXPECT_EQ(m.j[0].item<int64_t>(), 0);
+  // A row whose maximum is tied between two columns, each its column's maximum: one match, the
+  // first of them.
+  const torch::Tensor tie = torch::tensor({0.4, 0.4, 0.1, 0.1}, torch::kFloat32).view({1, 2, 2});
+  m = MutualNearestNeighbours(tie, 0.0);
+  ASSERT_EQ(m.i.size(0), 1);
+  EXPECT_EQ(m.i[0].item<int64_t>(), 0);
   EXPECT_EQ(m.j[0].item<int64_t>(), 0);
 }
 
