@@ -160,7 +160,7 @@ double OutlierLimit(const std::vector<double>& values, double floor, double fact
 // (identity correction); left NaN when no used frame has usable edges.
 void ScoreEdges(const EdgeAlignmentOptions& options, const std::vector<FrameCalibration>& frames,
                 const Eigen::Isometry3d& correction, CalibrationResult* out) {
-  const int scale = static_cast<int>(options.blur_px.size()) / 2;
+  const int scale = CompareScale(options);
   double at_estimate = 0.0, at_guess = 0.0;
   int scored = 0;
   for (const FrameCalibration& f : frames) {
@@ -259,8 +259,11 @@ FrameCalibration CalibrateFrame(const CalibrationOptions& options, const Calibra
     f.inlier_threshold_px = r.inlier_threshold_px / r.match_scale;
   }
   if ((options.edges.enabled || options.edges.compare) && r.success) {
+    // Without the alignment only the comparison's map is read: build that one alone.
+    const std::vector<int> scales =
+        options.edges.enabled ? std::vector<int>{} : std::vector<int>{CompareScale(options.edges)};
     f.edges = std::make_shared<const EdgeTarget>(MakeEdgeTarget(
-        options.edges, frame.camera, frame.image, *frame.scan, r.cam_from_map, frame.id));
+        options.edges, frame.camera, frame.image, *frame.scan, r.cam_from_map, frame.id, scales));
     if (options.edges.enabled && options.edges.min_frames <= 1) {
       f.edge_alignment = AlignEdges(options.edges, {f.edges}, {frame.cam_from_lidar_init},
                                     r.cam_from_map * frame.cam_from_lidar_init.inverse());

@@ -77,8 +77,13 @@ void EdgeAlignmentOptions::Check() const {
 
 EdgeTarget MakeEdgeTarget(const EdgeAlignmentOptions& options, const Camera& camera,
                           const cv::Mat& image, const PointCloud& scan,
-                          const Eigen::Isometry3d& cam_from_lidar_guess, const std::string& id) {
+                          const Eigen::Isometry3d& cam_from_lidar_guess, const std::string& id,
+                          const std::vector<int>& scales) {
   options.Check();
+  for (const int k : scales)
+    if (k < 0 || k >= static_cast<int>(options.blur_px.size()))
+      throw std::invalid_argument("edge alignment '" + id + "': scale " + std::to_string(k) +
+                                  " outside blur_px");
   if (image.cols != camera.width || image.rows != camera.height)
     throw std::invalid_argument("edge alignment '" + id + "': the image is " +
                                 std::to_string(image.cols) + "x" + std::to_string(image.rows) +
@@ -93,10 +98,14 @@ EdgeTarget MakeEdgeTarget(const EdgeAlignmentOptions& options, const Camera& cam
   const cv::Mat edges = NormalizedEdges(GrayFloat(image));
   cv::Mat local_mean;
   cv::boxFilter(edges, local_mean, CV_32F, cv::Size(41, 41));
-  for (double b : options.blur_px) {
+  t.maps.resize(options.blur_px.size());
+  for (std::size_t k = 0; k < options.blur_px.size(); ++k) {
+    if (!scales.empty() &&
+        std::find(scales.begin(), scales.end(), static_cast<int>(k)) == scales.end())
+      continue;
     cv::Mat m;
-    cv::GaussianBlur(edges, m, cv::Size(0, 0), b);
-    t.maps.push_back(m - local_mean);
+    cv::GaussianBlur(edges, m, cv::Size(0, 0), options.blur_px[k]);
+    t.maps[k] = m - local_mean;
   }
   // Scan edges along the scan's order.
   const std::size_t n = scan.size();
@@ -241,8 +250,12 @@ EdgeTarget MakeEdgeTarget(const EdgeAlignmentOptions& options, const Camera& cam
 }
 
 double EdgeScore(const EdgeTarget& target, int scale, const Eigen::Isometry3d& cam_from_lidar) {
+  if (scale < 0 || scale >= static_cast<int>(target.maps.size()) ||
+      target.maps[static_cast<std::size_t>(scale)].empty())
+    throw std::invalid_argument("EdgeScore '" + target.id + "': no map of scale " +
+                                std::to_string(scale));
   if (target.total_weight <= 0.0) return 0.0;
-  const cv::Mat& m = target.maps.at(static_cast<std::size_t>(scale));
+  const cv::Mat& m = target.maps[static_cast<std::size_t>(scale)];
   const Eigen::Matrix3d r = cam_from_lidar.linear();
   const Eigen::Vector3d t = cam_from_lidar.translation();
   double sum = 0.0;

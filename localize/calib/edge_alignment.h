@@ -81,23 +81,30 @@ struct EdgeTarget {
   std::vector<Eigen::Vector3d> points_in_lidar;
   std::vector<double> weights;
   double total_weight = 0.0;
-  std::vector<cv::Mat> maps;  // CV_32F, the camera's size, one per EdgeAlignmentOptions::blur_px
-  bool usable = false;        // enough edge points (min_edge_points) in view
-  std::string reason;         // why not usable
+  // CV_32F, the camera's size, one per EdgeAlignmentOptions::blur_px (empty: not built).
+  std::vector<cv::Mat> maps;
+  bool usable = false;  // enough edge points (min_edge_points) in view
+  std::string reason;   // why not usable
 };
 using EdgeTargetPtr = std::shared_ptr<const EdgeTarget>;
 
 // The frame's edge target. The scan's points are kept when they project into the image at
 // `cam_from_lidar_guess` (a margin of 2 coarsest blurs around it allowed) and are not hidden there
-// behind nearer returns. Throws std::invalid_argument for an image of the wrong size or bad
-// options.
+// behind nearer returns. `scales`: the maps to build (indices into blur_px; empty: all of them),
+// the others left empty (the comparison alone reads one: CompareScale). Throws
+// std::invalid_argument for an image of the wrong size, bad options or a scale out of range.
 EdgeTarget MakeEdgeTarget(const EdgeAlignmentOptions& options, const Camera& camera,
                           const cv::Mat& image, const PointCloud& scan,
-                          const Eigen::Isometry3d& cam_from_lidar_guess,
-                          const std::string& id = "");
+                          const Eigen::Isometry3d& cam_from_lidar_guess, const std::string& id = "",
+                          const std::vector<int>& scales = {});
+// The blur scale (index into blur_px) the comparison of estimate and guess scores at: the middle.
+inline int CompareScale(const EdgeAlignmentOptions& options) {
+  return static_cast<int>(options.blur_px.size()) / 2;
+}
 
 // Weighted mean of the scan edges' image-edge values at cam_from_lidar, on the maps of `scale`
-// (index into blur_px); points outside the image count 0.
+// (index into blur_px; throws std::invalid_argument when that map was not built); points outside
+// the image count 0.
 double EdgeScore(const EdgeTarget& target, int scale, const Eigen::Isometry3d& cam_from_lidar);
 
 struct EdgeAlignmentResult {

@@ -244,6 +244,27 @@ TEST_F(EdgeAlignmentTest, BadInputGetsClearErrors) {
   fewer.blur_px = {2.0};
   test::ExpectError([&] { AlignEdges(fewer, {Target(2)}, {Truth()}, Truth()); },
                     {"frame2", "scales"});
+  test::ExpectError(
+      [&] {
+        MakeEdgeTarget(Options(), world_->options().camera, ImageOf(2), world_->Scan(2).cloud,
+                       Truth(), "frame2", {3});
+      },
+      {"frame2", "scale 3"});
+}
+
+TEST_F(EdgeAlignmentTest, ATargetOfOneScaleScoresAsTheFullOne) {
+  const EdgeAlignmentOptions o = Options();
+  const int scale = CompareScale(o);
+  const EdgeTarget full = *Target(2);
+  const EdgeTarget one = MakeEdgeTarget(o, world_->options().camera, ImageOf(2),
+                                        world_->Scan(2).cloud, Truth(), "frame2", {scale});
+  ASSERT_EQ(one.maps.size(), full.maps.size());
+  for (std::size_t k = 0; k < one.maps.size(); ++k)
+    EXPECT_EQ(one.maps[k].empty(), static_cast<int>(k) != scale);
+  EXPECT_EQ(one.points_in_lidar.size(), full.points_in_lidar.size());
+  for (const Eigen::Isometry3d& pose : {Truth(), Offset(0.5, 0.1) * Truth()})
+    EXPECT_EQ(EdgeScore(one, scale, pose), EdgeScore(full, scale, pose));
+  test::ExpectError([&] { EdgeScore(one, 0, Truth()); }, {"frame2", "no map of scale 0"});
 }
 
 }  // namespace
