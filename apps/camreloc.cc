@@ -1,5 +1,4 @@
 // camreloc: localize camera images in LiDAR intensity maps. Each subcommand lives in cmd_*.cc.
-#include <malloc.h>
 #include <omp.h>
 #include <unistd.h>
 
@@ -9,20 +8,12 @@
 
 #include "apps/build_info.h"
 #include "apps/cli_common.h"
+#include "apps/process_setup.h"
 #ifdef CAMRELOC_HAVE_LEARNED
 #include "localize/learned/learned_matcher.h"
 #endif
 
 namespace {
-
-// Rendering and matching allocate and free image-sized buffers many times per query; on VMs a page
-// fault per fresh page then dominates the run time. Keep freed memory in the process instead.
-void KeepFreedMemory() {
-#ifdef __GLIBC__
-  mallopt(M_MMAP_THRESHOLD, 256 << 20);
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
-#endif
-}
 
 // OpenMP threads (the renderer, LibTorch, OpenBLAS) busy-wait at their barriers by default. Beside
 // another busy process on the same cores a waiting thread burns the time slice of the one it

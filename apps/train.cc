@@ -14,6 +14,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "apps/process_setup.h"
 #include "localize/learned/training.h"
 
 namespace camreloc {
@@ -143,6 +144,7 @@ void Run(const TrainArgs& a) {
 }  // namespace camreloc
 
 int main(int argc, char** argv) {
+  camreloc::cli::KeepFreedMemory();  // as camreloc does: the bench's figures are the matcher's
   CLI::App app{"camreloc_train: train the learned matcher from pair shards (camreloc pairs)"};
   app.footer(
       "modes: --train DIR [--train DIR ...] --out DIR (training; --resume continues it)\n"

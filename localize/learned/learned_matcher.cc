@@ -3,6 +3,7 @@
 #include <torch/version.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <map>
 #include <mutex>
@@ -92,12 +93,16 @@ class LearnedMatcher : public Matcher {
   }
 
  private:
-  // The query and its camera-branch features, encoded once per network input size on first use
-  // (the size follows the request: MatchRequest::focal_factor, scale).
+  // The query and its camera side, prepared once per network input size and band of rows on
+  // first use (the size follows the request: MatchRequest::focal_factor, scale; the band the
+  // view: BandRows).
   struct EncodedQuery : PreparedQuery {
     int width = 0, height = 0;  // the query image's size
     mutable std::mutex mutex;
+    // {w, h} -> the camera branch's maps of the whole input
     mutable std::map<std::pair<int, int>, std::pair<torch::Tensor, torch::Tensor>> features;
+    // {w, h, y0, rows} -> the maps of that band and its tokens after the first attention layer
+    mutable std::map<std::array<int, 4>, LearnedModelImpl::PreparedCamera> cameras;
   };
   // Network input width of a view `width` pixels wide: input_width for a camera like the
   // reference (request.focal_factor 1); else the view keeps the reference camera's pixels per
@@ -121,17 +126,31 @@ class LearnedMatcher : public Matcher {
     q->height = query_gray.rows;
     return q;
   }
-  // The query's features at input size w x h (encoded on the first request of that size).
-  std::pair<torch::Tensor, torch::Tensor> Features(const EncodedQuery& query, int w, int h) const {
+  // The query's camera side at input size w x h, input rows [y0, y0 + rows) (prepared on the
+  // first request of that size and band; the backbone runs once per size).
+  LearnedModelImpl::PreparedCamera Camera(const EncodedQuery& query, int w, int h, int y0,
+                                          int rows) const {
     std::lock_guard<std::mutex> lock(query.mutex);
-    const auto it = query.features.find({w, h});
-    if (it != query.features.end()) return it->second;
+    const std::array<int, 4> key{w, h, y0, rows};
+    const auto found = query.cameras.find(key);
+    if (found != query.cameras.end()) return found->second;
     torch::NoGradGuard no_grad;
-    // Without the fine stage only the coarse maps are computed, on both sides (the LiDAR side
-    // follows the camera's features in ForwardCoarse).
-    auto features = model_->EncodeCamera(QueryInput(query.gray, w, h), use_fine_);
-    query.features[{w, h}] = features;
-    return features;
+    auto it = query.features.find({w, h});
+    if (it == query.features.end()) {
+      // Without the fine stage only the coarse maps are computed, on both sides (the LiDAR side
+      // follows the camera's features in ForwardCoarse).
+      it = query.features
+               .emplace(std::make_pair(w, h),
+                        model_->EncodeCamera(QueryInput(query.gray, w, h), use_fine_))
+               .first;
+    }
+    std::pair<torch::Tensor, torch::Tensor> band = it->second;
+    if (rows < h) {
+      band = {band.first.narrow(2, y0 / 8, rows / 8).contiguous(),
+              band.second.defined() ? band.second.narrow(2, y0 / 2, rows / 2).contiguous()
+                                    : torch::Tensor()};
+    }
+    return query.cameras.emplace(key, model_->PrepareCamera(band)).first->second;
   }
   std::vector<Match> MatchEncoded(const RenderedView& view, const EncodedQuery& query,
                                   const MatchRequest& request) const {
@@ -144,16 +163,10 @@ class LearnedMatcher : public Matcher {
     cv::Mat measured;
     if (!view.depth.empty()) measured = view.depth > 0.0f;
     torch::Tensor lidar = LidarInput(view, measured, w, h, options_.intensity_normalization);
-    std::pair<torch::Tensor, torch::Tensor> camera = Features(query, w, h);
     // A view taller than the reference's aspect: the rows the LiDAR covers best, at that aspect.
     const auto [y0, rows] = BandRows(measured, w, h);
-    if (rows < h) {
-      lidar = lidar.narrow(2, y0, rows).contiguous();
-      camera = {camera.first.narrow(2, y0 / 8, rows / 8).contiguous(),
-                camera.second.defined() ? camera.second.narrow(2, y0 / 2, rows / 2).contiguous()
-                                        : torch::Tensor()};
-    }
-    const CoarseOutput coarse = model_->ForwardCoarse(lidar, camera);
+    if (rows < h) lidar = lidar.narrow(2, y0, rows).contiguous();
+    const CoarseOutput coarse = model_->ForwardCoarse(lidar, Camera(query, w, h, y0, rows));
     const CoarseMatches m =
         SelectMatches(MutualNearestNeighbours(coarse.confidence,
                                               options_.min_coarse_matches > 0 ? 0.0 : threshold_),

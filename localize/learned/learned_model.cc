@@ -281,11 +281,17 @@ AttentionEncoderImpl::AttentionEncoderImpl(int dim, int heads, int num_layers) {
   }
 }
 
-void AttentionEncoderImpl::forward(torch::Tensor* f0, torch::Tensor* f1) {
+void AttentionEncoderImpl::forward(torch::Tensor* f0, torch::Tensor* f1) { Run(f0, f1, false); }
+
+void AttentionEncoderImpl::ForwardAfterFirstSelf1(torch::Tensor* f0, torch::Tensor* f1) {
+  Run(f0, f1, true);
+}
+
+void AttentionEncoderImpl::Run(torch::Tensor* f0, torch::Tensor* f1, bool first_self1_done) {
   for (std::size_t k = 0; k < layers_.size(); ++k) {
     if (k % 2 == 0) {  // self
       *f0 = layers_[k]->forward(*f0, *f0);
-      *f1 = layers_[k]->forward(*f1, *f1);
+      if (k > 0 || !first_self1_done) *f1 = layers_[k]->forward(*f1, *f1);
     } else {  // cross (both directions with the same layer, as LoFTR)
       torch::Tensor new0 = layers_[k]->forward(*f0, *f1);
       *f1 = layers_[k]->forward(*f1, new0);
@@ -559,6 +565,31 @@ CoarseOutput LearnedModelImpl::ForwardCoarse(
 CoarseOutput LearnedModelImpl::ForwardCoarseFeatures(
     const std::pair<torch::Tensor, torch::Tensor>& features0,
     const std::pair<torch::Tensor, torch::Tensor>& features1) {
+  return ForwardCoarseTokens(features0, features1, torch::Tensor());
+}
+
+torch::Tensor LearnedModelImpl::CoarseTokens(const torch::Tensor& coarse_map) const {
+  const torch::Tensor c =
+      config_.positional_encoding ? AddPositionalEncoding(coarse_map) : coarse_map;
+  return c.flatten(2).transpose(1, 2);  // [N, L, C]
+}
+
+LearnedModelImpl::PreparedCamera LearnedModelImpl::PrepareCamera(
+    const std::pair<torch::Tensor, torch::Tensor>& camera_features) {
+  if (!camera_features.first.defined() || camera_features.first.dim() != 4)
+    throw std::invalid_argument("LearnedModel: PrepareCamera needs [N, C, H, W] coarse maps");
+  return {camera_features, coarse_encoder_->FirstSelf(CoarseTokens(camera_features.first))};
+}
+
+CoarseOutput LearnedModelImpl::ForwardCoarse(const torch::Tensor& lidar,
+                                             const PreparedCamera& camera) {
+  return ForwardCoarseTokens(EncodeLidar(lidar, camera.features.second.defined()), camera.features,
+                             camera.tokens);
+}
+
+CoarseOutput LearnedModelImpl::ForwardCoarseTokens(
+    const std::pair<torch::Tensor, torch::Tensor>& features0,
+    const std::pair<torch::Tensor, torch::Tensor>& features1, const torch::Tensor& camera_tokens) {
   CoarseOutput out;
   torch::Tensor c0 = features0.first, f0 = features0.second;
   torch::Tensor c1 = features1.first, f1 = features1.second;
@@ -570,13 +601,16 @@ CoarseOutput LearnedModelImpl::ForwardCoarseFeatures(
   out.grid_w = static_cast<int>(c0.size(3));
   out.feat_f0 = f0;
   out.feat_f1 = f1;
-  if (config_.positional_encoding) {
-    c0 = AddPositionalEncoding(c0);
-    c1 = AddPositionalEncoding(c1);
+  torch::Tensor t0 = CoarseTokens(c0), t1;
+  if (camera_tokens.defined()) {
+    if (!camera_tokens.sizes().equals({c1.size(0), c1.size(2) * c1.size(3), c1.size(1)}))
+      throw std::invalid_argument("LearnedModel: prepared camera tokens of another input size");
+    t1 = camera_tokens;
+    coarse_encoder_->ForwardAfterFirstSelf1(&t0, &t1);
+  } else {
+    t1 = CoarseTokens(c1);
+    coarse_encoder_->forward(&t0, &t1);
   }
-  torch::Tensor t0 = c0.flatten(2).transpose(1, 2);  // [N, L, C]
-  torch::Tensor t1 = c1.flatten(2).transpose(1, 2);
-  coarse_encoder_->forward(&t0, &t1);
   out.feat_c0 = t0;
   out.feat_c1 = t1;
   out.repeatability = torch::sigmoid(repeatability_head_->forward(t0)).squeeze(2);  // Eq. 1

@@ -109,8 +109,15 @@ class AttentionEncoderImpl : public torch::nn::Module {
  public:
   AttentionEncoderImpl(int dim, int heads, int num_layers);
   void forward(torch::Tensor* f0, torch::Tensor* f1);  // in place, [N, L, C] and [N, S, C]
+  // The first (self) layer on one side: it depends on that side alone (f itself without layers).
+  torch::Tensor FirstSelf(const torch::Tensor& f) {
+    return layers_.empty() ? f : layers_[0]->forward(f, f);
+  }
+  // forward() for an f1 that FirstSelf already went through (f0 has not): the same result.
+  void ForwardAfterFirstSelf1(torch::Tensor* f0, torch::Tensor* f1);
 
  private:
+  void Run(torch::Tensor* f0, torch::Tensor* f1, bool first_self1_done);
   std::vector<LinearAttentionLayer> layers_;
 };
 TORCH_MODULE(AttentionEncoder);
@@ -211,6 +218,16 @@ class LearnedModelImpl : public torch::nn::Module {
                                                       bool with_fine = true);
   CoarseOutput ForwardCoarseFeatures(const std::pair<torch::Tensor, torch::Tensor>& features0,
                                      const std::pair<torch::Tensor, torch::Tensor>& features1);
+  // The camera side of the coarse stage as far as it depends on the camera alone: its backbone
+  // maps and its coarse tokens after the encoder's first (self) layer. A query matched against
+  // many renders prepares it once per input size (and band); ForwardCoarse from it gives the
+  // same output as from the maps, without that layer's camera-side pass per render.
+  struct PreparedCamera {
+    std::pair<torch::Tensor, torch::Tensor> features;  // EncodeCamera's {coarse, fine} maps
+    torch::Tensor tokens;                              // [N, S, C] after the first self layer
+  };
+  PreparedCamera PrepareCamera(const std::pair<torch::Tensor, torch::Tensor>& camera_features);
+  CoarseOutput ForwardCoarse(const torch::Tensor& lidar, const PreparedCamera& camera);
   // Fine refinement of the given matches (b, i, j index the coarse grids of `coarse`).
   FineOutput ForwardFine(const CoarseOutput& coarse, const torch::Tensor& b, const torch::Tensor& i,
                          const torch::Tensor& j);
@@ -220,6 +237,14 @@ class LearnedModelImpl : public torch::nn::Module {
  private:
   std::pair<torch::Tensor, torch::Tensor> Encode(int branch, const torch::Tensor& image,
                                                  bool with_fine);
+  // [N, C, H, W] coarse map -> [N, H W, C] encoder tokens (with the positional encoding when the
+  // config has it).
+  torch::Tensor CoarseTokens(const torch::Tensor& coarse_map) const;
+  // The coarse stage from both sides' maps; camera_tokens (may be undefined): side 1's tokens
+  // after the encoder's first layer (PrepareCamera).
+  CoarseOutput ForwardCoarseTokens(const std::pair<torch::Tensor, torch::Tensor>& features0,
+                                   const std::pair<torch::Tensor, torch::Tensor>& features1,
+                                   const torch::Tensor& camera_tokens);
 
   LearnedModelConfig config_;
   Backbone backbone0_{nullptr}, backbone1_{nullptr};  // LiDAR intensity, gray camera

@@ -980,9 +980,9 @@ BenchResult BenchForward(const BenchOptions& options) {
     const auto t1 = std::chrono::steady_clock::now();
     model->ForwardFine(out, torch::zeros_like(idx), idx, idx);
     const auto t2 = std::chrono::steady_clock::now();
-    const auto camera_features = model->EncodeCamera(camera, /*with_fine=*/false);
+    const auto prepared = model->PrepareCamera(model->EncodeCamera(camera, /*with_fine=*/false));
     const auto t3 = std::chrono::steady_clock::now();
-    MutualNearestNeighbours(model->ForwardCoarse(lidar, camera_features).confidence, 0.0);
+    MutualNearestNeighbours(model->ForwardCoarse(lidar, prepared).confidence, 0.0);
     const auto t4 = std::chrono::steady_clock::now();
     if (r < 0) continue;
     result.coarse_ms += std::chrono::duration<double, std::milli>(t1 - t0).count() / runs;

@@ -173,8 +173,9 @@ struct BenchOptions {
 
 struct BenchResult {
   double coarse_ms = 0.0, fine_ms = 0.0;  // mean per run; coarse includes the MNN
-  // Per render as the matcher runs without the fine stage: the camera's coarse map encoded once
-  // beforehand, the LiDAR side's coarse map, the coarse stage and the MNN (mean per run).
+  // Per render as the matcher runs without the fine stage: the camera side prepared once
+  // beforehand (its coarse map and first attention layer: PrepareCamera), the LiDAR side's coarse
+  // map, the rest of the coarse stage and the MNN (mean per run).
   double per_render_coarse_only_ms = 0.0;
   std::int64_t num_parameters = 0, num_fine_matches = 0;
   int num_threads = 0;  // LibTorch intra-op threads at the time (the caller sets them)

@@ -15,6 +15,7 @@
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "apps/process_setup.h"
 #include "localize/matchers/dense_matcher.h"
 #include "localize/matchers/template_correlation.h"
 #include "map/io/frames_io.h"
@@ -317,4 +318,12 @@ BENCHMARK(BM_DenseMatchKitti)->Unit(benchmark::kMillisecond);
 }  // namespace
 }  // namespace camreloc
 
-BENCHMARK_MAIN();
+// The allocator set up as in camreloc (apps/process_setup.h): the figures are the product's.
+int main(int argc, char** argv) {
+  camreloc::cli::KeepFreedMemory();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

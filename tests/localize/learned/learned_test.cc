@@ -112,6 +112,39 @@ TEST(LearnedModel, CoarseOnlyEncodingGivesTheSameCoarseOutput) {
   }
 }
 
+TEST(LearnedModel, PreparedCameraGivesTheSameCoarseOutput) {
+  LearnedModelConfig no_pe = LearnedModelConfig::Tiny();
+  no_pe.positional_encoding = false;
+  for (const LearnedModelConfig& config :
+       {LearnedModelConfig::Tiny(), no_pe, LearnedModelConfig::AlikeT()}) {
+    SCOPED_TRACE(config.ToJson());
+    torch::manual_seed(5);
+    LearnedModel model(config);
+    model->eval();
+    torch::NoGradGuard no_grad;
+    const torch::Tensor camera = torch::rand({1, 1, 32, 64});
+    for (const bool with_fine : {true, false}) {
+      const auto features = model->EncodeCamera(camera, with_fine);
+      const auto prepared = model->PrepareCamera(features);
+      EXPECT_EQ(prepared.tokens.sizes(), (std::vector<int64_t>{1, 4 * 8, config.coarse_dim}));
+      for (int render = 0; render < 2; ++render) {  // the prepared side is reused unchanged
+        const torch::Tensor lidar = torch::rand({1, 1, 32, 64});
+        const CoarseOutput a = model->ForwardCoarse(lidar, features);
+        const CoarseOutput b = model->ForwardCoarse(lidar, prepared);
+        EXPECT_TRUE(torch::equal(a.confidence, b.confidence));
+        EXPECT_TRUE(torch::equal(a.feat_c0, b.feat_c0));
+        EXPECT_TRUE(torch::equal(a.feat_c1, b.feat_c1));
+        EXPECT_TRUE(torch::equal(a.repeatability, b.repeatability));
+        EXPECT_EQ(b.feat_f0.defined(), with_fine);
+      }
+    }
+    // Tokens of another input size are refused, as the maps are.
+    const auto other = model->PrepareCamera(model->EncodeCamera(torch::rand({1, 1, 32, 32})));
+    EXPECT_THROW(model->ForwardCoarse(torch::rand({1, 1, 32, 64}), other), std::invalid_argument);
+    EXPECT_THROW(model->PrepareCamera({torch::Tensor(), torch::Tensor()}), std::invalid_argument);
+  }
+}
+
 TEST(LearnedModel, DualSoftmaxAndRepeatabilityScaling) {
   // Row softmax [[1/3, 2/3], [1/2, 1/2]], column softmax [[1/2, 2/3], [1/2, 1/3]].
   const torch::Tensor p = DualSoftmax(ToySimilarity());
