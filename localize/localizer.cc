@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <exception>
 #include <opencv2/imgproc.hpp>
 #include <optional>
 #include <stdexcept>
@@ -124,16 +125,16 @@ bool NearestPoint(const RenderedView& view, int u, int v, double radius_px, Eige
   return best_u >= 0 && view.PointAt(best_u, best_v, false, p, nullptr);
 }
 
-Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Matcher& matcher,
-               const MapSource& map, const QueryLevel& level, const Eigen::Isometry3d& pose,
-               double search_radius_px, StageTimings* timings) {
+// One round rendered from `clouds` (the map's clouds for `pose`: MapSource::clouds).
+Round RunRoundOn(const LocalizerOptions& options, const PnpOptions& pnp, const Matcher& matcher,
+                 const std::vector<TilePtr>& clouds, const QueryLevel& level,
+                 const Eigen::Isometry3d& pose, double search_radius_px, StageTimings* timings) {
   Round round;
   const Camera& camera = level.camera;
   auto t0 = Clock::now();
   RenderOptions render = options.render;
   render.fill_holes = false;  // matches lift exact points only
-  const RenderedView view =
-      Render(render, camera, pose, map.clouds(camera, pose, render.max_depth_m));
+  const RenderedView view = Render(render, camera, pose, clouds);
   timings->render_ms += MsSince(t0);
   t0 = Clock::now();
   MatchRequest request;
@@ -177,6 +178,15 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
   if (round.pnp.success) round.spread = InlierSpread(round.matches, round.pnp.inlier_mask, camera);
   timings->pnp_ms += MsSince(t0);
   return round;
+}
+
+Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Matcher& matcher,
+               const MapSource& map, const QueryLevel& level, const Eigen::Isometry3d& pose,
+               double search_radius_px, StageTimings* timings) {
+  const auto t0 = Clock::now();
+  const std::vector<TilePtr> clouds = map.clouds(level.camera, pose, options.render.max_depth_m);
+  timings->render_ms += MsSince(t0);
+  return RunRoundOn(options, pnp, matcher, clouds, level, pose, search_radius_px, timings);
 }
 
 // Ranking of verified hypotheses: inliers, weighted by how much of the image they cover.
@@ -277,25 +287,53 @@ std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher
                                   StageTimings* timings, std::string* failure) {
   PnpOptions pnp = options.pnp;
   pnp.ransac_iterations = options.hypothesis_ransac_iterations;
-  std::vector<Round> verified;
-  int index = 0;
+  std::vector<Eigen::Isometry3d> hypotheses;
   const std::vector<Eigen::Matrix3d> tilts = TiltOffsets(options);
   for (double yaw : options.yaw_offsets_deg) {
     for (double lateral : options.lateral_offsets_m) {
       for (double forward : options.forward_offsets_m) {
-        for (const Eigen::Matrix3d& tilt : tilts) {
-          const Eigen::Isometry3d hypothesis =
-              Eigen::Isometry3d(tilt) * Hypothesis(prior, up, yaw, lateral, forward);
-          Round r = RunRound(options, pnp, matcher, map, level, hypothesis,
-                             options.first_search_radius_px, timings);
-          r.hypothesis = index++;
-          if (r.pnp.success) {
-            verified.push_back(std::move(r));
-          } else if (failure->empty()) {
-            *failure = r.pnp.failure_reason;
-          }
-        }
+        for (const Eigen::Matrix3d& tilt : tilts)
+          hypotheses.push_back(Eigen::Isometry3d(tilt) *
+                               Hypothesis(prior, up, yaw, lateral, forward));
       }
+    }
+  }
+  // The hypotheses' rounds are independent: they run side by side on the worker threads, each
+  // round's render, matching and PnP on one thread (nested parallel regions run serially). On 2
+  // cores that beats one round at a time on both, whose network pass spends much of its time
+  // handing each operation to the other, passively waiting thread. The map source need not be
+  // thread-safe (TiledMap is not): the clouds are fetched here, in order. The stage timings are
+  // then sums over the threads.
+  const int n = static_cast<int>(hypotheses.size());
+  std::vector<std::vector<TilePtr>> clouds;
+  const auto t0 = Clock::now();
+  for (const Eigen::Isometry3d& h : hypotheses)
+    clouds.push_back(map.clouds(level.camera, h, options.render.max_depth_m));
+  timings->render_ms += MsSince(t0);
+  std::vector<Round> rounds(n);
+  std::vector<StageTimings> round_timings(n);
+  std::vector<std::exception_ptr> errors(n);
+#pragma omp parallel for schedule(dynamic, 1)
+  for (int k = 0; k < n; ++k) {
+    try {
+      rounds[k] = RunRoundOn(options, pnp, matcher, clouds[k], level, hypotheses[k],
+                             options.first_search_radius_px, &round_timings[k]);
+    } catch (...) {
+      errors[k] = std::current_exception();  // exceptions must not leave the parallel region
+    }
+  }
+  std::vector<Round> verified;
+  for (int k = 0; k < n; ++k) {
+    if (errors[k]) std::rethrow_exception(errors[k]);
+    timings->render_ms += round_timings[k].render_ms;
+    timings->match_ms += round_timings[k].match_ms;
+    timings->pnp_ms += round_timings[k].pnp_ms;
+    Round& r = rounds[k];
+    r.hypothesis = k;
+    if (r.pnp.success) {
+      verified.push_back(std::move(r));
+    } else if (failure->empty()) {
+      *failure = r.pnp.failure_reason;
     }
   }
   std::stable_sort(verified.begin(), verified.end(),

@@ -95,6 +95,8 @@ class PreparedQuery {
   cv::Mat gray;  // the query image as given to Prepare
 };
 
+// Implementations must allow concurrent calls of their const methods: the localizer matches its
+// hypotheses' renders side by side on the worker threads.
 class Matcher {
  public:
   virtual ~Matcher() = default;

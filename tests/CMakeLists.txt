@@ -34,7 +34,8 @@ camreloc_add_test(map/synthetic/synthetic map/synthetic/synthetic_test.cc opencv
 camreloc_add_test(localize/eval/pose_perturbation localize/eval/pose_perturbation_test.cc)
 camreloc_add_test(localize/pnp localize/pnp_test.cc)
 camreloc_add_test(localize/trajectory_prior localize/trajectory_prior_test.cc)
-camreloc_add_test(localize/localizer localize/localizer_test.cc opencv_imgcodecs opencv_imgproc)
+camreloc_add_test(localize/localizer localize/localizer_test.cc opencv_imgcodecs opencv_imgproc
+  OpenMP::OpenMP_CXX)
 camreloc_add_test(localize/verdict localize/verdict_test.cc nlohmann_json::nlohmann_json)
 camreloc_add_test(localize/eval/evaluation localize/eval/evaluation_test.cc opencv_imgcodecs opencv_imgproc)
 camreloc_add_test(localize/calib/calibration localize/calib/calibration_test.cc camreloc_calib

@@ -3,12 +3,14 @@
 #include "localize/localizer.h"
 
 #include <gtest/gtest.h>
+#include <omp.h>
 
 #include <cmath>
 #include <functional>
 #include <limits>
 #include <memory>
 #include <opencv2/imgproc.hpp>
+#include <stdexcept>
 
 #include "localize/eval/pose_perturbation.h"
 #include "localize/matchers/dense_matcher.h"
@@ -145,6 +147,54 @@ TEST_F(LocalizerTest, RecoversPoseFromPaperPriors) {
     EXPECT_EQ(r.inlier_mask.size(), r.matches.size());
     EXPECT_GT(r.timings.total_ms, 0.0);
   }
+}
+
+// The hypotheses' rounds run side by side on the worker threads: with a matcher whose results do
+// not depend on the thread count (dense), one thread and two give the same result, field by field.
+TEST_F(LocalizerTest, HypothesesSideBySideGiveTheSameResultAsOneAtATime) {
+  const Localizer localizer(Options());
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const int frame = 2;
+  const cv::Mat image = world_->Image(frame).image;
+  const Eigen::Isometry3d prior = Prior(frame, 8.0, 0.7, 0.7);
+  const int threads = omp_get_max_threads();
+  omp_set_num_threads(1);
+  const LocalizationResult one = localizer.Localize(map, world_->options().camera, image, prior);
+  omp_set_num_threads(2);
+  const LocalizationResult two = localizer.Localize(map, world_->options().camera, image, prior);
+  omp_set_num_threads(threads);
+  ASSERT_TRUE(one.success) << one.failure_reason;
+  EXPECT_EQ(one.success, two.success);
+  EXPECT_TRUE(one.cam_from_map.matrix() == two.cam_from_map.matrix());
+  EXPECT_EQ(one.num_inliers, two.num_inliers);
+  EXPECT_EQ(one.num_matches, two.num_matches);
+  EXPECT_EQ(one.hypothesis, two.hypothesis);
+  EXPECT_EQ(one.iterations, two.iterations);
+}
+
+// A matcher that fails inside a hypothesis's round (on a worker thread): the error reaches the
+// caller as the matcher threw it.
+TEST_F(LocalizerTest, AMatcherErrorInAHypothesisRoundReachesTheCaller) {
+  struct FailingMatcher : Matcher {
+    std::string name() const override { return "failing_test"; }
+    std::vector<Match> FindMatches(const RenderedView&, const cv::Mat&,
+                                   const MatchRequest&) const override {
+      throw std::runtime_error("failing_test: no matches today");
+    }
+  };
+  RegisterMatcherType("failing_test",
+                      [](const MatcherOptions&) { return std::make_unique<FailingMatcher>(); });
+  LocalizerOptions options = Options();
+  options.matcher.type = "failing_test";
+  options.finish_matcher = "none";
+  const Localizer localizer(options);
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  test::ExpectError(
+      [&] {
+        localizer.Localize(map, world_->options().camera, world_->Image(2).image,
+                           Prior(2, 8.0, 0.7, 0.7));
+      },
+      {"failing_test: no matches today"});
 }
 
 // Angular resolution: a camera with three times the reference focal length (and image size) is
