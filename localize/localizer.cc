@@ -2,10 +2,12 @@
 
 #include <Eigen/Eigenvalues>
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <exception>
+#include <mutex>
 #include <opencv2/imgproc.hpp>
 #include <optional>
 #include <stdexcept>
@@ -189,6 +191,13 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
   return RunRoundOn(options, pnp, matcher, clouds, level, pose, search_radius_px, timings);
 }
 
+// Adds the render, match and PnP times of `part` (work done on a worker thread) to *total.
+void AddStageTimes(const StageTimings& part, StageTimings* total) {
+  total->render_ms += part.render_ms;
+  total->match_ms += part.match_ms;
+  total->pnp_ms += part.pnp_ms;
+}
+
 // Ranking of verified hypotheses: inliers, weighted by how much of the image they cover.
 double Score(const Round& r) { return r.pnp.success ? r.pnp.num_inliers * (0.5 + r.spread) : -1.0; }
 
@@ -301,9 +310,9 @@ std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher
   // The hypotheses' rounds are independent: they run side by side on the worker threads, each
   // round's render, matching and PnP on one thread (nested parallel regions run serially). On 2
   // cores that beats one round at a time on both, whose network pass spends much of its time
-  // handing each operation to the other, passively waiting thread. The map source need not be
-  // thread-safe (TiledMap is not): the clouds are fetched here, in order. The stage timings are
-  // then sums over the threads.
+  // handing each operation to the other, passively waiting thread. The clouds are fetched here,
+  // in order (one call each; MapSource::clouds also allows concurrent calls). The stage timings
+  // are then sums over the threads.
   const int n = static_cast<int>(hypotheses.size());
   std::vector<std::vector<TilePtr>> clouds;
   const auto t0 = Clock::now();
@@ -325,9 +334,7 @@ std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher
   std::vector<Round> verified;
   for (int k = 0; k < n; ++k) {
     if (errors[k]) std::rethrow_exception(errors[k]);
-    timings->render_ms += round_timings[k].render_ms;
-    timings->match_ms += round_timings[k].match_ms;
-    timings->pnp_ms += round_timings[k].pnp_ms;
+    AddStageTimes(round_timings[k], timings);
     Round& r = rounds[k];
     r.hypothesis = k;
     if (r.pnp.success) {
@@ -381,24 +388,44 @@ VerdictFeatures Features(const LocalizationResult& r) {
 void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher& matcher,
                const MapSource& map, const QueryLevel& level, const Eigen::Vector3d& up,
                LocalizationResult* result, std::optional<Refinement>* competitor) {
-  // Refined again from the estimate turned and moved on the ground; `apart` is where it landed.
-  const auto again_from = [&](double yaw_deg, double lateral_m, double forward_m,
-                              PoseError* apart) {
-    Refinement again = Refine(o, matcher, map, level,
-                              Hypothesis(result->cam_from_map, up, yaw_deg, lateral_m, forward_m),
-                              &result->timings);
-    if (again.last.pnp.success)
-      *apart = ComputePoseError(again.last.pnp.cam_from_map, result->cam_from_map);
+  // Refinements again from the estimate turned and moved on the ground by each (yaw, lateral,
+  // forward) offset, side by side on the worker threads as RankHypotheses' rounds (their rounds
+  // fetch the map's clouds concurrently: MapSource::clouds allows it).
+  const auto again_from = [&](const std::vector<std::array<double, 3>>& offsets) {
+    const int n = static_cast<int>(offsets.size());
+    std::vector<Refinement> again(n);
+    std::vector<StageTimings> timings(n);
+    std::vector<std::exception_ptr> errors(n);
+#pragma omp parallel for schedule(dynamic, 1)
+    for (int k = 0; k < n; ++k) {
+      try {
+        const auto& [yaw_deg, lateral_m, forward_m] = offsets[k];
+        again[k] = Refine(o, matcher, map, level,
+                          Hypothesis(result->cam_from_map, up, yaw_deg, lateral_m, forward_m),
+                          &timings[k]);
+      } catch (...) {
+        errors[k] = std::current_exception();
+      }
+    }
+    for (int k = 0; k < n; ++k) {
+      if (errors[k]) std::rethrow_exception(errors[k]);
+      AddStageTimes(timings[k], &result->timings);
+    }
     return again;
   };
+  const auto apart_of = [&](const Refinement& r) {
+    return ComputePoseError(r.last.pnp.cam_from_map, result->cam_from_map);
+  };
   result->reproduction_deg = result->reproduction_m = 0.0;
-  for (const double sign : {1.0, -1.0}) {
-    PoseError apart;
-    if (!again_from(sign * v.verify_yaw_deg, sign * v.verify_shift_m, 0.0, &apart)
-             .last.pnp.success) {
+  // Both starts at once; the verdict reads them in order (the first may already decide it).
+  const std::vector<Refinement> starts = again_from(
+      {{v.verify_yaw_deg, v.verify_shift_m, 0.0}, {-v.verify_yaw_deg, -v.verify_shift_m, 0.0}});
+  for (const Refinement& again : starts) {
+    if (!again.last.pnp.success) {
       result->reproduction_deg = result->reproduction_m = INFINITY;
       return;
     }
+    const PoseError apart = apart_of(again);
     result->reproduction_deg = std::max(result->reproduction_deg, apart.rotation_deg);
     result->reproduction_m = std::max(result->reproduction_m, apart.center_m);
     // Already out of tolerance: the second start cannot change the verdict (open tolerances,
@@ -411,13 +438,15 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
   result->along_competitor_m = 0.0;
   const double f = v.verify_forward_m, l = v.verify_lateral_m;
   // (lateral, forward) offsets: ahead, behind, right, left; a kind turned off (0) is skipped.
+  std::vector<std::array<double, 3>> offsets;
   for (const auto& [lateral_m, forward_m] :
        {std::pair{0.0, f}, std::pair{0.0, -f}, std::pair{l, 0.0}, std::pair{-l, 0.0}}) {
-    if (lateral_m == 0.0 && forward_m == 0.0) continue;
-    PoseError apart;
-    Refinement again = again_from(0.0, lateral_m, forward_m, &apart);
-    if (!again.last.pnp.success ||
-        (apart.rotation_deg <= v.verify_tolerance_deg && apart.center_m <= v.verify_tolerance_m))
+    if (lateral_m != 0.0 || forward_m != 0.0) offsets.push_back({0.0, lateral_m, forward_m});
+  }
+  for (Refinement& again : again_from(offsets)) {
+    if (!again.last.pnp.success) continue;
+    const PoseError apart = apart_of(again);
+    if (apart.rotation_deg <= v.verify_tolerance_deg && apart.center_m <= v.verify_tolerance_m)
       continue;
     if (again.last.pnp.num_inliers > result->along_competitor_inliers) {
       result->along_competitor_inliers = again.last.pnp.num_inliers;
@@ -505,11 +534,17 @@ Eigen::Isometry3d MovedOnGround(Eigen::Isometry3d map_from_cam, const Eigen::Vec
 
 MapSource MapSourceFromTiledMap(TiledMap* map) {
   MapSource source;
-  source.clouds = [map](const Camera& camera, const Eigen::Isometry3d& cam_from_map,
-                        double range_m) {
+  // TiledMap is not thread-safe (its tile cache); the localizer's parallel rounds call these.
+  const auto mutex = std::make_shared<std::mutex>();
+  source.clouds = [map, mutex](const Camera& camera, const Eigen::Isometry3d& cam_from_map,
+                               double range_m) {
+    const std::lock_guard<std::mutex> lock(*mutex);
     return map->Tiles(map->TilesInFrustum(camera, cam_from_map, range_m));
   };
-  source.contains = [map](const Eigen::Vector3d& c) { return map->Contains(c); };
+  source.contains = [map, mutex](const Eigen::Vector3d& c) {
+    const std::lock_guard<std::mutex> lock(*mutex);
+    return map->Contains(c);
+  };
   source.from_other_scans = true;
   return source;
 }

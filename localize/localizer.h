@@ -25,6 +25,8 @@ namespace camreloc {
 
 // Where the localizer gets map points: the clouds (map frame) to render for a camera pose, and
 // whether a camera centre lies inside the map.
+// `clouds` and `contains` may be called from several threads at once (the localizer's parallel
+// rounds): the sources below allow it.
 struct MapSource {
   std::function<std::vector<TilePtr>(const Camera&, const Eigen::Isometry3d& cam_from_map,
                                      double range_m)>

@@ -149,27 +149,39 @@ TEST_F(LocalizerTest, RecoversPoseFromPaperPriors) {
   }
 }
 
-// The hypotheses' rounds run side by side on the worker threads: with a matcher whose results do
-// not depend on the thread count (dense), one thread and two give the same result, field by field.
-TEST_F(LocalizerTest, HypothesesSideBySideGiveTheSameResultAsOneAtATime) {
-  const Localizer localizer(Options());
+// The hypotheses' rounds and the verdict's refinements from its starts run side by side on the
+// worker threads: with a matcher whose results do not depend on the thread count (dense), one
+// thread and two give the same result, field by field, with and without the starts that look for
+// a competing optimum.
+TEST_F(LocalizerTest, RoundsSideBySideGiveTheSameResultAsOneAtATime) {
+  LocalizerOptions with_starts = Options();
+  VerdictOptions verdict;
+  verdict.verify_forward_m = 1.5;
+  verdict.verify_lateral_m = 1.0;
+  with_starts.verdict = verdict;
   const MapSource map = MapSourceFromClouds(*clouds_);
   const int frame = 2;
   const cv::Mat image = world_->Image(frame).image;
   const Eigen::Isometry3d prior = Prior(frame, 8.0, 0.7, 0.7);
   const int threads = omp_get_max_threads();
-  omp_set_num_threads(1);
-  const LocalizationResult one = localizer.Localize(map, world_->options().camera, image, prior);
-  omp_set_num_threads(2);
-  const LocalizationResult two = localizer.Localize(map, world_->options().camera, image, prior);
-  omp_set_num_threads(threads);
-  ASSERT_TRUE(one.success) << one.failure_reason;
-  EXPECT_EQ(one.success, two.success);
-  EXPECT_TRUE(one.cam_from_map.matrix() == two.cam_from_map.matrix());
-  EXPECT_EQ(one.num_inliers, two.num_inliers);
-  EXPECT_EQ(one.num_matches, two.num_matches);
-  EXPECT_EQ(one.hypothesis, two.hypothesis);
-  EXPECT_EQ(one.iterations, two.iterations);
+  for (const LocalizerOptions& options : {Options(), with_starts}) {
+    const Localizer localizer(options);
+    omp_set_num_threads(1);
+    const LocalizationResult one = localizer.Localize(map, world_->options().camera, image, prior);
+    omp_set_num_threads(2);
+    const LocalizationResult two = localizer.Localize(map, world_->options().camera, image, prior);
+    omp_set_num_threads(threads);
+    ASSERT_TRUE(one.success) << one.failure_reason;
+    EXPECT_EQ(one.success, two.success);
+    EXPECT_TRUE(one.cam_from_map.matrix() == two.cam_from_map.matrix());
+    EXPECT_EQ(one.num_inliers, two.num_inliers);
+    EXPECT_EQ(one.num_matches, two.num_matches);
+    EXPECT_EQ(one.hypothesis, two.hypothesis);
+    EXPECT_EQ(one.iterations, two.iterations);
+    EXPECT_EQ(one.reproduction_deg, two.reproduction_deg);
+    EXPECT_EQ(one.reproduction_m, two.reproduction_m);
+    EXPECT_EQ(one.along_competitor_inliers, two.along_competitor_inliers);
+  }
 }
 
 // A matcher that fails inside a hypothesis's round (on a worker thread): the error reaches the
