@@ -191,11 +191,27 @@ Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Mat
   return RunRoundOn(options, pnp, matcher, clouds, level, pose, search_radius_px, timings);
 }
 
-// Adds the render, match and PnP times of `part` (work done on a worker thread) to *total.
-void AddStageTimes(const StageTimings& part, StageTimings* total) {
-  total->render_ms += part.render_ms;
-  total->match_ms += part.match_ms;
-  total->pnp_ms += part.pnp_ms;
+// run(k, &timings) for k in [0, n) side by side on the worker threads (nested parallel regions
+// then run serially: each job on one thread); each job's render, match and PnP times are added to
+// *total, and the first job's exception (by index) is rethrown here: none may leave the region.
+template <typename Run>
+void SideBySide(int n, StageTimings* total, const Run& run) {
+  std::vector<StageTimings> timings(n);
+  std::vector<std::exception_ptr> errors(n);
+#pragma omp parallel for schedule(dynamic, 1)
+  for (int k = 0; k < n; ++k) {
+    try {
+      run(k, &timings[k]);
+    } catch (...) {
+      errors[k] = std::current_exception();
+    }
+  }
+  for (int k = 0; k < n; ++k) {
+    if (errors[k]) std::rethrow_exception(errors[k]);
+    total->render_ms += timings[k].render_ms;
+    total->match_ms += timings[k].match_ms;
+    total->pnp_ms += timings[k].pnp_ms;
+  }
 }
 
 // Ranking of verified hypotheses: inliers, weighted by how much of the image they cover.
@@ -320,21 +336,12 @@ std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher
     clouds.push_back(map.clouds(level.camera, h, options.render.max_depth_m));
   timings->render_ms += MsSince(t0);
   std::vector<Round> rounds(n);
-  std::vector<StageTimings> round_timings(n);
-  std::vector<std::exception_ptr> errors(n);
-#pragma omp parallel for schedule(dynamic, 1)
-  for (int k = 0; k < n; ++k) {
-    try {
-      rounds[k] = RunRoundOn(options, pnp, matcher, clouds[k], level, hypotheses[k],
-                             options.first_search_radius_px, &round_timings[k]);
-    } catch (...) {
-      errors[k] = std::current_exception();  // exceptions must not leave the parallel region
-    }
-  }
+  SideBySide(n, timings, [&](int k, StageTimings* t) {
+    rounds[k] = RunRoundOn(options, pnp, matcher, clouds[k], level, hypotheses[k],
+                           options.first_search_radius_px, t);
+  });
   std::vector<Round> verified;
   for (int k = 0; k < n; ++k) {
-    if (errors[k]) std::rethrow_exception(errors[k]);
-    AddStageTimes(round_timings[k], timings);
     Round& r = rounds[k];
     r.hypothesis = k;
     if (r.pnp.success) {
@@ -392,25 +399,12 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
   // forward) offset, side by side on the worker threads as RankHypotheses' rounds (their rounds
   // fetch the map's clouds concurrently: MapSource::clouds allows it).
   const auto again_from = [&](const std::vector<std::array<double, 3>>& offsets) {
-    const int n = static_cast<int>(offsets.size());
-    std::vector<Refinement> again(n);
-    std::vector<StageTimings> timings(n);
-    std::vector<std::exception_ptr> errors(n);
-#pragma omp parallel for schedule(dynamic, 1)
-    for (int k = 0; k < n; ++k) {
-      try {
-        const auto& [yaw_deg, lateral_m, forward_m] = offsets[k];
-        again[k] = Refine(o, matcher, map, level,
-                          Hypothesis(result->cam_from_map, up, yaw_deg, lateral_m, forward_m),
-                          &timings[k]);
-      } catch (...) {
-        errors[k] = std::current_exception();
-      }
-    }
-    for (int k = 0; k < n; ++k) {
-      if (errors[k]) std::rethrow_exception(errors[k]);
-      AddStageTimes(timings[k], &result->timings);
-    }
+    std::vector<Refinement> again(offsets.size());
+    SideBySide(static_cast<int>(offsets.size()), &result->timings, [&](int k, StageTimings* t) {
+      const auto& [yaw_deg, lateral_m, forward_m] = offsets[k];
+      again[k] = Refine(o, matcher, map, level,
+                        Hypothesis(result->cam_from_map, up, yaw_deg, lateral_m, forward_m), t);
+    });
     return again;
   };
   const auto apart_of = [&](const Refinement& r) {
