@@ -201,6 +201,8 @@ struct LocalizerOptions {
 };
 
 struct StageTimings {
+  // render / match / pnp: summed over the worker threads where rounds ran side by side (the
+  // hypotheses, the verdict's starts), so together they may exceed total_ms (wall time).
   double render_ms = 0.0, match_ms = 0.0, pnp_ms = 0.0, total_ms = 0.0;
   // Wall time of a cascade's finishing stage within total_ms: its rounds from the first matcher's
   // estimate, the starts along the view (with their screening level's preparation) and its
