@@ -127,16 +127,16 @@ bool NearestPoint(const RenderedView& view, int u, int v, double radius_px, Eige
   return best_u >= 0 && view.PointAt(best_u, best_v, false, p, nullptr);
 }
 
-// One round rendered from `clouds` (the map's clouds for `pose`: MapSource::clouds).
-Round RunRoundOn(const LocalizerOptions& options, const PnpOptions& pnp, const Matcher& matcher,
-                 const std::vector<TilePtr>& clouds, const QueryLevel& level,
-                 const Eigen::Isometry3d& pose, double search_radius_px, StageTimings* timings) {
+Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Matcher& matcher,
+               const MapSource& map, const QueryLevel& level, const Eigen::Isometry3d& pose,
+               double search_radius_px, StageTimings* timings) {
   Round round;
   const Camera& camera = level.camera;
   auto t0 = Clock::now();
   RenderOptions render = options.render;
   render.fill_holes = false;  // matches lift exact points only
-  const RenderedView view = Render(render, camera, pose, clouds);
+  const RenderedView view =
+      Render(render, camera, pose, map.clouds(camera, pose, render.max_depth_m));
   timings->render_ms += MsSince(t0);
   t0 = Clock::now();
   MatchRequest request;
@@ -180,15 +180,6 @@ Round RunRoundOn(const LocalizerOptions& options, const PnpOptions& pnp, const M
   if (round.pnp.success) round.spread = InlierSpread(round.matches, round.pnp.inlier_mask, camera);
   timings->pnp_ms += MsSince(t0);
   return round;
-}
-
-Round RunRound(const LocalizerOptions& options, const PnpOptions& pnp, const Matcher& matcher,
-               const MapSource& map, const QueryLevel& level, const Eigen::Isometry3d& pose,
-               double search_radius_px, StageTimings* timings) {
-  const auto t0 = Clock::now();
-  const std::vector<TilePtr> clouds = map.clouds(level.camera, pose, options.render.max_depth_m);
-  timings->render_ms += MsSince(t0);
-  return RunRoundOn(options, pnp, matcher, clouds, level, pose, search_radius_px, timings);
 }
 
 // run(k, &timings) for k in [0, n) side by side on the worker threads (nested parallel regions
@@ -326,19 +317,13 @@ std::vector<Round> RankHypotheses(const LocalizerOptions& options, const Matcher
   // The hypotheses' rounds are independent: they run side by side on the worker threads, each
   // round's render, matching and PnP on one thread (nested parallel regions run serially). On 2
   // cores that beats one round at a time on both, whose network pass spends much of its time
-  // handing each operation to the other, passively waiting thread. The clouds are fetched here,
-  // in order (one call each; MapSource::clouds also allows concurrent calls). The stage timings
-  // are then sums over the threads.
+  // handing each operation to the other, passively waiting thread (MapSource and Matcher allow
+  // the concurrent calls). The stage timings are then sums over the threads.
   const int n = static_cast<int>(hypotheses.size());
-  std::vector<std::vector<TilePtr>> clouds;
-  const auto t0 = Clock::now();
-  for (const Eigen::Isometry3d& h : hypotheses)
-    clouds.push_back(map.clouds(level.camera, h, options.render.max_depth_m));
-  timings->render_ms += MsSince(t0);
   std::vector<Round> rounds(n);
   SideBySide(n, timings, [&](int k, StageTimings* t) {
-    rounds[k] = RunRoundOn(options, pnp, matcher, clouds[k], level, hypotheses[k],
-                           options.first_search_radius_px, t);
+    rounds[k] = RunRound(options, pnp, matcher, map, level, hypotheses[k],
+                         options.first_search_radius_px, t);
   });
   std::vector<Round> verified;
   for (int k = 0; k < n; ++k) {
@@ -396,8 +381,7 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
                const MapSource& map, const QueryLevel& level, const Eigen::Vector3d& up,
                LocalizationResult* result, std::optional<Refinement>* competitor) {
   // Refinements again from the estimate turned and moved on the ground by each (yaw, lateral,
-  // forward) offset, side by side on the worker threads as RankHypotheses' rounds (their rounds
-  // fetch the map's clouds concurrently: MapSource::clouds allows it).
+  // forward) offset, side by side on the worker threads as RankHypotheses' rounds.
   const auto again_from = [&](const std::vector<std::array<double, 3>>& offsets) {
     std::vector<Refinement> again(offsets.size());
     SideBySide(static_cast<int>(offsets.size()), &result->timings, [&](int k, StageTimings* t) {
