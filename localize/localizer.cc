@@ -216,8 +216,11 @@ struct Refinement {
   int iterations = 0;
 };
 
+// `first_round` > 0 continues a refinement whose first rounds ran already (later rounds' window and
+// threshold from the start).
 Refinement Refine(const LocalizerOptions& options, const Matcher& matcher, const MapSource& map,
-                  const QueryLevel& level, Eigen::Isometry3d pose, StageTimings* timings) {
+                  const QueryLevel& level, Eigen::Isometry3d pose, StageTimings* timings,
+                  int first_round = 0) {
   Refinement out;
   out.last_step.rotation_deg = out.last_step.center_m = INFINITY;
   // Pixel thresholds of the PnP options refer to the full-resolution camera.
@@ -225,14 +228,14 @@ Refinement Refine(const LocalizerOptions& options, const Matcher& matcher, const
   pnp.ransac_reproj_error_px *= level.scale;
   pnp.huber_px *= level.scale;
   pnp.ransac_iterations = options.refine_ransac_iterations;
-  for (int it = 0; it < options.max_iterations; ++it) {
+  for (int it = first_round; it < options.max_iterations; ++it) {
     // The first round starts from a coarse estimate: wider window, looser inlier threshold.
     const double radius =
         it == 0 ? options.refine_first_search_radius_px : options.refine_search_radius_px;
     PnpOptions round_pnp = pnp;
     if (it == 0) round_pnp.ransac_reproj_error_px *= 2.0;
     Round r = RunRound(options, round_pnp, matcher, map, level, pose, radius, timings);
-    out.iterations = it + 1;
+    out.iterations = it + 1 - first_round;
     if (!r.pnp.success) {
       if (!out.last.pnp.success) out.last = std::move(r);  // keep the reason
       break;
@@ -382,11 +385,12 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
                LocalizationResult* result, std::optional<Refinement>* competitor) {
   // Refinements again from the estimate turned and moved on the ground by each (yaw, lateral,
   // forward) offset, side by side on the worker threads as RankHypotheses' rounds.
-  const auto again_from = [&](const std::vector<std::array<double, 3>>& offsets) {
+  const auto again_from = [&](const std::vector<std::array<double, 3>>& offsets,
+                              const LocalizerOptions& rounds) {
     std::vector<Refinement> again(offsets.size());
     SideBySide(static_cast<int>(offsets.size()), &result->timings, [&](int k, StageTimings* t) {
       const auto& [yaw_deg, lateral_m, forward_m] = offsets[k];
-      again[k] = Refine(o, matcher, map, level,
+      again[k] = Refine(rounds, matcher, map, level,
                         Hypothesis(result->cam_from_map, up, yaw_deg, lateral_m, forward_m), t);
     });
     return again;
@@ -397,7 +401,7 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
   result->reproduction_deg = result->reproduction_m = 0.0;
   // Both starts at once; the verdict reads them in order (the first may already decide it).
   const std::vector<Refinement> starts = again_from(
-      {{v.verify_yaw_deg, v.verify_shift_m, 0.0}, {-v.verify_yaw_deg, -v.verify_shift_m, 0.0}});
+      {{v.verify_yaw_deg, v.verify_shift_m, 0.0}, {-v.verify_yaw_deg, -v.verify_shift_m, 0.0}}, o);
   for (const Refinement& again : starts) {
     if (!again.last.pnp.success) {
       result->reproduction_deg = result->reproduction_m = INFINITY;
@@ -421,7 +425,31 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
        {std::pair{0.0, f}, std::pair{0.0, -f}, std::pair{l, 0.0}, std::pair{-l, 0.0}}) {
     if (lateral_m != 0.0 || forward_m != 0.0) offsets.push_back({0.0, lateral_m, forward_m});
   }
-  for (Refinement& again : again_from(offsets)) {
+  // These starts change the result only through a switch (a landing with
+  // verify_forward_switch_ratio times the estimate's inliers): each runs one round, and only those
+  // whose round has verify_screen_ratio times the estimate's inliers run the rest of theirs.
+  const bool screen = v.verify_screen_ratio > 0.0 && o.max_iterations > 1;
+  LocalizerOptions first_rounds = o;
+  if (screen) first_rounds.max_iterations = 1;
+  std::vector<Refinement> competitors = again_from(offsets, first_rounds);
+  if (screen) {
+    std::vector<int> go_on;
+    for (int k = 0; k < static_cast<int>(competitors.size()); ++k) {
+      const PnpResult& first = competitors[k].last.pnp;
+      if (!first.success || first.num_inliers < v.verify_screen_ratio * result->num_inliers)
+        competitors[k] = Refinement{};  // screened out: not a competitor
+      else if (!competitors[k].converged)
+        go_on.push_back(k);
+    }
+    SideBySide(static_cast<int>(go_on.size()), &result->timings, [&](int j, StageTimings* t) {
+      Refinement& r = competitors[go_on[j]];
+      Refinement rest = Refine(o, matcher, map, level, r.last.pnp.cam_from_map, t, 1);
+      if (!rest.last.pnp.success) return;  // the first round's pose stays, as in one refinement
+      rest.iterations += r.iterations;
+      r = std::move(rest);
+    });
+  }
+  for (Refinement& again : competitors) {
     if (!again.last.pnp.success) continue;
     const PoseError apart = apart_of(again);
     if (apart.rotation_deg <= v.verify_tolerance_deg && apart.center_m <= v.verify_tolerance_m)

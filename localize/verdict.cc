@@ -35,6 +35,7 @@ void ForEachField(VerdictOptions& o, F&& f) {
   f("verify_forward_m", o.verify_forward_m);
   f("verify_forward_switch_ratio", o.verify_forward_switch_ratio);
   f("verify_lateral_m", o.verify_lateral_m);
+  f("verify_screen_ratio", o.verify_screen_ratio);
 }
 
 }  // namespace
@@ -71,6 +72,8 @@ void VerdictOptions::Check() const {
     fail("verify_forward_m", "must be finite and >= 0");
   if (!(verify_lateral_m >= 0) || !std::isfinite(verify_lateral_m))
     fail("verify_lateral_m", "must be finite and >= 0");
+  if (!(verify_screen_ratio >= 0) || !std::isfinite(verify_screen_ratio))
+    fail("verify_screen_ratio", "must be finite and >= 0");
   if (!(verify_forward_switch_ratio >= 1)) fail("verify_forward_switch_ratio", "must be >= 1");
 }
 

@@ -51,6 +51,10 @@ struct VerdictOptions {
   // (once). A start that lands on a weaker pose only shows the basin's width.
   double verify_forward_m = 0.0;
   double verify_forward_switch_ratio = 1.5;
+  // Those starts (and the sideways ones below) run one round first; only a start whose round has
+  // at least this fraction of the estimate's inliers runs the rest of its rounds (the others
+  // could hardly reach the switch ratio). 0: every start runs all its rounds.
+  double verify_screen_ratio = 0.5;
   // Same, from the estimate moved sideways (on the ground) by verify_lateral_m, both ways (0: no
   // such starts): the competing optimum of a camera whose tilt is not known is often a metre
   // sideways, turned and tilted by 1-3 deg, with its own consensus. Same switch ratio.

@@ -98,6 +98,7 @@ VerdictOptions FitAt(const std::vector<VerdictSample>& samples, const std::vecto
   best.verify_forward_m = options.base.verify_forward_m;
   best.verify_forward_switch_ratio = options.base.verify_forward_switch_ratio;
   best.verify_lateral_m = options.base.verify_lateral_m;
+  best.verify_screen_ratio = options.base.verify_screen_ratio;
   best.verify_tolerance_deg = options.correct_deg;  // the caps (see Knobs)
   best.verify_tolerance_m = options.correct_m;
   VerdictOperatingPoint best_point = Evaluate(best, samples);

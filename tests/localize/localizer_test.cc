@@ -184,6 +184,36 @@ TEST_F(LocalizerTest, RoundsSideBySideGiveTheSameResultAsOneAtATime) {
   }
 }
 
+// The verdict's starts along the view and sideways run one round first and the rest only when that
+// round has VerdictOptions::verify_screen_ratio of the estimate's inliers: a start that goes on is
+// refined exactly as one that was never screened, and one screened out is no competitor.
+TEST_F(LocalizerTest, ScreenedCompetitorStartsGoOnAsUnscreenedOnes) {
+  const MapSource map = MapSourceFromClouds(*clouds_);
+  const int frame = 2;
+  const cv::Mat image = world_->Image(frame).image;
+  const Eigen::Isometry3d prior = Prior(frame, 8.0, 0.7, 0.7);
+  const auto run = [&](double screen_ratio) {
+    LocalizerOptions options = Options();
+    VerdictOptions verdict;
+    verdict.verify_forward_m = 1.5;
+    verdict.verify_lateral_m = 1.0;
+    verdict.verify_screen_ratio = screen_ratio;
+    options.verdict = verdict;
+    return Localizer(options).Localize(map, world_->options().camera, image, prior);
+  };
+  const LocalizationResult unscreened = run(0.0), all_go_on = run(1e-9), none = run(100.0);
+  ASSERT_TRUE(unscreened.success) << unscreened.failure_reason;
+  ASSERT_GT(unscreened.along_competitor_inliers, 0);   // the starts landed elsewhere
+  ASSERT_TRUE(std::isnan(unscreened.along_switch_m));  // and did not replace the estimate
+  EXPECT_TRUE(all_go_on.cam_from_map.matrix() == unscreened.cam_from_map.matrix());
+  EXPECT_EQ(all_go_on.along_competitor_inliers, unscreened.along_competitor_inliers);
+  EXPECT_EQ(all_go_on.along_competitor_m, unscreened.along_competitor_m);
+  ASSERT_TRUE(none.success) << none.failure_reason;
+  EXPECT_TRUE(none.cam_from_map.matrix() == unscreened.cam_from_map.matrix());
+  EXPECT_EQ(none.along_competitor_inliers, 0);
+  EXPECT_EQ(none.along_competitor_m, 0.0);  // the starts ran, none is a competitor
+}
+
 // A matcher that fails inside a hypothesis's round (on a worker thread): the error reaches the
 // caller as the matcher threw it.
 TEST_F(LocalizerTest, AMatcherErrorInAHypothesisRoundReachesTheCaller) {
