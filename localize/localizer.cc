@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <exception>
+#include <functional>
 #include <mutex>
 #include <opencv2/imgproc.hpp>
 #include <optional>
@@ -216,11 +217,11 @@ struct Refinement {
   int iterations = 0;
 };
 
-// `first_round` > 0 continues a refinement whose first rounds ran already (later rounds' window and
-// threshold from the start).
+// `worth_going_on` (when set) is asked after a verified first round that more rounds would follow:
+// false abandons the refinement (an empty Refinement is returned).
 Refinement Refine(const LocalizerOptions& options, const Matcher& matcher, const MapSource& map,
                   const QueryLevel& level, Eigen::Isometry3d pose, StageTimings* timings,
-                  int first_round = 0) {
+                  const std::function<bool(const Round&)>& worth_going_on = {}) {
   Refinement out;
   out.last_step.rotation_deg = out.last_step.center_m = INFINITY;
   // Pixel thresholds of the PnP options refer to the full-resolution camera.
@@ -228,14 +229,14 @@ Refinement Refine(const LocalizerOptions& options, const Matcher& matcher, const
   pnp.ransac_reproj_error_px *= level.scale;
   pnp.huber_px *= level.scale;
   pnp.ransac_iterations = options.refine_ransac_iterations;
-  for (int it = first_round; it < options.max_iterations; ++it) {
+  for (int it = 0; it < options.max_iterations; ++it) {
     // The first round starts from a coarse estimate: wider window, looser inlier threshold.
     const double radius =
         it == 0 ? options.refine_first_search_radius_px : options.refine_search_radius_px;
     PnpOptions round_pnp = pnp;
     if (it == 0) round_pnp.ransac_reproj_error_px *= 2.0;
     Round r = RunRound(options, round_pnp, matcher, map, level, pose, radius, timings);
-    out.iterations = it + 1 - first_round;
+    out.iterations = it + 1;
     if (!r.pnp.success) {
       if (!out.last.pnp.success) out.last = std::move(r);  // keep the reason
       break;
@@ -243,6 +244,8 @@ Refinement Refine(const LocalizerOptions& options, const Matcher& matcher, const
     out.last_step = ComputePoseError(r.pnp.cam_from_map, pose);
     pose = r.pnp.cam_from_map;
     out.last = std::move(r);
+    if (it == 0 && worth_going_on && options.max_iterations > 1 && !worth_going_on(out.last))
+      return Refinement{};
     if (out.last_step.rotation_deg < options.converged_rotation_deg &&
         out.last_step.center_m < options.converged_translation_m) {
       out.converged = true;
@@ -386,12 +389,13 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
   // Refinements again from the estimate turned and moved on the ground by each (yaw, lateral,
   // forward) offset, side by side on the worker threads as RankHypotheses' rounds.
   const auto again_from = [&](const std::vector<std::array<double, 3>>& offsets,
-                              const LocalizerOptions& rounds) {
+                              const std::function<bool(const Round&)>& worth_going_on) {
     std::vector<Refinement> again(offsets.size());
     SideBySide(static_cast<int>(offsets.size()), &result->timings, [&](int k, StageTimings* t) {
       const auto& [yaw_deg, lateral_m, forward_m] = offsets[k];
-      again[k] = Refine(rounds, matcher, map, level,
-                        Hypothesis(result->cam_from_map, up, yaw_deg, lateral_m, forward_m), t);
+      again[k] = Refine(o, matcher, map, level,
+                        Hypothesis(result->cam_from_map, up, yaw_deg, lateral_m, forward_m), t,
+                        worth_going_on);
     });
     return again;
   };
@@ -401,7 +405,7 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
   result->reproduction_deg = result->reproduction_m = 0.0;
   // Both starts at once; the verdict reads them in order (the first may already decide it).
   const std::vector<Refinement> starts = again_from(
-      {{v.verify_yaw_deg, v.verify_shift_m, 0.0}, {-v.verify_yaw_deg, -v.verify_shift_m, 0.0}}, o);
+      {{v.verify_yaw_deg, v.verify_shift_m, 0.0}, {-v.verify_yaw_deg, -v.verify_shift_m, 0.0}}, {});
   for (const Refinement& again : starts) {
     if (!again.last.pnp.success) {
       result->reproduction_deg = result->reproduction_m = INFINITY;
@@ -426,30 +430,15 @@ void Reproduce(const LocalizerOptions& o, const VerdictOptions& v, const Matcher
     if (lateral_m != 0.0 || forward_m != 0.0) offsets.push_back({0.0, lateral_m, forward_m});
   }
   // These starts change the result only through a switch (a landing with
-  // verify_forward_switch_ratio times the estimate's inliers): each runs one round, and only those
-  // whose round has verify_screen_ratio times the estimate's inliers run the rest of theirs.
-  const bool screen = v.verify_screen_ratio > 0.0 && o.max_iterations > 1;
-  LocalizerOptions first_rounds = o;
-  if (screen) first_rounds.max_iterations = 1;
-  std::vector<Refinement> competitors = again_from(offsets, first_rounds);
-  if (screen) {
-    std::vector<int> go_on;
-    for (int k = 0; k < static_cast<int>(competitors.size()); ++k) {
-      const PnpResult& first = competitors[k].last.pnp;
-      if (!first.success || first.num_inliers < v.verify_screen_ratio * result->num_inliers)
-        competitors[k] = Refinement{};  // screened out: not a competitor
-      else if (!competitors[k].converged)
-        go_on.push_back(k);
-    }
-    SideBySide(static_cast<int>(go_on.size()), &result->timings, [&](int j, StageTimings* t) {
-      Refinement& r = competitors[go_on[j]];
-      Refinement rest = Refine(o, matcher, map, level, r.last.pnp.cam_from_map, t, 1);
-      if (!rest.last.pnp.success) return;  // the first round's pose stays, as in one refinement
-      rest.iterations += r.iterations;
-      r = std::move(rest);
-    });
+  // verify_forward_switch_ratio times the estimate's inliers): one whose first round has less than
+  // verify_screen_ratio times the estimate's inliers is abandoned there (no competitor).
+  std::function<bool(const Round&)> worth_going_on;
+  if (v.verify_screen_ratio > 0.0) {
+    worth_going_on = [&](const Round& first) {
+      return first.pnp.num_inliers >= v.verify_screen_ratio * result->num_inliers;
+    };
   }
-  for (Refinement& again : competitors) {
+  for (Refinement& again : again_from(offsets, worth_going_on)) {
     if (!again.last.pnp.success) continue;
     const PoseError apart = apart_of(again);
     if (apart.rotation_deg <= v.verify_tolerance_deg && apart.center_m <= v.verify_tolerance_m)
