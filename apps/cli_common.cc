@@ -224,6 +224,11 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
                   "weights' verdict for sparse LiDARs (e.g. dense+prior+sparse; 0: never)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
+  cmd->add_option("--map-scans", options->map_scans,
+                  "In a map that keeps its scans (map build --keep-scans), draw only this many "
+                  "scans nearest the prior (0: the whole map)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   cmd->add_option("--fallback-hypotheses", options->fallback_hypotheses,
                   "Hypotheses refined when the winner's pose has support but is rejected")
       ->capture_default_str();

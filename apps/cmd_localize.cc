@@ -120,6 +120,7 @@ nlohmann::json ResultJson(const LocalizationResult& r, const Eigen::Isometry3d& 
                       {"rms_reproj_error_px", r.rms_reproj_error_px},
                       {"iterations", r.iterations},
                       {"hypothesis", r.hypothesis},
+                      {"map_scans", r.map_scans},
                       {"timings_ms",
                        {{"render", r.timings.render_ms},
                         {"match", r.timings.match_ms},

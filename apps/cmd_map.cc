@@ -27,7 +27,8 @@ nlohmann::json ToJson(const MapBuildStats& s, const std::string& dir) {
           {"points_in", s.num_points_in},
           {"points_out", s.num_points_out},
           {"points_carved", s.num_points_carved},
-          {"tiles", s.num_tiles}};
+          {"tiles", s.num_tiles},
+          {"scan_clouds", s.num_scan_clouds}};
 }
 
 void RunBuild(const BuildArgs& args, const GlobalOptions& global) {
@@ -115,7 +116,9 @@ void RunInfo(const std::string& dir, const std::string& json_out) {
       {"points", info.num_points},
       {"bounds_min_m", {info.min_in_map.x(), info.min_in_map.y(), info.min_in_map.z()}},
       {"bounds_max_m", {info.max_in_map.x(), info.max_in_map.y(), info.max_in_map.z()}},
-      {"projector_type", type}};
+      {"projector_type", type},
+      {"scans", map.scan_poses().size()},
+      {"scan_clouds", map.has_scan_clouds()}};
   if (map.georeference().georeferenced()) {
     j["origin"] = {{"latitude", proj.origin_latitude_deg},
                    {"longitude", proj.origin_longitude_deg},
@@ -148,6 +151,9 @@ void AddMapCommands(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   build->add_flag("--carve-dynamic,!--no-carve-dynamic", args->options.carve_dynamic,
                   "Remove points in space other scans' rays pass through (OctoMap; default on)");
+  build->add_flag("--keep-scans,!--no-keep-scans", args->options.keep_scans,
+                  "Also write each scan's own points (scans/), for renders from the scans nearest "
+                  "a camera (--map-scans; default on)");
   build->add_option("--projector", args->projector, "Georeference of the map frame")
       ->check(CLI::IsMember({"Local", "LocalCartesian", "LocalCartesianUTM"}))
       ->capture_default_str();

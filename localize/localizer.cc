@@ -541,7 +541,31 @@ MapSource MapSourceFromTiledMap(TiledMap* map) {
     return map->Contains(c);
   };
   source.from_other_scans = true;
+  if (map->has_scan_clouds()) {
+    source.nearest_scans = [map, mutex, contains = source.contains](
+                               const Eigen::Isometry3d& cam_from_map, int count) {
+      const Eigen::Vector3d c = cam_from_map.inverse().translation();
+      std::vector<TilePtr> scans;
+      {
+        const std::lock_guard<std::mutex> lock(*mutex);
+        for (const std::size_t k : map->NearestScans(c, static_cast<std::size_t>(count)))
+          scans.push_back(map->ScanCloud(k));
+      }
+      MapSource local;
+      local.clouds = [scans](const Camera&, const Eigen::Isometry3d&, double) { return scans; };
+      local.contains = contains;
+      local.from_other_scans = true;
+      local.num_scans = static_cast<int>(scans.size());
+      return local;
+    };
+  }
   return source;
+}
+
+MapSource DrawnPart(const MapSource& map, const Eigen::Isometry3d& prior_cam_from_map,
+                    int map_scans) {
+  if (map_scans <= 0 || !map.nearest_scans) return map;
+  return map.nearest_scans(prior_cam_from_map, map_scans);
 }
 
 MapSource MapSourceFromClouds(std::vector<TilePtr> clouds, double radius_m) {
@@ -658,6 +682,7 @@ void LocalizerOptions::Check() const {
   }
   if (!(sparse_ring_spacing_deg >= 0.0))
     throw std::invalid_argument("LocalizerOptions.sparse_ring_spacing_deg must be >= 0");
+  if (map_scans < 0) throw std::invalid_argument("LocalizerOptions.map_scans must be >= 0");
   if (!(refine_score_ratio >= 0 && refine_score_ratio <= 1))
     throw std::invalid_argument("LocalizerOptions.refine_score_ratio must be in [0, 1]");
   if (verdict) verdict->Check();
@@ -719,7 +744,7 @@ double FocalNormalization(const LocalizerOptions& options, const Camera& camera)
   return FocalNormalization(camera, options.reference_focal_px, options.reference_focal_tolerance);
 }
 
-LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camera,
+LocalizationResult Localizer::Localize(const MapSource& whole_map, const Camera& camera,
                                        const cv::Mat& query,
                                        const Eigen::Isometry3d& prior_cam_from_map) const {
   const auto t_start = Clock::now();
@@ -734,11 +759,14 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
   LocalizationResult result;
   result.cam_from_map = prior_cam_from_map;
   const Eigen::Vector3d prior_center = prior_cam_from_map.inverse().translation();
-  if (!map.contains(prior_center)) {
+  if (!whole_map.contains(prior_center)) {
     result.failure_reason = "prior outside the map";
     result.timings.total_ms = MsSince(t_start);
     return result;
   }
+  // Every round draws the same part of the map: the scans nearest the prior, where the map
+  // keeps them.
+  const MapSource map = DrawnPart(whole_map, prior_cam_from_map, options_.map_scans);
   const cv::Mat gray = ToGray(query);
   const Eigen::Vector3d up =
       options_.up_in_map.norm() > 0.5
@@ -864,6 +892,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
         "no hypothesis verified: " +
         (hypothesis_failure.empty() ? std::string("no matches") : hypothesis_failure);
     if (!retry) {
+      result.map_scans = map.num_scans;
       result.timings.total_ms = MsSince(t_start);
       return result;
     }
@@ -949,6 +978,7 @@ LocalizationResult Localizer::Localize(const MapSource& map, const Camera& camer
     for (Round& r : candidates) r.hypothesis += retry_first_index;
     refine_candidates(std::move(candidates), options.retry_hypotheses);
   }
+  result.map_scans = map.num_scans;
   result.timings.total_ms = MsSince(t_start);
   return result;
 }

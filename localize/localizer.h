@@ -40,8 +40,17 @@ struct MapSource {
   // EstimateRingSpacingDeg), NaN when unknown or not a single scan (tiled maps, several clouds).
   // Sparse scans (LocalizerOptions::sparse_ring_spacing_deg) get the verdict for them.
   double ring_spacing_deg = std::numeric_limits<double>::quiet_NaN();
+  // Maps that keep each scan's points (TiledMap::has_scan_clouds): the same map drawn from only
+  // the `count` scans whose sensors were nearest the camera centre of `cam_from_map`
+  // (LocalizerOptions::map_scans). Empty for other sources.
+  std::function<MapSource(const Eigen::Isometry3d& cam_from_map, int count)> nearest_scans;
+  int num_scans = 0;  // scans drawn, in a source nearest_scans made (0: others)
 };
 MapSource MapSourceFromTiledMap(TiledMap* map);  // the map must outlive the source
+// What Localize draws of `map` from a prior: the `map_scans` scans nearest the prior's camera
+// centre where the map keeps them (MapSource::nearest_scans), else `map` itself.
+MapSource DrawnPart(const MapSource& map, const Eigen::Isometry3d& prior_cam_from_map,
+                    int map_scans);
 // Fixed clouds (e.g. a single scan: the paper's single-frame protocol); `contains` accepts camera
 // centres within `radius_m` of any point's bounding box. One cloud: its ring spacing is measured.
 MapSource MapSourceFromClouds(std::vector<TilePtr> clouds, double radius_m = 20.0);
@@ -197,6 +206,13 @@ struct LocalizerOptions {
   // HDL-64E 0.4 deg, a 32-beam sensor 0.7-1.3) is sparse: its renders give fewer matches, and a
   // correct estimate fewer inliers. 0: no scan is.
   double sparse_ring_spacing_deg = 0.6;
+  // In a map that keeps its scans (MapSource::nearest_scans), every render of a query draws only
+  // the map_scans scans whose sensors were nearest the prior's camera centre, not the whole map:
+  // scans of one drive whose poses disagree by decimetres (GNSS/INS) leave offset copies of each
+  // structure in the merged map. 0 (default): the whole map. Measured in cmrnet map mode (README
+  // "Drawing the scans nearest the prior"): 3 takes drive 0009 (OXTS-based poses) from 52 / 1 to
+  // 63 / 3 correct / wrong of 78, and KITTI seq 04 (official poses) from 58 / 0 to 50 / 5.
+  int map_scans = 0;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
 
@@ -228,6 +244,8 @@ struct LocalizationResult {
   // Winning hypothesis: yaw-major index (then lateral offset, forward offset, tilt: none, each
   // pitch, each roll offset); the fallback's lateral ones follow, then the retry's.
   int hypothesis = -1;
+  // Scans of the map drawn (LocalizerOptions::map_scans; 0: the whole map or a single scan).
+  int map_scans = 0;
   int iterations = 0;  // refinement rounds on the winning hypothesis (finishing rounds included)
   // The matcher whose final round gives the estimate: options.matcher.type, or
   // options.finish_matcher when the finishing stage verified a pose.

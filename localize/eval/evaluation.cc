@@ -391,6 +391,8 @@ EvalReport ReadEvalReport(const std::string& path) {
       res.finish_start = RowValue<std::string>(row, "finish_start", w);
     if (row.contains("hypothesis"))  // absent in summaries before session 34
       res.hypothesis = RowValue<int>(row, "hypothesis", w);
+    if (row.contains("map_scans"))  // absent in summaries before session 43
+      res.map_scans = RowValue<int>(row, "map_scans", w);
     res.num_matches = RowValue<int>(row, "matches", w);
     res.num_inliers = RowValue<int>(row, "inliers", w);
     res.num_raw_matches = RowValue<int>(row, "raw_matches", w);
@@ -582,6 +584,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"final_matcher", x.result.final_matcher},
                             {"finish_start", x.result.finish_start},
                             {"hypothesis", x.result.hypothesis},
+                            {"map_scans", x.result.map_scans},
                             {"spread", x.result.spread},
                             {"rms_reproj_error_px", x.result.rms_reproj_error_px},
                             {"final_update_deg", x.result.final_update_deg},

@@ -27,6 +27,7 @@ namespace {
 constexpr const char* kMetadataFile = "pointcloud_map_metadata.yaml";
 constexpr const char* kProjectorFile = "map_projector_info.yaml";
 constexpr const char* kScanPosesFile = "scan_poses.txt";
+constexpr const char* kScansDir = "scans";  // one cloud per scan pose (MapBuildOptions::keep_scans)
 constexpr std::size_t kTileOverheadBytes = sizeof(PointCloud) + 256;
 constexpr int kFrustumSamplesPerAxis = 9;  // image grid sampled for the frustum footprint
 
@@ -173,6 +174,12 @@ std::string TileFileName(int ix, int iy) {
   return std::to_string(ix) + "_" + std::to_string(iy) + ".pcd";
 }
 
+std::string ScanCloudFileName(std::size_t k) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%06zu.pcd", k);
+  return (fs::path(kScansDir) / buf).string();
+}
+
 std::string FormatNumber(double v) {
   char buf[64];
   if (v == std::floor(v) && std::abs(v) < 1e15) {
@@ -317,10 +324,24 @@ void WriteScanPoses(const fs::path& path, const std::vector<Eigen::Isometry3d>& 
   WriteTextFile(path, out.str());
 }
 
-// Writes tiles, metadata, projector info and the scan poses into `staging`; fills the output
+// Scan k alone as the tiles hold its points: range-filtered, voxel-merged within the scan, the
+// voxels the carver (of all scans) classifies as free dropped.
+PointCloud ScanCloud(const MapBuildOptions& options, const PointCloud& scan,
+                     const Eigen::Isometry3d& map_from_lidar, const FreeSpaceCarver* carver) {
+  TileVoxels voxels;
+  AccumulateScan(options, scan, map_from_lidar, &voxels, nullptr);
+  PointCloud cloud;
+  std::size_t carved = 0;  // counted once, in the tiles
+  for (const auto& [grid, tile_voxels] : voxels)
+    cloud.Append(TileCloud(tile_voxels, carver, &carved), Eigen::Isometry3d::Identity());
+  return cloud;
+}
+
+// Writes tiles, metadata, projector info and the scan poses into `staging` (and, with
+// options.keep_scans, each scan of `source` read again into staging/scans); fills the output
 // stats.
 void WriteMap(const MapBuildOptions& options, const AccumulatedScans& merged,
-              const fs::path& staging, MapBuildStats* stats) {
+              const ScanSource& source, const fs::path& staging, MapBuildStats* stats) {
   const TileVoxels& tiles = merged.tiles;
   const FreeSpaceCarver* carver = merged.carver.get();
   std::vector<TileInfo> infos;
@@ -334,6 +355,17 @@ void WriteMap(const MapBuildOptions& options, const AccumulatedScans& merged,
     infos.push_back(info);
   }
   stats->num_tiles = infos.size();
+  if (options.keep_scans) {
+    fs::create_directory(staging / kScansDir);
+    for (std::size_t k = 0; k < merged.map_from_lidar.size(); ++k) {
+      Eigen::Isometry3d map_from_lidar;
+      const PointCloud scan = LoadScanChecked(source, k, &map_from_lidar);
+      WritePcdBinary((staging / ScanCloudFileName(k)).string(),
+                     ScanCloud(options, scan, merged.map_from_lidar[k], merged.carver.get()));
+      ++stats->num_scan_clouds;
+    }
+    SyncDirectory(staging / kScansDir);
+  }
   WriteProjectorInfo((staging / kProjectorFile).string(), options.projector);
   WriteMetadata(staging / kMetadataFile, options.tile_size_m, infos);
   WriteScanPoses(staging / kScanPosesFile, merged.map_from_lidar);
@@ -462,10 +494,12 @@ std::vector<int> CandidateTiles(const Eigen::Vector2d& lo, const Eigen::Vector2d
   return out;
 }
 
-TilePtr LoadTile(const std::string& dir, const TileInfo& info) {
-  const std::string path = (fs::path(dir) / info.file).string();
+// A cloud file of the map directory (`what` names it in errors: "tile", "scan cloud").
+TilePtr LoadMapCloud(const std::string& dir, const std::string& file, const std::string& what,
+                     const std::string& listed_in) {
+  const std::string path = (fs::path(dir) / file).string();
   if (!fs::exists(path)) {
-    throw std::runtime_error(path + ": tile listed in " + kMetadataFile + " is missing");
+    throw std::runtime_error(path + ": " + what + " listed in " + listed_in + " is missing");
   }
   ScanReadOptions options;
   options.format = ScanFormat::kPcd;
@@ -473,7 +507,7 @@ TilePtr LoadTile(const std::string& dir, const TileInfo& info) {
   try {
     return std::make_shared<const PointCloud>(ReadScan(path, options));
   } catch (const std::exception& e) {
-    throw std::runtime_error("tile " + info.file + " of map " + dir + ": " + e.what());
+    throw std::runtime_error(what + " " + file + " of map " + dir + ": " + e.what());
   }
 }
 
@@ -513,7 +547,7 @@ MapBuildStats BuildTiledMap(const MapBuildOptions& options, const ScanSource& so
 
   const fs::path staging = MakeStagingDir(names);
   try {
-    WriteMap(options, merged, staging, &stats);
+    WriteMap(options, merged, source, staging, &stats);
     SwapIn(staging, names);
   } catch (...) {
     std::error_code ec;
@@ -619,6 +653,7 @@ TiledMap::TiledMap(const std::string& dir, const TiledMapOptions& options)
     georef_ = Georeference(ReadProjectorInfo(projector_path.string()));
   const fs::path poses_path = fs::path(dir) / kScanPosesFile;
   if (fs::exists(poses_path)) scan_poses_ = ReadKittiPoses(poses_path.string());  // same layout
+  has_scan_clouds_ = !scan_poses_.empty() && fs::is_directory(fs::path(dir) / kScansDir);
 }
 
 std::vector<int> TiledMap::TilesInRadius(const Eigen::Vector3d& center_in_map,
@@ -652,27 +687,55 @@ std::vector<int> TiledMap::TilesInFrustum(const Camera& camera,
   return out;
 }
 
+TilePtr TiledMap::Cached(long long key, const std::function<TilePtr()>& load) {
+  const auto it = cache_.find(key);
+  if (it != cache_.end()) {
+    lru_.splice(lru_.begin(), lru_, it->second.second);
+    return it->second.first;
+  }
+  TilePtr cloud = load();
+  lru_.push_front(key);
+  cache_.emplace(key, std::make_pair(cloud, lru_.begin()));
+  cached_bytes_ += TileBytes(*cloud);
+  while (cached_bytes_ > options_.cache_bytes && lru_.size() > 1) {  // keep the cloud in use
+    const long long victim = lru_.back();
+    cached_bytes_ -= TileBytes(*cache_.at(victim).first);
+    cache_.erase(victim);
+    lru_.pop_back();
+  }
+  return cloud;
+}
+
 TilePtr TiledMap::Tile(int i) {
   if (i < 0 || i >= int(tiles_.size())) {
     throw std::out_of_range("TiledMap::Tile: index " + std::to_string(i) + " of " +
                             std::to_string(tiles_.size()));
   }
-  const auto it = cache_.find(i);
-  if (it != cache_.end()) {
-    lru_.splice(lru_.begin(), lru_, it->second.second);
-    return it->second.first;
+  return Cached(i, [&] { return LoadMapCloud(dir_, tiles_[i].file, "tile", kMetadataFile); });
+}
+
+TilePtr TiledMap::ScanCloud(std::size_t k) {
+  if (!has_scan_clouds_ || k >= scan_poses_.size()) {
+    throw std::out_of_range("TiledMap::ScanCloud: scan " + std::to_string(k) + " of " +
+                            std::to_string(has_scan_clouds_ ? scan_poses_.size() : 0) +
+                            " kept in map " + dir_);
   }
-  TilePtr tile = LoadTile(dir_, tiles_[i]);
-  lru_.push_front(i);
-  cache_.emplace(i, std::make_pair(tile, lru_.begin()));
-  cached_bytes_ += TileBytes(*tile);
-  while (cached_bytes_ > options_.cache_bytes && lru_.size() > 1) {  // keep the tile in use
-    const int victim = lru_.back();
-    cached_bytes_ -= TileBytes(*cache_.at(victim).first);
-    cache_.erase(victim);
-    lru_.pop_back();
-  }
-  return tile;
+  return Cached(-1 - static_cast<long long>(k), [&] {
+    return LoadMapCloud(dir_, ScanCloudFileName(k), "scan cloud", kScanPosesFile);
+  });
+}
+
+std::vector<std::size_t> TiledMap::NearestScans(const Eigen::Vector3d& center_in_map,
+                                                std::size_t count) const {
+  std::vector<std::pair<double, std::size_t>> by_distance;
+  by_distance.reserve(scan_poses_.size());
+  for (std::size_t k = 0; k < scan_poses_.size(); ++k)
+    by_distance.emplace_back((scan_poses_[k].translation() - center_in_map).squaredNorm(), k);
+  count = std::min(count, by_distance.size());
+  std::partial_sort(by_distance.begin(), by_distance.begin() + count, by_distance.end());
+  std::vector<std::size_t> out;
+  for (std::size_t i = 0; i < count; ++i) out.push_back(by_distance[i].second);
+  return out;
 }
 
 std::vector<TilePtr> TiledMap::Tiles(const std::vector<int>& indices) {

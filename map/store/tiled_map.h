@@ -5,6 +5,9 @@
 //   DIR/scan_poses.txt                 map_from_lidar of each scan the map was built from, one
 //                                      3x4 row-major matrix per line (KITTI's poses.txt layout);
 //                                      optional (Autoware maps have none), our builds write it
+//   DIR/scans/<k>.pcd                  scan k (line k of scan_poses.txt, 6 digits) alone: its
+//                                      points of the tiles, voxel-merged within that scan only,
+//                                      in the map frame; optional (MapBuildOptions::keep_scans)
 // Building writes the whole map into a fresh sibling staging directory DIR.tmp-* and swaps it in
 // with renames (atomic RENAME_EXCHANGE where the filesystem supports it), so DIR always holds the
 // complete old or the complete new map; an interrupted build leaves the previous map intact and
@@ -41,6 +44,11 @@ struct MapBuildOptions {
   bool carve_dynamic = true;
   double carve_resolution_m = 0.2;
   int carve_min_free_hits = 2;  // a voxel is carved once this many later rays passed through it
+  // Also write each scan's own points (DIR/scans/): renders from the scans nearest a camera
+  // (LocalizerOptions::map_scans) then avoid the ghosts of scans whose poses disagree, as GNSS/INS
+  // poses do by decimetres over a drive (README "Map directory"). Costs a second read of every
+  // scan and about the tiles' size again on disk.
+  bool keep_scans = true;
   ProjectorInfo projector;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
@@ -51,6 +59,7 @@ struct MapBuildStats {
   std::size_t num_points_out = 0;     // points written after voxel merge and carving
   std::size_t num_points_carved = 0;  // voxels removed by --carve-dynamic
   std::size_t num_tiles = 0;
+  std::size_t num_scan_clouds = 0;  // files in DIR/scans (MapBuildOptions::keep_scans)
 };
 
 // Source of posed scans: count, and the i-th scan with its pose (lidar frame -> map frame).
@@ -126,6 +135,15 @@ class TiledMap {
   // The poses of the scans the map was built from (scan_poses.txt), in build order; empty when
   // the map has none.
   const std::vector<Eigen::Isometry3d>& scan_poses() const { return scan_poses_; }
+  // Whether the map keeps each scan's points (DIR/scans/, one file per scan pose).
+  bool has_scan_clouds() const { return has_scan_clouds_; }
+  // Scan k's own points in the map frame (cached with the tiles). Throws std::out_of_range
+  // without scan clouds or for k beyond scan_poses(), and naming the file on corrupt data.
+  TilePtr ScanCloud(std::size_t k);
+  // The indices of the `count` scans whose sensor positions lie nearest `center_in_map`, nearest
+  // first (fewer when the map has fewer).
+  std::vector<std::size_t> NearestScans(const Eigen::Vector3d& center_in_map,
+                                        std::size_t count) const;
 
   std::size_t cached_bytes() const { return cached_bytes_; }
 
@@ -137,8 +155,11 @@ class TiledMap {
   std::unordered_map<long long, int> tile_by_key_;
   Georeference georef_{ProjectorInfo{}};
   std::vector<Eigen::Isometry3d> scan_poses_;
-  std::list<int> lru_;  // front = most recent
-  std::unordered_map<int, std::pair<TilePtr, std::list<int>::iterator>> cache_;
+  bool has_scan_clouds_ = false;
+  // The cache holds tiles (key i >= 0) and scan clouds (key -1 - k).
+  TilePtr Cached(long long key, const std::function<TilePtr()>& load);
+  std::list<long long> lru_;  // front = most recent
+  std::unordered_map<long long, std::pair<TilePtr, std::list<long long>::iterator>> cache_;
   std::size_t cached_bytes_ = 0;
 };
 

@@ -6,6 +6,7 @@
 #include <omp.h>
 
 #include <cmath>
+#include <filesystem>
 #include <functional>
 #include <limits>
 #include <memory>
@@ -14,6 +15,7 @@
 
 #include "localize/eval/pose_perturbation.h"
 #include "localize/matchers/dense_matcher.h"
+#include "map/store/tiled_map.h"
 #include "map/synthetic/synthetic_dataset.h"
 #include "test_support.h"
 
@@ -750,6 +752,66 @@ TEST_F(LocalizerTest, RejectedFinishStartsAgainAlongTheViewingDirection) {
   const PoseError e = ComputePoseError(found.cam_from_map, truth);
   EXPECT_LT(e.rotation_deg, 0.1);
   EXPECT_LT(e.center_m, 0.05);
+}
+
+// A tiled map of scans 0-2 and 4-8 whose last three poses drifted 0.4 m sideways and 1 deg (as
+// GNSS/INS poses drift over a drive): drawn from the two scans nearest the prior (2 and 4), frame
+// 3's query sees no offset copies of the street ahead.
+TEST_F(LocalizerTest, MapScansDrawOnlyTheScansNearestThePrior) {
+  std::vector<int> frames = {0, 1, 2, 4, 5, 6, 7, 8};
+  const Eigen::Vector3d up = Options().up_in_map;
+  const Eigen::Isometry3d drift =
+      Eigen::Translation3d(0.4 * world_->map_from_lidar(0).linear() * Eigen::Vector3d::UnitY()) *
+      Eigen::AngleAxisd(1.0 * kDegToRad, up);
+  ScanSource scans;
+  scans.size = frames.size();
+  scans.load = [&](std::size_t i, Eigen::Isometry3d* map_from_lidar) {
+    *map_from_lidar = world_->map_from_lidar(frames[i]);
+    if (frames[i] >= 6) *map_from_lidar = drift * *map_from_lidar;
+    return world_->Scan(frames[i]).cloud;
+  };
+  const std::string dir = test::TempDir("localizer_map_scans", "map", /*fresh=*/true);
+  std::filesystem::remove(dir);
+  BuildTiledMap(MapBuildOptions{}, scans, dir);
+  TiledMap map(dir);
+  ASSERT_TRUE(map.has_scan_clouds());
+  const MapSource source = MapSourceFromTiledMap(&map);
+  ASSERT_TRUE(source.nearest_scans);
+  const int frame = 3;
+  const Eigen::Vector3d center = world_->map_from_cam(frame).translation();
+  const MapSource two = source.nearest_scans(CamFromMap(frame), 2);
+  EXPECT_EQ(two.num_scans, 2);
+  EXPECT_TRUE(two.from_other_scans);
+  EXPECT_EQ(two.contains(center), source.contains(center));
+  const std::vector<TilePtr> drawn = two.clouds(world_->options().camera, CamFromMap(frame), 100.0);
+  ASSERT_EQ(drawn.size(), 2u);
+  // Frames 2 and 4 (map scans 2 and 3), in either order.
+  const auto& s2 = map.ScanCloud(2)->points;
+  const auto& s3 = map.ScanCloud(3)->points;
+  EXPECT_TRUE((drawn[0]->points == s2 && drawn[1]->points == s3) ||
+              (drawn[0]->points == s3 && drawn[1]->points == s2));
+
+  LocalizerOptions options = Options();
+  options.map_scans = 2;
+  const cv::Mat image = world_->Image(frame).image;
+  const Eigen::Isometry3d prior = Prior(frame, 4.0, 0.5, 0.5);
+  const LocalizationResult near =
+      Localizer(options).Localize(source, world_->options().camera, image, prior);
+  ASSERT_TRUE(near.success) << near.failure_reason;
+  EXPECT_EQ(near.map_scans, 2);
+  const PoseError e = ComputePoseError(near.cam_from_map, CamFromMap(frame));
+  EXPECT_LT(e.rotation_deg, 0.5);
+  EXPECT_LT(e.center_m, 0.2);
+  options.map_scans = 0;  // the whole map, ghosts included
+  const LocalizationResult whole =
+      Localizer(options).Localize(source, world_->options().camera, image, prior);
+  EXPECT_EQ(whole.map_scans, 0);
+  const double whole_m = ComputePoseError(whole.cam_from_map, CamFromMap(frame)).center_m;
+  RecordProperty("whole_map_center_m", std::to_string(whole_m));         // 0.52 m when written
+  RecordProperty("nearest_scans_center_m", std::to_string(e.center_m));  // 0.07 m
+  EXPECT_GT(whole_m, 2.0 * e.center_m);  // the ghosts pull the whole map's estimate
+  // Sources without kept scans (clouds, maps built without them) draw what they hold.
+  EXPECT_FALSE(MapSourceFromClouds(*clouds_).nearest_scans);
 }
 
 TEST_F(LocalizerTest, PlaceOutsideTheMapFails) {

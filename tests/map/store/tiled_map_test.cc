@@ -86,6 +86,14 @@ std::vector<Eigen::Vector3f> AllPoints(TiledMap& map) {
   return out;
 }
 
+// Points in lexicographic order (clouds compared as sets).
+std::vector<Eigen::Vector3f> Sorted(std::vector<Eigen::Vector3f> v) {
+  std::sort(v.begin(), v.end(), [](const Eigen::Vector3f& a, const Eigen::Vector3f& b) {
+    return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
+  });
+  return v;
+}
+
 // Hash grid over map points for "is there a map point within r" queries (r <= cell).
 class PointGrid {
  public:
@@ -688,12 +696,18 @@ struct CarveResult {
   MapBuildStats stats;
 };
 
-CarveResult BuildCarScene(bool carve) {
-  std::vector<std::vector<Label>> labels;
-  const std::vector<PosedScan> scans = CarScene(&labels);
+// The car scene's build: 0.1 m voxels, 40 m range, carving on.
+MapBuildOptions CarSceneOptions() {
   MapBuildOptions options;
   options.voxel_size_m = 0.1;
   options.max_range_m = 40.0;
+  return options;
+}
+
+CarveResult BuildCarScene(bool carve) {
+  std::vector<std::vector<Label>> labels;
+  const std::vector<PosedScan> scans = CarScene(&labels);
+  MapBuildOptions options = CarSceneOptions();
   options.carve_dynamic = carve;
   const std::string dir = TestDir(carve ? "carve_on" : "carve_off");
   CarveResult result;
@@ -736,9 +750,7 @@ TEST(BuildTiledMap, CarvingRemovesTheParkedCarAndKeepsStaticSurfaces) {
 TEST(MergeScans, HoldsThePointsBuildTiledMapWrites) {
   std::vector<std::vector<Label>> labels;
   const std::vector<PosedScan> scans = CarScene(&labels);
-  MapBuildOptions options;
-  options.voxel_size_m = 0.1;
-  options.max_range_m = 40.0;
+  const MapBuildOptions options = CarSceneOptions();
   const std::string dir = TestDir("merge_scans");
   const MapBuildStats built = BuildTiledMap(options, SourceOf(scans), dir);
   TiledMap map(dir);
@@ -749,17 +761,124 @@ TEST(MergeScans, HoldsThePointsBuildTiledMapWrites) {
   EXPECT_EQ(merged_stats.num_points_out, built.num_points_out);
   EXPECT_EQ(merged_stats.num_tiles, built.num_tiles);
   EXPECT_EQ(merged_stats.num_points_in, built.num_points_in);
-  const auto sorted = [](std::vector<Eigen::Vector3f> v) {
-    std::sort(v.begin(), v.end(), [](const Eigen::Vector3f& a, const Eigen::Vector3f& b) {
-      return std::lexicographical_compare(a.data(), a.data() + 3, b.data(), b.data() + 3);
-    });
-    return v;
-  };
-  const std::vector<Eigen::Vector3f> a = sorted(AllPoints(map));
-  const std::vector<Eigen::Vector3f> b = sorted(merged.points);
+  const std::vector<Eigen::Vector3f> a = Sorted(AllPoints(map));
+  const std::vector<Eigen::Vector3f> b = Sorted(merged.points);
   ASSERT_EQ(a.size(), b.size());
   for (std::size_t i = 0; i < a.size(); ++i) ASSERT_EQ(a[i], b[i]) << i;
   EXPECT_EQ(merged.intensity.size(), merged.points.size());
+}
+
+// ------------------------------------------------------------------ each scan's own points
+
+TEST(BuildTiledMap, KeepsEachScansOwnPointsAsAOneScanMapHoldsThem) {
+  const std::vector<PosedScan> scans = RandomScans(5, 4, 2000);
+  const MapBuildOptions options = SmallOptions();  // voxels of 0.5 m: some merge within a scan
+  ASSERT_TRUE(options.keep_scans);                 // the default
+  const std::string dir = TestDir("keep_scans");
+  const MapBuildStats stats = BuildTiledMap(options, SourceOf(scans), dir);
+  EXPECT_EQ(stats.num_scan_clouds, 4u);
+  TiledMap map(dir);
+  ASSERT_TRUE(map.has_scan_clouds());
+  ASSERT_EQ(map.scan_poses().size(), 4u);
+  std::size_t total = 0;
+  for (std::size_t k = 0; k < scans.size(); ++k) {
+    // Oracle: the map built from scan k alone.
+    const std::string one_dir = TestDir("keep_scans_one_" + std::to_string(k));
+    BuildTiledMap(options, SourceOf({scans[k]}), one_dir);
+    TiledMap one(one_dir);
+    const std::vector<Eigen::Vector3f> expected = Sorted(AllPoints(one));
+    const TilePtr cloud = map.ScanCloud(k);
+    const std::vector<Eigen::Vector3f> got = Sorted(cloud->points);
+    ASSERT_EQ(got.size(), expected.size()) << "scan " << k;
+    for (std::size_t i = 0; i < got.size(); ++i) ASSERT_EQ(got[i], expected[i]) << k << " " << i;
+    EXPECT_EQ(cloud->intensity.size(), cloud->points.size());
+    total += got.size();
+  }
+  // Voxels shared by two scans are one point in the tiles, one per scan in the scan clouds.
+  EXPECT_GE(total, stats.num_points_out);
+  EXPECT_THROW(map.ScanCloud(4), std::out_of_range);
+}
+
+TEST(TiledMap, NearestScansAreTheClosestSensorsInOrder) {
+  const std::vector<PosedScan> scans = RandomScans(6, 7, 50);
+  const std::string dir = TestDir("nearest_scans");
+  BuildTiledMap(SmallOptions(), SourceOf(scans), dir);
+  TiledMap map(dir);
+  std::mt19937 rng(8);
+  std::uniform_real_distribution<double> u(-40.0, 40.0);
+  for (int trial = 0; trial < 20; ++trial) {
+    const Eigen::Vector3d c(u(rng), u(rng), 0.1 * u(rng));
+    std::vector<std::pair<double, std::size_t>> oracle;
+    for (std::size_t k = 0; k < scans.size(); ++k)
+      oracle.emplace_back((scans[k].map_from_lidar.translation() - c).norm(), k);
+    std::sort(oracle.begin(), oracle.end());
+    const std::vector<std::size_t> nearest = map.NearestScans(c, 3);
+    ASSERT_EQ(nearest.size(), 3u);
+    for (std::size_t i = 0; i < 3; ++i) EXPECT_EQ(nearest[i], oracle[i].second) << trial;
+  }
+  EXPECT_EQ(map.NearestScans(Eigen::Vector3d::Zero(), 20).size(), scans.size());
+  EXPECT_TRUE(map.NearestScans(Eigen::Vector3d::Zero(), 0).empty());
+}
+
+TEST(BuildTiledMap, ScanCloudsAreCarvedAsTheTiles) {
+  std::vector<std::vector<Label>> labels;
+  const std::vector<PosedScan> scans = CarScene(&labels);
+  const MapBuildOptions options = CarSceneOptions();
+  const std::string dir = TestDir("scan_clouds_carved");
+  BuildTiledMap(options, SourceOf(scans), dir);
+  TiledMap map(dir);
+  const PointGrid tiles(AllPoints(map), 0.2);
+  // The car is in the first three scans only: the carver of all scans removes it from theirs.
+  const double r = 0.1 * std::sqrt(3.0) + 1e-4;
+  for (std::size_t s = 0; s < 3; ++s) {
+    const PointGrid own(map.ScanCloud(s)->points, 0.2);
+    std::size_t car = 0, car_kept = 0, stat = 0, stat_kept = 0;
+    for (std::size_t i = 0; i < scans[s].cloud.size(); i += 3) {
+      if (scans[s].cloud.points[i].norm() < options.min_range_m) continue;
+      const Eigen::Vector3d p = scans[s].map_from_lidar * scans[s].cloud.points[i].cast<double>();
+      const bool kept = own.AnyWithin(p, r);
+      if (labels[s][i] == Label::kCar) {
+        ++car;
+        car_kept += kept;
+      } else {
+        ++stat;
+        stat_kept += kept;
+      }
+    }
+    ASSERT_GT(car, 50u) << s;
+    EXPECT_LE(double(car_kept) / car, 0.10) << s;
+    EXPECT_GE(double(stat_kept) / stat, 0.95) << s;
+  }
+  // Every scan-cloud point lies where the tiles have one (the tiles average shared voxels).
+  for (std::size_t s = 0; s < scans.size(); s += 5) {
+    for (const Eigen::Vector3f& p : map.ScanCloud(s)->points)
+      ASSERT_TRUE(tiles.AnyWithin(p.cast<double>(), 2 * r)) << s;
+  }
+}
+
+TEST(BuildTiledMap, WithoutKeepScansTheMapHasNoScanClouds) {
+  MapBuildOptions options = SmallOptions();
+  options.keep_scans = false;
+  const std::vector<PosedScan> scans = RandomScans(7, 2, 200);
+  const std::string dir = TestDir("no_scan_clouds");
+  EXPECT_EQ(BuildTiledMap(options, SourceOf(scans), dir).num_scan_clouds, 0u);
+  TiledMap map(dir);
+  EXPECT_EQ(map.scan_poses().size(), 2u);
+  EXPECT_FALSE(map.has_scan_clouds());
+  EXPECT_FALSE(fs::exists(fs::path(dir) / "scans"));
+  EXPECT_THROW(map.ScanCloud(0), std::out_of_range);
+}
+
+TEST(TiledMap, MissingAndCorruptScanCloudsNameTheFile) {
+  const std::vector<PosedScan> scans = RandomScans(9, 2, 200);
+  const std::string dir = TestDir("bad_scan_clouds");
+  BuildTiledMap(SmallOptions(), SourceOf(scans), dir);
+  fs::remove(fs::path(dir) / "scans" / "000000.pcd");
+  WriteText(fs::path(dir) / "scans" / "000001.pcd", "# .PCD v0.7\nFIELDS x y\nnot a pcd\n");
+  TiledMap map(dir);
+  ASSERT_TRUE(map.has_scan_clouds());
+  test::ExpectError([&] { map.ScanCloud(0); }, {"000000.pcd", "missing"});
+  test::ExpectError([&] { map.ScanCloud(1); }, {"000001.pcd"});
 }
 
 TEST(BuildTiledMap, WithoutCarvingTheCarStays) {
