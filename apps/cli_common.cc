@@ -402,6 +402,13 @@ void Info(const GlobalOptions& global, const std::string& message) {
   if (!global.quiet) std::cerr << message << "\n";
 }
 
+void WarnWithoutScanClouds(int map_scans, const TiledMap& map, Warnings* warnings) {
+  if (map_scans <= 0 || map.has_scan_clouds()) return;
+  warnings->Add(map.dir() + ": --map-scans " + std::to_string(map_scans) +
+                ": the map keeps no scan clouds (built with --no-keep-scans, before session 43, "
+                "or by another tool): renders draw the whole map");
+}
+
 void Warnings::Add(const std::string& message) {
   std::lock_guard<std::mutex> lock(mutex_);
   if (std::find(list_.begin(), list_.end(), message) != list_.end()) return;

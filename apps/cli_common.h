@@ -15,6 +15,7 @@
 #include "localize/trajectory_prior.h"
 #include "map/io/scan_io.h"
 #include "map/store/georeference.h"
+#include "map/store/tiled_map.h"
 
 namespace camreloc::cli {
 
@@ -104,6 +105,10 @@ class Warnings {
   mutable std::mutex mutex_;
   std::vector<std::string> list_;
 };
+
+// Warns when --map-scans asks for scan clouds (LocalizerOptions::map_scans) that the map at
+// `map_dir` does not keep: its renders then draw the whole map.
+void WarnWithoutScanClouds(int map_scans, const TiledMap& map, Warnings* warnings);
 
 // Each subcommand registers itself on the root app; its callback does the work and throws on error.
 using CommandRegistrar = void (*)(CLI::App& app, const GlobalOptions& global);

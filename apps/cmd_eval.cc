@@ -30,6 +30,9 @@ void Run(EvalArgs& args, const GlobalOptions& global) {
   Warnings warnings;
   const std::vector<Frame> frames =
       Deskewed(LoadFrames(args.dataset, warnings.Sink()), args.deskew, args.dataset);
+  if (!args.options.map_dir.empty())
+    WarnWithoutScanClouds(args.options.localizer.map_scans, TiledMap(args.options.map_dir),
+                          &warnings);
   Progress progress(
       "eval",
       (args.options.frame_ids.empty() ? frames.size() : args.options.frame_ids.size()) *

@@ -237,6 +237,7 @@ int RunList(const LocalizeArgs& args, const GlobalOptions& global) {
   if (frames.empty()) throw std::invalid_argument(args.dataset + ": the query list is empty");
   std::unique_ptr<TiledMap> map;
   if (!args.map_dir.empty()) map = std::make_unique<TiledMap>(args.map_dir);
+  if (map) WarnWithoutScanClouds(args.localizer.map_scans, *map, &warnings);
   LocalizeList list;
   list.dataset = args.dataset;
   list.map = args.map_dir;
@@ -287,6 +288,7 @@ int Run(const LocalizeArgs& args, const GlobalOptions& global) {
   const Frame& frame = FrameWithId(frames, args.frame_id, args.dataset);
   std::unique_ptr<TiledMap> map;
   if (!args.map_dir.empty()) map = std::make_unique<TiledMap>(args.map_dir);
+  if (map) WarnWithoutScanClouds(args.localizer.map_scans, *map, &warnings);
   const OneResult one = LocalizeOne(args, frame, map.get(), args.out, global, warnings);
   WriteJson(one.json, "");
   if (!one.result.success) {

@@ -243,6 +243,7 @@ int Run(SurveyArgs& args, const GlobalOptions& global) {
   const std::vector<Frame> frames = LoadFrames(args.dataset, warnings.Sink());
   const Frame& frame = FrameWithId(frames, args.frame_id, args.dataset);
   TiledMap map(args.map_dir);
+  WarnWithoutScanClouds(args.survey.localizer.map_scans, map, &warnings);
   const MapSource source = MapSourceFromTiledMap(&map);
   // The map's up axis: the frame's LiDAR z axis in the map when known (mounted level), else +z.
   args.survey.up_in_map = frame.map_from_lidar

@@ -38,6 +38,7 @@ int Run(TrackArgs& args, const GlobalOptions& global) {
   const std::vector<const Frame*> frames = FramesWithIds(all, args.frame_ids, args.dataset);
   if (frames.empty()) throw std::runtime_error(args.dataset + ": no frames to track");
   TiledMap map(args.map_dir);
+  WarnWithoutScanClouds(args.tracker.relocalization.map_scans, map, &warnings);
   // Up axis of the plot and of --perturb-yaw: the first frame's LiDAR z axis in the map
   // (vehicle-mounted LiDARs are level). The searches take each prior camera's -y axis, as
   // localize and eval do (with the LiDAR's z axis, 0.8 deg from it on the refined poses of drive

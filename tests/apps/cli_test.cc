@@ -479,6 +479,50 @@ int ExpectRefused(const std::string& args, const std::string& part) {
   return r.exit_code;
 }
 
+// map build keeps each scan's points unless --no-keep-scans; --map-scans draws the nearest of
+// them, and says when a map has none.
+TEST(Cli, MapScansDrawTheKeptScansOrWarn) {
+  const std::string dir = TempDir("map_scans");
+  const std::string frames = WriteTinyDataset(dir, 160);
+  ASSERT_EQ(RunCli("map build --dataset " + frames + " --out " + dir + "/kept").exit_code, 0);
+  ASSERT_EQ(
+      RunCli("map build --dataset " + frames + " --no-keep-scans --out " + dir + "/none").exit_code,
+      0);
+  EXPECT_TRUE(fs::exists(dir + "/kept/scans/000001.pcd"));
+  EXPECT_FALSE(fs::exists(dir + "/none/scans"));
+  const auto info = [&](const std::string& map) {
+    const RunResult r = RunCli("map info --map " + dir + "/" + map);
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+    return nlohmann::json::parse(r.output.substr(r.output.find('{')));
+  };
+  EXPECT_TRUE(info("kept")["scan_clouds"].get<bool>());
+  EXPECT_FALSE(info("none")["scan_clouds"].get<bool>());
+  const auto localize = [&](const std::string& map, const std::string& out) {
+    const RunResult r =
+        RunCli("localize --dataset " + frames + " --frame f1 --map " + dir + "/" + map +
+               " --prior-from-dataset --map-scans 1 --matcher sift --out " + dir + "/" + out);
+    EXPECT_TRUE(r.exit_code == 0 || r.exit_code == 3) << r.output;  // a gray image: may fail
+    std::ifstream in(dir + "/" + out + "/result.json");
+    return std::make_pair(r.output, nlohmann::json::parse(in));
+  };
+  const auto [kept_output, kept] = localize("kept", "kept_out");
+  EXPECT_EQ(kept["map_scans"].get<int>(), 1);
+  EXPECT_EQ(kept_output.find("scan clouds"), std::string::npos) << kept_output;
+  const auto [none_output, none] = localize("none", "none_out");
+  EXPECT_EQ(none["map_scans"].get<int>(), 0);
+  EXPECT_NE(none_output.find("camreloc: warning: " + dir +
+                             "/none: --map-scans 1: the map keeps no "
+                             "scan clouds"),
+            std::string::npos)
+      << none_output;
+  ASSERT_EQ(none["warnings"].size(), 1u) << none.dump();
+  EXPECT_NE(none["warnings"][0].get<std::string>().find("no scan clouds"), std::string::npos);
+  ExpectRefused("localize --dataset " + frames + " --frame f1 --map " + dir +
+                    "/kept --prior-from-dataset --map-scans -1 --out " + dir + "/bad",
+                "--map-scans");
+  EXPECT_FALSE(fs::exists(dir + "/bad"));
+}
+
 TEST(Cli, PriorErrorsNameTheOption) {
   const GeoScene s = MakeGeoScene("prior_errors");
   const std::string localize =
