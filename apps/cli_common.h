@@ -106,8 +106,8 @@ class Warnings {
   std::vector<std::string> list_;
 };
 
-// Warns when --map-scans asks for scan clouds (LocalizerOptions::map_scans) that the map at
-// `map_dir` does not keep: its renders then draw the whole map.
+// Warns when --map-scans asks for scan clouds (LocalizerOptions::map_scans) that `map` does not
+// keep: its renders then draw the whole map.
 void WarnWithoutScanClouds(int map_scans, const TiledMap& map, Warnings* warnings);
 
 // Each subcommand registers itself on the root app; its callback does the work and throws on error.

@@ -210,8 +210,9 @@ struct LocalizerOptions {
   // the map_scans scans whose sensors were nearest the prior's camera centre, not the whole map:
   // scans of one drive whose poses disagree by decimetres (GNSS/INS) leave offset copies of each
   // structure in the merged map. 0 (default): the whole map. Measured in cmrnet map mode (README
-  // "Drawing the scans nearest the prior"): 3 takes drive 0009 (OXTS-based poses) from 52 / 1 to
-  // 63 / 3 correct / wrong of 78, and KITTI seq 04 (official poses) from 58 / 0 to 50 / 5.
+  // "Drawing the scans nearest the prior", five seeds): 3 takes drive 0009 (OXTS-based poses)
+  // from 87 / 2 to 105 / 7 correct / wrong of 130, and KITTI seq 04 (official poses) from 95 / 3
+  // to 86 / 7.
   int map_scans = 0;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
