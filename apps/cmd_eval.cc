@@ -30,6 +30,7 @@ void Run(EvalArgs& args, const GlobalOptions& global) {
   Warnings warnings;
   const std::vector<Frame> frames =
       Deskewed(LoadFrames(args.dataset, warnings.Sink()), args.deskew, args.dataset);
+  args.options.Check();  // bad options before the map is opened
   if (!args.options.map_dir.empty())
     WarnWithoutScanClouds(args.options.localizer.map_scans, TiledMap(args.options.map_dir),
                           &warnings);
