@@ -324,17 +324,28 @@ void WriteScanPoses(const fs::path& path, const std::vector<Eigen::Isometry3d>& 
   WriteTextFile(path, out.str());
 }
 
-// Scan k alone as the tiles hold its points: range-filtered, voxel-merged within the scan, the
-// voxels the carver (of all scans) classifies as free dropped.
-PointCloud ScanCloud(const MapBuildOptions& options, const PointCloud& scan,
-                     const Eigen::Isometry3d& map_from_lidar, const FreeSpaceCarver* carver) {
+// Every tile's voxels averaged (TileCloud) into one cloud, in tile order; counts carved voxels
+// into *num_carved and the non-empty tiles into *num_tiles.
+PointCloud MergedCloud(const TileVoxels& tiles, const FreeSpaceCarver* carver,
+                       std::size_t* num_carved, std::size_t* num_tiles) {
+  PointCloud merged;
+  for (const auto& [grid, voxels] : tiles) {
+    const PointCloud cloud = TileCloud(voxels, carver, num_carved);
+    if (cloud.empty()) continue;
+    merged.Append(cloud, Eigen::Isometry3d::Identity());
+    ++*num_tiles;
+  }
+  return merged;
+}
+
+// One scan's points as the tiles hold them: range-filtered, voxel-merged within the scan alone,
+// the voxels the carver (of all scans) classifies as free dropped.
+PointCloud OwnPointsOfScan(const MapBuildOptions& options, const PointCloud& scan,
+                           const Eigen::Isometry3d& map_from_lidar, const FreeSpaceCarver* carver) {
   TileVoxels voxels;
   AccumulateScan(options, scan, map_from_lidar, &voxels, nullptr);
-  PointCloud cloud;
-  std::size_t carved = 0;  // counted once, in the tiles
-  for (const auto& [grid, tile_voxels] : voxels)
-    cloud.Append(TileCloud(tile_voxels, carver, &carved), Eigen::Isometry3d::Identity());
-  return cloud;
+  std::size_t carved = 0, tiles = 0;  // counted once, for the tiles
+  return MergedCloud(voxels, carver, &carved, &tiles);
 }
 
 // Writes tiles, metadata, projector info and the scan poses into `staging` (and, with
@@ -358,10 +369,10 @@ void WriteMap(const MapBuildOptions& options, const AccumulatedScans& merged,
   if (options.keep_scans) {
     fs::create_directory(staging / kScansDir);
     for (std::size_t k = 0; k < merged.map_from_lidar.size(); ++k) {
-      Eigen::Isometry3d map_from_lidar;
-      const PointCloud scan = LoadScanChecked(source, k, &map_from_lidar);
+      Eigen::Isometry3d read_again;  // the pose of the first read (merged) is the one in use
+      const PointCloud scan = LoadScanChecked(source, k, &read_again);
       WritePcdBinary((staging / ScanCloudFileName(k)).string(),
-                     ScanCloud(options, scan, merged.map_from_lidar[k], merged.carver.get()));
+                     OwnPointsOfScan(options, scan, merged.map_from_lidar[k], carver));
       ++stats->num_scan_clouds;
     }
     SyncDirectory(staging / kScansDir);
@@ -565,13 +576,8 @@ PointCloud MergeScans(const MapBuildOptions& options, const ScanSource& source,
   MapBuildStats* out = stats ? stats : &local;
   *out = MapBuildStats{};
   const AccumulatedScans accumulated = AccumulateScans(options, source, {}, out);
-  PointCloud merged;
-  for (const auto& [grid, voxels] : accumulated.tiles) {
-    const PointCloud cloud = TileCloud(voxels, accumulated.carver.get(), &out->num_points_carved);
-    if (cloud.empty()) continue;
-    merged.Append(cloud, Eigen::Isometry3d::Identity());
-    ++out->num_tiles;
-  }
+  PointCloud merged = MergedCloud(accumulated.tiles, accumulated.carver.get(),
+                                  &out->num_points_carved, &out->num_tiles);
   out->num_points_out = merged.size();
   return merged;
 }
