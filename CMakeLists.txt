@@ -34,7 +34,7 @@ list(APPEND CMAKE_MODULE_PATH /usr/share/cmake/geographiclib)
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d videoio)
-find_package(PCL 1.10 REQUIRED COMPONENTS common io filters registration)
+find_package(PCL 1.10 REQUIRED COMPONENTS common io filters kdtree registration)
 find_package(octomap REQUIRED)
 find_package(GeographicLib REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)

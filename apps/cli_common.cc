@@ -224,10 +224,33 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
                   "weights' verdict for sparse LiDARs (e.g. dense+prior+sparse; 0: never)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
-  cmd->add_option("--map-scans", options->map_scans,
-                  "In a map that keeps its scans (map build --keep-scans), draw only this many "
-                  "scans nearest the prior (0: the whole map)")
-      ->check(CLI::NonNegativeNumber)
+  cmd->add_option_function<std::string>(
+         "--map-scans",
+         [options](const std::string& v) {
+           if (v == "auto") {
+             options->map_scans = kAgreeingScans;
+             return;
+           }
+           std::size_t used = 0;
+           int n = -1;
+           try {
+             n = std::stoi(v, &used);
+           } catch (const std::exception&) {
+             used = 0;
+           }
+           if (used != v.size() || n < 0)
+             throw CLI::ValidationError("--map-scans", "'" + v + "' is not auto or a count >= 0");
+           options->map_scans = n;
+         },
+         "In a map that keeps its scans (map build --keep-scans): auto draws the scans that "
+         "agree with the one nearest the prior (the whole map where all agree), N only the N "
+         "scans nearest the prior, 0 the whole map")
+      ->default_str(options->map_scans == kAgreeingScans ? "auto"
+                                                         : std::to_string(options->map_scans));
+  cmd->add_option("--max-scan-offset", options->max_scan_offset_m,
+                  "--map-scans auto: scans whose shared surfaces lie farther apart (m) are not "
+                  "drawn together")
+      ->check(CLI::PositiveNumber)
       ->capture_default_str();
   cmd->add_option("--fallback-hypotheses", options->fallback_hypotheses,
                   "Hypotheses refined when the winner's pose has support but is rejected")
@@ -403,6 +426,15 @@ void Info(const GlobalOptions& global, const std::string& message) {
 }
 
 void WarnWithoutScanClouds(int map_scans, const TiledMap& map, Warnings* warnings) {
+  if (map_scans == kAgreeingScans) {
+    // Maps by other tools (no scan poses) are drawn whole without a word.
+    if (map.has_scan_clouds() && map.scan_agreement().empty())
+      warnings->Add(map.dir() +
+                    ": --map-scans auto: the map has no scan agreement "
+                    "(scan_agreement.txt; `camreloc map agreement --map " +
+                    map.dir() + "` measures it): renders draw the whole map");
+    return;
+  }
   if (map_scans <= 0 || map.has_scan_clouds()) return;
   warnings->Add(map.dir() + ": --map-scans " + std::to_string(map_scans) +
                 ": the map keeps no scan clouds (built with --no-keep-scans, before session 43, "

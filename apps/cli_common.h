@@ -107,7 +107,7 @@ class Warnings {
 };
 
 // Warns when --map-scans asks for scan clouds (LocalizerOptions::map_scans) that `map` does not
-// keep: its renders then draw the whole map.
+// keep, or (auto) for the agreement of the scans it keeps: its renders then draw the whole map.
 void WarnWithoutScanClouds(int map_scans, const TiledMap& map, Warnings* warnings);
 
 // Each subcommand registers itself on the root app; its callback does the work and throws on error.

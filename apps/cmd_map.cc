@@ -1,5 +1,6 @@
 // camreloc map build | map info
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <set>
@@ -28,7 +29,8 @@ nlohmann::json ToJson(const MapBuildStats& s, const std::string& dir) {
           {"points_out", s.num_points_out},
           {"points_carved", s.num_points_carved},
           {"tiles", s.num_tiles},
-          {"scan_clouds", s.num_scan_clouds}};
+          {"scan_clouds", s.num_scan_clouds},
+          {"scan_agreement", s.agreement_written}};
 }
 
 void RunBuild(const BuildArgs& args, const GlobalOptions& global) {
@@ -102,6 +104,30 @@ void RunRefine(const RefineArgs& args, const GlobalOptions& global) {
   WriteJson(j, args.json_out);
 }
 
+// The measured pairs' offsets: their count, median and largest, and the matrix (null: not
+// measured).
+nlohmann::json AgreementJson(const ScanAgreement& a) {
+  std::vector<double> measured;
+  nlohmann::json rows = nlohmann::json::array();
+  for (Eigen::Index i = 0; i < a.offset_m.rows(); ++i) {
+    nlohmann::json row = nlohmann::json::array();
+    for (Eigen::Index j = 0; j < a.offset_m.cols(); ++j) {
+      const double v = a.offset_m(i, j);
+      row.push_back(std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v));
+      if (j > i && !std::isnan(v)) measured.push_back(v);
+    }
+    rows.push_back(row);
+  }
+  std::sort(measured.begin(), measured.end());
+  nlohmann::json j = {{"measured_pairs", measured.size()}};
+  if (!measured.empty()) {
+    j["median_offset_m"] = measured[measured.size() / 2];
+    j["largest_offset_m"] = measured.back();
+  }
+  j["offsets_m"] = rows;
+  return j;
+}
+
 void RunInfo(const std::string& dir, const std::string& json_out) {
   TiledMap map(dir);
   const MapInfo info = map.Info();
@@ -118,12 +144,31 @@ void RunInfo(const std::string& dir, const std::string& json_out) {
       {"bounds_max_m", {info.max_in_map.x(), info.max_in_map.y(), info.max_in_map.z()}},
       {"projector_type", type},
       {"scans", map.scan_poses().size()},
-      {"scan_clouds", map.has_scan_clouds()}};
+      {"scan_clouds", map.has_scan_clouds()},
+      {"scan_agreement", !map.scan_agreement().empty()}};
+  if (!map.scan_agreement().empty()) {
+    nlohmann::json a = AgreementJson(map.scan_agreement());
+    a.erase("offsets_m");  // `map agreement` prints the matrix
+    j["agreement"] = a;
+  }
   if (map.georeference().georeferenced()) {
     j["origin"] = {{"latitude", proj.origin_latitude_deg},
                    {"longitude", proj.origin_longitude_deg},
                    {"altitude", proj.origin_altitude_m}};
   }
+  WriteJson(j, json_out);
+}
+
+void RunAgreement(const std::string& dir, const ScanAgreementOptions& options,
+                  const std::string& json_out) {
+  options.Check();
+  TiledMap map(dir);
+  if (!map.has_scan_clouds())
+    throw std::runtime_error(dir +
+                             ": the map keeps no scan clouds (scans/): rebuild it with "
+                             "`map build` (--keep-scans is the default)");
+  nlohmann::json j = {{"map", dir}, {"scans", map.scan_poses().size()}};
+  j.update(AgreementJson(map.MeasureAgreement(options)));
   WriteJson(j, json_out);
 }
 
@@ -189,6 +234,23 @@ void AddMapCommands(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   poses->add_option("--json", refine->json_out, "Write the summary JSON here (default stdout)");
   poses->callback([refine, &global] { RunRefine(*refine, global); });
+
+  auto agree_dir = std::make_shared<std::string>();
+  auto agree_json = std::make_shared<std::string>();
+  auto agree_options = std::make_shared<ScanAgreementOptions>();
+  CLI::App* agree = map->add_subcommand(
+      "agreement",
+      "Measure how far apart the map's scans see their shared surfaces (scan_agreement.txt, "
+      "which `map build` writes too) and print the offsets");
+  agree->add_option("--map", *agree_dir, "Map directory (with scan clouds)")->required();
+  agree
+      ->add_option("--samples", agree_options->max_samples,
+                   "Points of each scan compared with the others")
+      ->capture_default_str();
+  agree->add_option("--json", *agree_json, "Write the JSON here (default stdout)");
+  agree->callback([agree_dir, agree_options, agree_json] {
+    RunAgreement(*agree_dir, *agree_options, *agree_json);
+  });
 
   auto info_dir = std::make_shared<std::string>();
   auto info_json = std::make_shared<std::string>();

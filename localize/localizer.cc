@@ -542,28 +542,47 @@ MapSource MapSourceFromTiledMap(TiledMap* map) {
   };
   source.from_other_scans = true;
   if (map->has_scan_clouds()) {
-    source.nearest_scans = [map, mutex, contains = source.contains](
-                               const Eigen::Isometry3d& cam_from_map, int count) {
-      const Eigen::Vector3d c = cam_from_map.inverse().translation();
+    // The scans k of `map` (locked by the caller) as a source of their own.
+    const auto scans_source = [map,
+                               contains = source.contains](const std::vector<std::size_t>& picked) {
       std::vector<TilePtr> scans;
-      {
-        const std::lock_guard<std::mutex> lock(*mutex);
-        for (const std::size_t k : map->NearestScans(c, static_cast<std::size_t>(count)))
-          scans.push_back(map->ScanCloud(k));
-      }
+      for (const std::size_t k : picked) scans.push_back(map->ScanCloud(k));
       MapSource local;
       local.clouds = [scans](const Camera&, const Eigen::Isometry3d&, double) { return scans; };
       local.contains = contains;
       local.from_other_scans = true;
       local.num_scans = static_cast<int>(scans.size());
+      local.drawn_scans = picked;
       return local;
     };
+    source.only_scans = [map, mutex, scans_source](const std::vector<std::size_t>& picked) {
+      const std::lock_guard<std::mutex> lock(*mutex);
+      return scans_source(picked);
+    };
+    source.nearest_scans = [map, mutex, scans_source](const Eigen::Isometry3d& cam_from_map,
+                                                      int count) {
+      const Eigen::Vector3d c = cam_from_map.inverse().translation();
+      const std::lock_guard<std::mutex> lock(*mutex);
+      return scans_source(map->NearestScans(c, static_cast<std::size_t>(count)));
+    };
+    if (!map->scan_agreement().empty()) {
+      source.agreeing_scans = [map, mutex, scans_source, whole = source](
+                                  const Eigen::Isometry3d& cam_from_map, double max_offset_m) {
+        const Eigen::Vector3d c = cam_from_map.inverse().translation();
+        const std::lock_guard<std::mutex> lock(*mutex);
+        bool all_agree = false;
+        const std::vector<std::size_t> picked = map->AgreeingScans(c, max_offset_m, &all_agree);
+        return all_agree ? whole : scans_source(picked);
+      };
+    }
   }
   return source;
 }
 
 MapSource DrawnPart(const MapSource& map, const Eigen::Isometry3d& prior_cam_from_map,
-                    int map_scans) {
+                    int map_scans, double max_scan_offset_m) {
+  if (map_scans == kAgreeingScans && map.agreeing_scans)
+    return map.agreeing_scans(prior_cam_from_map, max_scan_offset_m);
   if (map_scans <= 0 || !map.nearest_scans) return map;
   return map.nearest_scans(prior_cam_from_map, map_scans);
 }
@@ -682,7 +701,10 @@ void LocalizerOptions::Check() const {
   }
   if (!(sparse_ring_spacing_deg >= 0.0))
     throw std::invalid_argument("LocalizerOptions.sparse_ring_spacing_deg must be >= 0");
-  if (map_scans < 0) throw std::invalid_argument("LocalizerOptions.map_scans must be >= 0");
+  if (map_scans < kAgreeingScans)
+    throw std::invalid_argument("LocalizerOptions.map_scans must be >= 0 or kAgreeingScans");
+  if (!(max_scan_offset_m > 0.0) || !std::isfinite(max_scan_offset_m))
+    throw std::invalid_argument("LocalizerOptions.max_scan_offset_m must be > 0");
   if (!(refine_score_ratio >= 0 && refine_score_ratio <= 1))
     throw std::invalid_argument("LocalizerOptions.refine_score_ratio must be in [0, 1]");
   if (verdict) verdict->Check();
@@ -766,7 +788,8 @@ LocalizationResult Localizer::Localize(const MapSource& whole_map, const Camera&
   }
   // Every round draws the same part of the map: the scans nearest the prior, where the map
   // keeps them.
-  const MapSource map = DrawnPart(whole_map, prior_cam_from_map, options_.map_scans);
+  const MapSource map =
+      DrawnPart(whole_map, prior_cam_from_map, options_.map_scans, options_.max_scan_offset_m);
   const cv::Mat gray = ToGray(query);
   const Eigen::Vector3d up =
       options_.up_in_map.norm() > 0.5
@@ -893,6 +916,7 @@ LocalizationResult Localizer::Localize(const MapSource& whole_map, const Camera&
         (hypothesis_failure.empty() ? std::string("no matches") : hypothesis_failure);
     if (!retry) {
       result.map_scans = map.num_scans;
+      result.drawn_scans = map.drawn_scans;
       result.timings.total_ms = MsSince(t_start);
       return result;
     }
@@ -979,6 +1003,7 @@ LocalizationResult Localizer::Localize(const MapSource& whole_map, const Camera&
     refine_candidates(std::move(candidates), options.retry_hypotheses);
   }
   result.map_scans = map.num_scans;
+  result.drawn_scans = map.drawn_scans;
   result.timings.total_ms = MsSince(t_start);
   return result;
 }

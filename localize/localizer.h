@@ -44,13 +44,24 @@ struct MapSource {
   // the `count` scans whose sensors were nearest the camera centre of `cam_from_map`
   // (LocalizerOptions::map_scans). Empty for other sources.
   std::function<MapSource(const Eigen::Isometry3d& cam_from_map, int count)> nearest_scans;
-  int num_scans = 0;  // scans drawn, in a source nearest_scans made (0: others)
+  // Maps that also hold their scans' agreement (TiledMap::scan_agreement): the scan nearest the
+  // camera centre and the others that agree with it within `max_offset_m`; the whole map itself
+  // (num_scans 0) when every scan measured against the nearest one agrees. Empty otherwise.
+  std::function<MapSource(const Eigen::Isometry3d& cam_from_map, double max_offset_m)>
+      agreeing_scans;
+  // The map's scans k (their indices) as a source of their own. Empty for other sources.
+  std::function<MapSource(const std::vector<std::size_t>& scans)> only_scans;
+  int num_scans = 0;  // scans drawn, in a source the functions above made (0: others)
+  std::vector<std::size_t> drawn_scans;  // their indices, nearest the camera centre first
 };
 MapSource MapSourceFromTiledMap(TiledMap* map);  // the map must outlive the source
+// LocalizerOptions::map_scans: the scans that agree with the one nearest the prior.
+constexpr int kAgreeingScans = -1;
 // What Localize draws of `map` from a prior: the `map_scans` scans nearest the prior's camera
-// centre where the map keeps them (MapSource::nearest_scans), else `map` itself.
+// centre where the map keeps them (MapSource::nearest_scans), with kAgreeingScans those agreeing
+// with the nearest within max_scan_offset_m (MapSource::agreeing_scans), else `map` itself.
 MapSource DrawnPart(const MapSource& map, const Eigen::Isometry3d& prior_cam_from_map,
-                    int map_scans);
+                    int map_scans, double max_scan_offset_m);
 // Fixed clouds (e.g. a single scan: the paper's single-frame protocol); `contains` accepts camera
 // centres within `radius_m` of any point's bounding box. One cloud: its ring spacing is measured.
 MapSource MapSourceFromClouds(std::vector<TilePtr> clouds, double radius_m = 20.0);
@@ -206,14 +217,25 @@ struct LocalizerOptions {
   // HDL-64E 0.4 deg, a 32-beam sensor 0.7-1.3) is sparse: its renders give fewer matches, and a
   // correct estimate fewer inliers. 0: no scan is.
   double sparse_ring_spacing_deg = 0.6;
-  // In a map that keeps its scans (MapSource::nearest_scans), every render of a query draws only
-  // the map_scans scans whose sensors were nearest the prior's camera centre, not the whole map:
-  // scans of one drive whose poses disagree by decimetres (GNSS/INS) leave offset copies of each
-  // structure in the merged map. 0 (default): the whole map. Measured in cmrnet map mode (README
-  // "Drawing the scans nearest the prior", five seeds): 3 takes drive 0009 (OXTS-based poses)
-  // from 87 / 2 to 105 / 7 correct / wrong of 130, and KITTI seq 04 (official poses) from 95 / 3
-  // to 86 / 7.
-  int map_scans = 0;
+  // Which part of a map that keeps its scans every render of a query draws (README "Drawing the
+  // scans nearest the prior"). Scans of one drive whose poses disagree by decimetres (GNSS/INS)
+  // leave offset copies of each structure in the merged map.
+  // - kAgreeingScans (default): where the map measured its scans' agreement (map build,
+  //   scan_agreement.h), the scan nearest the prior's camera centre and those that agree with it
+  //   within max_scan_offset_m; the whole map where all measured against it agree, or where
+  //   nothing was measured. On KITTI raw drive 0009 mapped with its OXTS poses (cmrnet map mode,
+  //   seeds 1 and 5) it took 10 / 9 correct / wrong of 52 to 20 / 2; maps with SLAM-grade or
+  //   registered poses agree within 0.065 m and are drawn whole, as before.
+  // - N > 0: the N scans whose sensors were nearest the prior's camera centre (MapSource::
+  //   nearest_scans). Measured in cmrnet map mode (five seeds): 3 takes drive 0009 (registered
+  //   poses) from 87 / 2 to 105 / 7 correct / wrong of 130, and KITTI seq 04 (official poses)
+  //   from 95 / 3 to 86 / 7.
+  // - 0: the whole map.
+  int map_scans = kAgreeingScans;
+  // Scans whose shared surfaces lie farther apart than this (scan_agreement.h) are not drawn
+  // together under kAgreeingScans: a decimetre, below the error of a correct map-mode estimate
+  // (median 0.15-0.2 m) and above the 0.065 m that the consistent maps measured here reach.
+  double max_scan_offset_m = 0.10;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
 
@@ -247,6 +269,7 @@ struct LocalizationResult {
   int hypothesis = -1;
   // Scans of the map drawn (LocalizerOptions::map_scans; 0: the whole map or a single scan).
   int map_scans = 0;
+  std::vector<std::size_t> drawn_scans;  // their indices (MapSource::drawn_scans)
   int iterations = 0;  // refinement rounds on the winning hypothesis (finishing rounds included)
   // The matcher whose final round gives the estimate: options.matcher.type, or
   // options.finish_matcher when the finishing stage verified a pose.

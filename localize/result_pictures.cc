@@ -58,7 +58,9 @@ ResultPictures DrawResultPictures(const RenderOptions& render, const MapSource& 
                                   double overlay_max_depth_m) {
   RenderOptions options = render;
   options.fill_holes = false;
-  const MapSource drawn = DrawnPart(source, prior, r.map_scans);  // what the localizer drew
+  // What the localizer drew.
+  const MapSource drawn =
+      r.drawn_scans.empty() || !source.only_scans ? source : source.only_scans(r.drawn_scans);
   const auto view_at = [&](const Camera& cam, const Eigen::Isometry3d& pose) {
     return Render(options, cam, pose, drawn.clouds(cam, pose, options.max_depth_m));
   };

@@ -30,6 +30,7 @@ camreloc_add_test(map/io/fuzz_regressions map/io/fuzz_regressions_test.cc opencv
 camreloc_add_test(map/store/georeference map/store/georeference_test.cc)
 camreloc_add_test(map/store/tiled_map map/store/tiled_map_test.cc)
 camreloc_add_test(map/store/pose_refinement map/store/pose_refinement_test.cc)
+camreloc_add_test(map/store/scan_agreement map/store/scan_agreement_test.cc)
 camreloc_add_test(map/synthetic/synthetic map/synthetic/synthetic_test.cc opencv_imgcodecs opencv_imgproc)
 camreloc_add_test(localize/eval/pose_perturbation localize/eval/pose_perturbation_test.cc)
 camreloc_add_test(localize/pnp localize/pnp_test.cc)

@@ -239,6 +239,8 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
     trajectory_options.lateral_offsets_m = LateralOffsetsOfProtocol(options.perturbation);
   report.lateral_offsets_m = localizer_options.lateral_offsets_m;
   report.retry_forward_offsets_m = localizer_options.retry_forward_offsets_m;
+  report.map_scans = localizer_options.map_scans;
+  report.max_scan_offset_m = localizer_options.max_scan_offset_m;
   if (use_trajectory) {  // the hypotheses of the queries on the trajectory
     report.tilt_offsets_deg = TiltHypothesesDeg(trajectory_options);
     report.lateral_offsets_m = trajectory_options.lateral_offsets_m;
@@ -360,7 +362,14 @@ EvalReport ReadEvalReport(const std::string& path) {
     r.lateral_offsets_m = RowValue<std::vector<double>>(j, "lateral_hypotheses_m", path);
   if (j.contains("retry_forward_m"))  // older summaries: none
     r.retry_forward_offsets_m = RowValue<std::vector<double>>(j, "retry_forward_m", path);
-  if (j.contains("beams")) r.beams = RowValue<int>(j, "beams", path);        // older summaries: 0
+  if (j.contains("beams")) r.beams = RowValue<int>(j, "beams", path);  // older summaries: 0
+  if (j.contains("map_scans")) {  // older summaries: the whole map
+    if (j["map_scans"].is_string() && j["map_scans"].get<std::string>() == "auto")
+      r.map_scans = kAgreeingScans;
+    else
+      r.map_scans = RowValue<int>(j, "map_scans", path);
+    r.max_scan_offset_m = RowValue<double>(j, "max_scan_offset_m", path);
+  }
   if (j.contains("trajectory_prior") && !j["trajectory_prior"].is_null()) {  // older: none
     r.trajectory_prior = true;
     r.trajectory_tilt_sigma_deg =
@@ -457,14 +466,15 @@ EvalReport MergeEvalReports(const std::vector<EvalReport>& shards) {
         r.tilt_offsets_deg != first.tilt_offsets_deg || r.beams != first.beams ||
         r.lateral_offsets_m != first.lateral_offsets_m ||
         r.retry_forward_offsets_m != first.retry_forward_offsets_m ||
+        r.map_scans != first.map_scans || r.max_scan_offset_m != first.max_scan_offset_m ||
         r.trajectory_prior != first.trajectory_prior ||
         r.trajectory_tilt_sigma_deg != first.trajectory_tilt_sigma_deg ||
         r.trajectory_height_sigma_m != first.trajectory_height_sigma_m)
       throw std::invalid_argument(
           which +
           ": another run (dataset, matcher, protocol, mode, prior sigmas, "
-          "tilt hypotheses, lateral hypotheses, retry along the view, trajectory prior, "
-          "beams or "
+          "tilt hypotheses, lateral hypotheses, retry along the view, map scans, "
+          "trajectory prior, beams or "
           "shard count differ from the first "
           "input's)");
     if (!seen_shards.insert(r.shard_index).second)
@@ -526,6 +536,8 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                                      {"height_m", report.trajectory_height_sigma_m}}
                               : json();
   j["beams"] = report.beams;
+  j["map_scans"] = report.map_scans == kAgreeingScans ? json("auto") : json(report.map_scans);
+  j["max_scan_offset_m"] = report.max_scan_offset_m;
   j["shard"] = {{"index", report.shard_index}, {"count", report.shard_count}};
   std::set<std::string> verdicts;
   for (const EvalSample& x : report.samples) {

@@ -116,6 +116,10 @@ struct EvalReport {
   bool trajectory_prior = false;
   double trajectory_tilt_sigma_deg = 0.0, trajectory_height_sigma_m = 0.0;
   int beams = 0;  // EvalOptions::beams (summary.json "beams"; 0: the scans as read)
+  // LocalizerOptions::map_scans and max_scan_offset_m (summary.json "map_scans": "auto" or the
+  // count, "max_scan_offset_m"; older summaries: 0, the whole map).
+  int map_scans = 0;
+  double max_scan_offset_m = 0.0;
   int shard_index = 0, shard_count = 1;  // of the run that made it (merged: 0 of 1)
   // Written as summary.json "camreloc": {key: value, ...} (the CLI's version and build).
   std::vector<std::pair<std::string, std::string>> software;

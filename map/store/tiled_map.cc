@@ -28,6 +28,7 @@ constexpr const char* kMetadataFile = "pointcloud_map_metadata.yaml";
 constexpr const char* kProjectorFile = "map_projector_info.yaml";
 constexpr const char* kScanPosesFile = "scan_poses.txt";
 constexpr const char* kScansDir = "scans";  // one cloud per scan pose (MapBuildOptions::keep_scans)
+constexpr const char* kAgreementFile = "scan_agreement.txt";
 constexpr std::size_t kTileOverheadBytes = sizeof(PointCloud) + 256;
 constexpr int kFrustumSamplesPerAxis = 9;  // image grid sampled for the frustum footprint
 
@@ -348,6 +349,9 @@ PointCloud OwnPointsOfScan(const MapBuildOptions& options, const PointCloud& sca
   return MergedCloud(voxels, carver, &carved, &tiles);
 }
 
+TilePtr LoadMapCloud(const std::string& dir, const std::string& file, const std::string& what,
+                     const std::string& listed_in);
+
 // Writes tiles, metadata, projector info and the scan poses into `staging` (and, with
 // options.keep_scans, each scan of `source` read again into staging/scans); fills the output
 // stats.
@@ -376,6 +380,15 @@ void WriteMap(const MapBuildOptions& options, const AccumulatedScans& merged,
       ++stats->num_scan_clouds;
     }
     SyncDirectory(staging / kScansDir);
+    std::vector<Eigen::Vector3d> sensors;
+    for (const Eigen::Isometry3d& pose : merged.map_from_lidar)
+      sensors.push_back(pose.translation());
+    const ScanAgreement agreement =
+        MeasureScanAgreement(options.agreement, sensors, [&](std::size_t k) {
+          return *LoadMapCloud(staging.string(), ScanCloudFileName(k), "scan cloud", kScansDir);
+        });
+    WriteScanAgreement((staging / kAgreementFile).string(), agreement);
+    stats->agreement_written = true;
   }
   WriteProjectorInfo((staging / kProjectorFile).string(), options.projector);
   WriteMetadata(staging / kMetadataFile, options.tile_size_m, infos);
@@ -541,6 +554,7 @@ void MapBuildOptions::Check() const {
   if (!(carve_resolution_m > 0.0))
     throw std::invalid_argument("carve_resolution_m must be positive");
   if (carve_min_free_hits < 1) throw std::invalid_argument("carve_min_free_hits must be >= 1");
+  if (keep_scans) agreement.Check();
   projector.Check();
 }
 
@@ -660,6 +674,9 @@ TiledMap::TiledMap(const std::string& dir, const TiledMapOptions& options)
   const fs::path poses_path = fs::path(dir) / kScanPosesFile;
   if (fs::exists(poses_path)) scan_poses_ = ReadKittiPoses(poses_path.string());  // same layout
   has_scan_clouds_ = !scan_poses_.empty() && fs::is_directory(fs::path(dir) / kScansDir);
+  const fs::path agreement_path = fs::path(dir) / kAgreementFile;
+  if (has_scan_clouds_ && fs::exists(agreement_path))
+    scan_agreement_ = ReadScanAgreement(agreement_path.string(), scan_poses_.size());
 }
 
 std::vector<int> TiledMap::TilesInRadius(const Eigen::Vector3d& center_in_map,
@@ -742,6 +759,39 @@ std::vector<std::size_t> TiledMap::NearestScans(const Eigen::Vector3d& center_in
   std::vector<std::size_t> out;
   for (std::size_t i = 0; i < count; ++i) out.push_back(by_distance[i].second);
   return out;
+}
+
+std::vector<std::size_t> TiledMap::AgreeingScans(const Eigen::Vector3d& center_in_map,
+                                                 double max_offset_m, bool* all_agree) const {
+  if (all_agree) *all_agree = false;
+  if (!has_scan_clouds_ || scan_agreement_.empty()) return {};
+  const std::vector<std::size_t> by_distance = NearestScans(center_in_map, scan_poses_.size());
+  const std::size_t nearest = by_distance.front();
+  std::vector<std::size_t> out;
+  bool agree = true;
+  for (const std::size_t k : by_distance) {
+    const double offset = scan_agreement_.offset_m(nearest, k);
+    if (std::isnan(offset)) continue;
+    if (offset <= max_offset_m)
+      out.push_back(k);
+    else
+      agree = false;
+  }
+  if (all_agree) *all_agree = agree;
+  return out;
+}
+
+const ScanAgreement& TiledMap::MeasureAgreement(const ScanAgreementOptions& options) {
+  if (!has_scan_clouds_)
+    throw std::logic_error("TiledMap::MeasureAgreement: map " + dir_ + " keeps no scan clouds");
+  std::vector<Eigen::Vector3d> sensors;
+  for (const Eigen::Isometry3d& pose : scan_poses_) sensors.push_back(pose.translation());
+  ScanAgreement agreement = MeasureScanAgreement(options, sensors, [&](std::size_t k) {
+    return *LoadMapCloud(dir_, ScanCloudFileName(k), "scan cloud", kScanPosesFile);
+  });
+  WriteScanAgreement((fs::path(dir_) / kAgreementFile).string(), agreement);
+  scan_agreement_ = std::move(agreement);
+  return scan_agreement_;
 }
 
 std::vector<TilePtr> TiledMap::Tiles(const std::vector<int>& indices) {

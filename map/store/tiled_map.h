@@ -8,6 +8,9 @@
 //   DIR/scans/<k>.pcd                  scan k (line k of scan_poses.txt, 6 digits) alone: its
 //                                      points of the tiles, voxel-merged within that scan only,
 //                                      in the map frame; optional (MapBuildOptions::keep_scans)
+//   DIR/scan_agreement.txt             how far apart the scans see their shared surfaces, one
+//                                      row of offsets (m) per scan (scan_agreement.h); written
+//                                      with the scan clouds, optional
 // Building writes the whole map into a fresh sibling staging directory DIR.tmp-* and swaps it in
 // with renames (atomic RENAME_EXCHANGE where the filesystem supports it), so DIR always holds the
 // complete old or the complete new map; an interrupted build leaves the previous map intact and
@@ -26,6 +29,7 @@
 #include "map/camera.h"
 #include "map/point_cloud.h"
 #include "map/store/georeference.h"
+#include "map/store/scan_agreement.h"
 
 namespace camreloc {
 
@@ -49,6 +53,10 @@ struct MapBuildOptions {
   // poses do by decimetres over a drive (README "Map directory"). Costs a second read of every
   // scan and about the tiles' size again on disk.
   bool keep_scans = true;
+  // With keep_scans, the scans' agreement with each other is measured on their own points and
+  // written too (DIR/scan_agreement.txt): LocalizerOptions::map_scans's default draws the scans
+  // that agree with the one nearest the prior.
+  ScanAgreementOptions agreement;
   ProjectorInfo projector;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
@@ -60,6 +68,7 @@ struct MapBuildStats {
   std::size_t num_points_carved = 0;  // voxels removed by --carve-dynamic
   std::size_t num_tiles = 0;
   std::size_t num_scan_clouds = 0;  // files in DIR/scans (MapBuildOptions::keep_scans)
+  bool agreement_written = false;   // DIR/scan_agreement.txt
 };
 
 // Source of posed scans: count, and the i-th scan with its pose (lidar frame -> map frame).
@@ -144,6 +153,18 @@ class TiledMap {
   // first (fewer when the map has fewer).
   std::vector<std::size_t> NearestScans(const Eigen::Vector3d& center_in_map,
                                         std::size_t count) const;
+  // The scans' agreement (DIR/scan_agreement.txt; empty when the map has none or no scan
+  // clouds). Read with the metadata: a malformed file throws from the constructor.
+  const ScanAgreement& scan_agreement() const { return scan_agreement_; }
+  // The scan nearest `center_in_map` and, after it, the others that agree with it within
+  // max_offset_m (measured: unmeasured pairs are left out), nearest first; *all_agree (optional)
+  // is set when no measured pair with the nearest scan exceeds max_offset_m. Empty without
+  // scan clouds or agreement.
+  std::vector<std::size_t> AgreeingScans(const Eigen::Vector3d& center_in_map, double max_offset_m,
+                                         bool* all_agree = nullptr) const;
+  // Writes DIR/scan_agreement.txt of this map (measured on its scan clouds), replacing any, and
+  // uses it from then on. Throws std::logic_error without scan clouds.
+  const ScanAgreement& MeasureAgreement(const ScanAgreementOptions& options);
 
   std::size_t cached_bytes() const { return cached_bytes_; }
 
@@ -156,6 +177,7 @@ class TiledMap {
   Georeference georef_{ProjectorInfo{}};
   std::vector<Eigen::Isometry3d> scan_poses_;
   bool has_scan_clouds_ = false;
+  ScanAgreement scan_agreement_;
   // The cache holds tiles (key i >= 0) and scan clouds (key -1 - k).
   TilePtr Cached(long long key, const std::function<TilePtr()>& load);
   std::list<long long> lru_;  // front = most recent

@@ -481,13 +481,20 @@ int ExpectRefused(const std::string& args, const std::string& part) {
 
 // map build keeps each scan's points unless --no-keep-scans; --map-scans draws the nearest of
 // them, and says when a map has none.
-TEST(Cli, MapScansDrawTheKeptScansOrWarn) {
-  const std::string dir = TempDir("map_scans");
+// A tiny dataset in TempDir(suite) and two maps of it: DIR/kept with its scan clouds (the
+// default), DIR/none without. Returns the frames file.
+std::string BuildKeptAndBareMaps(const std::string& dir) {
   const std::string frames = WriteTinyDataset(dir, 160);
-  ASSERT_EQ(RunCli("map build --dataset " + frames + " --out " + dir + "/kept").exit_code, 0);
-  ASSERT_EQ(
+  EXPECT_EQ(RunCli("map build --dataset " + frames + " --out " + dir + "/kept").exit_code, 0);
+  EXPECT_EQ(
       RunCli("map build --dataset " + frames + " --no-keep-scans --out " + dir + "/none").exit_code,
       0);
+  return frames;
+}
+
+TEST(Cli, MapScansDrawTheKeptScansOrWarn) {
+  const std::string dir = TempDir("map_scans");
+  const std::string frames = BuildKeptAndBareMaps(dir);
   EXPECT_TRUE(fs::exists(dir + "/kept/scans/000001.pcd"));
   EXPECT_FALSE(fs::exists(dir + "/none/scans"));
   const auto info = [&](const std::string& map) {
@@ -520,6 +527,67 @@ TEST(Cli, MapScansDrawTheKeptScansOrWarn) {
   ExpectRefused("localize --dataset " + frames + " --frame f1 --map " + dir +
                     "/kept --prior-from-dataset --map-scans -1 --out " + dir + "/bad",
                 "--map-scans");
+  EXPECT_FALSE(fs::exists(dir + "/bad"));
+}
+
+TEST(Cli, MapAgreementIsMeasuredAndDrivesMapScansAuto) {
+  const std::string dir = TempDir("map_agreement");
+  const std::string frames = BuildKeptAndBareMaps(dir);
+  const std::string file = dir + "/kept/scan_agreement.txt";
+  ASSERT_TRUE(fs::exists(file));
+  EXPECT_FALSE(fs::exists(dir + "/none/scan_agreement.txt"));
+  const RunResult info = RunCli("map info --map " + dir + "/kept");
+  ASSERT_EQ(info.exit_code, 0) << info.output;
+  EXPECT_TRUE(nlohmann::json::parse(info.output.substr(info.output.find('{')))["scan_agreement"]
+                  .get<bool>());
+  // `map agreement` measures again (the same file) and prints the matrix, one row per scan.
+  std::ifstream built(file);
+  const std::string built_text((std::istreambuf_iterator<char>(built)), {});
+  fs::remove(file);
+  const RunResult measured = RunCli("map agreement --map " + dir + "/kept");
+  ASSERT_EQ(measured.exit_code, 0) << measured.output;
+  const nlohmann::json m = nlohmann::json::parse(measured.output.substr(measured.output.find('{')));
+  EXPECT_EQ(m["offsets_m"].size(), m["scans"].get<std::size_t>());
+  std::ifstream again(file);
+  EXPECT_EQ(std::string((std::istreambuf_iterator<char>(again)), {}), built_text);
+  EXPECT_NE(ExpectRefused("map agreement --map " + dir + "/none", "keeps no scan clouds"), 0);
+
+  const auto localize = [&](const std::string& map, const std::string& scans,
+                            const std::string& out) {
+    return RunCli("localize --dataset " + frames + " --frame f1 --map " + dir + "/" + map +
+                  " --prior-from-dataset --map-scans " + scans + " --matcher sift --out " + dir +
+                  "/" + out);
+  };
+  const RunResult automatic = localize("kept", "auto", "auto_out");
+  EXPECT_TRUE(automatic.exit_code == 0 || automatic.exit_code == 3) << automatic.output;
+  EXPECT_EQ(automatic.output.find("camreloc: warning"), std::string::npos) << automatic.output;
+  EXPECT_TRUE(fs::exists(dir + "/auto_out/result.json"));
+  // Maps without scan clouds are drawn whole without a word; with scan clouds but no agreement,
+  // the warning says how to measure it.
+  const RunResult none = localize("none", "auto", "none_out");
+  EXPECT_EQ(none.output.find("camreloc: warning"), std::string::npos) << none.output;
+  fs::remove(file);
+  const RunResult unmeasured = localize("kept", "auto", "unmeasured_out");
+  EXPECT_NE(unmeasured.output.find("no scan agreement"), std::string::npos) << unmeasured.output;
+  EXPECT_NE(unmeasured.output.find("map agreement --map"), std::string::npos) << unmeasured.output;
+  // A malformed agreement file is refused, naming the file (and line); nothing is written.
+  std::ofstream(file) << "0 0.1\n";  // the map has two scans
+  EXPECT_NE(ExpectRefused("localize --dataset " + frames + " --frame f1 --map " + dir +
+                              "/kept --prior-from-dataset --out " + dir + "/bad",
+                          file + ": 1 rows, 2 expected"),
+            0);
+  std::ofstream(file) << "0 0.1\n0.1 x\n";
+  EXPECT_NE(ExpectRefused("localize --dataset " + frames + " --frame f1 --map " + dir +
+                              "/kept --prior-from-dataset --out " + dir + "/bad",
+                          file + ": line 2: offset 2"),
+            0);
+  EXPECT_FALSE(fs::exists(dir + "/bad"));
+  ExpectRefused("localize --dataset " + frames + " --frame f1 --map " + dir +
+                    "/none --prior-from-dataset --map-scans some --out " + dir + "/bad",
+                "--map-scans");
+  ExpectRefused("localize --dataset " + frames + " --frame f1 --map " + dir +
+                    "/none --prior-from-dataset --max-scan-offset 0 --out " + dir + "/bad",
+                "--max-scan-offset");
   EXPECT_FALSE(fs::exists(dir + "/bad"));
 }
 

@@ -757,23 +757,33 @@ TEST_F(LocalizerTest, RejectedFinishStartsAgainAlongTheViewingDirection) {
 // A tiled map of scans 0-2 and 4-8 whose last three poses drifted 0.4 m sideways and 1 deg (as
 // GNSS/INS poses drift over a drive): drawn from the two scans nearest the prior (2 and 4), frame
 // 3's query sees no offset copies of the street ahead.
-TEST_F(LocalizerTest, MapScansDrawOnlyTheScansNearestThePrior) {
-  std::vector<int> frames = {0, 1, 2, 4, 5, 6, 7, 8};
-  const Eigen::Vector3d up = Options().up_in_map;
+// The map scans of the map-scans tests: frame 3 is the query.
+const std::vector<int> kMapScanFrames = {0, 1, 2, 4, 5, 6, 7, 8};
+
+// A map (in a fresh TempDir(suite, name)) of kMapScanFrames' scans, frames 6, 7 and 8 at poses
+// drifted by 0.4 m sideways and 1 deg of yaw when `drifted`.
+std::string BuildMapOfScans(const SyntheticWorld& world, const Eigen::Vector3d& up, bool drifted,
+                            const std::string& suite, const std::string& name) {
   const Eigen::Isometry3d drift =
-      Eigen::Translation3d(0.4 * world_->map_from_lidar(0).linear() * Eigen::Vector3d::UnitY()) *
+      Eigen::Translation3d(0.4 * world.map_from_lidar(0).linear() * Eigen::Vector3d::UnitY()) *
       Eigen::AngleAxisd(1.0 * kDegToRad, up);
   ScanSource scans;
-  scans.size = frames.size();
+  scans.size = kMapScanFrames.size();
   scans.load = [&](std::size_t i, Eigen::Isometry3d* map_from_lidar) {
-    *map_from_lidar = world_->map_from_lidar(frames[i]);
-    if (frames[i] >= 6) *map_from_lidar = drift * *map_from_lidar;
-    return world_->Scan(frames[i]).cloud;
+    const int frame = kMapScanFrames[i];
+    *map_from_lidar = world.map_from_lidar(frame);
+    if (drifted && frame >= 6) *map_from_lidar = drift * *map_from_lidar;
+    return world.Scan(frame).cloud;
   };
-  const std::string dir = test::TempDir("localizer_map_scans", "map", /*fresh=*/true);
+  const std::string dir = test::TempDir(suite, name, /*fresh=*/true);
   std::filesystem::remove(dir);
   BuildTiledMap(MapBuildOptions{}, scans, dir);
-  TiledMap map(dir);
+  return dir;
+}
+
+TEST_F(LocalizerTest, MapScansDrawOnlyTheScansNearestThePrior) {
+  TiledMap map(BuildMapOfScans(*world_, Options().up_in_map, /*drifted=*/true,
+                               "localizer_map_scans", "map"));
   ASSERT_TRUE(map.has_scan_clouds());
   const MapSource source = MapSourceFromTiledMap(&map);
   ASSERT_TRUE(source.nearest_scans);
@@ -812,6 +822,60 @@ TEST_F(LocalizerTest, MapScansDrawOnlyTheScansNearestThePrior) {
   EXPECT_GT(whole_m, 2.0 * e.center_m);  // the ghosts pull the whole map's estimate
   // Sources without kept scans (clouds, maps built without them) draw what they hold.
   EXPECT_FALSE(MapSourceFromClouds(*clouds_).nearest_scans);
+}
+
+TEST_F(LocalizerTest, MapScansAutoDrawsTheScansThatAgreeWithTheNearestOne) {
+  const Eigen::Vector3d up = Options().up_in_map;
+  TiledMap map(BuildMapOfScans(*world_, up, /*drifted=*/true, "localizer_map_scans_auto", "drift"));
+  ASSERT_FALSE(map.scan_agreement().empty());
+  const ScanAgreement& a = map.scan_agreement();
+  RecordProperty("agreeing_m", std::to_string(a.offset_m(2, 3)));  // frames 2 and 4
+  RecordProperty("drifted_m", std::to_string(a.offset_m(3, 5)));   // frames 4 and 6
+  EXPECT_LT(a.offset_m(2, 3), 0.05);
+  EXPECT_GT(a.offset_m(3, 5), 0.1);
+  const int frame = 3;
+  const Eigen::Vector3d center = world_->map_from_cam(frame).translation();
+  bool all_agree = true;
+  const std::vector<std::size_t> agreeing = map.AgreeingScans(center, 0.1, &all_agree);
+  EXPECT_FALSE(all_agree);
+  ASSERT_FALSE(agreeing.empty());
+  EXPECT_EQ(agreeing.front(), map.NearestScans(center, 1).front());
+  for (const std::size_t k : agreeing) EXPECT_LT(kMapScanFrames[k], 6) << "drifted scan " << k;
+
+  const MapSource source = MapSourceFromTiledMap(&map);
+  ASSERT_TRUE(source.agreeing_scans);
+  LocalizerOptions options = Options();
+  options.map_scans = kAgreeingScans;
+  options.max_scan_offset_m = 0.1;
+  const cv::Mat image = world_->Image(frame).image;
+  const Eigen::Isometry3d prior = Prior(frame, 4.0, 0.5, 0.5);
+  const LocalizationResult picked =
+      Localizer(options).Localize(source, world_->options().camera, image, prior);
+  ASSERT_TRUE(picked.success) << picked.failure_reason;
+  EXPECT_EQ(picked.map_scans, static_cast<int>(agreeing.size()));
+  EXPECT_EQ(picked.drawn_scans, agreeing);
+  const PoseError e = ComputePoseError(picked.cam_from_map, CamFromMap(frame));
+  RecordProperty("agreeing_scans_center_m", std::to_string(e.center_m));
+  EXPECT_LT(e.rotation_deg, 0.5);
+  EXPECT_LT(e.center_m, 0.2);
+
+  // Where every scan agrees, auto draws the whole map: the same estimate as map_scans = 0.
+  TiledMap consistent(
+      BuildMapOfScans(*world_, up, /*drifted=*/false, "localizer_map_scans_auto", "consistent"));
+  const MapSource whole_source = MapSourceFromTiledMap(&consistent);
+  EXPECT_TRUE(consistent.AgreeingScans(center, 0.1, &all_agree).size() > 1);
+  EXPECT_TRUE(all_agree);
+  const LocalizationResult automatic =
+      Localizer(options).Localize(whole_source, world_->options().camera, image, prior);
+  options.map_scans = 0;
+  const LocalizationResult whole =
+      Localizer(options).Localize(whole_source, world_->options().camera, image, prior);
+  ASSERT_TRUE(automatic.success) << automatic.failure_reason;
+  EXPECT_EQ(automatic.map_scans, 0);
+  EXPECT_TRUE(automatic.drawn_scans.empty());
+  EXPECT_TRUE(automatic.cam_from_map.isApprox(whole.cam_from_map, 1e-12));
+  // A map without scan clouds has no agreement: auto draws it whole.
+  EXPECT_FALSE(MapSourceFromClouds(*clouds_).agreeing_scans);
 }
 
 TEST_F(LocalizerTest, PlaceOutsideTheMapFails) {
