@@ -1,11 +1,13 @@
 // camreloc map build | map info
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <set>
 
 #include "apps/cli_common.h"
+#include "localize/localizer.h"
 #include "map/io/frames_io.h"
 #include "map/store/pose_refinement.h"
 #include "map/store/posed_scans.h"
@@ -33,75 +35,10 @@ nlohmann::json ToJson(const MapBuildStats& s, const std::string& dir) {
           {"scan_agreement", s.agreement_written}};
 }
 
-void RunBuild(const BuildArgs& args, const GlobalOptions& global) {
-  MapBuildOptions options = args.options;
-  options.projector.type = args.projector == "Local"            ? ProjectorType::kLocal
-                           : args.projector == "LocalCartesian" ? ProjectorType::kLocalCartesian
-                                                                : ProjectorType::kLocalCartesianUTM;
-  if (options.projector.type != ProjectorType::kLocal) {
-    if (args.origin.size() != 3)
-      throw std::invalid_argument("--origin LAT,LON,ALT is required with --projector " +
-                                  args.projector);
-    options.projector.origin_latitude_deg = args.origin[0];
-    options.projector.origin_longitude_deg = args.origin[1];
-    options.projector.origin_altitude_m = args.origin[2];
-  }
-  Warnings warnings;
-  const ScanSource source = PosedScansFromFrames(
-      Deskewed(LoadFrames(args.dataset, warnings.Sink()), args.deskew, args.dataset), args.exclude);
-  Progress progress("map build", source.size, global);
-  const MapBuildStats stats = BuildTiledMap(options, source, args.out, progress.Callback());
-  nlohmann::json j = ToJson(stats, args.out);
-  j["warnings"] = warnings.Json();
-  WriteJson(j, args.json_out);
-}
-
-struct RefineArgs {
-  std::string dataset, out, json_out;
-  PoseRefinementOptions options;
-};
-
-void RunRefine(const RefineArgs& args, const GlobalOptions& global) {
-  args.options.Check();
-  Warnings warnings;
-  const std::vector<Frame> frames = LoadFrames(args.dataset, warnings.Sink());
-  PoseRefinementResult result;
-  std::set<std::string> scans;
-  for (const Frame& f : frames) scans.insert(f.scan_path);
-  Progress progress("refine poses", scans.size(), global);
-  const std::vector<Frame> refined =
-      RefineFramePoses(args.options, frames, &result, progress.Callback());
-  nlohmann::json steps = nlohmann::json::array();
-  double max_deg = 0.0, max_m = 0.0;  // over the registered steps
-  for (std::size_t k = 0; k < result.steps.size(); ++k) {
-    const ScanPoseStep& s = result.steps[k];
-    nlohmann::json row = {{"frame", result.frame_ids[k]}, {"registered", s.registered}};
-    if (k > 0) {
-      row["change_deg"] = s.change_deg;
-      row["change_m"] = s.change_m;
-      row["fitness_m2"] = s.fitness_m2;
-    }
-    if (!s.reason.empty()) {
-      row["reason"] = s.reason;
-      warnings.Sink()(result.frame_ids[k] + ": kept the given relative motion: " + s.reason);
-    }
-    if (s.registered) {
-      max_deg = std::max(max_deg, s.change_deg);
-      max_m = std::max(max_m, s.change_m);
-    }
-    steps.push_back(row);
-  }
-  const std::filesystem::path parent = std::filesystem::path(args.out).parent_path();
-  if (!parent.empty()) std::filesystem::create_directories(parent);
-  WriteFramesJson(args.out, refined);
-  nlohmann::json j = {{"frames", args.out},
-                      {"scans", result.steps.size()},
-                      {"registered", result.registered},
-                      {"max_change_deg", max_deg},
-                      {"max_change_m", max_m},
-                      {"steps", steps}};
-  j["warnings"] = warnings.Json();
-  WriteJson(j, args.json_out);
+std::string Metres(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.3g", v);
+  return buf;
 }
 
 // The measured pairs' offsets: their count, median and largest, and the matrix (null: not
@@ -157,6 +94,97 @@ void RunInfo(const std::string& dir, const std::string& json_out) {
                    {"altitude", proj.origin_altitude_m}};
   }
   WriteJson(j, json_out);
+}
+
+void RunBuild(const BuildArgs& args, const GlobalOptions& global) {
+  MapBuildOptions options = args.options;
+  options.projector.type = args.projector == "Local"            ? ProjectorType::kLocal
+                           : args.projector == "LocalCartesian" ? ProjectorType::kLocalCartesian
+                                                                : ProjectorType::kLocalCartesianUTM;
+  if (options.projector.type != ProjectorType::kLocal) {
+    if (args.origin.size() != 3)
+      throw std::invalid_argument("--origin LAT,LON,ALT is required with --projector " +
+                                  args.projector);
+    options.projector.origin_latitude_deg = args.origin[0];
+    options.projector.origin_longitude_deg = args.origin[1];
+    options.projector.origin_altitude_m = args.origin[2];
+  }
+  Warnings warnings;
+  const ScanSource source = PosedScansFromFrames(
+      Deskewed(LoadFrames(args.dataset, warnings.Sink()), args.deskew, args.dataset), args.exclude);
+  Progress progress("map build", source.size, global);
+  const MapBuildStats stats = BuildTiledMap(options, source, args.out, progress.Callback());
+  nlohmann::json j = ToJson(stats, args.out);
+  if (stats.agreement_written) {
+    const ScanAgreement& agreement = TiledMap(args.out).scan_agreement();
+    nlohmann::json a = AgreementJson(agreement);
+    a.erase("offsets_m");  // `map agreement` prints the matrix
+    const double tolerance_m = LocalizerOptions{}.max_scan_offset_m;
+    if (a.contains("largest_offset_m") && a["largest_offset_m"].get<double>() > tolerance_m) {
+      int above = 0;
+      for (Eigen::Index r = 0; r < agreement.offset_m.rows(); ++r)
+        for (Eigen::Index c = r + 1; c < agreement.offset_m.cols(); ++c)
+          above += agreement.offset_m(r, c) > tolerance_m;
+      warnings.Add(args.out + ": " + std::to_string(above) + " of " +
+                   std::to_string(a["measured_pairs"].get<std::size_t>()) +
+                   " scan pairs disagree by more than " + Metres(tolerance_m) + " m (largest " +
+                   Metres(a["largest_offset_m"].get<double>()) +
+                   " m): poses from GNSS/INS? `map refine-poses` registers them; the localizing "
+                   "commands draw only the scans that agree with the nearest one (--map-scans "
+                   "auto)");
+    }
+    j["agreement"] = a;
+  }
+  j["warnings"] = warnings.Json();
+  WriteJson(j, args.json_out);
+}
+
+struct RefineArgs {
+  std::string dataset, out, json_out;
+  PoseRefinementOptions options;
+};
+
+void RunRefine(const RefineArgs& args, const GlobalOptions& global) {
+  args.options.Check();
+  Warnings warnings;
+  const std::vector<Frame> frames = LoadFrames(args.dataset, warnings.Sink());
+  PoseRefinementResult result;
+  std::set<std::string> scans;
+  for (const Frame& f : frames) scans.insert(f.scan_path);
+  Progress progress("refine poses", scans.size(), global);
+  const std::vector<Frame> refined =
+      RefineFramePoses(args.options, frames, &result, progress.Callback());
+  nlohmann::json steps = nlohmann::json::array();
+  double max_deg = 0.0, max_m = 0.0;  // over the registered steps
+  for (std::size_t k = 0; k < result.steps.size(); ++k) {
+    const ScanPoseStep& s = result.steps[k];
+    nlohmann::json row = {{"frame", result.frame_ids[k]}, {"registered", s.registered}};
+    if (k > 0) {
+      row["change_deg"] = s.change_deg;
+      row["change_m"] = s.change_m;
+      row["fitness_m2"] = s.fitness_m2;
+    }
+    if (!s.reason.empty()) {
+      row["reason"] = s.reason;
+      warnings.Sink()(result.frame_ids[k] + ": kept the given relative motion: " + s.reason);
+    }
+    if (s.registered) {
+      max_deg = std::max(max_deg, s.change_deg);
+      max_m = std::max(max_m, s.change_m);
+    }
+    steps.push_back(row);
+  }
+  const std::filesystem::path parent = std::filesystem::path(args.out).parent_path();
+  if (!parent.empty()) std::filesystem::create_directories(parent);
+  WriteFramesJson(args.out, refined);
+  nlohmann::json j = {{"frames", args.out},
+                      {"scans", result.steps.size()},
+                      {"registered", result.registered},
+                      {"max_change_deg", max_deg},
+                      {"max_change_m", max_m},
+                      {"steps", steps}};
+  j["warnings"] = warnings.Json();
+  WriteJson(j, args.json_out);
 }
 
 void RunAgreement(const std::string& dir, const ScanAgreementOptions& options,

@@ -225,7 +225,7 @@ struct LocalizerOptions {
   //   within max_scan_offset_m; the whole map where all measured against it agree, or where
   //   nothing was measured. On KITTI raw drive 0009 mapped with its OXTS poses (cmrnet map mode,
   //   seeds 1 and 5) it took 10 / 9 correct / wrong of 52 to 20 / 2; maps with SLAM-grade or
-  //   registered poses agree within 0.065 m and are drawn whole, as before.
+  //   registered poses agree within 0.07 m and are drawn whole, as before.
   // - N > 0: the N scans whose sensors were nearest the prior's camera centre (MapSource::
   //   nearest_scans). Measured in cmrnet map mode (five seeds): 3 takes drive 0009 (registered
   //   poses) from 87 / 2 to 105 / 7 correct / wrong of 130, and KITTI seq 04 (official poses)
@@ -234,7 +234,7 @@ struct LocalizerOptions {
   int map_scans = kAgreeingScans;
   // Scans whose shared surfaces lie farther apart than this (scan_agreement.h) are not drawn
   // together under kAgreeingScans: a decimetre, below the error of a correct map-mode estimate
-  // (median 0.15-0.2 m) and above the 0.065 m that the consistent maps measured here reach.
+  // (median 0.15-0.2 m) and above the 0.069 m that the consistent maps measured here reach.
   double max_scan_offset_m = 0.10;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };

@@ -551,6 +551,23 @@ TEST(Cli, MapAgreementIsMeasuredAndDrivesMapScansAuto) {
   std::ifstream again(file);
   EXPECT_EQ(std::string((std::istreambuf_iterator<char>(again)), {}), built_text);
   EXPECT_NE(ExpectRefused("map agreement --map " + dir + "/none", "keeps no scan clouds"), 0);
+  // The second scan's pose 0.3 m off along the wall's normal: the build measures it and says so,
+  // and auto draws the nearest scan alone.
+  std::vector<Frame> shifted = ReadFramesJson(frames);
+  shifted[1].map_from_lidar->translation().x() += 0.3;
+  WriteFramesJson(dir + "/shifted.json", shifted);
+  const RunResult build =
+      RunCli("map build --dataset " + dir + "/shifted.json --out " + dir + "/shifted");
+  ASSERT_EQ(build.exit_code, 0) << build.output;
+  EXPECT_NE(build.output.find("camreloc: warning: " + dir +
+                              "/shifted: 1 of 1 scan pairs disagree by more than 0.1 m"),
+            std::string::npos)
+      << build.output;
+  const nlohmann::json summary = nlohmann::json::parse(build.output.substr(build.output.find('{')));
+  EXPECT_NEAR(summary["agreement"]["largest_offset_m"].get<double>(), 0.3, 0.02) << summary.dump();
+  EXPECT_EQ(summary["warnings"].size(), 1u);
+  const RunResult consistent = RunCli("map build --dataset " + frames + " --out " + dir + "/again");
+  EXPECT_EQ(consistent.output.find("camreloc: warning"), std::string::npos) << consistent.output;
 
   const auto localize = [&](const std::string& map, const std::string& scans,
                             const std::string& out) {
@@ -558,10 +575,17 @@ TEST(Cli, MapAgreementIsMeasuredAndDrivesMapScansAuto) {
                   " --prior-from-dataset --map-scans " + scans + " --matcher sift --out " + dir +
                   "/" + out);
   };
+  const auto drawn = [&](const std::string& out) {
+    std::ifstream in(dir + "/" + out + "/result.json");
+    return nlohmann::json::parse(in)["map_scans"].get<int>();
+  };
   const RunResult automatic = localize("kept", "auto", "auto_out");
   EXPECT_TRUE(automatic.exit_code == 0 || automatic.exit_code == 3) << automatic.output;
   EXPECT_EQ(automatic.output.find("camreloc: warning"), std::string::npos) << automatic.output;
-  EXPECT_TRUE(fs::exists(dir + "/auto_out/result.json"));
+  EXPECT_EQ(drawn("auto_out"), 0);  // the scans agree: the whole map
+  const RunResult apart = localize("shifted", "auto", "shifted_out");
+  EXPECT_TRUE(apart.exit_code == 0 || apart.exit_code == 3) << apart.output;
+  EXPECT_EQ(drawn("shifted_out"), 1);
   // Maps without scan clouds are drawn whole without a word; with scan clouds but no agreement,
   // the warning says how to measure it.
   const RunResult none = localize("none", "auto", "none_out");
