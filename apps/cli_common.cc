@@ -247,6 +247,11 @@ void AddLocalizerOptions(CLI::App* cmd, LocalizerOptions* options) {
          "scans nearest the prior, 0 the whole map")
       ->default_str(options->map_scans == kAgreeingScans ? "auto"
                                                          : std::to_string(options->map_scans));
+  cmd->add_option("--retry-map-scans", options->retry_map_scans,
+                  "When nothing drawn from the whole map (or more agreeing scans) is accepted, "
+                  "localize once more from this many scans nearest the prior (0: never)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   cmd->add_option("--max-scan-offset", options->max_scan_offset_m,
                   "--map-scans auto: scans whose shared surfaces lie farther apart (m) are not "
                   "drawn together")

@@ -121,6 +121,7 @@ nlohmann::json ResultJson(const LocalizationResult& r, const Eigen::Isometry3d& 
                       {"iterations", r.iterations},
                       {"hypothesis", r.hypothesis},
                       {"map_scans", r.map_scans},
+                      {"retried_map_scans", r.retried_map_scans},
                       {"timings_ms",
                        {{"render", r.timings.render_ms},
                         {"match", r.timings.match_ms},

@@ -705,6 +705,8 @@ void LocalizerOptions::Check() const {
     throw std::invalid_argument("LocalizerOptions.map_scans must be >= 0 or kAgreeingScans");
   if (!(max_scan_offset_m > 0.0) || !std::isfinite(max_scan_offset_m))
     throw std::invalid_argument("LocalizerOptions.max_scan_offset_m must be > 0");
+  if (retry_map_scans < 0)
+    throw std::invalid_argument("LocalizerOptions.retry_map_scans must be >= 0");
   if (!(refine_score_ratio >= 0 && refine_score_ratio <= 1))
     throw std::invalid_argument("LocalizerOptions.refine_score_ratio must be in [0, 1]");
   if (verdict) verdict->Check();
@@ -778,18 +780,14 @@ LocalizationResult Localizer::Localize(const MapSource& whole_map, const Camera&
   }
   if (!prior_cam_from_map.matrix().allFinite())
     throw std::invalid_argument("Localize: prior has non-finite entries");
-  LocalizationResult result;
-  result.cam_from_map = prior_cam_from_map;
   const Eigen::Vector3d prior_center = prior_cam_from_map.inverse().translation();
   if (!whole_map.contains(prior_center)) {
-    result.failure_reason = "prior outside the map";
-    result.timings.total_ms = MsSince(t_start);
-    return result;
+    LocalizationResult outside;
+    outside.cam_from_map = prior_cam_from_map;
+    outside.failure_reason = "prior outside the map";
+    outside.timings.total_ms = MsSince(t_start);
+    return outside;
   }
-  // Every round draws the same part of the map: the scans nearest the prior, where the map
-  // keeps them.
-  const MapSource map =
-      DrawnPart(whole_map, prior_cam_from_map, options_.map_scans, options_.max_scan_offset_m);
   const cv::Mat gray = ToGray(query);
   const Eigen::Vector3d up =
       options_.up_in_map.norm() > 0.5
@@ -826,185 +824,215 @@ LocalizationResult Localizer::Localize(const MapSource& whole_map, const Camera&
           PrepareLevel(*finisher_, camera, gray, options.finish_forward_screen_scale, focal_factor);
     return *finish_screen;
   };
-  // Judges a refinement of the first matcher: the finishing matcher's estimate from its pose when
-  // there is a finishing stage and it verifies a pose, else (or when that estimate is rejected)
-  // the first matcher's own.
-  const auto judge = [&](const Refinement& refined, LocalizationResult* out) {
-    std::string finish_failure;
-    if (finisher_ && refined.last.pnp.success) {
-      const auto t_finish = Clock::now();
-      Refinement finished = Refine(finish_options, *finisher_, map, finish,
-                                   refined.last.pnp.cam_from_map, &out->timings);
-      finish_failure = finished.last.pnp.failure_reason;
-      // Further starts along the estimate's weakly constrained viewing direction.
-      const auto along_view = [&] {
-        return RefineAlongView(finish_options, *finisher_, map, finish, screen_level(),
-                               refined.last.pnp.cam_from_map, up, &out->timings);
-      };
-      const bool finish_verified = finished.last.pnp.success;
-      if (!finish_verified) {
-        Refinement along = along_view();
-        if (along.last.pnp.success) finished = std::move(along);
-      }
-      if (finished.last.pnp.success) {
-        const VerdictOptions& verdict = finish_verdict(map.from_other_scans, IsSparse(map));
-        Conclude(finish_options, verdict, *finisher_, map, finish, up, prior_cam_from_map, finished,
-                 out);
-        out->finish_start = finish_verified ? kFinishFromEstimate : kFinishAlongView;
-        if (!out->success && finish_verified && options.finish_forward_when_rejected) {
-          // A verified but rejected finish: often a competing optimum metres along the view.
-          // The starts along the view, when their best has more support than the rejected
-          // estimate, judged by the same verdict; the first estimate's failure stays otherwise.
-          const Refinement along = along_view();
-          if (along.last.pnp.success && Score(along.last) > Score(finished.last) &&
-              ComputePoseError(along.last.pnp.cam_from_map, finished.last.pnp.cam_from_map)
-                      .center_m > options.converged_translation_m) {
-            LocalizationResult other;
-            other.timings = out->timings;
-            other.hypothesis = out->hypothesis;
-            Conclude(finish_options, verdict, *finisher_, map, finish, up, prior_cam_from_map,
-                     along, &other);
-            other.finish_start = kFinishAlongViewAfterRejection;
-            out->timings = other.timings;
-            if (other.success) *out = std::move(other);
+  // Localizes the query in `map` (every round draws it), from the prior.
+  const auto localize_in = [&](const MapSource& map) {
+    LocalizationResult result;
+    result.cam_from_map = prior_cam_from_map;
+    // Judges a refinement of the first matcher: the finishing matcher's estimate from its pose when
+    // there is a finishing stage and it verifies a pose, else (or when that estimate is rejected)
+    // the first matcher's own.
+    const auto judge = [&](const Refinement& refined, LocalizationResult* out) {
+      std::string finish_failure;
+      if (finisher_ && refined.last.pnp.success) {
+        const auto t_finish = Clock::now();
+        Refinement finished = Refine(finish_options, *finisher_, map, finish,
+                                     refined.last.pnp.cam_from_map, &out->timings);
+        finish_failure = finished.last.pnp.failure_reason;
+        // Further starts along the estimate's weakly constrained viewing direction.
+        const auto along_view = [&] {
+          return RefineAlongView(finish_options, *finisher_, map, finish, screen_level(),
+                                 refined.last.pnp.cam_from_map, up, &out->timings);
+        };
+        const bool finish_verified = finished.last.pnp.success;
+        if (!finish_verified) {
+          Refinement along = along_view();
+          if (along.last.pnp.success) finished = std::move(along);
+        }
+        if (finished.last.pnp.success) {
+          const VerdictOptions& verdict = finish_verdict(map.from_other_scans, IsSparse(map));
+          Conclude(finish_options, verdict, *finisher_, map, finish, up, prior_cam_from_map,
+                   finished, out);
+          out->finish_start = finish_verified ? kFinishFromEstimate : kFinishAlongView;
+          if (!out->success && finish_verified && options.finish_forward_when_rejected) {
+            // A verified but rejected finish: often a competing optimum metres along the view.
+            // The starts along the view, when their best has more support than the rejected
+            // estimate, judged by the same verdict; the first estimate's failure stays otherwise.
+            const Refinement along = along_view();
+            if (along.last.pnp.success && Score(along.last) > Score(finished.last) &&
+                ComputePoseError(along.last.pnp.cam_from_map, finished.last.pnp.cam_from_map)
+                        .center_m > options.converged_translation_m) {
+              LocalizationResult other;
+              other.timings = out->timings;
+              other.hypothesis = out->hypothesis;
+              Conclude(finish_options, verdict, *finisher_, map, finish, up, prior_cam_from_map,
+                       along, &other);
+              other.finish_start = kFinishAlongViewAfterRejection;
+              out->timings = other.timings;
+              if (other.success) *out = std::move(other);
+            }
           }
+          out->timings.finish_ms += MsSince(t_finish);
+          out->iterations += refined.iterations;
+          out->final_matcher = finish_type_;
+          if (out->success || !options.judge_first_when_finish_fails) return;
+          LocalizationResult own;
+          own.timings = out->timings;
+          own.hypothesis = out->hypothesis;
+          Conclude(options, verdict_, *matcher_, map, fine, up, prior_cam_from_map, refined, &own);
+          out->timings = own.timings;
+          if (own.success) {
+            own.final_matcher = options.matcher.type;
+            *out = std::move(own);
+          } else {
+            out->failure_reason +=
+                " (" + options.matcher.type + "'s own estimate: " + own.failure_reason + ")";
+          }
+          return;
         }
         out->timings.finish_ms += MsSince(t_finish);
-        out->iterations += refined.iterations;
-        out->final_matcher = finish_type_;
-        if (out->success || !options.judge_first_when_finish_fails) return;
-        LocalizationResult own;
-        own.timings = out->timings;
-        own.hypothesis = out->hypothesis;
-        Conclude(options, verdict_, *matcher_, map, fine, up, prior_cam_from_map, refined, &own);
-        out->timings = own.timings;
-        if (own.success) {
-          own.final_matcher = options.matcher.type;
-          *out = std::move(own);
-        } else {
-          out->failure_reason +=
-              " (" + options.matcher.type + "'s own estimate: " + own.failure_reason + ")";
-        }
-        return;
       }
-      out->timings.finish_ms += MsSince(t_finish);
-    }
-    // The finish verified no pose: the first matcher's estimate is reported as the last estimate,
-    // and judged only when the options say so.
-    const bool judged =
-        !finisher_ || !refined.last.pnp.success || options.judge_first_when_finish_fails;
-    VerdictOptions verdict = verdict_;
-    if (!judged) verdict.verify = false;  // no reproduction rounds for a verdict not given
-    Conclude(options, verdict, *matcher_, map, fine, up, prior_cam_from_map, refined, out);
-    out->final_matcher = options.matcher.type;
-    if (!judged) {
-      out->success = false;
-      out->failure_reason =
-          "the finishing matcher (" + finish_type_ + ") verified no pose: " + finish_failure;
-    }
-  };
+      // The finish verified no pose: the first matcher's estimate is reported as the last estimate,
+      // and judged only when the options say so.
+      const bool judged =
+          !finisher_ || !refined.last.pnp.success || options.judge_first_when_finish_fails;
+      VerdictOptions verdict = verdict_;
+      if (!judged) verdict.verify = false;  // no reproduction rounds for a verdict not given
+      Conclude(options, verdict, *matcher_, map, fine, up, prior_cam_from_map, refined, out);
+      out->final_matcher = options.matcher.type;
+      if (!judged) {
+        out->success = false;
+        out->failure_reason =
+            "the finishing matcher (" + finish_type_ + ") verified no pose: " + finish_failure;
+      }
+    };
 
-  // 1. Hypotheses: one cheap round each, ranked by geometric verification.
-  std::string hypothesis_failure;
-  const std::vector<Round> ranked =
-      RankHypotheses(options, *matcher_, map, coarse, prior_cam_from_map, up, &result.timings,
-                     &hypothesis_failure);
-  const bool retry = !options.retry_forward_offsets_m.empty() && options.retry_hypotheses > 0;
-  if (ranked.empty()) {
-    result.failure_reason =
-        "no hypothesis verified: " +
-        (hypothesis_failure.empty() ? std::string("no matches") : hypothesis_failure);
-    if (!retry) {
-      result.map_scans = map.num_scans;
-      result.drawn_scans = map.drawn_scans;
-      result.timings.total_ms = MsSince(t_start);
-      return result;
-    }
-  }
-  // Refines the best `count` of the candidates (best first) until one passes the verdict, which
-  // is then the result.
-  const auto refine_candidates = [&](std::vector<Round> candidates, int count) {
-    std::stable_sort(candidates.begin(), candidates.end(),
-                     [](const Round& a, const Round& b) { return Score(a) > Score(b); });
-    for (std::size_t k = 0; !result.success && k < candidates.size() && static_cast<int>(k) < count;
-         ++k) {
-      Refinement r =
-          Refine(options, *matcher_, map, fine, candidates[k].pnp.cam_from_map, &result.timings);
-      if (!r.last.pnp.success) continue;
-      LocalizationResult candidate;
-      candidate.timings = result.timings;
-      candidate.hypothesis = candidates[k].hypothesis;
-      judge(r, &candidate);
-      result.timings = candidate.timings;
-      if (candidate.success) result = std::move(candidate);
-    }
-  };
-  const int primary_count =
-      static_cast<int>(options.yaw_offsets_deg.size() * options.lateral_offsets_m.size() *
-                       options.forward_offsets_m.size() * TiltOffsets(options).size());
-  const int retry_first_index =
-      primary_count +
-      static_cast<int>(options.yaw_offsets_deg.size() * options.fallback_lateral_offsets_m.size());
-  if (!ranked.empty()) {
-    // 2. Refine the best (and close runners-up) at full resolution; keep the best final round.
-    Refinement best;
-    double best_score = -1.0;
-    std::size_t next = 0;  // the first hypothesis not refined yet
-    for (std::size_t k = 0;
-         k < ranked.size() && static_cast<int>(k) < options.max_refined_hypotheses; ++k) {
-      if (k > 0 && Score(ranked[k]) < options.refine_score_ratio * Score(ranked[0])) break;
-      next = k + 1;
-      Refinement r =
-          Refine(options, *matcher_, map, fine, ranked[k].pnp.cam_from_map, &result.timings);
-      const double score = Score(r.last);
-      if (score > best_score || k == 0) {
-        best_score = score;
-        best = std::move(r);
-        result.hypothesis = ranked[k].hypothesis;
+    // 1. Hypotheses: one cheap round each, ranked by geometric verification.
+    std::string hypothesis_failure;
+    const std::vector<Round> ranked =
+        RankHypotheses(options, *matcher_, map, coarse, prior_cam_from_map, up, &result.timings,
+                       &hypothesis_failure);
+    const bool retry = !options.retry_forward_offsets_m.empty() && options.retry_hypotheses > 0;
+    if (ranked.empty()) {
+      result.failure_reason =
+          "no hypothesis verified: " +
+          (hypothesis_failure.empty() ? std::string("no matches") : hypothesis_failure);
+      if (!retry) {
+        result.map_scans = map.num_scans;
+        result.drawn_scans = map.drawn_scans;
+        result.timings.total_ms = MsSince(t_start);
+        return result;
       }
     }
-    judge(best, &result);
-    // 3. Fallback, when the winner's pose has support (enough inliers) but is rejected: the
-    //    signature of a competing optimum near the right one (a poor inlier ratio, no
-    //    reproduction). Candidates are the primary hypotheses not refined yet plus, ranked the same
-    //    way, the prior shifted sideways by each fallback offset with each yaw offset; the best
-    //    fallback_hypotheses of them are refined and the first pose that passes the same verdict
-    //    and reproduction check is reported. Poses without support skip this (more hypotheses
-    //    rarely help a matcher that finds no structure, and it would only cost time).
-    if (!result.success && result.num_inliers >= verdict_.min_inliers &&
-        options.fallback_hypotheses > 0) {
-      std::vector<Round> candidates(ranked.begin() + next, ranked.end());
-      LocalizerOptions lateral = options;
-      lateral.lateral_offsets_m = options.fallback_lateral_offsets_m;
-      lateral.forward_offsets_m = {0.0};
-      lateral.tilt_offsets_deg.clear();  // the tilts, where unknown, were tried around the prior
+    // Refines the best `count` of the candidates (best first) until one passes the verdict, which
+    // is then the result.
+    const auto refine_candidates = [&](std::vector<Round> candidates, int count) {
+      std::stable_sort(candidates.begin(), candidates.end(),
+                       [](const Round& a, const Round& b) { return Score(a) > Score(b); });
+      for (std::size_t k = 0;
+           !result.success && k < candidates.size() && static_cast<int>(k) < count; ++k) {
+        Refinement r =
+            Refine(options, *matcher_, map, fine, candidates[k].pnp.cam_from_map, &result.timings);
+        if (!r.last.pnp.success) continue;
+        LocalizationResult candidate;
+        candidate.timings = result.timings;
+        candidate.hypothesis = candidates[k].hypothesis;
+        judge(r, &candidate);
+        result.timings = candidate.timings;
+        if (candidate.success) result = std::move(candidate);
+      }
+    };
+    const int primary_count =
+        static_cast<int>(options.yaw_offsets_deg.size() * options.lateral_offsets_m.size() *
+                         options.forward_offsets_m.size() * TiltOffsets(options).size());
+    const int retry_first_index =
+        primary_count + static_cast<int>(options.yaw_offsets_deg.size() *
+                                         options.fallback_lateral_offsets_m.size());
+    if (!ranked.empty()) {
+      // 2. Refine the best (and close runners-up) at full resolution; keep the best final round.
+      Refinement best;
+      double best_score = -1.0;
+      std::size_t next = 0;  // the first hypothesis not refined yet
+      for (std::size_t k = 0;
+           k < ranked.size() && static_cast<int>(k) < options.max_refined_hypotheses; ++k) {
+        if (k > 0 && Score(ranked[k]) < options.refine_score_ratio * Score(ranked[0])) break;
+        next = k + 1;
+        Refinement r =
+            Refine(options, *matcher_, map, fine, ranked[k].pnp.cam_from_map, &result.timings);
+        const double score = Score(r.last);
+        if (score > best_score || k == 0) {
+          best_score = score;
+          best = std::move(r);
+          result.hypothesis = ranked[k].hypothesis;
+        }
+      }
+      judge(best, &result);
+      // 3. Fallback, when the winner's pose has support (enough inliers) but is rejected: the
+      //    signature of a competing optimum near the right one (a poor inlier ratio, no
+      //    reproduction). Candidates are the primary hypotheses not refined yet plus, ranked the
+      //    same way, the prior shifted sideways by each fallback offset with each yaw offset; the
+      //    best fallback_hypotheses of them are refined and the first pose that passes the same
+      //    verdict and reproduction check is reported. Poses without support skip this (more
+      //    hypotheses rarely help a matcher that finds no structure, and it would only cost time).
+      if (!result.success && result.num_inliers >= verdict_.min_inliers &&
+          options.fallback_hypotheses > 0) {
+        std::vector<Round> candidates(ranked.begin() + next, ranked.end());
+        LocalizerOptions lateral = options;
+        lateral.lateral_offsets_m = options.fallback_lateral_offsets_m;
+        lateral.forward_offsets_m = {0.0};
+        lateral.tilt_offsets_deg.clear();  // the tilts, where unknown, were tried around the prior
+        std::string ignored;
+        for (Round& r : RankHypotheses(lateral, *matcher_, map, coarse, prior_cam_from_map, up,
+                                       &result.timings, &ignored)) {
+          r.hypothesis += primary_count;
+          candidates.push_back(std::move(r));
+        }
+        refine_candidates(std::move(candidates), options.fallback_hypotheses);
+      }
+    }
+    // 4. Starts along the view, when no pose passed yet: the prior shifted along its viewing
+    //    direction by each retry offset (with each yaw and lateral offset and tilt), ranked, the
+    //    best retry_hypotheses refined and judged by the same verdict. A render metres from the
+    //    camera along the view shows the near structure at another scale, and its matches then
+    //    pull the estimate along the view; successes of the first hypotheses pay nothing for it.
+    if (!result.success && retry) {
+      LocalizerOptions along = options;
+      along.forward_offsets_m = options.retry_forward_offsets_m;
+      along.tilt_offsets_deg.clear();  // the tilts, where unknown, were tried around the prior
       std::string ignored;
-      for (Round& r : RankHypotheses(lateral, *matcher_, map, coarse, prior_cam_from_map, up,
-                                     &result.timings, &ignored)) {
-        r.hypothesis += primary_count;
-        candidates.push_back(std::move(r));
-      }
-      refine_candidates(std::move(candidates), options.fallback_hypotheses);
+      std::vector<Round> candidates = RankHypotheses(
+          along, *matcher_, map, coarse, prior_cam_from_map, up, &result.timings, &ignored);
+      for (Round& r : candidates) r.hypothesis += retry_first_index;
+      refine_candidates(std::move(candidates), options.retry_hypotheses);
     }
-  }
-  // 4. Starts along the view, when no pose passed yet: the prior shifted along its viewing
-  //    direction by each retry offset (with each yaw and lateral offset and tilt), ranked, the
-  //    best retry_hypotheses refined and judged by the same verdict. A render metres from the
-  //    camera along the view shows the near structure at another scale, and its matches then
-  //    pull the estimate along the view; successes of the first hypotheses pay nothing for it.
-  if (!result.success && retry) {
-    LocalizerOptions along = options;
-    along.forward_offsets_m = options.retry_forward_offsets_m;
-    along.tilt_offsets_deg.clear();  // the tilts, where unknown, were tried around the prior
-    std::string ignored;
-    std::vector<Round> candidates = RankHypotheses(
-        along, *matcher_, map, coarse, prior_cam_from_map, up, &result.timings, &ignored);
-    for (Round& r : candidates) r.hypothesis += retry_first_index;
-    refine_candidates(std::move(candidates), options.retry_hypotheses);
-  }
-  result.map_scans = map.num_scans;
-  result.drawn_scans = map.drawn_scans;
-  result.timings.total_ms = MsSince(t_start);
+    result.map_scans = map.num_scans;
+    result.drawn_scans = map.drawn_scans;
+    result.timings.total_ms = MsSince(t_start);
+    return result;
+  };
+  // Every round draws the same part of the map: the scans that agree with the nearest one, or
+  // the nearest ones, where the map keeps them (DrawnPart).
+  const MapSource drawn =
+      DrawnPart(whole_map, prior_cam_from_map, options_.map_scans, options_.max_scan_offset_m);
+  LocalizationResult result = localize_in(drawn);
+  const int retry = options_.retry_map_scans;
+  if (result.success || retry <= 0 || !whole_map.nearest_scans ||
+      (drawn.num_scans > 0 && drawn.num_scans <= retry))
+    return result;
+  // Nothing accepted from that part: once more from the `retry` scans nearest the prior.
+  const MapSource nearest = whole_map.nearest_scans(prior_cam_from_map, retry);
+  LocalizationResult again = localize_in(nearest);  // its total_ms counts from t_start
+  again.retried_map_scans = true;
+  const StageTimings& first = result.timings;
+  again.timings.render_ms += first.render_ms;
+  again.timings.match_ms += first.match_ms;
+  again.timings.pnp_ms += first.pnp_ms;
+  again.timings.finish_ms += first.finish_ms;
+  if (again.success) return again;
+  // Both failed: the first part's result, with the retry's reason.
+  result.retried_map_scans = true;
+  result.timings = again.timings;
+  result.failure_reason +=
+      "; from the " + std::to_string(nearest.num_scans) + " nearest scans: " + again.failure_reason;
   return result;
 }
 

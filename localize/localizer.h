@@ -236,6 +236,13 @@ struct LocalizerOptions {
   // together under kAgreeingScans: a decimetre, below the error of a correct map-mode estimate
   // (median 0.15-0.2 m) and above the 0.069 m that the consistent maps measured here reach.
   double max_scan_offset_m = 0.10;
+  // When nothing drawn from that part (the whole map, or more than this many agreeing scans) is
+  // accepted, the query is localized once more from the retry_map_scans scans nearest the prior
+  // (maps that keep their scans; 0: never). Estimates that the whole map pulls along the road
+  // (drive 0009's tree-lined street, 1-4 m off) are then found from the nearest scans, where they
+  // are sharper; the whole map's accepted ones stay as they were. README "Drawing the scans
+  // nearest the prior".
+  int retry_map_scans = 3;
   void Check() const;  // throws std::invalid_argument naming the bad field
 };
 
@@ -270,6 +277,9 @@ struct LocalizationResult {
   // Scans of the map drawn (LocalizerOptions::map_scans; 0: the whole map or a single scan).
   int map_scans = 0;
   std::vector<std::size_t> drawn_scans;  // their indices (MapSource::drawn_scans)
+  // LocalizerOptions::retry_map_scans ran (the result is the retry's when it succeeded, else
+  // the first part's, its failure_reason followed by the retry's).
+  bool retried_map_scans = false;
   int iterations = 0;  // refinement rounds on the winning hypothesis (finishing rounds included)
   // The matcher whose final round gives the estimate: options.matcher.type, or
   // options.finish_matcher when the finishing stage verified a pose.

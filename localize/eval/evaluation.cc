@@ -241,6 +241,7 @@ EvalReport RunEvaluation(const EvalOptions& options, const std::vector<Frame>& f
   report.retry_forward_offsets_m = localizer_options.retry_forward_offsets_m;
   report.map_scans = localizer_options.map_scans;
   report.max_scan_offset_m = localizer_options.max_scan_offset_m;
+  report.retry_map_scans = localizer_options.retry_map_scans;
   if (use_trajectory) {  // the hypotheses of the queries on the trajectory
     report.tilt_offsets_deg = TiltHypothesesDeg(trajectory_options);
     report.lateral_offsets_m = trajectory_options.lateral_offsets_m;
@@ -370,6 +371,8 @@ EvalReport ReadEvalReport(const std::string& path) {
       r.map_scans = RowValue<int>(j, "map_scans", path);
     r.max_scan_offset_m = RowValue<double>(j, "max_scan_offset_m", path);
   }
+  if (j.contains("retry_map_scans"))  // older summaries: none
+    r.retry_map_scans = RowValue<int>(j, "retry_map_scans", path);
   if (j.contains("trajectory_prior") && !j["trajectory_prior"].is_null()) {  // older: none
     r.trajectory_prior = true;
     r.trajectory_tilt_sigma_deg =
@@ -402,6 +405,8 @@ EvalReport ReadEvalReport(const std::string& path) {
       res.hypothesis = RowValue<int>(row, "hypothesis", w);
     if (row.contains("map_scans"))  // absent in summaries before session 43
       res.map_scans = RowValue<int>(row, "map_scans", w);
+    if (row.contains("retried_map_scans"))  // absent before session 44
+      res.retried_map_scans = RowValue<bool>(row, "retried_map_scans", w);
     res.num_matches = RowValue<int>(row, "matches", w);
     res.num_inliers = RowValue<int>(row, "inliers", w);
     res.num_raw_matches = RowValue<int>(row, "raw_matches", w);
@@ -467,6 +472,7 @@ EvalReport MergeEvalReports(const std::vector<EvalReport>& shards) {
         r.lateral_offsets_m != first.lateral_offsets_m ||
         r.retry_forward_offsets_m != first.retry_forward_offsets_m ||
         r.map_scans != first.map_scans || r.max_scan_offset_m != first.max_scan_offset_m ||
+        r.retry_map_scans != first.retry_map_scans ||
         r.trajectory_prior != first.trajectory_prior ||
         r.trajectory_tilt_sigma_deg != first.trajectory_tilt_sigma_deg ||
         r.trajectory_height_sigma_m != first.trajectory_height_sigma_m)
@@ -538,6 +544,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
   j["beams"] = report.beams;
   j["map_scans"] = report.map_scans == kAgreeingScans ? json("auto") : json(report.map_scans);
   j["max_scan_offset_m"] = report.max_scan_offset_m;
+  j["retry_map_scans"] = report.retry_map_scans;
   j["shard"] = {{"index", report.shard_index}, {"count", report.shard_count}};
   std::set<std::string> verdicts;
   for (const EvalSample& x : report.samples) {
@@ -597,6 +604,7 @@ std::string WriteEvalReport(const EvalReport& report, const std::string& dir) {
                             {"finish_start", x.result.finish_start},
                             {"hypothesis", x.result.hypothesis},
                             {"map_scans", x.result.map_scans},
+                            {"retried_map_scans", x.result.retried_map_scans},
                             {"spread", x.result.spread},
                             {"rms_reproj_error_px", x.result.rms_reproj_error_px},
                             {"final_update_deg", x.result.final_update_deg},

@@ -120,6 +120,7 @@ struct EvalReport {
   // count, "max_scan_offset_m"; older summaries: 0, the whole map).
   int map_scans = 0;
   double max_scan_offset_m = 0.0;
+  int retry_map_scans = 0;  // LocalizerOptions::retry_map_scans (older summaries: 0, none)
   int shard_index = 0, shard_count = 1;  // of the run that made it (merged: 0 of 1)
   // Written as summary.json "camreloc": {key: value, ...} (the CLI's version and build).
   std::vector<std::pair<std::string, std::string>> software;

@@ -586,6 +586,10 @@ TEST(Cli, MapAgreementIsMeasuredAndDrivesMapScansAuto) {
   const RunResult apart = localize("shifted", "auto", "shifted_out");
   EXPECT_TRUE(apart.exit_code == 0 || apart.exit_code == 3) << apart.output;
   EXPECT_EQ(drawn("shifted_out"), 1);
+  std::ifstream shifted_result(dir + "/shifted_out/result.json");
+  const nlohmann::json shifted_json = nlohmann::json::parse(shifted_result);
+  // One scan drawn: no retry from the 3 nearest (nothing larger to retry from).
+  EXPECT_FALSE(shifted_json["retried_map_scans"].get<bool>());
   // Maps without scan clouds are drawn whole without a word; with scan clouds but no agreement,
   // the warning says how to measure it.
   const RunResult none = localize("none", "auto", "none_out");
@@ -612,6 +616,9 @@ TEST(Cli, MapAgreementIsMeasuredAndDrivesMapScansAuto) {
   ExpectRefused("localize --dataset " + frames + " --frame f1 --map " + dir +
                     "/none --prior-from-dataset --max-scan-offset 0 --out " + dir + "/bad",
                 "--max-scan-offset");
+  ExpectRefused("localize --dataset " + frames + " --frame f1 --map " + dir +
+                    "/none --prior-from-dataset --retry-map-scans -1 --out " + dir + "/bad",
+                "--retry-map-scans");
   EXPECT_FALSE(fs::exists(dir + "/bad"));
 }
 

@@ -813,6 +813,7 @@ TEST_F(LocalizerTest, MapScansDrawOnlyTheScansNearestThePrior) {
   EXPECT_LT(e.rotation_deg, 0.5);
   EXPECT_LT(e.center_m, 0.2);
   options.map_scans = 0;  // the whole map, ghosts included
+  options.retry_map_scans = 0;
   const LocalizationResult whole =
       Localizer(options).Localize(source, world_->options().camera, image, prior);
   EXPECT_EQ(whole.map_scans, 0);
@@ -876,6 +877,62 @@ TEST_F(LocalizerTest, MapScansAutoDrawsTheScansThatAgreeWithTheNearestOne) {
   EXPECT_TRUE(automatic.cam_from_map.isApprox(whole.cam_from_map, 1e-12));
   // A map without scan clouds has no agreement: auto draws it whole.
   EXPECT_FALSE(MapSourceFromClouds(*clouds_).agreeing_scans);
+}
+
+TEST_F(LocalizerTest, NothingAcceptedFromTheWholeMapRetriesFromTheNearestScans) {
+  TiledMap map(BuildMapOfScans(*world_, Options().up_in_map, /*drifted=*/false,
+                               "localizer_retry_map_scans", "map"));
+  // The whole map of this source draws nothing (no match can verify a pose); its scans are the
+  // map's.
+  MapSource source = MapSourceFromTiledMap(&map);
+  ASSERT_TRUE(source.nearest_scans);
+  source.clouds = [](const Camera&, const Eigen::Isometry3d&, double) {
+    return std::vector<TilePtr>{};
+  };
+  const int frame = 3;
+  const cv::Mat image = world_->Image(frame).image;
+  const Eigen::Isometry3d prior = Prior(frame, 4.0, 0.5, 0.5);
+  LocalizerOptions options = Options();
+  options.map_scans = 0;
+  options.retry_map_scans = 0;
+  const LocalizationResult none =
+      Localizer(options).Localize(source, world_->options().camera, image, prior);
+  EXPECT_FALSE(none.success);
+  EXPECT_FALSE(none.retried_map_scans);
+  options.retry_map_scans = 3;
+  const LocalizationResult retried =
+      Localizer(options).Localize(source, world_->options().camera, image, prior);
+  ASSERT_TRUE(retried.success) << retried.failure_reason;
+  EXPECT_TRUE(retried.retried_map_scans);
+  EXPECT_EQ(retried.map_scans, 3);
+  EXPECT_EQ(retried.drawn_scans, map.NearestScans(world_->map_from_cam(frame).translation(), 3));
+  const PoseError e = ComputePoseError(retried.cam_from_map, CamFromMap(frame));
+  EXPECT_LT(e.rotation_deg, 0.5);
+  EXPECT_LT(e.center_m, 0.2);
+  EXPECT_GT(retried.timings.total_ms, 0.0);
+  // Drawn from the nearest scans already (no more than the retry's): no second try.
+  options.map_scans = 3;
+  source.nearest_scans = [inner = source.nearest_scans](const Eigen::Isometry3d& cam_from_map,
+                                                        int count) {
+    MapSource part = inner(cam_from_map, count);
+    part.clouds = [](const Camera&, const Eigen::Isometry3d&, double) {
+      return std::vector<TilePtr>{};
+    };
+    return part;
+  };
+  const LocalizationResult once =
+      Localizer(options).Localize(source, world_->options().camera, image, prior);
+  EXPECT_FALSE(once.success);
+  EXPECT_FALSE(once.retried_map_scans);
+  // Failed both ways: the first part's result, with both reasons.
+  options.map_scans = 0;
+  const LocalizationResult both =
+      Localizer(options).Localize(source, world_->options().camera, image, prior);
+  EXPECT_FALSE(both.success);
+  EXPECT_TRUE(both.retried_map_scans);
+  EXPECT_EQ(both.map_scans, 0);
+  EXPECT_NE(both.failure_reason.find("; from the 3 nearest scans: "), std::string::npos)
+      << both.failure_reason;
 }
 
 TEST_F(LocalizerTest, PlaceOutsideTheMapFails) {
