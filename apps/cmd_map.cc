@@ -32,7 +32,7 @@ nlohmann::json ToJson(const MapBuildStats& s, const std::string& dir) {
           {"points_carved", s.num_points_carved},
           {"tiles", s.num_tiles},
           {"scan_clouds", s.num_scan_clouds},
-          {"scan_agreement", s.agreement_written}};
+          {"scan_agreement", !s.agreement.empty()}};
 }
 
 std::string Metres(double v) {
@@ -41,25 +41,24 @@ std::string Metres(double v) {
   return buf;
 }
 
-// The measured pairs' offsets: their count, median and largest, and the matrix (null: not
-// measured).
-nlohmann::json AgreementJson(const ScanAgreement& a) {
-  std::vector<double> measured;
-  nlohmann::json rows = nlohmann::json::array();
-  for (Eigen::Index i = 0; i < a.offset_m.rows(); ++i) {
-    nlohmann::json row = nlohmann::json::array();
-    for (Eigen::Index j = 0; j < a.offset_m.cols(); ++j) {
-      const double v = a.offset_m(i, j);
-      row.push_back(std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v));
-      if (j > i && !std::isnan(v)) measured.push_back(v);
-    }
-    rows.push_back(row);
-  }
-  std::sort(measured.begin(), measured.end());
+// The measured pairs' offsets: their count, median and largest, and with `with_matrix` the
+// matrix (null: not measured).
+nlohmann::json AgreementJson(const ScanAgreement& a, bool with_matrix) {
+  const std::vector<double> measured = a.MeasuredOffsets();
   nlohmann::json j = {{"measured_pairs", measured.size()}};
   if (!measured.empty()) {
     j["median_offset_m"] = measured[measured.size() / 2];
     j["largest_offset_m"] = measured.back();
+  }
+  if (!with_matrix) return j;
+  nlohmann::json rows = nlohmann::json::array();
+  for (Eigen::Index i = 0; i < a.offset_m.rows(); ++i) {
+    nlohmann::json row = nlohmann::json::array();
+    for (Eigen::Index k = 0; k < a.offset_m.cols(); ++k) {
+      const double v = a.offset_m(i, k);
+      row.push_back(std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v));
+    }
+    rows.push_back(row);
   }
   j["offsets_m"] = rows;
   return j;
@@ -83,11 +82,8 @@ void RunInfo(const std::string& dir, const std::string& json_out) {
       {"scans", map.scan_poses().size()},
       {"scan_clouds", map.has_scan_clouds()},
       {"scan_agreement", !map.scan_agreement().empty()}};
-  if (!map.scan_agreement().empty()) {
-    nlohmann::json a = AgreementJson(map.scan_agreement());
-    a.erase("offsets_m");  // `map agreement` prints the matrix
-    j["agreement"] = a;
-  }
+  if (!map.scan_agreement().empty())  // `map agreement` prints the matrix
+    j["agreement"] = AgreementJson(map.scan_agreement(), /*with_matrix=*/false);
   if (map.georeference().georeferenced()) {
     j["origin"] = {{"latitude", proj.origin_latitude_deg},
                    {"longitude", proj.origin_longitude_deg},
@@ -115,25 +111,19 @@ void RunBuild(const BuildArgs& args, const GlobalOptions& global) {
   Progress progress("map build", source.size, global);
   const MapBuildStats stats = BuildTiledMap(options, source, args.out, progress.Callback());
   nlohmann::json j = ToJson(stats, args.out);
-  if (stats.agreement_written) {
-    const ScanAgreement& agreement = TiledMap(args.out).scan_agreement();
-    nlohmann::json a = AgreementJson(agreement);
-    a.erase("offsets_m");  // `map agreement` prints the matrix
+  if (!stats.agreement.empty()) {
+    const std::vector<double> offsets = stats.agreement.MeasuredOffsets();
     const double tolerance_m = LocalizerOptions{}.max_scan_offset_m;
-    if (a.contains("largest_offset_m") && a["largest_offset_m"].get<double>() > tolerance_m) {
-      int above = 0;
-      for (Eigen::Index r = 0; r < agreement.offset_m.rows(); ++r)
-        for (Eigen::Index c = r + 1; c < agreement.offset_m.cols(); ++c)
-          above += agreement.offset_m(r, c) > tolerance_m;
+    const auto above =
+        std::count_if(offsets.begin(), offsets.end(), [&](double v) { return v > tolerance_m; });
+    if (above > 0)
       warnings.Add(args.out + ": " + std::to_string(above) + " of " +
-                   std::to_string(a["measured_pairs"].get<std::size_t>()) +
-                   " scan pairs disagree by more than " + Metres(tolerance_m) + " m (largest " +
-                   Metres(a["largest_offset_m"].get<double>()) +
+                   std::to_string(offsets.size()) + " scan pairs disagree by more than " +
+                   Metres(tolerance_m) + " m (largest " + Metres(offsets.back()) +
                    " m): poses from GNSS/INS? `map refine-poses` registers them; the localizing "
                    "commands draw only the scans that agree with the nearest one (--map-scans "
                    "auto)");
-    }
-    j["agreement"] = a;
+    j["agreement"] = AgreementJson(stats.agreement, /*with_matrix=*/false);
   }
   j["warnings"] = warnings.Json();
   WriteJson(j, args.json_out);
@@ -196,7 +186,7 @@ void RunAgreement(const std::string& dir, const ScanAgreementOptions& options,
                              ": the map keeps no scan clouds (scans/): rebuild it with "
                              "`map build` (--keep-scans is the default)");
   nlohmann::json j = {{"map", dir}, {"scans", map.scan_poses().size()}};
-  j.update(AgreementJson(map.MeasureAgreement(options)));
+  j.update(AgreementJson(map.MeasureAgreement(options), /*with_matrix=*/true));
   WriteJson(j, json_out);
 }
 

@@ -555,7 +555,7 @@ MapSource MapSourceFromTiledMap(TiledMap* map) {
       local.drawn_scans = picked;
       return local;
     };
-    source.only_scans = [map, mutex, scans_source](const std::vector<std::size_t>& picked) {
+    source.only_scans = [mutex, scans_source](const std::vector<std::size_t>& picked) {
       const std::lock_guard<std::mutex> lock(*mutex);
       return scans_source(picked);
     };
@@ -1014,12 +1014,12 @@ LocalizationResult Localizer::Localize(const MapSource& whole_map, const Camera&
   const MapSource drawn =
       DrawnPart(whole_map, prior_cam_from_map, options_.map_scans, options_.max_scan_offset_m);
   LocalizationResult result = localize_in(drawn);
-  const int retry = options_.retry_map_scans;
-  if (result.success || retry <= 0 || !whole_map.nearest_scans ||
-      (drawn.num_scans > 0 && drawn.num_scans <= retry))
+  const int retry_scans = options_.retry_map_scans;
+  if (result.success || retry_scans <= 0 || !whole_map.nearest_scans ||
+      (drawn.num_scans > 0 && drawn.num_scans <= retry_scans))
     return result;
-  // Nothing accepted from that part: once more from the `retry` scans nearest the prior.
-  const MapSource nearest = whole_map.nearest_scans(prior_cam_from_map, retry);
+  // Nothing accepted from that part: once more from the retry_scans scans nearest the prior.
+  const MapSource nearest = whole_map.nearest_scans(prior_cam_from_map, retry_scans);
   LocalizationResult again = localize_in(nearest);  // its total_ms counts from t_start
   again.retried_map_scans = true;
   const StageTimings& first = result.timings;

@@ -107,15 +107,14 @@ ScanAgreement MeasureScanAgreement(const ScanAgreementOptions& options,
   options.Check();
   const std::size_t n = sensor_positions_in_map.size();
   std::vector<std::vector<Eigen::Vector3f>> samples(n);
-  std::vector<Cloud::Ptr> clouds(n);
   // directed(i, j): scan j's samples against scan i's planes.
   Eigen::MatrixXd directed = Eigen::MatrixXd::Constant(n, n, kNaN);
   const auto near = [&](std::size_t i, std::size_t j) {
     return (sensor_positions_in_map[i] - sensor_positions_in_map[j]).norm() <=
            options.max_pair_distance_m;
   };
-  // Scan i is loaded once; its tree is compared with the samples of every scan near it, which
-  // are taken on the first pass (all samples are small: max_samples points per scan).
+  // The samples of every scan first (small: max_samples points per scan), then each scan's tree
+  // against the samples of the scans near it.
   for (std::size_t i = 0; i < n; ++i) samples[i] = Samples(load(i), options.max_samples);
   for (std::size_t i = 0; i < n; ++i) {
     Cloud::Ptr cloud(new Cloud);
@@ -139,6 +138,15 @@ ScanAgreement MeasureScanAgreement(const ScanAgreementOptions& options,
       out.offset_m(i, j) = out.offset_m(j, i) = v;
     }
   }
+  return out;
+}
+
+std::vector<double> ScanAgreement::MeasuredOffsets() const {
+  std::vector<double> out;
+  for (Eigen::Index i = 0; i < offset_m.rows(); ++i)
+    for (Eigen::Index j = i + 1; j < offset_m.cols(); ++j)
+      if (!std::isnan(offset_m(i, j))) out.push_back(offset_m(i, j));
+  std::sort(out.begin(), out.end());
   return out;
 }
 

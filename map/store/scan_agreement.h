@@ -40,10 +40,13 @@ struct ScanAgreement {
   Eigen::MatrixXd offset_m;
   std::size_t size() const { return static_cast<std::size_t>(offset_m.rows()); }
   bool empty() const { return offset_m.size() == 0; }
+  // The measured offsets of the pairs (i < j), ascending.
+  std::vector<double> MeasuredOffsets() const;
 };
 
-// `load(k)` returns scan k's points in the map frame (k < sensor_positions.size()); each scan is
-// loaded once for its own tree, its samples kept for the others. Throws std::invalid_argument on
+// `load(k)` returns scan k's points in the map frame (k < sensor_positions.size()); it is called
+// twice per scan (its samples first, for all scans, then for its own tree: pass a cached
+// source). Throws std::invalid_argument on
 // bad options, and passes on load's errors.
 ScanAgreement MeasureScanAgreement(const ScanAgreementOptions& options,
                                    const std::vector<Eigen::Vector3d>& sensor_positions_in_map,

@@ -349,9 +349,6 @@ PointCloud OwnPointsOfScan(const MapBuildOptions& options, const PointCloud& sca
   return MergedCloud(voxels, carver, &carved, &tiles);
 }
 
-TilePtr LoadMapCloud(const std::string& dir, const std::string& file, const std::string& what,
-                     const std::string& listed_in);
-
 // Writes tiles, metadata, projector info and the scan poses into `staging` (and, with
 // options.keep_scans, each scan of `source` read again into staging/scans); fills the output
 // stats.
@@ -380,15 +377,6 @@ void WriteMap(const MapBuildOptions& options, const AccumulatedScans& merged,
       ++stats->num_scan_clouds;
     }
     SyncDirectory(staging / kScansDir);
-    std::vector<Eigen::Vector3d> sensors;
-    for (const Eigen::Isometry3d& pose : merged.map_from_lidar)
-      sensors.push_back(pose.translation());
-    const ScanAgreement agreement =
-        MeasureScanAgreement(options.agreement, sensors, [&](std::size_t k) {
-          return *LoadMapCloud(staging.string(), ScanCloudFileName(k), "scan cloud", kScansDir);
-        });
-    WriteScanAgreement((staging / kAgreementFile).string(), agreement);
-    stats->agreement_written = true;
   }
   WriteProjectorInfo((staging / kProjectorFile).string(), options.projector);
   WriteMetadata(staging / kMetadataFile, options.tile_size_m, infos);
@@ -573,6 +561,9 @@ MapBuildStats BuildTiledMap(const MapBuildOptions& options, const ScanSource& so
   const fs::path staging = MakeStagingDir(names);
   try {
     WriteMap(options, merged, source, staging, &stats);
+    // Measured on the scan clouds as `map agreement` measures a finished map.
+    if (options.keep_scans)
+      stats.agreement = TiledMap(staging.string()).MeasureAgreement(options.agreement);
     SwapIn(staging, names);
   } catch (...) {
     std::error_code ec;
@@ -786,9 +777,8 @@ const ScanAgreement& TiledMap::MeasureAgreement(const ScanAgreementOptions& opti
     throw std::logic_error("TiledMap::MeasureAgreement: map " + dir_ + " keeps no scan clouds");
   std::vector<Eigen::Vector3d> sensors;
   for (const Eigen::Isometry3d& pose : scan_poses_) sensors.push_back(pose.translation());
-  ScanAgreement agreement = MeasureScanAgreement(options, sensors, [&](std::size_t k) {
-    return *LoadMapCloud(dir_, ScanCloudFileName(k), "scan cloud", kScanPosesFile);
-  });
+  ScanAgreement agreement = MeasureScanAgreement(
+      options, sensors, [&](std::size_t k) { return *ScanCloud(k); });  // cached: read once
   WriteScanAgreement((fs::path(dir_) / kAgreementFile).string(), agreement);
   scan_agreement_ = std::move(agreement);
   return scan_agreement_;

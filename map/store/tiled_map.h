@@ -68,7 +68,7 @@ struct MapBuildStats {
   std::size_t num_points_carved = 0;  // voxels removed by --carve-dynamic
   std::size_t num_tiles = 0;
   std::size_t num_scan_clouds = 0;  // files in DIR/scans (MapBuildOptions::keep_scans)
-  bool agreement_written = false;   // DIR/scan_agreement.txt
+  ScanAgreement agreement;          // written to DIR/scan_agreement.txt (empty: not measured)
 };
 
 // Source of posed scans: count, and the i-th scan with its pose (lidar frame -> map frame).

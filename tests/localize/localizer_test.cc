@@ -886,22 +886,24 @@ TEST_F(LocalizerTest, NothingAcceptedFromTheWholeMapRetriesFromTheNearestScans) 
   // map's.
   MapSource source = MapSourceFromTiledMap(&map);
   ASSERT_TRUE(source.nearest_scans);
-  source.clouds = [](const Camera&, const Eigen::Isometry3d&, double) {
+  const auto nothing = [](const Camera&, const Eigen::Isometry3d&, double) {
     return std::vector<TilePtr>{};
   };
+  source.clouds = nothing;
   const int frame = 3;
   const cv::Mat image = world_->Image(frame).image;
   const Eigen::Isometry3d prior = Prior(frame, 4.0, 0.5, 0.5);
   LocalizerOptions options = Options();
+  const auto localize = [&] {
+    return Localizer(options).Localize(source, world_->options().camera, image, prior);
+  };
   options.map_scans = 0;
   options.retry_map_scans = 0;
-  const LocalizationResult none =
-      Localizer(options).Localize(source, world_->options().camera, image, prior);
+  const LocalizationResult none = localize();
   EXPECT_FALSE(none.success);
   EXPECT_FALSE(none.retried_map_scans);
   options.retry_map_scans = 3;
-  const LocalizationResult retried =
-      Localizer(options).Localize(source, world_->options().camera, image, prior);
+  const LocalizationResult retried = localize();
   ASSERT_TRUE(retried.success) << retried.failure_reason;
   EXPECT_TRUE(retried.retried_map_scans);
   EXPECT_EQ(retried.map_scans, 3);
@@ -912,22 +914,18 @@ TEST_F(LocalizerTest, NothingAcceptedFromTheWholeMapRetriesFromTheNearestScans) 
   EXPECT_GT(retried.timings.total_ms, 0.0);
   // Drawn from the nearest scans already (no more than the retry's): no second try.
   options.map_scans = 3;
-  source.nearest_scans = [inner = source.nearest_scans](const Eigen::Isometry3d& cam_from_map,
-                                                        int count) {
+  source.nearest_scans = [inner = source.nearest_scans, nothing](
+                             const Eigen::Isometry3d& cam_from_map, int count) {
     MapSource part = inner(cam_from_map, count);
-    part.clouds = [](const Camera&, const Eigen::Isometry3d&, double) {
-      return std::vector<TilePtr>{};
-    };
+    part.clouds = nothing;
     return part;
   };
-  const LocalizationResult once =
-      Localizer(options).Localize(source, world_->options().camera, image, prior);
+  const LocalizationResult once = localize();
   EXPECT_FALSE(once.success);
   EXPECT_FALSE(once.retried_map_scans);
   // Failed both ways: the first part's result, with both reasons.
   options.map_scans = 0;
-  const LocalizationResult both =
-      Localizer(options).Localize(source, world_->options().camera, image, prior);
+  const LocalizationResult both = localize();
   EXPECT_FALSE(both.success);
   EXPECT_TRUE(both.retried_map_scans);
   EXPECT_EQ(both.map_scans, 0);
